@@ -1,0 +1,1 @@
+"""Outputs read results; they never recompute physics."""

@@ -1,0 +1,1 @@
+"""Pure physics: numpy functions of arrays, SI units, no I/O, no state."""
