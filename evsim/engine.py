@@ -1,0 +1,966 @@
+"""The simulator: the only time loop in evsim.
+
+Discretisation
+--------------
+The input is a speed trace sampled at times ``t_0 < t_1 < ...``, linear in
+between (how drive cycles are defined). Each step ``k`` spans
+``[t_{k-1}, t_k]`` with constant acceleration ``a = (v_k - v_{k-1})/dt``; its
+forces and powers are evaluated at the mean speed ``(v_{k-1} + v_k)/2``, which
+makes distance (``v_mean dt``) and kinetic energy (``m a v_mean dt =
+m (v_k^2 - v_{k-1}^2)/2``) exact, and holds every power constant inside the
+step. So the battery current is constant inside a step, charge is linear in
+time, and a SOC threshold is located inside its step exactly.
+
+Each row of a result's time series is one step: flows (forces, powers,
+currents, efficiency) are the step's values, states (speed, distance, SOC,
+cumulative energies) are at the step's end time ``time_s``.
+
+Energy balance, per step and so for every run (``E = P dt``)::
+
+    E_cell = E_aero + E_rolling + E_bearing + E_grade + E_kinetic
+           + E_brake + E_gearbox + E_motor + E_battery + E_aux + E_unmet
+
+(``E_unmet`` is demand the pack could not deliver past its power limit; zero
+unless flagged.) Tests hold it to 1e-9.
+
+Structure
+---------
+:func:`step_kernel` is a pure, vectorised backward model of one or many steps
+(any array shape: time, or variants x time). :func:`simulate` walks the input
+block by block: it applies scheduled events at their exact time or distance
+(splitting the step there), evaluates each block with the kernel, fixes the
+steps a ``follow`` policy cannot follow with a short sequential loop, and
+locates state events (SOC thresholds, mode changes, envelope and limits,
+top speed) inside their steps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from evsim.components import Vehicle
+from evsim.errors import InputError
+from evsim.physics import battery as bat
+from evsim.physics import drivetrain as drv
+from evsim.physics import road_load as rl
+from evsim.physics.motor import electrical_power_w
+
+Array = NDArray[np.float64]
+
+MODE_NAMES = ("standstill", "motoring", "recuperation", "braking", "limited")
+STANDSTILL, MOTORING, RECUPERATION, BRAKING, LIMITED = range(5)
+#: Loss/energy kinds of the balance, in display order.
+ENERGY_KINDS = ("aero", "rolling", "bearing", "grade", "kinetic", "brake", "gearbox", "motor", "battery", "aux", "unmet")
+
+TraceMiss = Literal["ignore", "follow"]
+
+
+# --------------------------------------------------------------------------- kernel
+
+
+@dataclass(frozen=True)
+class StepParams:
+    """What may change during a run (by scheduled events)."""
+
+    slope_pct: float = 0.0
+    payload_kg: float = 0.0
+    auxiliary_w: float = 0.0
+
+
+def step_kernel(
+    veh: Vehicle,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope_pct: Array | float,
+    payload_kg: Array | float,
+    auxiliary_w: Array | float,
+) -> dict[str, Array]:
+    """Backward model of steps from speed ``v0`` to ``v1`` over ``dt`` [m/s, s].
+
+    Pure and vectorised: every argument broadcasts. Returns the step's flows
+    (SI, unit-suffixed names) and flags. See the module docstring for the
+    discretisation; the equations are those of :mod:`evsim.physics`.
+    """
+    ch, ty, gb, mo, ba, rg, env = veh.chassis, veh.tyres, veh.gearbox, veh.motor, veh.battery, veh.regen, veh.environment
+    v0 = np.asarray(v0, dtype=float)
+    v1 = np.asarray(v1, dtype=float)
+    dt = np.asarray(dt, dtype=float)
+    mass = ch.mass_kg + np.asarray(payload_kg, dtype=float)
+    v = 0.5 * (v0 + v1)
+    a = (v1 - v0) / dt
+    moving = v > 0.0
+    g = env.gravity_mps2
+    f_aero = rl.aero_drag_n(v, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps)
+    f_aero = np.where(moving, f_aero, 0.0)
+    f_r = rl.rolling_coefficient(v, ty.f_r0, ty.f_r1, ty.f_r4)
+    f_roll = rl.rolling_resistance_n(v, mass, g, f_r, slope_pct)
+    f_bear = rl.bearing_friction_n(v, mass, g, ty.k_b)
+    f_grade = np.where(moving, rl.grade_force_n(mass, g, slope_pct), 0.0)
+    lam = ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0
+    f_inertia = rl.inertia_force_n(mass, a, lam)
+    f_total = f_aero + f_roll + f_bear + f_grade + f_inertia
+    p_wheel = drv.shaft_power_w(f_total, v)
+
+    # Braking: the share offered to the motor, faded at low speed; the rest is friction braking.
+    braking = p_wheel < 0.0
+    share = rg.fraction
+    if rg.fade_speed_kmh > 0:
+        share = share * np.clip(v / (rg.fade_speed_kmh / 3.6), 0.0, 1.0)
+    p_wheel_drive = np.where(braking, p_wheel * share, p_wheel)
+
+    r = ty.radius_m
+    n_shaft = drv.shaft_speed_rpm(v, ty.diameter_m)
+    n_motor = drv.motor_speed_rpm(n_shaft, gb.ratio)
+    omega = n_motor * (math.pi / 30.0)
+    # Motor mechanical power and torque, gearbox losses in the direction of flow (eq. 9-11)
+    p_motor = drv.motor_mech_power_w(p_wheel_drive, gb.efficiency)
+    # Regenerative caps (motor side): torque, power, optionally the envelope.
+    t_max_env = mo.max_torque_nm(n_motor)
+    if braking.any():
+        cap_p = np.full(np.shape(p_motor), rg.max_power_w)
+        cap_t = rg.max_torque_nm
+        if rg.limit_to_envelope:
+            cap_t = np.minimum(cap_t, t_max_env)
+        if np.any(np.isfinite(cap_t)):
+            cap_p = np.minimum(cap_p, np.where(np.isfinite(cap_t), cap_t * omega, np.inf))
+        p_motor = np.where(braking, np.maximum(p_motor, -cap_p), p_motor)
+    t_motor = np.where(omega > 0, p_motor / np.where(omega > 0, omega, 1.0), 0.0)
+    # Wheel power actually absorbed by the driveline when braking; the rest goes to the friction brakes.
+    p_wheel_drive = np.where(braking, p_motor / gb.efficiency, p_wheel_drive)
+    p_brake = np.where(braking, p_wheel_drive - p_wheel, 0.0)  # >= 0, dissipated
+    gearbox_loss = p_motor - p_wheel_drive  # >= 0 in both directions
+
+    regen = p_motor < 0.0
+    eta, outside = mo.efficiency(n_motor, t_motor, regen=regen)
+    p_elec = electrical_power_w(p_motor, eta)
+    p_elec = np.where(moving, p_elec, 0.0)
+    motor_loss = p_elec - p_motor
+
+    aux = np.broadcast_to(np.asarray(auxiliary_w, dtype=float), np.shape(p_elec))
+    p_batt_demand = aux + p_elec
+    p_limit = bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm) if ba.resistance_ohm > 0 else math.inf
+    over_battery = p_batt_demand > p_limit
+    p_batt = np.minimum(p_batt_demand, p_limit)
+    current = bat.battery_current_a(p_batt, ba.open_circuit_voltage_v, ba.resistance_ohm, over="clip")
+    voltage = bat.terminal_voltage_v(ba.open_circuit_voltage_v, ba.resistance_ohm, current)
+    p_cell = bat.cell_power_w(ba.open_circuit_voltage_v, current)
+    batt_loss = bat.resistive_loss_w(ba.resistance_ohm, current)
+
+    over_torque = (t_motor > t_max_env * (1 + 1e-12)) & (p_motor > 0)
+    over_speed = n_motor > mo.speed_max_rpm * (1 + 1e-12)
+    limited = over_torque | over_speed | over_battery
+    mode = np.where(
+        ~moving,
+        STANDSTILL,
+        np.where(limited, LIMITED, np.where(~braking, MOTORING, np.where(p_motor < 0, RECUPERATION, BRAKING))),
+    ).astype(np.int8)
+    return {
+        "dt_s": np.broadcast_to(dt, np.shape(v)).astype(float),
+        "speed_mean_mps": v,
+        "acceleration_mps2": a,
+        "mass_kg": np.broadcast_to(mass, np.shape(v)).astype(float),
+        "slope_pct": np.broadcast_to(np.asarray(slope_pct, dtype=float), np.shape(v)).astype(float),
+        "rolling_coefficient": f_r,
+        "force_aero_n": f_aero,
+        "force_rolling_n": f_roll,
+        "force_bearing_n": f_bear,
+        "force_grade_n": f_grade,
+        "force_inertia_n": f_inertia,
+        "force_shaft_n": f_total,
+        "shaft_speed_rpm": n_shaft,
+        "shaft_torque_nm": drv.shaft_torque_nm(f_total, r),
+        "shaft_power_w": p_wheel,
+        "brake_power_w": p_brake,
+        "gearbox_loss_w": gearbox_loss,
+        "motor_speed_rpm": n_motor,
+        "motor_torque_nm": t_motor,
+        "motor_torque_max_nm": t_max_env,
+        "motor_mech_power_w": p_motor,
+        "motor_elec_power_w": p_elec,
+        "motor_efficiency": np.where(moving, eta, 0.0),
+        "motor_loss_w": motor_loss,
+        "auxiliary_w": aux.astype(float),
+        "battery_power_w": p_batt,
+        "battery_unmet_w": p_batt_demand - p_batt,
+        "battery_current_a": current,
+        "battery_voltage_v": voltage,
+        "battery_ocv_v": np.full(np.shape(v), ba.open_circuit_voltage_v),
+        "battery_loss_w": batt_loss,
+        "cell_power_w": p_cell,
+        "mode": mode,
+        "limited": limited,
+        "over_torque": over_torque,
+        "over_speed": over_speed,
+        "over_battery": over_battery,
+        "outside_map": outside & moving,
+    }
+
+
+def step_energies_j(k: dict[str, Array]) -> dict[str, Array]:
+    """Per-step energy of each kind of the balance [J] (see module docstring)."""
+    dt = k["dt_s"]
+    v = k["speed_mean_mps"]
+    return {
+        "aero": k["force_aero_n"] * v * dt,
+        "rolling": k["force_rolling_n"] * v * dt,
+        "bearing": k["force_bearing_n"] * v * dt,
+        "grade": k["force_grade_n"] * v * dt,
+        "kinetic": k["force_inertia_n"] * v * dt,
+        "brake": k["brake_power_w"] * dt,
+        "gearbox": k["gearbox_loss_w"] * dt,
+        "motor": k["motor_loss_w"] * dt,
+        "battery": k["battery_loss_w"] * dt,
+        "aux": k["auxiliary_w"] * dt,
+        "unmet": -k["battery_unmet_w"] * dt,
+    }
+
+
+# --------------------------------------------------------------------------- run settings and results
+
+
+@dataclass(frozen=True)
+class ScheduledEvent:
+    """Change parameters at a time [s], a distance [m] or the start of a lap (1-based)."""
+
+    at: Literal["time", "distance", "lap"]
+    value: float
+    set: dict[str, float]
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    trace_miss: TraceMiss = "ignore"
+    params: StepParams = field(default_factory=StepParams)
+    #: SOC thresholds, descending; the run stops at the lowest.
+    soc_thresholds: tuple[float, ...] = (0.2, 0.0)
+    max_distance_m: float = math.inf
+    max_time_s: float = math.inf
+    max_laps: float = math.inf
+    repeat: bool = True
+    events: tuple[ScheduledEvent, ...] = ()
+    #: Speed band for "time out of tolerance" under ``follow`` [m/s] (2 km/h, as chassis-dyno test bands).
+    tolerance_mps: float = 2.0 / 3.6
+    keep_series: bool = True
+    #: Give up after this many steps (guards against inputs that never reach a stop).
+    max_steps: int = 50_000_000
+    record_mode_events: bool = True
+
+
+@dataclass
+class Event:
+    time_s: float
+    distance_m: float
+    soc: float
+    kind: str
+    level: str
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "time_s": self.time_s,
+            "distance_km": self.distance_m / 1000.0,
+            "soc": self.soc,
+            "kind": self.kind,
+            "level": self.level,
+            "message": self.message,
+        }
+
+
+@dataclass
+class Threshold:
+    soc: float
+    time_s: float | None = None
+    distance_m: float | None = None
+    lap: int | None = None
+
+    @property
+    def label(self) -> str:
+        return threshold_label(self.soc)
+
+
+def threshold_label(soc: float) -> str:
+    """The paper's naming: SOC 0.2 -> "80" (80 % of the charge consumed)."""
+    x = 100.0 * (1.0 - soc)
+    return f"{x:.0f}" if abs(x - round(x)) < 1e-9 else f"{x:g}"
+
+
+@dataclass
+class RunResult:
+    """What one run produced. ``series`` columns are unit-suffixed, one row per step."""
+
+    vehicle: Vehicle
+    settings: RunSettings
+    series: dict[str, Array] | None
+    totals_j: dict[str, float]
+    cell_energy_j: float
+    terminal_energy_j: float
+    recovered_j: float
+    traction_j: float
+    distance_m: float
+    duration_s: float
+    charge_c: float
+    final_soc: float
+    thresholds: list[Threshold]
+    events: list[Event]
+    laps: float
+    n_steps: int
+    stop_reason: str
+    trace: dict[str, float]
+    flags: dict[str, int]
+
+    @property
+    def range_km(self) -> dict[str, float | None]:
+        return {t.label: (t.distance_m / 1000.0 if t.distance_m is not None else None) for t in self.thresholds}
+
+    def energy_wh_per_km(self, at: Literal["terminal", "cell"] = "terminal") -> float:
+        e = self.terminal_energy_j if at == "terminal" else self.cell_energy_j
+        return e / 3600.0 / (self.distance_m / 1000.0) if self.distance_m > 0 else math.nan
+
+
+# --------------------------------------------------------------------------- input blocks
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A speed input: sample times [s] and speeds [m/s]; optional per-sample grade [%]."""
+
+    time_s: Array
+    speed_mps: Array
+    grade_pct: Array | None = None
+    name: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+
+def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array | None]]:
+    """Yield (lap index, times, speeds, grades) of consecutive laps (absolute times)."""
+    lap = 0
+    dur = trace.duration_s
+    while True:
+        t = trace.time_s - trace.time_s[0] + lap * dur
+        yield lap, t, trace.speed_mps, trace.grade_pct
+        lap += 1
+        if not repeat:
+            return
+
+
+# --------------------------------------------------------------------------- simulate
+
+
+class _Acc:
+    """Accumulates the series of a run chunk by chunk."""
+
+    def __init__(self, keep: bool) -> None:
+        self.keep = keep
+        self.chunks: list[dict[str, Array]] = []
+
+    def add(self, cols: dict[str, Array]) -> None:
+        if self.keep:
+            self.chunks.append(cols)
+
+    def result(self) -> dict[str, Array] | None:
+        if not self.keep:
+            return None
+        if not self.chunks:
+            return {}
+        keys = self.chunks[0].keys()
+        return {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
+
+
+def simulate(
+    veh: Vehicle,
+    trace: Trace,
+    settings: RunSettings,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Run ``trace`` (repeated while ``settings.repeat``) until the stop condition.
+
+    Stops at the first of: the lowest SOC threshold, ``max_distance_m``,
+    ``max_time_s``, ``max_laps`` laps, or the end of the input when it does
+    not repeat. Raises :class:`~evsim.errors.InputError` when a repeating input
+    can never reach its stop (no net charge drawn per lap).
+    """
+    ba = veh.battery
+    cap = ba.capacity_c
+    thresholds = [Threshold(s) for s in sorted(settings.soc_thresholds, reverse=True)]
+    pending_thr = [t for t in thresholds if t.soc < ba.initial_soc]
+    for t in thresholds:
+        if t.soc >= ba.initial_soc:
+            t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
+    events: list[Event] = []
+    acc = _Acc(settings.keep_series)
+    totals = dict.fromkeys(ENERGY_KINDS, 0.0)
+    st = _State(params=settings.params, soc=ba.initial_soc)
+    sched = sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
+    time_events = [e for e in sched if e.at in ("time", "lap")]
+    dist_events = sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value)
+    stop_reason = "end of input"
+    flags = {"limited_steps": 0, "over_torque_steps": 0, "over_speed_steps": 0, "over_battery_steps": 0, "outside_map_steps": 0}
+    lap_duration = trace.duration_s
+    if lap_duration <= 0:
+        raise InputError("input has no duration", key="input", value=trace.name, expected="at least two samples")
+    v_top = veh.top_speed_from_motor_mps
+    prev_flags: dict[str, bool] = {}
+    done = False
+
+    for lap, t_lap, v_lap, g_lap in _laps(trace, settings.repeat):
+        if lap >= settings.max_laps:
+            stop_reason = f"{settings.max_laps:g} laps"
+            break
+        # time-based and lap events that fall inside this lap split it
+        t_start_lap = float(t_lap[0])
+        t_end_lap = float(t_lap[-1])
+        cuts: list[tuple[float, ScheduledEvent]] = []
+        for e in time_events:
+            te = e.value if e.at == "time" else (e.value - 1) * lap_duration
+            if t_start_lap <= te < t_end_lap and te >= st.t - 1e-12:
+                cuts.append((te, e))
+        t_arr, v_arr, g_arr = _insert_samples(t_lap, v_lap, g_lap, [c[0] for c in cuts])
+        idx0 = 0
+        cut_iter = iter(sorted(cuts, key=lambda c: c[0]))
+        next_cut = next(cut_iter, None)
+        while idx0 < len(t_arr) - 1:
+            # apply the time events that are due at this sample
+            while next_cut is not None and next_cut[0] <= t_arr[idx0] + 1e-9:
+                _apply(st, next_cut[1], events)
+                next_cut = next(cut_iter, None)
+            idx1 = len(t_arr) - 1
+            if next_cut is not None:
+                idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))
+            seg = _run_segment(veh, settings, st, t_arr[idx0 : idx1 + 1], v_arr[idx0 : idx1 + 1],
+                               None if g_arr is None else g_arr[idx0 : idx1 + 1])
+            # distance events inside the segment: cut at the exact instant, re-run the rest
+            if dist_events and seg.n:
+                d_end = st.d + seg.cum_distance[-1]
+                e = dist_events[0]
+                if e.value <= d_end and e.value > st.d:
+                    tau_abs = _time_at_distance(seg, st.d, e.value)
+                    seg = _truncate_segment(veh, settings, st, seg, tau_abs, t_arr[idx0 : idx1 + 1], v_arr[idx0 : idx1 + 1],
+                                            None if g_arr is None else g_arr[idx0 : idx1 + 1])
+                    stop_here = _commit(veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top)
+                    dist_events.pop(0)
+                    _apply(st, e, events)
+                    if stop_here:
+                        done, stop_reason = True, "lowest SOC threshold"
+                        break
+                    # resume from the cut: rebuild the remaining samples of this lap
+                    t_rest, v_rest, g_rest = _remaining(t_arr, v_arr, g_arr, st.t)
+                    t_arr, v_arr, g_arr = t_rest, v_rest, g_rest
+                    idx0 = 0
+                    continue
+            # stop conditions inside the segment
+            seg, stop_now, reason = _apply_limits(veh, settings, st, seg, pending_thr, t_arr[idx0 : idx1 + 1],
+                                                  v_arr[idx0 : idx1 + 1], None if g_arr is None else g_arr[idx0 : idx1 + 1])
+            stop_thr = _commit(veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top)
+            if stop_thr:
+                done, stop_reason = True, "lowest SOC threshold"
+                break
+            if stop_now:
+                done, stop_reason = True, reason
+                break
+            idx0 = idx1
+            if st.steps > settings.max_steps:
+                raise InputError(
+                    f"stopped after {settings.max_steps} steps without reaching the stop condition",
+                    key="stop", expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
+                )
+        if progress is not None:
+            progress(st.t)
+        if done:
+            break
+        if settings.repeat and pending_thr and lap == 0 and settings.max_distance_m == math.inf \
+                and settings.max_time_s == math.inf and settings.max_laps == math.inf and not sched:
+            if st.q <= 0.0:
+                raise InputError(
+                    "the input draws no net charge (it idles, or recovers as much as it uses), so the SOC "
+                    f"threshold {pending_thr[0].soc:g} can never be reached",
+                    key="stop.soc", value=[t.soc for t in thresholds],
+                    expected="an input that consumes energy, an auxiliary load, or a distance/time/laps stop",
+                )
+        if settings.repeat and pending_thr and st.q <= 0.0 and lap >= 1000:
+            raise InputError(
+                "no net charge drawn after 1000 laps: the SOC threshold cannot be reached",
+                key="stop.soc", value=[t.soc for t in thresholds], expected="an input that consumes energy",
+            )
+    if st.follow_deficit_open:
+        _close_trace_miss(st, events)
+    series = acc.result()
+    cell = float(sum(totals.values()))
+    return RunResult(
+        vehicle=veh,
+        settings=settings,
+        series=series,
+        totals_j=totals,
+        cell_energy_j=cell,
+        terminal_energy_j=st.e_terminal,
+        recovered_j=st.e_recovered,
+        traction_j=st.e_traction,
+        distance_m=st.d,
+        duration_s=st.t,
+        charge_c=st.q,
+        final_soc=st.soc,
+        thresholds=thresholds,
+        events=events,
+        laps=st.t / lap_duration,
+        n_steps=st.steps,
+        stop_reason=stop_reason,
+        trace={
+            "max_speed_deficit_mps": st.max_deficit,
+            "distance_deficit_m": st.d_target - st.d,
+            "time_out_of_tolerance_s": st.t_out_tol,
+            "max_target_speed_mps": st.v_target_max,
+            "top_speed_mps": v_top,
+        },
+        flags=flags,
+    )
+
+
+@dataclass
+class _State:
+    params: StepParams
+    soc: float
+    t: float = 0.0
+    d: float = 0.0
+    d_target: float = 0.0
+    q: float = 0.0
+    e_terminal: float = 0.0
+    e_recovered: float = 0.0
+    e_traction: float = 0.0
+    steps: int = 0
+    v_actual: float | None = None
+    max_deficit: float = 0.0
+    t_out_tol: float = 0.0
+    v_target_max: float = 0.0
+    follow_deficit_open: bool = False
+    last_mode: int | None = None
+    cum: dict[str, float] = field(default_factory=lambda: dict.fromkeys(ENERGY_KINDS, 0.0))
+
+
+@dataclass
+class _Segment:
+    t0: Array
+    t1: Array
+    v_target0: Array
+    v_target1: Array
+    v0: Array
+    v1: Array
+    grade: Array | None
+    k: dict[str, Array]
+    cum_distance: Array
+    cum_target_distance: Array
+    cum_charge: Array
+
+    @property
+    def n(self) -> int:
+        return int(self.t1.size)
+
+
+def _insert_samples(t: Array, v: Array, g: Array | None, at: list[float]) -> tuple[Array, Array, Array | None]:
+    """Insert samples at the given times (speed linear, grade held)."""
+    new = [x for x in at if not np.any(np.isclose(t, x, rtol=0, atol=1e-9)) and t[0] < x < t[-1]]
+    if not new:
+        return t, v, g
+    tn = np.sort(np.concatenate([t, np.array(new)]))
+    vn = np.interp(tn, t, v)
+    gn = None
+    if g is not None:
+        idx = np.clip(np.searchsorted(t, tn, side="right") - 1, 0, len(g) - 1)
+        gn = g[idx]
+    return tn, vn, gn
+
+
+def _remaining(t: Array, v: Array, g: Array | None, t_now: float) -> tuple[Array, Array, Array | None]:
+    t2, v2, g2 = _insert_samples(t, v, g, [t_now])
+    i = int(np.searchsorted(t2, t_now - 1e-9))
+    return t2[i:], v2[i:], None if g2 is None else g2[i:]
+
+
+def _segment_slope(st: _State, grade: Array | None) -> Array | float:
+    if grade is None:
+        return st.params.slope_pct
+    return grade[:-1] + st.params.slope_pct
+
+
+def _run_segment(veh: Vehicle, s: RunSettings, st: _State, t: Array, v_target: Array, grade: Array | None) -> _Segment:
+    t0, t1 = t[:-1], t[1:]
+    dt = t1 - t0
+    vt0, vt1 = v_target[:-1], v_target[1:]
+    slope = _segment_slope(st, grade)
+    p = st.params
+    v0 = vt0.copy()
+    if s.trace_miss == "follow" and st.v_actual is not None and v0.size:
+        v0[0] = st.v_actual
+    v1 = vt1.copy()
+    k = step_kernel(veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w)
+    if s.trace_miss == "follow":
+        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)
+    dist = k["speed_mean_mps"] * dt
+    tdist = 0.5 * (vt0 + vt1) * dt
+    return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, np.cumsum(dist), np.cumsum(tdist),
+                    np.cumsum(k["battery_current_a"] * dt))
+
+
+def _feasible(k: dict[str, Array]) -> NDArray[np.bool_]:
+    return ~(k["over_torque"] | k["over_speed"] | k["over_battery"])
+
+
+def _follow(veh: Vehicle, st: _State, dt: Array, vt0: Array, vt1: Array, v0: Array, v1: Array,
+            slope: Array | float, k: dict[str, Array]) -> tuple[dict[str, Array], Array, Array]:
+    """Fix the steps the vehicle cannot follow: it does what its envelope allows and catches up when it can.
+
+    The vectorised pass over the target is valid wherever the vehicle is on
+    the trace at a step's start; only from an infeasible step until it is back
+    on the trace is a sequential loop needed.
+    """
+    p = st.params
+    ok = _feasible(k)
+    if v0.size and v0[0] != vt0[0]:
+        ok = ok.copy()
+        ok[0] = False  # started behind: walk from here
+    n = v0.size
+    i = 0
+    slope_arr = np.broadcast_to(np.asarray(slope, dtype=float), (n,))
+    while True:
+        bad = np.flatnonzero(~ok[i:])
+        if bad.size == 0:
+            break
+        i += int(bad[0])
+        v_start = v0[i]
+        while i < n:
+            target = vt1[i]
+            cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p)
+            row = step_kernel(veh, np.array([v_start]), np.array([cand]), np.array([dt[i]]), slope_arr[i], p.payload_kg, p.auxiliary_w)
+            for key in k:
+                k[key][i] = row[key][0]
+            v0[i], v1[i] = v_start, cand
+            if cand >= target - 1e-9 and cand == target:
+                i += 1
+                if i < n and v0[i] == vt0[i]:
+                    # back on the trace: the vectorised values from here on hold
+                    if not ok[i]:
+                        v_start = vt0[i]
+                        continue
+                    break
+                break
+            v_start = cand
+            i += 1
+            if i < n:
+                v0[i] = v_start
+        if i >= n:
+            break
+    return k, v0, v1
+
+
+def _best_reachable(veh: Vehicle, v_start: float, target: float, dt: float, slope: float, p: StepParams) -> float:
+    """Largest end speed <= target that the envelope, speed limit and battery allow (bisection)."""
+    def feasible(x: Array) -> NDArray[np.bool_]:
+        kk = step_kernel(veh, np.full(x.shape, v_start), x, np.full(x.shape, dt), slope, p.payload_kg, p.auxiliary_w)
+        return _feasible(kk)
+
+    if feasible(np.array([target]))[0]:
+        return float(target)
+    lo = 0.0
+    hi = float(target)
+    # braking harder is always possible (friction brakes), so the floor is a full stop
+    for _ in range(3):
+        xs = np.linspace(lo, hi, 33)
+        f = feasible(xs)
+        good = np.flatnonzero(f)
+        if good.size == 0:
+            return lo
+        j = int(good[-1])
+        lo = float(xs[j])
+        if j == xs.size - 1:
+            return hi
+        hi = float(xs[j + 1])
+    return lo
+
+
+def _time_at_distance(seg: _Segment, d0: float, d_target: float) -> float:
+    """Absolute time at which the run's distance reaches ``d_target`` inside ``seg``."""
+    cum = d0 + seg.cum_distance
+    j = int(np.searchsorted(cum, d_target - 1e-12))
+    start = d0 if j == 0 else cum[j - 1]
+    need = d_target - start
+    v0, v1 = seg.v0[j], seg.v1[j]
+    dt = seg.t1[j] - seg.t0[j]
+    a = (v1 - v0) / dt
+    if abs(a) < 1e-12:
+        tau = need / v0 if v0 > 0 else dt
+    else:
+        disc = max(v0 * v0 + 2 * a * need, 0.0)
+        tau = (-v0 + math.sqrt(disc)) / a
+    return float(seg.t0[j] + min(max(tau, 0.0), dt))
+
+
+def _truncate_segment(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, t_cut: float,
+                      t: Array, v_target: Array, grade: Array | None) -> _Segment:
+    """Re-run the segment up to ``t_cut`` (splitting the step there)."""
+    if s.trace_miss == "follow":
+        # achieved speed at the cut, linear inside the step
+        j = int(np.searchsorted(seg.t1, t_cut - 1e-12))
+        frac = (t_cut - seg.t0[j]) / (seg.t1[j] - seg.t0[j])
+        v_cut = seg.v0[j] + frac * (seg.v1[j] - seg.v0[j])
+        t2, v2, g2 = _insert_samples(t, v_target, grade, [t_cut])
+        i = int(np.searchsorted(t2, t_cut - 1e-9))
+        out = _run_segment(veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1])
+        if out.n:
+            out.v1[-1] = min(out.v1[-1], v_cut) if out.v1[-1] > v_cut else out.v1[-1]
+        return out
+    t2, v2, g2 = _insert_samples(t, v_target, grade, [t_cut])
+    i = int(np.searchsorted(t2, t_cut - 1e-9))
+    return _run_segment(veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1])
+
+
+def _apply_limits(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, pending: list[Threshold],
+                  t: Array, v_target: Array, grade: Array | None) -> tuple[_Segment, bool, str]:
+    """Cut the segment at the lowest SOC threshold, the distance or the time limit, whichever comes first."""
+    if not seg.n:
+        return seg, False, ""
+    cap = veh.battery.capacity_c
+    candidates: list[tuple[float, str]] = []
+    if pending:
+        q_stop = (veh.battery.initial_soc - pending[-1].soc) * cap
+        if st.q + seg.cum_charge.max() >= q_stop - 1e-9 * cap:
+            candidates.append((_time_at_charge(veh, s, st, seg, q_stop, t, v_target, grade), "lowest SOC threshold"))
+    if st.d + seg.cum_distance[-1] >= s.max_distance_m:
+        candidates.append((_time_at_distance(seg, st.d, s.max_distance_m), f"distance {s.max_distance_m / 1000:g} km"))
+    if seg.t1[-1] >= s.max_time_s:
+        candidates.append((s.max_time_s, f"time {s.max_time_s:g} s"))
+    if not candidates:
+        return seg, False, ""
+    t_cut, reason = min(candidates)
+    if t_cut >= seg.t1[-1] - 1e-12 and reason != "lowest SOC threshold":
+        return seg, True, reason
+    cut = _truncate_segment(veh, s, st, seg, t_cut, t, v_target, grade)
+    return cut, reason != "lowest SOC threshold", reason
+
+
+def _time_at_charge(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, q_target: float,
+                    t: Array, v_target: Array, grade: Array | None) -> float:
+    """Absolute time at which the drawn charge first reaches ``q_target`` inside ``seg``.
+
+    Current is constant inside a step, so charge is linear there; a split step
+    has its own (slightly different) current, so iterate to self-consistency.
+    """
+    cum = st.q + seg.cum_charge
+    j = int(np.flatnonzero(cum >= q_target - 1e-12)[0])
+    q_before = st.q if j == 0 else float(cum[j - 1])
+    t0 = float(seg.t0[j])
+    dt = float(seg.t1[j] - seg.t0[j])
+    current = float(seg.k["battery_current_a"][j])
+    tau = min(max((q_target - q_before) / current, 0.0), dt) if current > 0 else dt
+    for _ in range(4):
+        # the sub-step [t0, t0 + tau] at its own mean speed
+        v0 = float(seg.v0[j])
+        v1 = float(seg.v1[j])
+        vtau = v0 + (v1 - v0) * tau / dt
+        sl = _segment_slope(st, seg.grade)
+        slope = sl if isinstance(sl, float) else float(np.asarray(sl)[j])
+        p = st.params
+        kk = step_kernel(veh, np.array([v0]), np.array([vtau]), np.array([max(tau, 1e-12)]), slope, p.payload_kg, p.auxiliary_w)
+        i_sub = float(kk["battery_current_a"][0])
+        if i_sub <= 0:
+            break
+        new = min(max((q_target - q_before) / i_sub, 0.0), dt)
+        if abs(new - tau) < 1e-13 * max(1.0, dt):
+            tau = new
+            break
+        tau = new
+    return t0 + tau
+
+
+def _apply(st: _State, e: ScheduledEvent, events: list[Event]) -> None:
+    changes = {**st.params.__dict__, **e.set}
+    st.params = StepParams(**changes)
+    what = ", ".join(f"{k} = {v:g}" for k, v in e.set.items())
+    events.append(Event(st.t, st.d, st.soc, "scheduled", "INFO", f"{e.label or 'scheduled event'}: {what}"))
+
+
+def _close_trace_miss(st: _State, events: list[Event]) -> None:
+    st.follow_deficit_open = False
+
+
+def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, totals: dict[str, float],
+            events: list[Event], pending: list[Threshold], flags: dict[str, int], lap: int,
+            prev: dict[str, bool], v_top: float) -> bool:
+    """Add a computed segment to the run: states, series, events. True when the last threshold was crossed."""
+    n = seg.n
+    if n == 0:
+        return False
+    k = seg.k
+    cap = veh.battery.capacity_c
+    soc0 = veh.battery.initial_soc
+    dt = k["dt_s"]
+    en = step_energies_j(k)
+    cum_e = {kind: st.cum[kind] + np.cumsum(en[kind]) for kind in ENERGY_KINDS}
+    for kind in ENERGY_KINDS:
+        totals[kind] += float(en[kind].sum())
+        st.cum[kind] = float(cum_e[kind][-1])
+    p_term = k["battery_power_w"]
+    e_term = st.e_terminal + np.cumsum(p_term * dt)
+    e_cell = sum(cum_e[kind] for kind in ENERGY_KINDS)
+    p_shaft = k["shaft_power_w"]
+    drive = np.where(p_shaft > 0, p_shaft, 0.0) * dt
+    rec = np.where(k["motor_mech_power_w"] < 0, -k["motor_mech_power_w"], 0.0) * dt
+    q = st.q + seg.cum_charge
+    soc = soc0 - q / cap
+    d = st.d + seg.cum_distance
+    d_t = st.d_target + seg.cum_target_distance
+    deficit = seg.v_target1 - seg.v1
+    # --- state events, located inside their steps
+    t_start = float(seg.t0[0])
+    d_start, soc_start = st.d, st.soc
+    t_all = np.concatenate([[t_start], seg.t1])
+    d_all = np.concatenate([[d_start], d])
+    soc_all = np.concatenate([[soc_start], soc])
+    tmid = 0.5 * (seg.t0 + seg.t1)
+
+    def at(tt: float) -> tuple[float, float]:
+        return float(np.interp(tt, t_all, d_all)), float(np.interp(tt, t_all, soc_all))
+
+    for thr in pending[:]:
+        q_thr = (soc0 - thr.soc) * cap
+        hit = np.flatnonzero(q >= q_thr - 1e-9)
+        if hit.size:
+            j = int(hit[0])
+            qb = st.q if j == 0 else float(q[j - 1])
+            cur = float(k["battery_current_a"][j])
+            tau = (q_thr - qb) / cur if cur > 0 else float(dt[j])
+            tau = min(max(tau, 0.0), float(dt[j]))
+            tt = float(seg.t0[j]) + tau
+            v0, v1 = float(seg.v0[j]), float(seg.v1[j])
+            a = (v1 - v0) / float(dt[j])
+            dd = (st.d if j == 0 else float(d[j - 1])) + v0 * tau + 0.5 * a * tau * tau
+            thr.time_s, thr.distance_m, thr.lap = tt, dd, lap + 1
+            events.append(Event(tt, dd, thr.soc, "soc_threshold", "WARN",
+                                f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {dd / 1000:.3f} km"))
+            pending.remove(thr)
+    if s.record_mode_events:
+        mode = k["mode"].astype(int)
+        prev_mode = st.last_mode if st.last_mode is not None else int(mode[0])
+        modes = np.concatenate([[prev_mode], mode])
+        ch = np.flatnonzero(modes[1:] != modes[:-1])
+        if ch.size:
+            p_all = np.concatenate([[k["shaft_power_w"][0]], k["shaft_power_w"]])
+            tm_all = np.concatenate([[t_start], tmid])
+            for c in ch:
+                # the change lies between the mid-points of steps c-1 and c: interpolate the shaft power's zero
+                ta, tb = float(tm_all[c]), float(tm_all[c + 1])
+                pa, pb = float(p_all[c]), float(p_all[c + 1])
+                frac = pa / (pa - pb) if (pa > 0) != (pb > 0) and pa != pb else 1.0
+                tt = ta + (tb - ta) * min(max(frac, 0.0), 1.0)
+                dd, ss = at(tt)
+                events.append(Event(tt, dd, ss, "mode", "DEBUG",
+                                    f"{MODE_NAMES[modes[c]]} -> {MODE_NAMES[modes[c + 1]]}"))
+        st.last_mode = int(mode[-1])
+    # limit flags: start and end of each stretch
+    for name, level, text in (
+        ("over_torque", "WARN", "torque envelope exceeded"),
+        ("over_speed", "WARN", "motor speed limit (top speed) exceeded"),
+        ("over_battery", "ERROR", "battery power limit U_B0^2/(4 R) reached"),
+        ("outside_map", "WARN", "operating point outside the motor map (edge value used)"),
+    ):
+        flag = k[name]
+        flags[f"{name}_steps"] += int(flag.sum())
+        before = prev.get(name, False)
+        f_all = np.concatenate([[before], flag])
+        starts = np.flatnonzero(~f_all[:-1] & f_all[1:])
+        ends = np.flatnonzero(f_all[:-1] & ~f_all[1:])
+        for j in starts:
+            tt = _flag_time(name, seg, k, int(j), v_top)
+            dd, ss = at(tt)
+            extra = ""
+            if name == "over_speed":
+                extra = f" (target {seg.v_target1[j] * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
+            elif name == "over_torque":
+                extra = f" ({k['motor_torque_nm'][j]:.1f} N m > {k['motor_torque_max_nm'][j]:.1f} N m at {k['motor_speed_rpm'][j]:.0f} rpm)"
+            events.append(Event(tt, dd, ss, name, level, text + extra + (" [trace miss: ignored]" if s.trace_miss == "ignore" else "")))
+        for j in ends:
+            tt = float(seg.t0[j])
+            dd, ss = at(tt)
+            events.append(Event(tt, dd, ss, name + "_end", "INFO", text.replace("exceeded", "back within").replace("reached", "released").replace("outside", "back inside")))
+        prev[name] = bool(flag[-1])
+    flags["limited_steps"] += int(k["limited"].sum())
+    # follow policy: trace-miss stretches
+    if s.trace_miss == "follow":
+        miss = deficit > 1e-9
+        was = st.follow_deficit_open
+        m_all = np.concatenate([[was], miss])
+        for j in np.flatnonzero(~m_all[:-1] & m_all[1:]):
+            tt = float(seg.t0[j])
+            dd, ss = at(tt)
+            events.append(Event(tt, dd, ss, "trace_miss", "WARN", f"falls behind the trace at {seg.v_target0[j] * 3.6:.1f} km/h"))
+        for j in np.flatnonzero(m_all[:-1] & ~m_all[1:]):
+            tt = float(seg.t1[j])
+            dd, ss = at(tt)
+            events.append(Event(tt, dd, ss, "trace_miss_end", "INFO", "back on the trace"))
+        st.follow_deficit_open = bool(miss[-1])
+        st.max_deficit = max(st.max_deficit, float(deficit.max()))
+        st.t_out_tol += float(dt[deficit > s.tolerance_mps].sum())
+    st.v_target_max = max(st.v_target_max, float(seg.v_target1.max()))
+    if acc.keep:
+        cols: dict[str, Array] = {
+            "time_s": seg.t1.copy(),
+            "lap": np.full(n, lap + 1, dtype=np.int32),
+            "speed_target_mps": seg.v_target1.copy(),
+            "speed_mps": seg.v1.copy(),
+            "speed_deficit_mps": deficit,
+            "distance_m": d,
+            "distance_target_m": d_t,
+        }
+        for key, val in k.items():
+            if key in ("over_torque", "over_speed", "over_battery"):
+                cols[key] = val.copy()
+            else:
+                cols[key] = np.array(val, copy=True)
+        cols.update(
+            charge_drawn_c=q,
+            soc=soc,
+            energy_terminal_j=e_term,
+            energy_cell_j=e_cell,
+            energy_recovered_j=st.e_recovered + np.cumsum(rec),
+            energy_traction_j=st.e_traction + np.cumsum(drive),
+        )
+        for kind in ENERGY_KINDS:
+            cols[f"energy_{kind}_j"] = cum_e[kind]
+        acc.add(cols)
+    st.t = float(seg.t1[-1])
+    st.d = float(d[-1])
+    st.d_target = float(d_t[-1])
+    st.q = float(q[-1])
+    st.soc = float(soc[-1])
+    st.e_terminal = float(e_term[-1])
+    st.e_recovered += float(rec.sum())
+    st.e_traction += float(drive.sum())
+    st.steps += n
+    st.v_actual = float(seg.v1[-1])
+    return not pending
+
+
+def _flag_time(name: str, seg: _Segment, k: dict[str, Array], j: int, v_top: float) -> float:
+    """Instant a limit starts inside step j (interpolated)."""
+    t0, t1 = float(seg.t0[j]), float(seg.t1[j])
+    if name == "over_speed":
+        v0, v1 = float(seg.v0[j]), float(seg.v1[j])
+        if v1 > v0 and v0 < v_top:
+            return t0 + (t1 - t0) * (v_top - v0) / (v1 - v0)
+        return t0
+    if name == "over_torque" and j > 0:
+        m0 = float(k["motor_torque_max_nm"][j - 1] - k["motor_torque_nm"][j - 1])
+        m1 = float(k["motor_torque_max_nm"][j] - k["motor_torque_nm"][j])
+        tm0 = 0.5 * (float(seg.t0[j - 1]) + float(seg.t1[j - 1]))
+        tm1 = 0.5 * (t0 + t1)
+        if m0 > 0 > m1:
+            return tm0 + (tm1 - tm0) * m0 / (m0 - m1)
+    return t0

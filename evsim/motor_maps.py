@@ -1,0 +1,142 @@
+"""Read and write motor + inverter efficiency maps (CSV), strictly.
+
+Format (the same as the ADVISOR-derived tables in evsim's sources, so they
+drop in unchanged): optional ``#`` comment lines, then the header
+``speed_rpm,torque_nm,efficiency`` and one row per grid point. The points
+must form a full rectangular grid (every speed with every torque, once).
+Efficiency is a fraction in [0, 1] (DC input of the inverter to the shaft).
+Rows with negative torque, if any, form the recuperation map at ``|T|``
+(they must mirror the positive torques); without them the motoring map
+serves both directions (Bhatt 2016's choice).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+
+from evsim.components import EfficiencyMap
+from evsim.errors import MapError
+
+HEADER = ("speed_rpm", "torque_nm", "efficiency")
+MAX_BYTES = 20_000_000
+
+
+def read_map_csv(path: str | Path) -> EfficiencyMap:
+    """Read an efficiency map; every problem is a one-line :class:`MapError`."""
+    p = Path(path)
+    if not p.exists():
+        raise MapError("motor map file not found", file=p, expected="an existing CSV file")
+    if p.is_dir():
+        raise MapError("is a folder, not a file", file=p, expected="a CSV file")
+    size = p.stat().st_size
+    if size == 0:
+        raise MapError("file is empty", file=p, expected=f"a header {','.join(HEADER)} and grid rows")
+    if size > MAX_BYTES:
+        raise MapError(f"file is {size} bytes", file=p, expected=f"a map under {MAX_BYTES} bytes")
+    raw = p.read_bytes()
+    if b"\0" in raw:
+        raise MapError("file is binary (NUL bytes)", file=p, expected="a text CSV")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MapError(f"not UTF-8 text (byte {e.start})", file=p, expected="a text CSV") from None
+    rows: list[tuple[int, float, float, float]] = []
+    header_seen = False
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        cells = [c.strip() for c in s.split(",")]
+        if not header_seen:
+            if tuple(cells) != HEADER:
+                raise MapError(
+                    "wrong header", file=p, key=f"row {lineno}", value=s, expected=",".join(HEADER)
+                )
+            header_seen = True
+            continue
+        if len(cells) != 3:
+            raise MapError(f"{len(cells)} fields", file=p, key=f"row {lineno}", value=s, expected="3 fields")
+        vals: list[float] = []
+        for name, c in zip(HEADER, cells, strict=True):
+            try:
+                x = float(c)
+            except ValueError:
+                raise MapError(
+                    "not a number", file=p, key=f"row {lineno} {name}", value=c, expected="a number"
+                ) from None
+            if not math.isfinite(x):
+                raise MapError(
+                    "not finite", file=p, key=f"row {lineno} {name}", value=c, expected="a finite number"
+                )
+            vals.append(x)
+        n, t, eta = vals
+        if n < 0:
+            raise MapError("negative speed", file=p, key=f"row {lineno} speed_rpm", value=c, expected=">= 0")
+        if not 0.0 <= eta <= 1.0:
+            raise MapError(
+                "efficiency outside [0, 1]", file=p, key=f"row {lineno} efficiency", value=eta,
+                expected="a fraction 0 <= eta <= 1",
+            )
+        rows.append((lineno, n, t, eta))
+    if not header_seen:
+        raise MapError("no header row", file=p, expected=",".join(HEADER))
+    if not rows:
+        raise MapError("no grid rows", file=p, expected="at least a 2 x 2 grid")
+    arr = np.array([r[1:] for r in rows])
+    motoring = arr[arr[:, 1] >= 0]
+    regen = arr[arr[:, 1] < 0]
+    eff, speeds, torques = _grid(p, motoring, rows)
+    regen_eff = None
+    if regen.size:
+        mirrored = regen.copy()
+        mirrored[:, 1] = -mirrored[:, 1]
+        regen_eff, s2, t2 = _grid(p, mirrored, rows)
+        if not (np.array_equal(s2, speeds) and np.allclose(t2, torques, rtol=0, atol=0.5)):
+            raise MapError(
+                "negative-torque rows do not mirror the positive grid", file=p,
+                expected="the same speeds and |torques| as the motoring rows",
+            )
+    digest = hashlib.sha256(raw).hexdigest()
+    return EfficiencyMap(speeds, torques, eff, regen_eff, source=f"{p} (sha256 {digest[:12]})")
+
+
+def _grid(p: Path, pts: np.ndarray, rows: list[tuple[int, float, float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    speeds = np.unique(pts[:, 0])
+    torques = np.unique(pts[:, 1])
+    if speeds.size < 2 or torques.size < 2:
+        raise MapError(
+            f"grid is {speeds.size} speed(s) x {torques.size} torque(s)", file=p,
+            expected="at least 2 speeds and 2 torques",
+        )
+    if pts.shape[0] != speeds.size * torques.size:
+        raise MapError(
+            f"not a rectangular grid: {pts.shape[0]} points for {speeds.size} speeds x {torques.size} torques",
+            file=p, expected="every speed with every torque exactly once",
+        )
+    i = np.searchsorted(speeds, pts[:, 0])
+    j = np.searchsorted(torques, pts[:, 1])
+    eff = np.full((speeds.size, torques.size), np.nan)
+    seen = np.zeros_like(eff, dtype=bool)
+    for k, (a, b) in enumerate(zip(i, j, strict=True)):
+        if seen[a, b]:
+            raise MapError(
+                "duplicate grid point", file=p, key=f"row {rows[k][0]}",
+                value=(float(pts[k, 0]), float(pts[k, 1])), expected="each (speed, torque) once",
+            )
+        seen[a, b] = True
+        eff[a, b] = pts[k, 2]
+    return eff, speeds, torques
+
+
+def write_map_csv(path: str | Path, emap: EfficiencyMap, comment: str = "") -> None:
+    """Write a map in the format :func:`read_map_csv` reads (motoring quadrant)."""
+    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+    lines.append(",".join(HEADER))
+    for i, n in enumerate(emap.speed_rpm):
+        for j, t in enumerate(emap.torque_nm):
+            lines.append(f"{n:g},{t:g},{emap.efficiency[i, j]:.5f}")
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -1,0 +1,272 @@
+"""A small declarative schema: one description of a file format serves three uses.
+
+* validation at load time, with one-line errors that name the file, the key
+  path, the value given and what is valid (and "did you mean" for typos);
+* defaults filled in, so the rest of evsim reads plain, complete dicts;
+* a JSON Schema (``evsim schema``) that editors use for completion.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from evsim.errors import ScenarioError, did_you_mean
+
+REQUIRED: Any = object()
+
+
+@dataclass(frozen=True)
+class Node:
+    doc: str = ""
+    default: Any = REQUIRED
+
+    def check(self, value: Any, path: str, file: str) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def json_schema(self) -> dict[str, Any]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _fail(file: str, path: str, value: Any, expected: str, message: str | None = None) -> ScenarioError:
+    return ScenarioError(message, file=file, key=path, value=value, expected=expected, has_value=True)
+
+
+@dataclass(frozen=True)
+class Num(Node):
+    """A number with a unit and bounds; ``integer`` demands a whole number."""
+
+    unit: str = "-"
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    exclusive_maximum: bool = False
+    integer: bool = False
+    allow_inf: bool = False
+
+    def describe(self) -> str:
+        kind = "an integer" if self.integer else "a number"
+        lo = hi = ""
+        if self.minimum is not None:
+            lo = f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
+        if self.maximum is not None:
+            hi = f"{'<' if self.exclusive_maximum else '<='} {self.maximum:g}"
+        bounds = " and ".join(b for b in (lo, hi) if b)
+        unit = f" [{self.unit}]" if self.unit not in ("-", "") else ""
+        return f"{kind}{unit}" + (f" {bounds}" if bounds else "")
+
+    def check(self, value: Any, path: str, file: str) -> Any:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise _fail(file, path, value, self.describe())
+        if self.integer and not (isinstance(value, int) or float(value).is_integer()):
+            raise _fail(file, path, value, self.describe())
+        x = float(value)
+        if math.isnan(x) or (math.isinf(x) and not self.allow_inf):
+            raise _fail(file, path, value, self.describe() + " (finite)")
+        if self.minimum is not None and (
+            x < self.minimum or (self.exclusive_minimum and x == self.minimum)
+        ):
+            raise _fail(file, path, value, self.describe())
+        if self.maximum is not None and (
+            x > self.maximum or (self.exclusive_maximum and x == self.maximum)
+        ):
+            raise _fail(file, path, value, self.describe())
+        return int(x) if self.integer else x
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"type": "integer" if self.integer else "number"}
+        if self.minimum is not None:
+            s["exclusiveMinimum" if self.exclusive_minimum else "minimum"] = self.minimum
+        if self.maximum is not None:
+            s["exclusiveMaximum" if self.exclusive_maximum else "maximum"] = self.maximum
+        desc = self.doc + (f" [{self.unit}]" if self.unit not in ("-", "") else "")
+        if desc:
+            s["description"] = desc
+        if self.default is not REQUIRED and self.default is not None and not (
+            isinstance(self.default, float) and math.isinf(self.default)
+        ):
+            s["default"] = self.default
+        return s
+
+
+@dataclass(frozen=True)
+class Str(Node):
+    choices: tuple[str, ...] | None = None
+
+    def check(self, value: Any, path: str, file: str) -> Any:
+        if not isinstance(value, str):
+            raise _fail(file, path, value, "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""))
+        if self.choices is not None and value not in self.choices:
+            hint = did_you_mean(value, self.choices)
+            raise _fail(file, path, value, f"one of {', '.join(self.choices)}{hint}")
+        return value
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"type": "string"}
+        if self.choices:
+            s["enum"] = list(self.choices)
+        if self.doc:
+            s["description"] = self.doc
+        if self.default not in (REQUIRED, None):
+            s["default"] = self.default
+        return s
+
+
+@dataclass(frozen=True)
+class Bool(Node):
+    def check(self, value: Any, path: str, file: str) -> Any:
+        if not isinstance(value, bool):
+            raise _fail(file, path, value, "true or false")
+        return value
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"type": "boolean"}
+        if self.doc:
+            s["description"] = self.doc
+        if self.default not in (REQUIRED, None):
+            s["default"] = self.default
+        return s
+
+
+@dataclass(frozen=True)
+class List(Node):
+    item: Node = field(default_factory=Node)
+    min_items: int = 0
+    max_items: int | None = None
+
+    def check(self, value: Any, path: str, file: str) -> Any:
+        if not isinstance(value, list):
+            raise _fail(file, path, value, f"a list of {_kind(self.item)}")
+        if len(value) < self.min_items:
+            raise _fail(file, path, value, f"a list of at least {self.min_items} item(s)")
+        if self.max_items is not None and len(value) > self.max_items:
+            raise _fail(file, path, value, f"a list of at most {self.max_items} item(s)")
+        return [self.item.check(v, f"{path}[{i}]", file) for i, v in enumerate(value)]
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"type": "array", "items": self.item.json_schema()}
+        if self.min_items:
+            s["minItems"] = self.min_items
+        if self.max_items is not None:
+            s["maxItems"] = self.max_items
+        if self.doc:
+            s["description"] = self.doc
+        return s
+
+
+@dataclass(frozen=True)
+class AnyOf(Node):
+    """The first alternative that accepts the value wins (e.g. a number or a list)."""
+
+    options: tuple[Node, ...] = ()
+    expected: str = ""
+
+    def check(self, value: Any, path: str, file: str) -> Any:
+        for opt in self.options:
+            try:
+                return opt.check(value, path, file)
+            except ScenarioError:
+                continue
+        raise _fail(file, path, value, self.expected or " or ".join(_kind(o) for o in self.options))
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"anyOf": [o.json_schema() for o in self.options]}
+        if self.doc:
+            s["description"] = self.doc
+        return s
+
+
+@dataclass(frozen=True)
+class Table(Node):
+    """A TOML table with known keys. ``values`` admits any key (a map) checked by that node."""
+
+    fields: dict[str, Node] = field(default_factory=dict)
+    values: Node | None = None
+    key_pattern: str | None = None
+
+    def check(self, value: Any, path: str, file: str) -> Any:
+        where = path or "(top level)"
+        if not isinstance(value, dict):
+            raise _fail(file, where, value, "a table")
+        out: dict[str, Any] = {}
+        for key, v in value.items():
+            sub = f"{path}.{key}" if path else key
+            if key in self.fields:
+                out[key] = self.fields[key].check(v, sub, file)
+            elif self.values is not None:
+                if self.key_pattern is not None:
+                    import re
+
+                    if not re.fullmatch(self.key_pattern, key):
+                        raise ScenarioError(
+                            f"key {key!r} is not valid", file=file, key=sub, expected=f"a key matching {self.key_pattern}"
+                        )
+                out[key] = self.values.check(v, sub, file)
+            else:
+                hint = did_you_mean(key, self.fields)
+                valid = ", ".join(self.fields) or "no keys"
+                raise ScenarioError(
+                    f"unknown key {key!r}{hint}", file=file, key=sub, expected=f"one of: {valid}"
+                )
+        for key, node in self.fields.items():
+            if key in out:
+                continue
+            sub = f"{path}.{key}" if path else key
+            if isinstance(node, Table) and node.default is REQUIRED:
+                # a table that is absent is an empty table: its own required keys still apply
+                out[key] = node.check({}, sub, file)
+            elif node.default is REQUIRED:
+                raise ScenarioError("missing required key", file=file, key=sub, expected=_kind(node))
+            else:
+                out[key] = copy.deepcopy(node.default)
+        return out
+
+    def json_schema(self) -> dict[str, Any]:
+        s: dict[str, Any] = {
+            "type": "object",
+            "properties": {k: n.json_schema() for k, n in self.fields.items()},
+        }
+        req = [k for k, n in self.fields.items() if n.default is REQUIRED and not isinstance(n, Table)]
+        if req:
+            s["required"] = req
+        if self.values is not None:
+            if self.key_pattern:
+                s["patternProperties"] = {f"^{self.key_pattern}$": self.values.json_schema()}
+                s["additionalProperties"] = False
+            else:
+                s["additionalProperties"] = self.values.json_schema()
+        else:
+            s["additionalProperties"] = False
+        if self.doc:
+            s["description"] = self.doc
+        return s
+
+
+def _kind(node: Node) -> str:
+    if isinstance(node, Num):
+        return node.describe()
+    if isinstance(node, Str):
+        return "a string" + (f" (one of {', '.join(node.choices)})" if node.choices else "")
+    if isinstance(node, Bool):
+        return "true or false"
+    if isinstance(node, List):
+        return f"a list of {_kind(node.item)}"
+    if isinstance(node, Table):
+        return "a table"
+    if isinstance(node, AnyOf):
+        return node.expected or " or ".join(_kind(o) for o in node.options)
+    return "a value"
+
+
+def flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dict -> ``{"a.b": value}``; lists and scalars are leaves."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        p = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            out.update(flatten(v, p))
+        else:
+            out[p] = v
+    return out
