@@ -67,9 +67,17 @@ class EfficiencyMap:
     regen_efficiency: Array | None = None
     source: str = ""
 
-    def lookup(self, speed_rpm: ArrayLike, torque_nm: ArrayLike, regen: bool = False) -> tuple[Array, NDArray[np.bool_]]:
-        table = self.regen_efficiency if (regen and self.regen_efficiency is not None) else self.efficiency
-        return motor_physics.map_efficiency(self.speed_rpm, self.torque_nm, table, speed_rpm, torque_nm)
+    def lookup(
+        self, speed_rpm: ArrayLike, torque_nm: ArrayLike, regen: bool = False
+    ) -> tuple[Array, NDArray[np.bool_]]:
+        table = (
+            self.regen_efficiency
+            if (regen and self.regen_efficiency is not None)
+            else self.efficiency
+        )
+        return motor_physics.map_efficiency(
+            self.speed_rpm, self.torque_nm, table, speed_rpm, torque_nm
+        )
 
 
 @dataclass(frozen=True)
@@ -94,7 +102,9 @@ class LossModel:
         )
 
     def efficiency(self, torque_nm: ArrayLike, speed_rpm: ArrayLike) -> Array:
-        return motor_physics.efficiency_from_loss(torque_nm, speed_rpm, self.loss_w(torque_nm, speed_rpm))
+        return motor_physics.efficiency_from_loss(
+            torque_nm, speed_rpm, self.loss_w(torque_nm, speed_rpm)
+        )
 
     def to_map(self, speed_max_rpm: float, torque_max_nm: float, source: str = "") -> EfficiencyMap:
         """Tabulate on the grid evsim ships: 0..speed_max step 100 rpm, 0..torque_max step 0.5 N m."""
@@ -121,7 +131,9 @@ class Motor:
         return self.power_max_w / (self.torque_max_nm * RPM_TO_RADPS)
 
     def max_torque_nm(self, speed_rpm: ArrayLike) -> Array:
-        return motor_physics.max_torque_nm(speed_rpm, self.torque_max_nm, self.power_max_w, self.speed_max_rpm)
+        return motor_physics.max_torque_nm(
+            speed_rpm, self.torque_max_nm, self.power_max_w, self.speed_max_rpm
+        )
 
     def efficiency(
         self, speed_rpm: ArrayLike, torque_nm: ArrayLike, regen: bool | ArrayLike = False

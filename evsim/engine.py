@@ -56,7 +56,19 @@ Array = NDArray[np.float64]
 MODE_NAMES = ("standstill", "motoring", "recuperation", "braking", "limited")
 STANDSTILL, MOTORING, RECUPERATION, BRAKING, LIMITED = range(5)
 #: Loss/energy kinds of the balance, in display order.
-ENERGY_KINDS = ("aero", "rolling", "bearing", "grade", "kinetic", "brake", "gearbox", "motor", "battery", "aux", "unmet")
+ENERGY_KINDS = (
+    "aero",
+    "rolling",
+    "bearing",
+    "grade",
+    "kinetic",
+    "brake",
+    "gearbox",
+    "motor",
+    "battery",
+    "aux",
+    "unmet",
+)
 
 TraceMiss = Literal["ignore", "follow"]
 
@@ -88,7 +100,15 @@ def step_kernel(
     (SI, unit-suffixed names) and flags. See the module docstring for the
     discretisation; the equations are those of :mod:`evsim.physics`.
     """
-    ch, ty, gb, mo, ba, rg, env = veh.chassis, veh.tyres, veh.gearbox, veh.motor, veh.battery, veh.regen, veh.environment
+    ch, ty, gb, mo, ba, rg, env = (
+        veh.chassis,
+        veh.tyres,
+        veh.gearbox,
+        veh.motor,
+        veh.battery,
+        veh.regen,
+        veh.environment,
+    )
     v0 = np.asarray(v0, dtype=float)
     v1 = np.asarray(v1, dtype=float)
     dt = np.asarray(dt, dtype=float)
@@ -97,7 +117,9 @@ def step_kernel(
     a = (v1 - v0) / dt
     moving = v > 0.0
     g = env.gravity_mps2
-    f_aero = rl.aero_drag_n(v, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps)
+    f_aero = rl.aero_drag_n(
+        v, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps
+    )
     f_aero = np.where(moving, f_aero, 0.0)
     f_r = rl.rolling_coefficient(v, ty.f_r0, ty.f_r1, ty.f_r4)
     f_roll = rl.rolling_resistance_n(v, mass, g, f_r, slope_pct)
@@ -145,10 +167,16 @@ def step_kernel(
 
     aux = np.broadcast_to(np.asarray(auxiliary_w, dtype=float), np.shape(p_elec))
     p_batt_demand = aux + p_elec
-    p_limit = bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm) if ba.resistance_ohm > 0 else math.inf
+    p_limit = (
+        bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm)
+        if ba.resistance_ohm > 0
+        else math.inf
+    )
     over_battery = p_batt_demand > p_limit
     p_batt = np.minimum(p_batt_demand, p_limit)
-    current = bat.battery_current_a(p_batt, ba.open_circuit_voltage_v, ba.resistance_ohm, over="clip")
+    current = bat.battery_current_a(
+        p_batt, ba.open_circuit_voltage_v, ba.resistance_ohm, over="clip"
+    )
     voltage = bat.terminal_voltage_v(ba.open_circuit_voltage_v, ba.resistance_ohm, current)
     p_cell = bat.cell_power_w(ba.open_circuit_voltage_v, current)
     batt_loss = bat.resistive_loss_w(ba.resistance_ohm, current)
@@ -159,7 +187,11 @@ def step_kernel(
     mode = np.where(
         ~moving,
         STANDSTILL,
-        np.where(limited, LIMITED, np.where(~braking, MOTORING, np.where(p_motor < 0, RECUPERATION, BRAKING))),
+        np.where(
+            limited,
+            LIMITED,
+            np.where(~braking, MOTORING, np.where(p_motor < 0, RECUPERATION, BRAKING)),
+        ),
     ).astype(np.int8)
     return {
         "dt_s": np.broadcast_to(dt, np.shape(v)).astype(float),
@@ -318,7 +350,10 @@ class RunResult:
 
     @property
     def range_km(self) -> dict[str, float | None]:
-        return {t.label: (t.distance_m / 1000.0 if t.distance_m is not None else None) for t in self.thresholds}
+        return {
+            t.label: (t.distance_m / 1000.0 if t.distance_m is not None else None)
+            for t in self.thresholds
+        }
 
     def energy_wh_per_km(self, at: Literal["terminal", "cell"] = "terminal") -> float:
         e = self.terminal_energy_j if at == "terminal" else self.cell_energy_j
@@ -391,7 +426,6 @@ def simulate(
     can never reach its stop (no net charge drawn per lap).
     """
     ba = veh.battery
-    cap = ba.capacity_c
     thresholds = [Threshold(s) for s in sorted(settings.soc_thresholds, reverse=True)]
     pending_thr = [t for t in thresholds if t.soc < ba.initial_soc]
     for t in thresholds:
@@ -405,10 +439,18 @@ def simulate(
     time_events = [e for e in sched if e.at in ("time", "lap")]
     dist_events = sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value)
     stop_reason = "end of input"
-    flags = {"limited_steps": 0, "over_torque_steps": 0, "over_speed_steps": 0, "over_battery_steps": 0, "outside_map_steps": 0}
+    flags = {
+        "limited_steps": 0,
+        "over_torque_steps": 0,
+        "over_speed_steps": 0,
+        "over_battery_steps": 0,
+        "outside_map_steps": 0,
+    }
     lap_duration = trace.duration_s
     if lap_duration <= 0:
-        raise InputError("input has no duration", key="input", value=trace.name, expected="at least two samples")
+        raise InputError(
+            "input has no duration", key="input", value=trace.name, expected="at least two samples"
+        )
     v_top = veh.top_speed_from_motor_mps
     prev_flags: dict[str, bool] = {}
     done = False
@@ -437,17 +479,44 @@ def simulate(
             idx1 = len(t_arr) - 1
             if next_cut is not None:
                 idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))
-            seg = _run_segment(veh, settings, st, t_arr[idx0 : idx1 + 1], v_arr[idx0 : idx1 + 1],
-                               None if g_arr is None else g_arr[idx0 : idx1 + 1])
+            seg = _run_segment(
+                veh,
+                settings,
+                st,
+                t_arr[idx0 : idx1 + 1],
+                v_arr[idx0 : idx1 + 1],
+                None if g_arr is None else g_arr[idx0 : idx1 + 1],
+            )
             # distance events inside the segment: cut at the exact instant, re-run the rest
             if dist_events and seg.n:
                 d_end = st.d + seg.cum_distance[-1]
                 e = dist_events[0]
                 if e.value <= d_end and e.value > st.d:
                     tau_abs = _time_at_distance(seg, st.d, e.value)
-                    seg = _truncate_segment(veh, settings, st, seg, tau_abs, t_arr[idx0 : idx1 + 1], v_arr[idx0 : idx1 + 1],
-                                            None if g_arr is None else g_arr[idx0 : idx1 + 1])
-                    stop_here = _commit(veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top)
+                    seg = _truncate_segment(
+                        veh,
+                        settings,
+                        st,
+                        seg,
+                        tau_abs,
+                        t_arr[idx0 : idx1 + 1],
+                        v_arr[idx0 : idx1 + 1],
+                        None if g_arr is None else g_arr[idx0 : idx1 + 1],
+                    )
+                    stop_here = _commit(
+                        veh,
+                        settings,
+                        st,
+                        seg,
+                        acc,
+                        totals,
+                        events,
+                        pending_thr,
+                        flags,
+                        lap,
+                        prev_flags,
+                        v_top,
+                    )
                     dist_events.pop(0)
                     _apply(st, e, events)
                     if stop_here:
@@ -459,9 +528,36 @@ def simulate(
                     idx0 = 0
                     continue
             # stop conditions inside the segment
-            seg, stop_now, reason = _apply_limits(veh, settings, st, seg, pending_thr, t_arr[idx0 : idx1 + 1],
-                                                  v_arr[idx0 : idx1 + 1], None if g_arr is None else g_arr[idx0 : idx1 + 1])
-            stop_thr = _commit(veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top)
+            seg, stop_now, reason = _apply_limits(
+                veh,
+                settings,
+                st,
+                seg,
+                pending_thr,
+                t_arr[idx0 : idx1 + 1],
+                v_arr[idx0 : idx1 + 1],
+                None if g_arr is None else g_arr[idx0 : idx1 + 1],
+            )
+            stop_thr = _commit(
+                veh,
+                settings,
+                st,
+                seg,
+                acc,
+                totals,
+                events,
+                pending_thr,
+                flags,
+                lap,
+                prev_flags,
+                v_top,
+            )
+            if (
+                reason == "lowest SOC threshold" and not stop_thr
+            ):  # pragma: no cover - guarded by the tolerance above
+                raise RuntimeError(
+                    f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it"
+                )
             if stop_thr:
                 done, stop_reason = True, "lowest SOC threshold"
                 break
@@ -472,25 +568,36 @@ def simulate(
             if st.steps > settings.max_steps:
                 raise InputError(
                     f"stopped after {settings.max_steps} steps without reaching the stop condition",
-                    key="stop", expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
+                    key="stop",
+                    expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
                 )
         if progress is not None:
             progress(st.t)
         if done:
             break
-        if settings.repeat and pending_thr and lap == 0 and settings.max_distance_m == math.inf \
-                and settings.max_time_s == math.inf and settings.max_laps == math.inf and not sched:
-            if st.q <= 0.0:
-                raise InputError(
-                    "the input draws no net charge (it idles, or recovers as much as it uses), so the SOC "
-                    f"threshold {pending_thr[0].soc:g} can never be reached",
-                    key="stop.soc", value=[t.soc for t in thresholds],
-                    expected="an input that consumes energy, an auxiliary load, or a distance/time/laps stop",
-                )
+        if (
+            settings.repeat
+            and pending_thr
+            and lap == 0
+            and settings.max_distance_m == math.inf
+            and settings.max_time_s == math.inf
+            and settings.max_laps == math.inf
+            and not sched
+            and st.q <= 0.0
+        ):
+            raise InputError(
+                "the input draws no net charge (it idles, or recovers as much as it uses), so the SOC "
+                f"threshold {pending_thr[0].soc:g} can never be reached",
+                key="stop.soc",
+                value=[t.soc for t in thresholds],
+                expected="an input that consumes energy, an auxiliary load, or a distance/time/laps stop",
+            )
         if settings.repeat and pending_thr and st.q <= 0.0 and lap >= 1000:
             raise InputError(
                 "no net charge drawn after 1000 laps: the SOC threshold cannot be reached",
-                key="stop.soc", value=[t.soc for t in thresholds], expected="an input that consumes energy",
+                key="stop.soc",
+                value=[t.soc for t in thresholds],
+                expected="an input that consumes energy",
             )
     if st.follow_deficit_open:
         _close_trace_miss(st, events)
@@ -565,7 +672,9 @@ class _Segment:
         return int(self.t1.size)
 
 
-def _insert_samples(t: Array, v: Array, g: Array | None, at: list[float]) -> tuple[Array, Array, Array | None]:
+def _insert_samples(
+    t: Array, v: Array, g: Array | None, at: list[float]
+) -> tuple[Array, Array, Array | None]:
     """Insert samples at the given times (speed linear, grade held)."""
     new = [x for x in at if not np.any(np.isclose(t, x, rtol=0, atol=1e-9)) and t[0] < x < t[-1]]
     if not new:
@@ -579,7 +688,9 @@ def _insert_samples(t: Array, v: Array, g: Array | None, at: list[float]) -> tup
     return tn, vn, gn
 
 
-def _remaining(t: Array, v: Array, g: Array | None, t_now: float) -> tuple[Array, Array, Array | None]:
+def _remaining(
+    t: Array, v: Array, g: Array | None, t_now: float
+) -> tuple[Array, Array, Array | None]:
     t2, v2, g2 = _insert_samples(t, v, g, [t_now])
     i = int(np.searchsorted(t2, t_now - 1e-9))
     return t2[i:], v2[i:], None if g2 is None else g2[i:]
@@ -591,7 +702,9 @@ def _segment_slope(st: _State, grade: Array | None) -> Array | float:
     return grade[:-1] + st.params.slope_pct
 
 
-def _run_segment(veh: Vehicle, s: RunSettings, st: _State, t: Array, v_target: Array, grade: Array | None) -> _Segment:
+def _run_segment(
+    veh: Vehicle, s: RunSettings, st: _State, t: Array, v_target: Array, grade: Array | None
+) -> _Segment:
     t0, t1 = t[:-1], t[1:]
     dt = t1 - t0
     vt0, vt1 = v_target[:-1], v_target[1:]
@@ -606,16 +719,36 @@ def _run_segment(veh: Vehicle, s: RunSettings, st: _State, t: Array, v_target: A
         k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)
     dist = k["speed_mean_mps"] * dt
     tdist = 0.5 * (vt0 + vt1) * dt
-    return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, np.cumsum(dist), np.cumsum(tdist),
-                    np.cumsum(k["battery_current_a"] * dt))
+    return _Segment(
+        t0,
+        t1,
+        vt0,
+        vt1,
+        v0,
+        v1,
+        grade,
+        k,
+        np.cumsum(dist),
+        np.cumsum(tdist),
+        np.cumsum(k["battery_current_a"] * dt),
+    )
 
 
 def _feasible(k: dict[str, Array]) -> NDArray[np.bool_]:
     return ~(k["over_torque"] | k["over_speed"] | k["over_battery"])
 
 
-def _follow(veh: Vehicle, st: _State, dt: Array, vt0: Array, vt1: Array, v0: Array, v1: Array,
-            slope: Array | float, k: dict[str, Array]) -> tuple[dict[str, Array], Array, Array]:
+def _follow(
+    veh: Vehicle,
+    st: _State,
+    dt: Array,
+    vt0: Array,
+    vt1: Array,
+    v0: Array,
+    v1: Array,
+    slope: Array | float,
+    k: dict[str, Array],
+) -> tuple[dict[str, Array], Array, Array]:
     """Fix the steps the vehicle cannot follow: it does what its envelope allows and catches up when it can.
 
     The vectorised pass over the target is valid wherever the vehicle is on
@@ -639,7 +772,15 @@ def _follow(veh: Vehicle, st: _State, dt: Array, vt0: Array, vt1: Array, v0: Arr
         while i < n:
             target = vt1[i]
             cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p)
-            row = step_kernel(veh, np.array([v_start]), np.array([cand]), np.array([dt[i]]), slope_arr[i], p.payload_kg, p.auxiliary_w)
+            row = step_kernel(
+                veh,
+                np.array([v_start]),
+                np.array([cand]),
+                np.array([dt[i]]),
+                slope_arr[i],
+                p.payload_kg,
+                p.auxiliary_w,
+            )
             for key in k:
                 k[key][i] = row[key][0]
             v0[i], v1[i] = v_start, cand
@@ -661,10 +802,21 @@ def _follow(veh: Vehicle, st: _State, dt: Array, vt0: Array, vt1: Array, v0: Arr
     return k, v0, v1
 
 
-def _best_reachable(veh: Vehicle, v_start: float, target: float, dt: float, slope: float, p: StepParams) -> float:
+def _best_reachable(
+    veh: Vehicle, v_start: float, target: float, dt: float, slope: float, p: StepParams
+) -> float:
     """Largest end speed <= target that the envelope, speed limit and battery allow (bisection)."""
+
     def feasible(x: Array) -> NDArray[np.bool_]:
-        kk = step_kernel(veh, np.full(x.shape, v_start), x, np.full(x.shape, dt), slope, p.payload_kg, p.auxiliary_w)
+        kk = step_kernel(
+            veh,
+            np.full(x.shape, v_start),
+            x,
+            np.full(x.shape, dt),
+            slope,
+            p.payload_kg,
+            p.auxiliary_w,
+        )
         return _feasible(kk)
 
     if feasible(np.array([target]))[0]:
@@ -703,8 +855,16 @@ def _time_at_distance(seg: _Segment, d0: float, d_target: float) -> float:
     return float(seg.t0[j] + min(max(tau, 0.0), dt))
 
 
-def _truncate_segment(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, t_cut: float,
-                      t: Array, v_target: Array, grade: Array | None) -> _Segment:
+def _truncate_segment(
+    veh: Vehicle,
+    s: RunSettings,
+    st: _State,
+    seg: _Segment,
+    t_cut: float,
+    t: Array,
+    v_target: Array,
+    grade: Array | None,
+) -> _Segment:
     """Re-run the segment up to ``t_cut`` (splitting the step there)."""
     if s.trace_miss == "follow":
         # achieved speed at the cut, linear inside the step
@@ -713,7 +873,9 @@ def _truncate_segment(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, t
         v_cut = seg.v0[j] + frac * (seg.v1[j] - seg.v0[j])
         t2, v2, g2 = _insert_samples(t, v_target, grade, [t_cut])
         i = int(np.searchsorted(t2, t_cut - 1e-9))
-        out = _run_segment(veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1])
+        out = _run_segment(
+            veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1]
+        )
         if out.n:
             out.v1[-1] = min(out.v1[-1], v_cut) if out.v1[-1] > v_cut else out.v1[-1]
         return out
@@ -722,8 +884,16 @@ def _truncate_segment(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, t
     return _run_segment(veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1])
 
 
-def _apply_limits(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, pending: list[Threshold],
-                  t: Array, v_target: Array, grade: Array | None) -> tuple[_Segment, bool, str]:
+def _apply_limits(
+    veh: Vehicle,
+    s: RunSettings,
+    st: _State,
+    seg: _Segment,
+    pending: list[Threshold],
+    t: Array,
+    v_target: Array,
+    grade: Array | None,
+) -> tuple[_Segment, bool, str]:
     """Cut the segment at the lowest SOC threshold, the distance or the time limit, whichever comes first."""
     if not seg.n:
         return seg, False, ""
@@ -732,9 +902,19 @@ def _apply_limits(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, pendi
     if pending:
         q_stop = (veh.battery.initial_soc - pending[-1].soc) * cap
         if st.q + seg.cum_charge.max() >= q_stop - 1e-9 * cap:
-            candidates.append((_time_at_charge(veh, s, st, seg, q_stop, t, v_target, grade), "lowest SOC threshold"))
+            candidates.append(
+                (
+                    _time_at_charge(veh, s, st, seg, q_stop, t, v_target, grade),
+                    "lowest SOC threshold",
+                )
+            )
     if st.d + seg.cum_distance[-1] >= s.max_distance_m:
-        candidates.append((_time_at_distance(seg, st.d, s.max_distance_m), f"distance {s.max_distance_m / 1000:g} km"))
+        candidates.append(
+            (
+                _time_at_distance(seg, st.d, s.max_distance_m),
+                f"distance {s.max_distance_m / 1000:g} km",
+            )
+        )
     if seg.t1[-1] >= s.max_time_s:
         candidates.append((s.max_time_s, f"time {s.max_time_s:g} s"))
     if not candidates:
@@ -746,8 +926,16 @@ def _apply_limits(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, pendi
     return cut, reason != "lowest SOC threshold", reason
 
 
-def _time_at_charge(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, q_target: float,
-                    t: Array, v_target: Array, grade: Array | None) -> float:
+def _time_at_charge(
+    veh: Vehicle,
+    s: RunSettings,
+    st: _State,
+    seg: _Segment,
+    q_target: float,
+    t: Array,
+    v_target: Array,
+    grade: Array | None,
+) -> float:
     """Absolute time at which the drawn charge first reaches ``q_target`` inside ``seg``.
 
     Current is constant inside a step, so charge is linear there; a split step
@@ -768,7 +956,15 @@ def _time_at_charge(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, q_t
         sl = _segment_slope(st, seg.grade)
         slope = sl if isinstance(sl, float) else float(np.asarray(sl)[j])
         p = st.params
-        kk = step_kernel(veh, np.array([v0]), np.array([vtau]), np.array([max(tau, 1e-12)]), slope, p.payload_kg, p.auxiliary_w)
+        kk = step_kernel(
+            veh,
+            np.array([v0]),
+            np.array([vtau]),
+            np.array([max(tau, 1e-12)]),
+            slope,
+            p.payload_kg,
+            p.auxiliary_w,
+        )
         i_sub = float(kk["battery_current_a"][0])
         if i_sub <= 0:
             break
@@ -784,16 +980,29 @@ def _apply(st: _State, e: ScheduledEvent, events: list[Event]) -> None:
     changes = {**st.params.__dict__, **e.set}
     st.params = StepParams(**changes)
     what = ", ".join(f"{k} = {v:g}" for k, v in e.set.items())
-    events.append(Event(st.t, st.d, st.soc, "scheduled", "INFO", f"{e.label or 'scheduled event'}: {what}"))
+    events.append(
+        Event(st.t, st.d, st.soc, "scheduled", "INFO", f"{e.label or 'scheduled event'}: {what}")
+    )
 
 
 def _close_trace_miss(st: _State, events: list[Event]) -> None:
     st.follow_deficit_open = False
 
 
-def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, totals: dict[str, float],
-            events: list[Event], pending: list[Threshold], flags: dict[str, int], lap: int,
-            prev: dict[str, bool], v_top: float) -> bool:
+def _commit(
+    veh: Vehicle,
+    s: RunSettings,
+    st: _State,
+    seg: _Segment,
+    acc: _Acc,
+    totals: dict[str, float],
+    events: list[Event],
+    pending: list[Threshold],
+    flags: dict[str, int],
+    lap: int,
+    prev: dict[str, bool],
+    v_top: float,
+) -> bool:
     """Add a computed segment to the run: states, series, events. True when the last threshold was crossed."""
     n = seg.n
     if n == 0:
@@ -831,7 +1040,7 @@ def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, 
 
     for thr in pending[:]:
         q_thr = (soc0 - thr.soc) * cap
-        hit = np.flatnonzero(q >= q_thr - 1e-9)
+        hit = np.flatnonzero(q >= q_thr - 1e-9 * cap)
         if hit.size:
             j = int(hit[0])
             qb = st.q if j == 0 else float(q[j - 1])
@@ -843,8 +1052,16 @@ def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, 
             a = (v1 - v0) / float(dt[j])
             dd = (st.d if j == 0 else float(d[j - 1])) + v0 * tau + 0.5 * a * tau * tau
             thr.time_s, thr.distance_m, thr.lap = tt, dd, lap + 1
-            events.append(Event(tt, dd, thr.soc, "soc_threshold", "WARN",
-                                f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {dd / 1000:.3f} km"))
+            events.append(
+                Event(
+                    tt,
+                    dd,
+                    thr.soc,
+                    "soc_threshold",
+                    "WARN",
+                    f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {dd / 1000:.3f} km",
+                )
+            )
             pending.remove(thr)
     if s.record_mode_events:
         mode = k["mode"].astype(int)
@@ -861,8 +1078,16 @@ def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, 
                 frac = pa / (pa - pb) if (pa > 0) != (pb > 0) and pa != pb else 1.0
                 tt = ta + (tb - ta) * min(max(frac, 0.0), 1.0)
                 dd, ss = at(tt)
-                events.append(Event(tt, dd, ss, "mode", "DEBUG",
-                                    f"{MODE_NAMES[modes[c]]} -> {MODE_NAMES[modes[c + 1]]}"))
+                events.append(
+                    Event(
+                        tt,
+                        dd,
+                        ss,
+                        "mode",
+                        "DEBUG",
+                        f"{MODE_NAMES[modes[c]]} -> {MODE_NAMES[modes[c + 1]]}",
+                    )
+                )
         st.last_mode = int(mode[-1])
     # limit flags: start and end of each stretch
     for name, level, text in (
@@ -882,14 +1107,36 @@ def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, 
             dd, ss = at(tt)
             extra = ""
             if name == "over_speed":
-                extra = f" (target {seg.v_target1[j] * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
+                extra = (
+                    f" (target {seg.v_target1[j] * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
+                )
             elif name == "over_torque":
                 extra = f" ({k['motor_torque_nm'][j]:.1f} N m > {k['motor_torque_max_nm'][j]:.1f} N m at {k['motor_speed_rpm'][j]:.0f} rpm)"
-            events.append(Event(tt, dd, ss, name, level, text + extra + (" [trace miss: ignored]" if s.trace_miss == "ignore" else "")))
+            events.append(
+                Event(
+                    tt,
+                    dd,
+                    ss,
+                    name,
+                    level,
+                    text + extra + (" [trace miss: ignored]" if s.trace_miss == "ignore" else ""),
+                )
+            )
         for j in ends:
             tt = float(seg.t0[j])
             dd, ss = at(tt)
-            events.append(Event(tt, dd, ss, name + "_end", "INFO", text.replace("exceeded", "back within").replace("reached", "released").replace("outside", "back inside")))
+            events.append(
+                Event(
+                    tt,
+                    dd,
+                    ss,
+                    name + "_end",
+                    "INFO",
+                    text.replace("exceeded", "back within")
+                    .replace("reached", "released")
+                    .replace("outside", "back inside"),
+                )
+            )
         prev[name] = bool(flag[-1])
     flags["limited_steps"] += int(k["limited"].sum())
     # follow policy: trace-miss stretches
@@ -900,7 +1147,16 @@ def _commit(veh: Vehicle, s: RunSettings, st: _State, seg: _Segment, acc: _Acc, 
         for j in np.flatnonzero(~m_all[:-1] & m_all[1:]):
             tt = float(seg.t0[j])
             dd, ss = at(tt)
-            events.append(Event(tt, dd, ss, "trace_miss", "WARN", f"falls behind the trace at {seg.v_target0[j] * 3.6:.1f} km/h"))
+            events.append(
+                Event(
+                    tt,
+                    dd,
+                    ss,
+                    "trace_miss",
+                    "WARN",
+                    f"falls behind the trace at {seg.v_target0[j] * 3.6:.1f} km/h",
+                )
+            )
         for j in np.flatnonzero(m_all[:-1] & ~m_all[1:]):
             tt = float(seg.t1[j])
             dd, ss = at(tt)

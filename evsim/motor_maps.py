@@ -34,7 +34,9 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
         raise MapError("is a folder, not a file", file=p, expected="a CSV file")
     size = p.stat().st_size
     if size == 0:
-        raise MapError("file is empty", file=p, expected=f"a header {','.join(HEADER)} and grid rows")
+        raise MapError(
+            "file is empty", file=p, expected=f"a header {','.join(HEADER)} and grid rows"
+        )
     if size > MAX_BYTES:
         raise MapError(f"file is {size} bytes", file=p, expected=f"a map under {MAX_BYTES} bytes")
     raw = p.read_bytes()
@@ -59,7 +61,9 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
             header_seen = True
             continue
         if len(cells) != 3:
-            raise MapError(f"{len(cells)} fields", file=p, key=f"row {lineno}", value=s, expected="3 fields")
+            raise MapError(
+                f"{len(cells)} fields", file=p, key=f"row {lineno}", value=s, expected="3 fields"
+            )
         vals: list[float] = []
         for name, c in zip(HEADER, cells, strict=True):
             try:
@@ -70,15 +74,24 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
                 ) from None
             if not math.isfinite(x):
                 raise MapError(
-                    "not finite", file=p, key=f"row {lineno} {name}", value=c, expected="a finite number"
+                    "not finite",
+                    file=p,
+                    key=f"row {lineno} {name}",
+                    value=c,
+                    expected="a finite number",
                 )
             vals.append(x)
         n, t, eta = vals
         if n < 0:
-            raise MapError("negative speed", file=p, key=f"row {lineno} speed_rpm", value=c, expected=">= 0")
+            raise MapError(
+                "negative speed", file=p, key=f"row {lineno} speed_rpm", value=c, expected=">= 0"
+            )
         if not 0.0 <= eta <= 1.0:
             raise MapError(
-                "efficiency outside [0, 1]", file=p, key=f"row {lineno} efficiency", value=eta,
+                "efficiency outside [0, 1]",
+                file=p,
+                key=f"row {lineno} efficiency",
+                value=eta,
                 expected="a fraction 0 <= eta <= 1",
             )
         rows.append((lineno, n, t, eta))
@@ -97,25 +110,30 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
         regen_eff, s2, t2 = _grid(p, mirrored, rows)
         if not (np.array_equal(s2, speeds) and np.allclose(t2, torques, rtol=0, atol=0.5)):
             raise MapError(
-                "negative-torque rows do not mirror the positive grid", file=p,
+                "negative-torque rows do not mirror the positive grid",
+                file=p,
                 expected="the same speeds and |torques| as the motoring rows",
             )
     digest = hashlib.sha256(raw).hexdigest()
     return EfficiencyMap(speeds, torques, eff, regen_eff, source=f"{p} (sha256 {digest[:12]})")
 
 
-def _grid(p: Path, pts: np.ndarray, rows: list[tuple[int, float, float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _grid(
+    p: Path, pts: np.ndarray, rows: list[tuple[int, float, float, float]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     speeds = np.unique(pts[:, 0])
     torques = np.unique(pts[:, 1])
     if speeds.size < 2 or torques.size < 2:
         raise MapError(
-            f"grid is {speeds.size} speed(s) x {torques.size} torque(s)", file=p,
+            f"grid is {speeds.size} speed(s) x {torques.size} torque(s)",
+            file=p,
             expected="at least 2 speeds and 2 torques",
         )
     if pts.shape[0] != speeds.size * torques.size:
         raise MapError(
             f"not a rectangular grid: {pts.shape[0]} points for {speeds.size} speeds x {torques.size} torques",
-            file=p, expected="every speed with every torque exactly once",
+            file=p,
+            expected="every speed with every torque exactly once",
         )
     i = np.searchsorted(speeds, pts[:, 0])
     j = np.searchsorted(torques, pts[:, 1])
@@ -124,8 +142,11 @@ def _grid(p: Path, pts: np.ndarray, rows: list[tuple[int, float, float, float]])
     for k, (a, b) in enumerate(zip(i, j, strict=True)):
         if seen[a, b]:
             raise MapError(
-                "duplicate grid point", file=p, key=f"row {rows[k][0]}",
-                value=(float(pts[k, 0]), float(pts[k, 1])), expected="each (speed, torque) once",
+                "duplicate grid point",
+                file=p,
+                key=f"row {rows[k][0]}",
+                value=(float(pts[k, 0]), float(pts[k, 1])),
+                expected="each (speed, torque) once",
             )
         seen[a, b] = True
         eff[a, b] = pts[k, 2]

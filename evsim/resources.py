@@ -22,5 +22,7 @@ def data_dir(kind: str) -> Path:
         checkout = _PACKAGE.parent / kind
         if checkout.is_dir():
             return checkout
-        raise FileNotFoundError(f"bundled {kind} folder missing: looked in {bundled} and {checkout}")
+        raise FileNotFoundError(
+            f"bundled {kind} folder missing: looked in {bundled} and {checkout}"
+        )
     raise ValueError(f"unknown data kind {kind!r}")

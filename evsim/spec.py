@@ -30,8 +30,12 @@ class Node:
         raise NotImplementedError
 
 
-def _fail(file: str, path: str, value: Any, expected: str, message: str | None = None) -> ScenarioError:
-    return ScenarioError(message, file=file, key=path, value=value, expected=expected, has_value=True)
+def _fail(
+    file: str, path: str, value: Any, expected: str, message: str | None = None
+) -> ScenarioError:
+    return ScenarioError(
+        message, file=file, key=path, value=value, expected=expected, has_value=True
+    )
 
 
 @dataclass(frozen=True)
@@ -84,8 +88,10 @@ class Num(Node):
         desc = self.doc + (f" [{self.unit}]" if self.unit not in ("-", "") else "")
         if desc:
             s["description"] = desc
-        if self.default is not REQUIRED and self.default is not None and not (
-            isinstance(self.default, float) and math.isinf(self.default)
+        if (
+            self.default is not REQUIRED
+            and self.default is not None
+            and not (isinstance(self.default, float) and math.isinf(self.default))
         ):
             s["default"] = self.default
         return s
@@ -97,7 +103,12 @@ class Str(Node):
 
     def check(self, value: Any, path: str, file: str) -> Any:
         if not isinstance(value, str):
-            raise _fail(file, path, value, "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""))
+            raise _fail(
+                file,
+                path,
+                value,
+                "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""),
+            )
         if self.choices is not None and value not in self.choices:
             hint = did_you_mean(value, self.choices)
             raise _fail(file, path, value, f"one of {', '.join(self.choices)}{hint}")
@@ -201,7 +212,10 @@ class Table(Node):
 
                     if not re.fullmatch(self.key_pattern, key):
                         raise ScenarioError(
-                            f"key {key!r} is not valid", file=file, key=sub, expected=f"a key matching {self.key_pattern}"
+                            f"key {key!r} is not valid",
+                            file=file,
+                            key=sub,
+                            expected=f"a key matching {self.key_pattern}",
                         )
                 out[key] = self.values.check(v, sub, file)
             else:
@@ -218,7 +232,9 @@ class Table(Node):
                 # a table that is absent is an empty table: its own required keys still apply
                 out[key] = node.check({}, sub, file)
             elif node.default is REQUIRED:
-                raise ScenarioError("missing required key", file=file, key=sub, expected=_kind(node))
+                raise ScenarioError(
+                    "missing required key", file=file, key=sub, expected=_kind(node)
+                )
             else:
                 out[key] = copy.deepcopy(node.default)
         return out
@@ -228,7 +244,9 @@ class Table(Node):
             "type": "object",
             "properties": {k: n.json_schema() for k, n in self.fields.items()},
         }
-        req = [k for k, n in self.fields.items() if n.default is REQUIRED and not isinstance(n, Table)]
+        req = [
+            k for k, n in self.fields.items() if n.default is REQUIRED and not isinstance(n, Table)
+        ]
         if req:
             s["required"] = req
         if self.values is not None:

@@ -12,9 +12,10 @@ How it is made (also written into the file's header):
    weakening, iron + friction, windage, constant inverter/magnetising loss).
 3. Fit: least squares of the model's loss against the scaled AC59 losses
    inside the e2o envelope, with the paper's two efficiency points as targets
-   weighted 1000x: 0.855 at (7.39 N m, 4164 rpm) -- the paper's published
-   0.854 at (7.4, 4166) and the 0.856 its 50 km/h range implies -- and 0.880
-   at (12.0 N m, 6746 rpm), implied by the 81 km/h range (PAPER.md).
+   weighted 1000x: 0.854 at (7.39 N m, 4164.5 rpm) -- the paper's published
+   point (it prints (7.4, 4166)); Table II's 50 km/h range implies 0.856,
+   which the 0.854 reproduces within 0.25 % -- and 0.880 at (12.0 N m,
+   6746 rpm), implied by the 81 km/h range (PAPER.md).
 
 Run: python tools/build_e2o_motor_map.py  (needs only numpy and scipy).
 """
@@ -41,11 +42,16 @@ POWER_MAX_W = 19_015.0  # 25.5 bhp (Autocar India, 2013) x 745.7 W/hp
 SPEED_MAX_RPM = 6746.0  # 81 km/h at i = 8.59, D = 0.5472 m
 BASE_RPM = POWER_MAX_W / (TORQUE_MAX_NM * RPM_TO_RADPS)
 TARGETS = [  # (torque N m, speed rpm, efficiency, why)
-    (7.39, 4164.0, 0.855, "paper Sec. II: 0.854 printed at (7.4, 4166); 0.856 implied by Table II 50 km/h"),
+    (
+        7.39,
+        4164.5,
+        0.854,
+        "paper Sec. II: 0.854 read at (7.4, 4166), i.e. the model's (7.39, 4164.5); Table II's 50 km/h rows imply 0.856",
+    ),
     (12.0, 6746.0, 0.880, "implied by Table II 81 km/h ranges (PAPER.md)"),
 ]
 GRID_SPEED_MAX = 10_000.0  # past the speed limit, for the 'ignore' policy's demands (flagged)
-GRID_TORQUE_MAX = 80.0     # past the 53 N m envelope, likewise
+GRID_TORQUE_MAX = 80.0  # past the 53 N m envelope, likewise
 
 
 def scaled_ac59():
@@ -57,7 +63,7 @@ def scaled_ac59():
     n = np.linspace(300.0, SPEED_MAX_RPM, 40)
     t = np.linspace(2.0, TORQUE_MAX_NM, 40)
     N, T = np.meshgrid(n, t, indexing="ij")
-    inside = T <= max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM)
+    inside = max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM) >= T
     eta, _ = src.lookup(N / s_n, T / s_t)
     p_mech = T * N * RPM_TO_RADPS
     loss = p_mech * (1 / eta - 1)
@@ -80,7 +86,14 @@ def fit():
 
     sol = least_squares(residuals, x0=np.ones(4), bounds=(0, np.inf))
     lm = model(sol.x)
-    shape_rms = float(np.sqrt(np.mean((lm.efficiency(t, n) - (t * n * RPM_TO_RADPS) / (t * n * RPM_TO_RADPS + loss_ref)) ** 2)))
+    shape_rms = float(
+        np.sqrt(
+            np.mean(
+                (lm.efficiency(t, n) - (t * n * RPM_TO_RADPS) / (t * n * RPM_TO_RADPS + loss_ref))
+                ** 2
+            )
+        )
+    )
     return lm, shape_rms, s_t, s_n, base_src
 
 
@@ -90,10 +103,13 @@ def main() -> None:
     emap_eta = emap.efficiency
     # peak inside the envelope
     N, T = np.meshgrid(emap.speed_rpm, emap.torque_nm, indexing="ij")
-    inside = (T <= max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM)) & (N > 0) & (T > 0)
+    inside = (max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM) >= T) & (N > 0) & (T > 0)
     k = np.argmax(np.where(inside, emap_eta, 0))
     peak = (float(emap_eta.flat[k]), float(T.flat[k]), float(N.flat[k]))
-    pts = "; ".join(f"eta({tt} N m, {nn:.0f} rpm) = {float(lm.efficiency(tt, nn)):.4f} (target {e}: {why})" for tt, nn, e, why in TARGETS)
+    pts = "; ".join(
+        f"eta({tt} N m, {nn:.0f} rpm) = {float(lm.efficiency(tt, nn)):.4f} (target {e}: {why})"
+        for tt, nn, e, why in TARGETS
+    )
     comment = f"""e2o motor + inverter efficiency map for evsim (DC input of the inverter -> motor shaft).
 Made by tools/build_e2o_motor_map.py from a physical loss model (evsim.physics.motor.induction_drive_loss_w):
   P_loss = k_cu (T max(1, w/w_b))^2 + k_fe w + k_w w^3 + P_0, w in rad/s, base speed n_b = {BASE_RPM:.1f} rpm

@@ -4,7 +4,7 @@ The pack is an ideal source ``U_B0`` behind a resistance ``R_Bi``, both constant
 during a run (the paper's choice). Power ``P_B`` at the terminals fixes the
 current by ``P_B = U_B0 I - R_Bi I^2``; the smaller root is the physical one:
 
-.. math:: I_B = \frac{U_{B0}}{2R} - \sqrt{\left(\frac{U_{B0}}{2R}\right)^2 - \frac{P_B}{R}}
+.. math:: I_B = \frac{U_{B0}}{2R} - \\sqrt{\\left(\frac{U_{B0}}{2R}\right)^2 - \frac{P_B}{R}}
 
 Discharge (``P_B > 0``) gives ``I > 0``; charge (``P_B < 0``) gives ``I < 0``
 and the same formula holds. Past ``P_max = U_B0^2 / (4R)`` the root turns
@@ -92,6 +92,10 @@ def resistive_loss_w(resistance_ohm: ArrayLike, current_a: ArrayLike) -> Array:
     return np.asarray(resistance_ohm) * i * i
 
 
-def soc_from_charge(charge_drawn_c: ArrayLike, capacity_c: ArrayLike, initial_soc: ArrayLike = 1.0) -> Array:
+def soc_from_charge(
+    charge_drawn_c: ArrayLike, capacity_c: ArrayLike, initial_soc: ArrayLike = 1.0
+) -> Array:
     r"""State of charge by coulomb counting: :math:`SOC = SOC_0 - Q/Q_N` [-] (Section II)."""
-    return np.asarray(initial_soc, dtype=float) - np.asarray(charge_drawn_c, dtype=float) / capacity_c
+    return (
+        np.asarray(initial_soc, dtype=float) - np.asarray(charge_drawn_c, dtype=float) / capacity_c
+    )

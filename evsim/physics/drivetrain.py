@@ -101,7 +101,11 @@ def motor_torque_nm(
     follows the paper's Section III (losses on the way back).
     """
     m = np.asarray(shaft_torque, dtype=float)
-    return np.where(m >= 0.0, m / (np.asarray(gearbox_efficiency) * gear_ratio), m * gearbox_efficiency / gear_ratio)
+    return np.where(
+        m >= 0.0,
+        m / (np.asarray(gearbox_efficiency) * gear_ratio),
+        m * gearbox_efficiency / gear_ratio,
+    )
 
 
 def motor_mech_power_w(shaft_power: ArrayLike, gearbox_efficiency: ArrayLike) -> Array:

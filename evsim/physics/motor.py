@@ -77,7 +77,9 @@ def map_efficiency(
 
     Returns (efficiency [-], outside-grid mask).
     """
-    return bilinear(speed_grid_rpm, torque_grid_nm, efficiency, np.abs(speed_rpm), np.abs(torque_nm))
+    return bilinear(
+        speed_grid_rpm, torque_grid_nm, efficiency, np.abs(speed_rpm), np.abs(torque_nm)
+    )
 
 
 def electrical_power_w(mech_power_w: ArrayLike, efficiency: ArrayLike) -> Array:
@@ -116,7 +118,9 @@ def max_torque_nm(
     n = np.abs(np.asarray(speed_rpm, dtype=float))
     omega = n * RPM_TO_RADPS
     with np.errstate(divide="ignore"):
-        t_power = np.where(omega > 0, np.asarray(power_max_w) / np.where(omega > 0, omega, 1.0), np.inf)
+        t_power = np.where(
+            omega > 0, np.asarray(power_max_w) / np.where(omega > 0, omega, 1.0), np.inf
+        )
     t = np.minimum(torque_max_nm, t_power)
     return np.where(n <= speed_max_rpm, t, 0.0)
 

@@ -45,7 +45,14 @@ def aero_drag_n(
     Source: Bhatt (2016) eq. (1); the wind term is evsim's extension (zero in the paper).
     """
     v_air = np.asarray(speed_mps, dtype=float) + wind_mps
-    return 0.5 * np.asarray(air_density_kgpm3) * frontal_area_m2 * drag_coefficient * v_air * np.abs(v_air)
+    return (
+        0.5
+        * np.asarray(air_density_kgpm3)
+        * frontal_area_m2
+        * drag_coefficient
+        * v_air
+        * np.abs(v_air)
+    )
 
 
 def rolling_coefficient(

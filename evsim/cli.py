@@ -1,0 +1,365 @@
+"""Command line: the only place that prints and exits.
+
+Exit statuses: 0 success; 2 bad input or usage (one line, no traceback);
+1 an internal fault (one line; ``EVSIM_DEBUG=1`` shows the traceback);
+130 interrupted (Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from evsim import __version__
+from evsim.errors import EvsimError, InputError
+
+SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # usage errors: one line, exit 2
+        raise InputError(f"{self.prog}: {message} (see '{self.prog} --help')")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="evsim",
+        description="Electric-vehicle energy and range simulator. "
+        "'evsim SCENARIO.toml' runs a scenario and writes results.json, Parquet time series, "
+        "a Rerun recording and HTML/PDF reports.",
+        epilog="Exit statuses: 0 success, 2 bad input or usage, 1 internal fault, 130 interrupted. "
+        "Default scenario: scenarios/paper_e2o.toml (the paper reproduction).",
+    )
+    p.add_argument("--version", action="version", version=f"evsim {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run a scenario (also: evsim SCENARIO.toml)")
+    _run_args(r)
+    c = sub.add_parser("check", help="the paper's analytic check at a constant speed (Section II)")
+    c.add_argument(
+        "--speed-kmh", type=float, default=50.0, help="speed [km/h] (default 50, the paper's)"
+    )
+    c.add_argument(
+        "--vehicle", default="e2o", help="bundled vehicle name or vehicle TOML path (default e2o)"
+    )
+    c.add_argument(
+        "--json",
+        action="store_true",
+        help="print a JSON list of {symbol, quantity, unit, value, paper}",
+    )
+    v = sub.add_parser("validate", help="check a scenario or vehicle file without running it")
+    v.add_argument("file", type=Path)
+    sub.add_parser("schema", help="print the JSON Schema of the scenario format")
+    cy = sub.add_parser(
+        "cycles", help="list the bundled drive cycles with statistics from the data"
+    )
+    cy.add_argument("--json", action="store_true")
+    vw = sub.add_parser("view", help="open the Rerun viewer on an output folder or .rrd file")
+    vw.add_argument("target", type=Path)
+    return p
+
+
+def _run_args(r: argparse.ArgumentParser) -> None:
+    r.add_argument("scenario", type=Path, help="scenario TOML file")
+    r.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: the scenario's, else reports/<name>)",
+    )
+    r.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    r.add_argument("--no-pdf", action="store_true", help="skip the PDF report")
+    r.add_argument("--no-html", action="store_true", help="skip the HTML report")
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        help="Dask scheduler address for studies (e.g. tcp://host:8786)",
+    )
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes for studies (default: all cores)",
+    )
+    r.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in and not args_in[0].startswith("-") and args_in[0] not in SUBCOMMANDS:
+        args_in = ["run", *args_in]
+    try:
+        args = _parser().parse_args(args_in)
+        if args.command is None:
+            _parser().print_help()
+            return 0
+        return int(_dispatch(args) or 0)
+    except KeyboardInterrupt:
+        print("evsim: interrupted; earlier outputs are untouched", file=sys.stderr)
+        return 130
+    except InputError as e:
+        print(f"evsim: error: {e}", file=sys.stderr)
+        return 2
+    except EvsimError as e:
+        print(f"evsim: error: {e}", file=sys.stderr)
+        return e.exit_status
+    except BrokenPipeError:
+        return 0
+    except Exception as e:  # an internal fault: say so in one line
+        if os.environ.get("EVSIM_DEBUG"):
+            raise
+        print(
+            f"evsim: internal error: {type(e).__name__}: {e} (set EVSIM_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    cmd = args.command
+    if cmd == "run":
+        return cmd_run(args)
+    if cmd == "check":
+        return cmd_check(args)
+    if cmd == "validate":
+        return cmd_validate(args.file)
+    if cmd == "schema":
+        from evsim.scenario import scenario_spec
+
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "evsim scenario",
+            **scenario_spec().json_schema(),
+        }
+        print(json.dumps(schema, indent=2))
+        return 0
+    if cmd == "cycles":
+        return cmd_cycles(args.json)
+    if cmd == "view":
+        return cmd_view(args.target)
+    raise InputError(f"unknown command {cmd!r}")
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from evsim.check import analytic_check, check_json
+    from evsim.vehicle import load_vehicle
+
+    if not (0 < args.speed_kmh <= 300):
+        raise InputError(
+            "--speed-kmh out of range",
+            key="--speed-kmh",
+            value=args.speed_kmh,
+            expected="0 < v <= 300 km/h",
+        )
+    veh = load_vehicle(args.vehicle, base_dir=Path.cwd())
+    rows = analytic_check(veh, args.speed_kmh)
+    if args.json:
+        print(json.dumps(check_json(rows), indent=2))
+        return 0
+    print(f"Analytic check at {args.speed_kmh:g} km/h, {veh.name} (Bhatt 2016, Section II)")
+    print(f"{'symbol':<11}{'quantity':<38}{'unit':<7}{'evsim':>12}{'paper':>12}{'dev %':>9}  note")
+    for r in rows:
+        paper = "" if r["paper"] is None else f"{r['paper']:.6g}"
+        dev = "" if r["deviation_pct"] is None else f"{r['deviation_pct']:+.2f}"
+        print(
+            f"{r['symbol']:<11}{r['quantity']:<38}{r['unit']:<7}{r['value']:>12.6g}{paper:>12}{dev:>9}  {r['flag']}"
+        )
+    return 0
+
+
+def cmd_validate(path: Path) -> int:
+    from evsim.scenario import load_scenario
+    from evsim.vehicle import VEHICLE_SPEC, build_vehicle, read_toml
+
+    raw = read_toml(path, "file")
+    if "runs" in raw or "scenario" in raw or "stop" in raw:
+        sc = load_scenario(path)
+        from evsim.runner import _VehicleCache, make_input
+
+        cache = _VehicleCache(sc)
+        cache.get({})
+        for r in sc.runs:
+            cache.get(r.overrides)
+            make_input(sc, r)
+        print(
+            f"{path}: valid scenario '{sc.name}' with {len(sc.runs)} run(s), {len(sc.variations)} variation(s), {len(sc.studies)} stud(y/ies)"
+        )
+    else:
+        data = VEHICLE_SPEC.check(raw, "", str(path))
+        veh = build_vehicle(data, file=str(path), base_dir=path.resolve().parent)
+        print(f"{path}: valid vehicle '{veh.name}'")
+    return 0
+
+
+def cmd_cycles(as_json: bool) -> int:
+    from evsim.cycles import cycle_table
+
+    df = cycle_table()
+    if as_json:
+        print(json.dumps(df.to_dicts(), indent=2))
+        return 0
+    print(
+        f"{'name':<22}{'duration s':>11}{'distance km':>13}{'max km/h':>10}{'mean km/h':>11}{'idle %':>8}  description"
+    )
+    for r in df.iter_rows(named=True):
+        print(
+            f"{r['name']:<22}{r['duration_s']:>11.0f}{r['distance_km']:>13.4f}{r['max_speed_kmh']:>10.2f}"
+            f"{r['mean_speed_kmh']:>11.2f}{r['idle_pct']:>8.1f}  {r['description'][:70]}"
+        )
+    return 0
+
+
+def cmd_view(target: Path) -> int:
+    import shutil
+    import subprocess
+
+    rrd = target / "recording.rrd" if target.is_dir() else target
+    if not rrd.is_file():
+        raise InputError(
+            "no recording found",
+            file=rrd,
+            expected="an output folder with recording.rrd or an .rrd file",
+        )
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise InputError(
+            "the 'rerun' viewer command is not on PATH",
+            expected="rerun-sdk installed in this environment",
+        )
+    return subprocess.call([exe, str(rrd)])
+
+
+def _out_dir(args: argparse.Namespace, sc: Any) -> Path:
+    if args.out is not None:
+        return args.out
+    if sc.out_dir:
+        return Path(sc.out_dir)
+    return Path("reports") / sc.name
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from evsim.output.artefacts import Staging, check_output_dir
+    from evsim.runner import results_document, run_scenario
+    from evsim.scenario import load_scenario
+
+    t_start = time.perf_counter()
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr))
+    sc = load_scenario(args.scenario)
+    out = _out_dir(args, sc)
+    check_output_dir(out)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(
+            "--workers must be at least 1",
+            key="--workers",
+            value=args.workers,
+            expected="an integer >= 1",
+        )
+    os.environ.setdefault("EVSIM_WORKERS", str(args.workers or ""))
+    if args.scheduler:
+        os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
+    say(f"evsim {__version__}: {sc.title} ({args.scenario})")
+    command = (
+        "evsim " + " ".join(sys.argv[1:])
+        if sys.argv and sys.argv[0].endswith("evsim")
+        else f"evsim {args.scenario}"
+    )
+    sr = run_scenario(sc, log=say, command=command)
+    t_sim = time.perf_counter() - t_start
+    want = set(sc.artefacts)
+    if args.no_rrd:
+        want.discard("rrd")
+    if args.no_pdf:
+        want.discard("pdf")
+    if args.no_html:
+        want.discard("html")
+    timings: dict[str, float] = {}
+    with Staging(out) as stage:
+        if "results" in want:
+            stage.write_json("results.json", results_document(sr))
+        if "parquet" in want:
+            t = time.perf_counter()
+            from evsim.output.tables import series_frame, write_parquet
+
+            for o in [*sr.runs, *sr.variation_runs]:
+                if o.result.series is not None:
+                    write_parquet(series_frame(o), stage.path(f"timeseries/{_safe(o.id)}.parquet"))
+            for st in sr.studies:
+                st.write(stage)
+            timings["parquet"] = time.perf_counter() - t
+        if "rrd" in want:
+            t = time.perf_counter()
+            from evsim.output.recording import write_recording
+
+            write_recording(sr, stage.path("recording.rrd"))
+            timings["recording"] = time.perf_counter() - t
+        if "html" in want or "pdf" in want:
+            t = time.perf_counter()
+            from evsim.output.report import render_report
+
+            render_report(
+                sr,
+                stage.path("report.html") if "html" in want else None,
+                stage.path("report.pdf") if "pdf" in want else None,
+            )
+            timings["report"] = time.perf_counter() - t
+        written = stage.commit()
+    _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
+    return 0
+
+
+def _safe(run_id: str) -> str:
+    return "".join(c if c.isalnum() or c in "_-.=" else "_" for c in run_id).replace("@", "_at_")
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _print_summary(
+    sr: Any, out: Path, written: list[Path], t_sim: float, timings: dict[str, float], t_total: float
+) -> None:
+    print(f"\n{sr.scenario.title}")
+    print(
+        f"{'run':<12}{'input':<34}{'range 80 %':>11}{'paper':>9}{'dev %':>8}{'range 100 %':>12}{'paper':>9}{'dev %':>8}{'Wh/km':>8}"
+    )
+    for o in sr.runs:
+        s = o.summary()
+        rk = s["range_km"]
+        ref = s["reference_range_km"] or {}
+        dev = s["range_deviation_pct"] or {}
+        print(
+            f"{o.id:<12}{s['input']['description'][:33]:<34}{_fmt(rk.get('80')):>11}{_fmt(ref.get('80')):>9}{_fmt(dev.get('80'), '+.1f'):>8}"
+            f"{_fmt(rk.get('100')):>12}{_fmt(ref.get('100')):>9}{_fmt(dev.get('100'), '+.1f'):>8}{s['energy_wh_per_km']:>8.1f}"
+        )
+        if not s["trace"]["reachable"]:
+            print(
+                f"{'':<12}! the vehicle cannot reach this input's {s['trace']['max_target_speed_kmh']:.0f} km/h "
+                f"(top speed {s['trace']['top_speed_kmh']:.1f} km/h); policy '{s['trace_miss_policy']}'"
+            )
+    if sr.variations:
+        print(
+            f"\n{'parameter':<24}{'run':<8}{'from':>8}{'to':>8}{'before':>9}{'after':>9}{'paper':>9}{'change %':>9}{'paper %':>9}"
+        )
+        for v in sr.variations:
+            print(
+                f"{v['parameter']:<24}{v['run']:<8}{v['from']:>8.4g}{v['to']:>8.4g}{_fmt(v['range_before_km']):>9}"
+                f"{_fmt(v['range_after_km']):>9}{_fmt(v['reference_after_km']):>9}{_fmt(v['change_pct'], '+.1f'):>9}"
+                f"{_fmt(v['reference_change_pct'], '+.1f'):>9}"
+            )
+    if sr.claims:
+        print("\nclaims of the paper:")
+        for c in sr.claims:
+            print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evsim']}")
+    for st in sr.studies:
+        st.print_summary()
+    print(
+        f"\nwrote {len(written)} file(s) to {out}/ in {t_total:.2f} s (simulation {t_sim:.2f} s"
+        + "".join(f", {k} {v:.2f} s" for k, v in timings.items())
+        + ")"
+    )

@@ -1,0 +1,151 @@
+r"""Vehicle performance: acceleration time, top speed and gradeability.
+
+Forward model: the largest tractive force the drive gives at a speed, from
+the motor's torque envelope through the gearbox,
+
+.. math:: F_{tr}(v) = T_{max}(n_m)\, i\, \eta_g / r,\qquad n_m = 60 v i / (\pi D)
+
+against the road load of :mod:`evsim.physics.road_load`. Battery power
+limits the electrical input as well (Rint, eq. 13).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from evsim.components import Vehicle
+from evsim.physics import battery as bat
+from evsim.physics import drivetrain as drv
+from evsim.physics import road_load as rl
+
+
+def tractive_force_max_n(
+    veh: Vehicle, speed_mps: np.ndarray | float, auxiliary_w: float = 0.0
+) -> np.ndarray:
+    """Largest wheel force the drive delivers at ``speed_mps`` [N] (0 past the motor's speed limit)."""
+    v = np.asarray(speed_mps, dtype=float)
+    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), veh.gearbox.ratio)
+    t_max = veh.motor.max_torque_nm(n_m)
+    # battery limit: electrical input at most U^2/(4R) - aux, through the motor's efficiency there
+    ba = veh.battery
+    if ba.resistance_ohm > 0:
+        p_el_max = (
+            float(bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm))
+            - auxiliary_w
+        )
+        eta, _ = veh.motor.efficiency(n_m, t_max)
+        omega = n_m * math.pi / 30.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_batt = np.where(omega > 0, p_el_max * eta / np.where(omega > 0, omega, 1.0), np.inf)
+        t_max = np.minimum(t_max, t_batt)
+    return (
+        drv.wheel_torque_from_motor_nm(t_max, veh.gearbox.ratio, veh.gearbox.efficiency)
+        / veh.tyres.radius_m
+    )
+
+
+def resistance_n(veh: Vehicle, speed_mps: np.ndarray | float, slope_pct: float) -> np.ndarray:
+    """Road load at steady speed: drag + rolling + bearing + grade [N]."""
+    v = np.asarray(speed_mps, dtype=float)
+    ch, ty, env = veh.chassis, veh.tyres, veh.environment
+    vv = np.maximum(v, 1e-9)  # just moving: the resistive forces act
+    f_r = rl.rolling_coefficient(vv, ty.f_r0, ty.f_r1, ty.f_r4)
+    return (
+        rl.aero_drag_n(
+            vv, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps
+        )
+        + rl.rolling_resistance_n(vv, ch.mass_kg, env.gravity_mps2, f_r, slope_pct)
+        + rl.bearing_friction_n(vv, ch.mass_kg, env.gravity_mps2, ty.k_b)
+        + rl.grade_force_n(ch.mass_kg, env.gravity_mps2, slope_pct)
+    )
+
+
+def acceleration_time_s(
+    veh: Vehicle, to_kmh: float = 60.0, slope_pct: float = 0.0, dt_s: float = 0.01
+) -> float | None:
+    """Time from rest to ``to_kmh`` at full torque [s]; None if the vehicle cannot reach it.
+
+    Integrates :math:`\\lambda m\\, dv/dt = F_{tr}(v) - F_{res}(v)` with the
+    midpoint rule at ``dt_s``.
+    """
+    m_eff = veh.chassis.rotating_mass_factor * veh.chassis.mass_kg
+    target = to_kmh / 3.6
+    v, t = 0.0, 0.0
+    while v < target:
+
+        def acc(x: float) -> float:
+            return float(tractive_force_max_n(veh, x) - resistance_n(veh, x, slope_pct)) / m_eff
+
+        a1 = acc(v)
+        a2 = acc(v + 0.5 * dt_s * a1)
+        if a2 <= 1e-6:
+            return None
+        v_new = v + dt_s * a2
+        if v_new >= target:
+            return t + dt_s * (target - v) / (v_new - v)
+        v, t = v_new, t + dt_s
+        if t > 600:
+            return None
+    return t
+
+
+def top_speed_kmh(veh: Vehicle, slope_pct: float = 0.0) -> tuple[float, str]:
+    """Highest steady speed on a slope [km/h] and what limits it ("motor speed" or "power")."""
+    v_lim = veh.top_speed_from_motor_mps
+    vs = np.linspace(0.05, v_lim, 4000)
+    surplus = tractive_force_max_n(veh, vs) - resistance_n(veh, vs, slope_pct)
+    if surplus[-1] >= 0:
+        return v_lim * 3.6, "motor speed limit"
+    ok = np.flatnonzero(surplus >= 0)
+    if ok.size == 0:
+        return 0.0, "cannot climb"
+    lo, hi = vs[ok[-1]], vs[min(ok[-1] + 1, vs.size - 1)]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if float(tractive_force_max_n(veh, mid) - resistance_n(veh, mid, slope_pct)) >= 0:
+            lo = mid
+        else:
+            hi = mid
+    return lo * 3.6, "power (torque envelope)"
+
+
+def max_gradeability_pct(veh: Vehicle, speed_kmh: float = 1.0) -> float:
+    """Steepest slope the vehicle can hold a crawl speed on [%] (bisection on the slope)."""
+    v = speed_kmh / 3.6
+    lo, hi = 0.0, 200.0
+    if float(tractive_force_max_n(veh, v) - resistance_n(veh, v, 0.0)) < 0:
+        return 0.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if float(tractive_force_max_n(veh, v) - resistance_n(veh, v, mid)) >= 0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def performance(
+    veh: Vehicle, slopes_pct: list[float], accel_to_kmh: float = 60.0
+) -> dict[str, Any]:
+    t_acc = acceleration_time_s(veh, accel_to_kmh)
+    tops = []
+    for s in slopes_pct:
+        v, why = top_speed_kmh(veh, s)
+        tops.append({"slope_pct": s, "top_speed_kmh": v, "limited_by": why})
+    return {
+        "accel_to_kmh": accel_to_kmh,
+        "accel_time_s": t_acc,
+        "maker_accel_time_s": veh.acceleration_0_60_s if abs(accel_to_kmh - 60) < 1e-9 else None,
+        "maker_top_speed_kmh": veh.top_speed_kmh,
+        "top_speed": tops,
+        "max_gradeability_pct": max_gradeability_pct(veh),
+        "base_speed_kmh": veh.motor.base_speed_rpm
+        / veh.gearbox.ratio
+        * math.pi
+        * veh.tyres.diameter_m
+        / 60
+        * 3.6,
+    }
