@@ -182,7 +182,9 @@ def step_kernel(
     batt_loss = bat.resistive_loss_w(ba.resistance_ohm, current)
 
     over_torque = (t_motor > t_max_env * (1 + 1e-12)) & (p_motor > 0)
-    over_speed = n_motor > mo.speed_max_rpm * (1 + 1e-12)
+    # the speed limit holds at every instant of the step: check its faster end
+    n_peak = drv.motor_speed_rpm(drv.shaft_speed_rpm(np.maximum(v0, v1), ty.diameter_m), gb.ratio)
+    over_speed = n_peak > mo.speed_max_rpm * (1 + 1e-12)
     limited = over_torque | over_speed | over_battery
     mode = np.where(
         ~moving,
@@ -408,6 +410,8 @@ class _Acc:
             return None
         if not self.chunks:
             return {}
+        if len(self.chunks) == 1:
+            return self.chunks[0]
         keys = self.chunks[0].keys()
         return {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
 
@@ -602,7 +606,7 @@ def simulate(
     if st.follow_deficit_open:
         _close_trace_miss(st, events)
     series = acc.result()
-    cell = float(sum(totals.values()))
+    cell = st.e_cell
     return RunResult(
         vehicle=veh,
         settings=settings,
@@ -641,6 +645,7 @@ class _State:
     d_target: float = 0.0
     q: float = 0.0
     e_terminal: float = 0.0
+    e_cell: float = 0.0
     e_recovered: float = 0.0
     e_traction: float = 0.0
     steps: int = 0
@@ -1018,7 +1023,8 @@ def _commit(
         st.cum[kind] = float(cum_e[kind][-1])
     p_term = k["battery_power_w"]
     e_term = st.e_terminal + np.cumsum(p_term * dt)
-    e_cell = sum(cum_e[kind] for kind in ENERGY_KINDS)
+    # cell energy from U_B0 * I, independently of the loss kinds (the balance test compares the two)
+    e_cell = st.e_cell + np.cumsum(k["cell_power_w"] * dt)
     p_shaft = k["shaft_power_w"]
     drive = np.where(p_shaft > 0, p_shaft, 0.0) * dt
     rec = np.where(k["motor_mech_power_w"] < 0, -k["motor_mech_power_w"], 0.0) * dt
@@ -1071,73 +1077,59 @@ def _commit(
         if ch.size:
             p_all = np.concatenate([[k["shaft_power_w"][0]], k["shaft_power_w"]])
             tm_all = np.concatenate([[t_start], tmid])
-            for c in ch:
-                # the change lies between the mid-points of steps c-1 and c: interpolate the shaft power's zero
-                ta, tb = float(tm_all[c]), float(tm_all[c + 1])
-                pa, pb = float(p_all[c]), float(p_all[c + 1])
-                frac = pa / (pa - pb) if (pa > 0) != (pb > 0) and pa != pb else 1.0
-                tt = ta + (tb - ta) * min(max(frac, 0.0), 1.0)
-                dd, ss = at(tt)
-                events.append(
-                    Event(
-                        tt,
-                        dd,
-                        ss,
-                        "mode",
-                        "DEBUG",
-                        f"{MODE_NAMES[modes[c]]} -> {MODE_NAMES[modes[c + 1]]}",
-                    )
+            # each change lies between the mid-points of two steps: interpolate the shaft power's zero there
+            ta, tb = tm_all[ch], tm_all[ch + 1]
+            pa, pb = p_all[ch], p_all[ch + 1]
+            crossing = ((pa > 0) != (pb > 0)) & (pa != pb)
+            frac = np.where(crossing, pa / np.where(pa != pb, pa - pb, 1.0), 1.0)
+            tt = ta + (tb - ta) * np.clip(frac, 0.0, 1.0)
+            dd = np.interp(tt, t_all, d_all)
+            ss = np.interp(tt, t_all, soc_all)
+            names = MODE_NAMES
+            events.extend(
+                Event(a, b, c, "mode", "DEBUG", f"{names[m0]} -> {names[m1]}")
+                for a, b, c, m0, m1 in zip(
+                    tt.tolist(),
+                    dd.tolist(),
+                    ss.tolist(),
+                    modes[ch].tolist(),
+                    modes[ch + 1].tolist(),
+                    strict=True,
                 )
+            )
         st.last_mode = int(mode[-1])
-    # limit flags: start and end of each stretch
-    for name, level, text in (
-        ("over_torque", "WARN", "torque envelope exceeded"),
-        ("over_speed", "WARN", "motor speed limit (top speed) exceeded"),
-        ("over_battery", "ERROR", "battery power limit U_B0^2/(4 R) reached"),
-        ("outside_map", "WARN", "operating point outside the motor map (edge value used)"),
-    ):
+    # limit flags: start and end of each stretch (located first, then interpolated in one call)
+    found: list[tuple[float, str, str, str]] = []
+    for name, level, text, back in _LIMIT_FLAGS:
         flag = k[name]
         flags[f"{name}_steps"] += int(flag.sum())
         before = prev.get(name, False)
+        prev[name] = bool(flag[-1])
+        if not before and not flag.any():
+            continue
         f_all = np.concatenate([[before], flag])
-        starts = np.flatnonzero(~f_all[:-1] & f_all[1:])
-        ends = np.flatnonzero(f_all[:-1] & ~f_all[1:])
-        for j in starts:
-            tt = _flag_time(name, seg, k, int(j), v_top)
-            dd, ss = at(tt)
+        for j in np.flatnonzero(~f_all[:-1] & f_all[1:]).tolist():
             extra = ""
             if name == "over_speed":
                 extra = (
                     f" (target {seg.v_target1[j] * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
                 )
             elif name == "over_torque":
-                extra = f" ({k['motor_torque_nm'][j]:.1f} N m > {k['motor_torque_max_nm'][j]:.1f} N m at {k['motor_speed_rpm'][j]:.0f} rpm)"
-            events.append(
-                Event(
-                    tt,
-                    dd,
-                    ss,
-                    name,
-                    level,
-                    text + extra + (" [trace miss: ignored]" if s.trace_miss == "ignore" else ""),
+                extra = (
+                    f" ({k['motor_torque_nm'][j]:.1f} N m > {k['motor_torque_max_nm'][j]:.1f} N m"
+                    f" at {k['motor_speed_rpm'][j]:.0f} rpm)"
                 )
-            )
-        for j in ends:
-            tt = float(seg.t0[j])
-            dd, ss = at(tt)
-            events.append(
-                Event(
-                    tt,
-                    dd,
-                    ss,
-                    name + "_end",
-                    "INFO",
-                    text.replace("exceeded", "back within")
-                    .replace("reached", "released")
-                    .replace("outside", "back inside"),
-                )
-            )
-        prev[name] = bool(flag[-1])
+            ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
+            found.append((_flag_time(name, seg, k, j, v_top), name, level, text + extra + ignored))
+        for j in np.flatnonzero(f_all[:-1] & ~f_all[1:]).tolist():
+            found.append((float(seg.t0[j]), name + "_end", "INFO", back))
+    if found:
+        tts = np.array([f[0] for f in found])
+        dds = np.interp(tts, t_all, d_all).tolist()
+        sss = np.interp(tts, t_all, soc_all).tolist()
+        events.extend(
+            Event(f[0], dd, ss, f[1], f[2], f[3]) for f, dd, ss in zip(found, dds, sss, strict=True)
+        )
     flags["limited_steps"] += int(k["limited"].sum())
     # follow policy: trace-miss stretches
     if s.trace_miss == "follow":
@@ -1175,11 +1167,7 @@ def _commit(
             "distance_m": d,
             "distance_target_m": d_t,
         }
-        for key, val in k.items():
-            if key in ("over_torque", "over_speed", "over_battery"):
-                cols[key] = val.copy()
-            else:
-                cols[key] = np.array(val, copy=True)
+        cols.update(k)  # the kernel's arrays are fresh: no copies needed
         cols.update(
             charge_drawn_c=q,
             soc=soc,
@@ -1197,11 +1185,35 @@ def _commit(
     st.q = float(q[-1])
     st.soc = float(soc[-1])
     st.e_terminal = float(e_term[-1])
+    st.e_cell = float(e_cell[-1])
     st.e_recovered += float(rec.sum())
     st.e_traction += float(drive.sum())
     st.steps += n
     st.v_actual = float(seg.v1[-1])
     return not pending
+
+
+_LIMIT_FLAGS = (
+    ("over_torque", "WARN", "torque envelope exceeded", "torque back within the envelope"),
+    (
+        "over_speed",
+        "WARN",
+        "motor speed limit (top speed) exceeded",
+        "speed back within the motor's limit",
+    ),
+    (
+        "over_battery",
+        "ERROR",
+        "battery power limit U_B0^2/(4 R) reached",
+        "battery power back within its limit",
+    ),
+    (
+        "outside_map",
+        "WARN",
+        "operating point outside the motor map (edge value used)",
+        "operating point back inside the map",
+    ),
+)
 
 
 def _flag_time(name: str, seg: _Segment, k: dict[str, Array], j: int, v_top: float) -> float:

@@ -25,8 +25,15 @@ BoolArray = NDArray[np.bool_]
 def _axis_position(grid: Array, x: Array) -> tuple[NDArray[np.intp], Array, BoolArray]:
     """Cell index, fractional position inside the cell and outside-mask along one axis."""
     n = grid.size
-    outside = (x < grid[0]) | (x > grid[-1])
-    xc = np.clip(x, grid[0], grid[-1])
+    lo_edge, hi_edge = grid[0], grid[-1]
+    outside = (x < lo_edge) | (x > hi_edge)
+    xc = np.clip(x, lo_edge, hi_edge)
+    step = (hi_edge - lo_edge) / (n - 1)
+    if np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0):
+        # uniform axis: the cell follows from arithmetic (no search)
+        pos = (xc - lo_edge) / step
+        idx = np.minimum(pos.astype(np.intp), n - 2)
+        return idx, pos - idx, outside
     idx = np.searchsorted(grid, xc, side="right") - 1
     idx = np.clip(idx, 0, n - 2)
     lo = grid[idx]

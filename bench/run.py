@@ -1,0 +1,318 @@
+"""evsim's benchmark: one command, every figure of issue 8, FASTSim 3 side by side.
+
+    python bench/run.py              # everything (creates bench/.venv-fastsim on first use)
+    python bench/run.py --no-fastsim # evsim only
+    python bench/run.py --quick      # fewer repeats and variants (a smoke run)
+
+Figures are medians of repeated runs after a warm-up. FASTSim runs in its own
+venv (fastsim 3.1.0 pins polars < 2) with RUST_BACKTRACE=0 (with 1 it is
+13-19x slower); the value in effect is printed with its figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "bench"
+FASTSIM_VENV = BENCH / ".venv-fastsim"
+FASTSIM_VERSION = "3.1.0"
+
+
+def median_time(fn, repeats: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def measure_isolated(
+    cmd: list[str], cwd: Path | None = None, env: dict[str, str] | None = None
+) -> tuple[float, float, str]:
+    """Run ``cmd`` under a tiny wrapper that reports the child's own peak RSS (os.wait4)."""
+    wrapper = (
+        "import os,sys,subprocess,time,json;"
+        "t=time.perf_counter();p=subprocess.Popen(sys.argv[1:],stdout=subprocess.PIPE,stderr=subprocess.PIPE);"
+        "o,e=b'',b'';import threading;"
+        "out=[];th=[threading.Thread(target=lambda s=s,b=b:b.append(s.read())) for s,b in ((p.stdout,out),)];"
+        "[x.start() for x in th];err=p.stderr.read();[x.join() for x in th];"
+        "_,st,ru=os.wait4(p.pid,0);"
+        "sys.stdout.write(json.dumps({'wall':time.perf_counter()-t,'rss_mb':ru.ru_maxrss/1024,'rc':os.waitstatus_to_exitcode(st),"
+        "'out':out[0].decode(),'err':err.decode()[-3000:]}))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", wrapper, *cmd],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    d = json.loads(r.stdout)
+    if d["rc"] != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({d['rc']}): {d['err']}")
+    return d["wall"], d["rss_mb"], d["out"] + d["err"]
+
+
+# ----------------------------------------------------------------------------- evsim figures
+
+
+def single_runs(repeats: int) -> dict[str, dict[str, float]]:
+    from evsim.cycles import constant_speed, load_bundled
+    from evsim.engine import RunSettings, StepParams, Trace, simulate
+    from evsim.vehicle import load_vehicle
+
+    veh = load_vehicle("e2o")
+    settings = RunSettings(
+        params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(), repeat=False
+    )
+    out: dict[str, dict[str, float]] = {}
+    for name in ("nedc", "udds", "const3600"):
+        cyc = constant_speed(50.0, duration_s=3600.0) if name == "const3600" else load_bundled(name)
+        tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
+        steps = cyc.n_samples - 1
+        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats)
+        out[name] = {"steps": steps, "time_s": t, "steps_per_s": steps / t}
+    return out
+
+
+def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
+    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals."""
+    from evsim.cycles import load_bundled
+    from evsim.engine import RunSettings, StepParams, Trace, simulate
+    from evsim.vehicle import load_vehicle
+
+    veh = load_vehicle(BENCH / "e2o_fastsim_alike.toml")
+    settings = RunSettings(
+        params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(), repeat=False
+    )
+    out = {}
+    for name in ("nedc", "udds", "hwfet"):
+        cyc = load_bundled(name)
+        tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
+        res = simulate(veh, tr, settings)
+        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats)
+        out[name] = {
+            "steps": cyc.n_samples - 1,
+            "time_s": t,
+            "wh_per_km": res.energy_wh_per_km("terminal"),
+        }
+    return out
+
+
+def paper_range_runs(repeats: int) -> dict[str, float]:
+    from evsim.runner import _VehicleCache, run_one
+    from evsim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_e2o.toml")
+    cache = _VehicleCache(sc)
+    out = {}
+    for spec in sc.runs:
+        out[spec.id] = median_time(
+            lambda spec=spec: run_one(sc, spec, cache), max(3, repeats // 4), warmup=1
+        )
+    return out
+
+
+def batch_throughput(n_variants: int) -> dict[str, float]:
+    """A grid of vehicle variants on NEDC, through the study API, in a fresh process (peak RSS)."""
+    code = f"""
+import json, time
+from evsim.batch import benchmark_grid
+r = benchmark_grid({n_variants})
+print(json.dumps(r))
+"""
+    wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+    d = (
+        json.loads(out.strip().splitlines()[-1])
+        if out.strip().startswith("{")
+        else json.loads(out.split("\n")[0])
+    )
+    d["peak_rss_mb"] = rss
+    d["wall_s"] = wall
+    return d
+
+
+def end_to_end() -> dict[str, object]:
+    out_dir = Path(tempfile.mkdtemp(prefix="evsim-bench-"))
+    cmd = [
+        sys.executable,
+        "-m",
+        "evsim",
+        str(ROOT / "scenarios" / "paper_e2o.toml"),
+        "--out",
+        str(out_dir),
+    ]
+    wall, rss, text = measure_isolated(cmd, cwd=out_dir)
+    line = [ln for ln in text.splitlines() if ln.startswith("wrote ")]
+    sizes = {p.name: p.stat().st_size for p in out_dir.iterdir() if p.is_file()}
+    return {"wall_s": wall, "peak_rss_mb": rss, "summary": line[-1] if line else "", "sizes": sizes}
+
+
+def long_input() -> dict[str, float]:
+    code = """
+import json, time, resource
+import numpy as np
+from evsim.engine import RunSettings, StepParams, Trace, simulate
+from evsim.vehicle import load_vehicle
+veh = load_vehicle("e2o")
+n = 864_000
+t = np.arange(n + 1) * 0.1
+# a day of driving: the IDC repeated at 10 Hz with stops (bounded, realistic accelerations)
+from evsim.cycles import load_bundled
+c = load_bundled("idc")
+v = np.interp(t % c.duration_s, c.time_s, c.speed_mps)
+tr = Trace(t, v, None, "24h")
+t0 = time.perf_counter()
+r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=350.0), soc_thresholds=(), repeat=False))
+el = time.perf_counter() - t0
+print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el,
+                  "balance_rel": abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)}))
+"""
+    wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+    d = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][0])
+    d["peak_rss_mb"] = rss
+    return d
+
+
+# ----------------------------------------------------------------------------- FASTSim
+
+
+def ensure_fastsim() -> Path:
+    py = FASTSIM_VENV / "bin" / "python"
+    if not py.exists():
+        print(
+            f"creating {FASTSIM_VENV} with fastsim=={FASTSIM_VERSION} (once) ...", file=sys.stderr
+        )
+        subprocess.run([sys.executable, "-m", "venv", str(FASTSIM_VENV)], check=True)
+        subprocess.run(
+            [str(py), "-m", "pip", "install", "-q", f"fastsim=={FASTSIM_VERSION}"], check=True
+        )
+    return py
+
+
+def fastsim_figures(repeats: int, batch: int) -> dict[str, object]:
+    py = ensure_fastsim()
+    env = {k: v for k, v in os.environ.items()}
+    env["RUST_BACKTRACE"] = "0"
+    env["RUST_LIB_BACKTRACE"] = "0"
+    cmd = [
+        str(py),
+        str(BENCH / "fastsim_peer.py"),
+        "--repeats",
+        str(repeats),
+        "--json",
+        "--batch",
+        str(batch),
+    ]
+    for c in ("nedc", "udds", "hwfet"):
+        cmd += ["--cycle", str(ROOT / "cycles" / f"{c}.csv")]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    return json.loads(r.stdout)
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-fastsim", action="store_true")
+    a = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    repeats = 5 if a.quick else 30
+    print(
+        f"evsim benchmark on {platform.node()}: {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, {platform.machine()}"
+    )
+    print(
+        f"RUST_BACKTRACE in this shell: {os.environ.get('RUST_BACKTRACE', '(unset)')} (FASTSim is run with 0)\n"
+    )
+
+    print("1. one run, full time series kept (e2o, median)")
+    single = single_runs(repeats)
+    for k, v in single.items():
+        print(
+            f"   {k:<10} {v['steps']:>7.0f} steps  {v['time_s'] * 1e3:8.3f} ms  {v['steps_per_s'] / 1e6:6.2f} M steps/s"
+        )
+
+    print("\n2. range-to-threshold runs of the paper scenario (80 % and 100 % in one run)")
+    for k, v in paper_range_runs(repeats).items():
+        print(f"   {k:<14} {v * 1e3:8.1f} ms")
+
+    print("\n3. batch throughput of a study (grid of variants on NEDC, one process per figure)")
+    for n in (200, 2000) if a.quick else (1000, 100_000):
+        b = batch_throughput(n)
+        print(
+            f"   {n:>7} variants: {b['variant_steps_per_s'] / 1e6:8.1f} M variant-steps/s, "
+            f"{b['time_s']:.2f} s, peak RSS {b['peak_rss_mb']:.0f} MB"
+        )
+        single[f"batch_{n}"] = b
+
+    print("\n4. evsim scenarios/paper_e2o.toml end to end")
+    e2e = end_to_end()
+    print(f"   wall {e2e['wall_s']:.2f} s, peak RSS {e2e['peak_rss_mb']:.0f} MB")
+    print(f"   {e2e['summary']}")
+    for name, size in sorted(e2e["sizes"].items()):
+        print(f"   {name:<16} {size / 1e6:7.2f} MB")
+
+    print("\n5. 24-hour input at 10 Hz (864,000 steps)")
+    li = long_input()
+    print(
+        f"   {li['time_s']:.2f} s, {li['steps_per_s'] / 1e6:.2f} M steps/s, peak RSS {li['peak_rss_mb']:.0f} MB, "
+        f"energy balance {li['balance_rel']:.1e}"
+    )
+
+    if a.no_fastsim:
+        return 0
+    print(
+        f"\n6. FASTSim {FASTSIM_VERSION} side by side (same cycles; configured alike: bench/FASTSIM.md)"
+    )
+    fs = fastsim_figures(repeats, 100 if not a.quick else 20)
+    alike = alike_runs(repeats)
+    print(
+        f"   FASTSim run with RUST_BACKTRACE={fs.get('rust_backtrace')} (found {fs.get('rust_backtrace_on_entry')!r} on entry)"
+    )
+    print(
+        f"   {'cycle':<7}{'evsim ms':>10}{'FASTSim ms':>12}{'speed-up':>10}{'evsim Wh/km':>13}{'FASTSim Wh/km':>15}{'ratio':>9}"
+    )
+    for c in ("nedc", "udds", "hwfet"):
+        f = fs["cycles"][c]
+        e = alike[c]
+        print(
+            f"   {c:<7}{e['time_s'] * 1e3:>10.3f}{f['time_per_run_s'] * 1e3:>12.3f}{f['time_per_run_s'] / e['time_s']:>9.1f}x"
+            f"{e['wh_per_km']:>13.3f}{f['battery_wh_per_km']:>15.3f}{e['wh_per_km'] / f['battery_wh_per_km']:>9.5f}"
+        )
+    fb = fs.get("batch") or {}
+    if fb:
+        # FASTSim's best batch figure: a Python loop keeping no history (it has no batch API)
+        fsps = fb["no_history"]["steps_per_s"]
+        print(
+            f"   FASTSim batch loop: {fsps / 1e6:.2f} M steps/s; evsim batch / FASTSim: "
+            + ", ".join(
+                f"{single[k]['variant_steps_per_s'] / fsps:.0f}x ({k.split('_')[1]} variants)"
+                for k in single
+                if k.startswith("batch_")
+            )
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
