@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -185,8 +184,8 @@ el = time.perf_counter() - t0
 print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el,
                   "balance_rel": abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)}))
 """
-    wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
-    d = json.loads([ln for ln in out.splitlines() if ln.startswith("{")][0])
+    _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+    d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
     d["peak_rss_mb"] = rss
     return d
 
