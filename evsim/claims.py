@@ -67,6 +67,25 @@ def check_claims(sr: ScenarioResult) -> list[dict[str, Any]]:
                 idc > jap > nedc,
             )
         )
+    j1015 = _rng(sr, "japanese_1015")
+    if nedc and jap and j1015:
+        # The paper does not name its Japanese cycle. Absolute ranges carry evsim's cycle-independent
+        # offsets (map, recuperation), so compare each candidate's range relative to NEDC's with the paper's.
+        paper_ratio = 76.27 / 64.04
+        r_jc08, r_1015 = jap / nedc, j1015 / nedc
+        jc08_closer = abs(r_jc08 - paper_ratio) < abs(r_1015 - paper_ratio)
+        out.append(
+            _claim(
+                "Which Japanese cycle the paper used (evsim's inference; the paper does not say)",
+                f"Japanese / NEDC range at 80 %: {paper_ratio:.3f}",
+                f"JC08 / NEDC {r_jc08:.3f}, 10-15 / NEDC {r_1015:.3f}: "
+                + ("JC08 fits" if jc08_closer else "the 10-15 mode fits")
+                + f" (absolute: JC08 {jap:.2f} km, 10-15 {j1015:.2f} km, paper 76.27 km)",
+                "the candidate whose range ratio to NEDC is closer to the paper's; 'holds' = JC08, Japan's"
+                " type-approval cycle in 2016",
+                jc08_closer,
+            )
+        )
     g_n, g_i = _var(sr, "drivetrain.gear_ratio", "nedc"), _var(sr, "drivetrain.gear_ratio", "idc")
     if g_n and g_i:
         dn, di = g_n["change_pct"], g_i["change_pct"]
