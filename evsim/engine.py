@@ -112,6 +112,15 @@ def step_kernel(
     v0 = np.asarray(v0, dtype=float)
     v1 = np.asarray(v1, dtype=float)
     dt = np.asarray(dt, dtype=float)
+    shape = np.broadcast_shapes(
+        v0.shape,
+        v1.shape,
+        dt.shape,
+        np.shape(slope_pct),
+        np.shape(payload_kg),
+        np.shape(auxiliary_w),
+    )
+    v0, v1 = np.broadcast_to(v0, shape), np.broadcast_to(v1, shape)
     mass = ch.mass_kg + np.asarray(payload_kg, dtype=float)
     v = 0.5 * (v0 + v1)
     a = (v1 - v0) / dt
@@ -455,6 +464,19 @@ def simulate(
         raise InputError(
             "input has no duration", key="input", value=trace.name, expected="at least two samples"
         )
+    if (
+        settings.repeat
+        and not pending_thr
+        and math.isinf(settings.max_distance_m)
+        and math.isinf(settings.max_time_s)
+        and math.isinf(settings.max_laps)
+    ):
+        raise InputError(
+            "a repeating input needs a stop it can reach",
+            key="stop",
+            value=list(settings.soc_thresholds),
+            expected="a SOC threshold below the initial SOC, a distance, a time or a number of laps",
+        )
     v_top = veh.top_speed_from_motor_mps
     prev_flags: dict[str, bool] = {}
     done = False
@@ -507,6 +529,17 @@ def simulate(
                         v_arr[idx0 : idx1 + 1],
                         None if g_arr is None else g_arr[idx0 : idx1 + 1],
                     )
+                    # a stop before the event (SOC threshold, distance, time) ends the run there
+                    seg, stop_now, reason = _apply_limits(
+                        veh,
+                        settings,
+                        st,
+                        seg,
+                        pending_thr,
+                        t_arr[idx0 : idx1 + 1],
+                        v_arr[idx0 : idx1 + 1],
+                        None if g_arr is None else g_arr[idx0 : idx1 + 1],
+                    )
                     stop_here = _commit(
                         veh,
                         settings,
@@ -521,11 +554,12 @@ def simulate(
                         prev_flags,
                         v_top,
                     )
+                    if stop_here or stop_now:
+                        done = True
+                        stop_reason = "lowest SOC threshold" if stop_here else reason
+                        break
                     dist_events.pop(0)
                     _apply(st, e, events)
-                    if stop_here:
-                        done, stop_reason = True, "lowest SOC threshold"
-                        break
                     # resume from the cut: rebuild the remaining samples of this lap
                     t_rest, v_rest, g_rest = _remaining(t_arr, v_arr, g_arr, st.t)
                     t_arr, v_arr, g_arr = t_rest, v_rest, g_rest
@@ -870,20 +904,7 @@ def _truncate_segment(
     v_target: Array,
     grade: Array | None,
 ) -> _Segment:
-    """Re-run the segment up to ``t_cut`` (splitting the step there)."""
-    if s.trace_miss == "follow":
-        # achieved speed at the cut, linear inside the step
-        j = int(np.searchsorted(seg.t1, t_cut - 1e-12))
-        frac = (t_cut - seg.t0[j]) / (seg.t1[j] - seg.t0[j])
-        v_cut = seg.v0[j] + frac * (seg.v1[j] - seg.v0[j])
-        t2, v2, g2 = _insert_samples(t, v_target, grade, [t_cut])
-        i = int(np.searchsorted(t2, t_cut - 1e-9))
-        out = _run_segment(
-            veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1]
-        )
-        if out.n:
-            out.v1[-1] = min(out.v1[-1], v_cut) if out.v1[-1] > v_cut else out.v1[-1]
-        return out
+    """Re-run the segment up to ``t_cut`` (splitting the step there; ``follow`` re-runs its logic)."""
     t2, v2, g2 = _insert_samples(t, v_target, grade, [t_cut])
     i = int(np.searchsorted(t2, t_cut - 1e-9))
     return _run_segment(veh, s, st, t2[: i + 1], v2[: i + 1], None if g2 is None else g2[: i + 1])
@@ -953,6 +974,51 @@ def _time_at_charge(
     dt = float(seg.t1[j] - seg.t0[j])
     current = float(seg.k["battery_current_a"][j])
     tau = min(max((q_target - q_before) / current, 0.0), dt) if current > 0 else dt
+    if s.trace_miss == "follow":
+        # the split step's end speed comes from the follow logic, and the charge at the cut
+        # is not linear in the cut time: find the root of the very cut _apply_limits commits
+        # (Illinois false position, bracketed by the step's start and end)
+        v_start = float(seg.v0[j])
+        sl = _segment_slope(st, seg.grade)
+        slope_j = sl if isinstance(sl, float) else float(np.asarray(sl)[j])
+        p = st.params
+
+        def excess(x: float) -> float:
+            # the last step of _truncate_segment(t0 + x): what _follow does for one step
+            target = float(np.interp(t0 + x, t, v_target))
+            v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p)
+            kk = step_kernel(
+                veh,
+                np.array([v_start]),
+                np.array([v_end]),
+                np.array([max(x, 1e-12)]),
+                slope_j,
+                p.payload_kg,
+                p.auxiliary_w,
+            )
+            return q_before + float(kk["battery_current_a"][0]) * x - q_target
+
+        lo, hi = 0.0, dt
+        g_lo, g_hi = q_before - q_target, float(cum[j]) - q_target
+        tol = 1e-11 * veh.battery.capacity_c
+        side = 0
+        x = tau
+        for _ in range(100):
+            g = excess(x)
+            if abs(g) <= tol or hi - lo <= 1e-15 * max(1.0, dt):
+                break
+            if g < 0:
+                lo, g_lo = x, g
+                if side < 0:
+                    g_hi *= 0.5
+                side = -1
+            else:
+                hi, g_hi = x, g
+                if side > 0:
+                    g_lo *= 0.5
+                side = 1
+            x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
+        return t0 + x
     for _ in range(4):
         # the sub-step [t0, t0 + tau] at its own mean speed
         v0 = float(seg.v0[j])
@@ -1012,6 +1078,7 @@ def _commit(
     n = seg.n
     if n == 0:
         return False
+    had_pending = bool(pending)
     k = seg.k
     cap = veh.battery.capacity_c
     soc0 = veh.battery.initial_soc
@@ -1082,7 +1149,16 @@ def _commit(
             pa, pb = p_all[ch], p_all[ch + 1]
             crossing = ((pa > 0) != (pb > 0)) & (pa != pb)
             frac = np.where(crossing, pa / np.where(pa != pb, pa - pb, 1.0), 1.0)
-            tt = ta + (tb - ta) * np.clip(frac, 0.0, 1.0)
+            # a smooth zero of the shaft power (both steps moving, same acceleration) is
+            # interpolated; starting, stopping and acceleration jumps happen at the sample
+            acc_all = np.concatenate([[np.nan], k["acceleration_mps2"]])
+            smooth = (
+                crossing
+                & (modes[ch] != STANDSTILL)
+                & (modes[ch + 1] != STANDSTILL)
+                & np.isclose(acc_all[ch], acc_all[ch + 1], rtol=1e-9, atol=1e-12)
+            )
+            tt = np.where(smooth, ta + (tb - ta) * np.clip(frac, 0.0, 1.0), seg.t0[ch])
             dd = np.interp(tt, t_all, d_all)
             ss = np.interp(tt, t_all, soc_all)
             names = MODE_NAMES
@@ -1190,7 +1266,7 @@ def _commit(
     st.e_traction += float(drive.sum())
     st.steps += n
     st.v_actual = float(seg.v1[-1])
-    return not pending
+    return had_pending and not pending
 
 
 _LIMIT_FLAGS = (

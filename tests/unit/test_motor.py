@@ -1,0 +1,239 @@
+"""Motor + inverter: map lookup, torque/power envelope, electrical power, loss model, the e2o map.
+
+Tolerances: ``HAND`` 1e-12 relative (same formula typed out, rounding only);
+the e2o map's published point within 0.003 absolute (issue 2's calibration band).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from evsim.components import EfficiencyMap, LossModel, Motor
+from evsim.errors import InputError, MapError
+from evsim.motor_maps import read_map_csv, write_map_csv
+from evsim.physics import motor as mot
+
+HAND = 1e-12
+X = np.array([0.0, 1.0, 3.0, 6.0])  # deliberately uneven grid
+Y = np.array([0.0, 2.0, 5.0])
+XX, YY = np.meshgrid(X, Y, indexing="ij")
+
+
+# --------------------------------------------------------------------------- bilinear lookup
+
+
+def test_bilinear_is_exact_on_a_plane_scalar_and_array():
+    plane = 2.0 + 0.5 * XX - 0.3 * YY
+    rng = np.random.default_rng(7)
+    xq = rng.uniform(0.0, 6.0, 200)
+    yq = rng.uniform(0.0, 5.0, 200)
+    got, outside = mot.bilinear(X, Y, plane, xq, yq)
+    np.testing.assert_allclose(got, 2.0 + 0.5 * xq - 0.3 * yq, rtol=HAND, atol=1e-13)
+    assert not outside.any()
+    val, out1 = mot.bilinear(X, Y, plane, 2.5, 4.0)
+    assert float(val) == pytest.approx(2.0 + 1.25 - 1.2, rel=HAND)
+    assert not bool(out1)
+
+
+def test_bilinear_is_exact_on_a_bilinear_function_and_broadcasts():
+    f = 1.0 + XX + YY + XX * YY  # bilinear in each cell: reproduced exactly
+    xq = np.array([[0.5], [2.0], [5.9]])  # (3, 1) x (4,) -> (3, 4)
+    yq = np.array([0.0, 1.0, 3.3, 5.0])
+    got, outside = mot.bilinear(X, Y, f, xq, yq)
+    assert got.shape == (3, 4)
+    assert outside.shape == (3, 4)
+    np.testing.assert_allclose(got, 1.0 + xq + yq + xq * yq, rtol=HAND)
+    # grid nodes return the table value itself
+    node, _ = mot.bilinear(X, Y, f, X[2], Y[1])
+    assert float(node) == f[2, 1]
+
+
+def test_bilinear_outside_the_grid_clamps_to_the_edge_and_flags():
+    plane = 2.0 + 0.5 * XX - 0.3 * YY
+    xq = np.array([-1.0, 10.0, 3.0, 3.0, 6.0, 0.0, 10.0])
+    yq = np.array([1.0, 1.0, -2.0, 9.0, 5.0, 0.0, 9.0])
+    got, outside = mot.bilinear(X, Y, plane, xq, yq)
+    # documented behaviour: the value at the nearest edge point, never an extrapolation
+    xc, yc = np.clip(xq, 0.0, 6.0), np.clip(yq, 0.0, 5.0)
+    np.testing.assert_allclose(got, 2.0 + 0.5 * xc - 0.3 * yc, rtol=HAND)
+    # points on the edge itself are inside
+    np.testing.assert_array_equal(outside, [True, True, True, True, False, False, True])
+
+
+def test_map_efficiency_reads_the_magnitudes():
+    eta = 0.7 + 0.01 * XX + 0.02 * YY
+    a, _ = mot.map_efficiency(X, Y, eta, np.array([2.0, -2.0, 2.0]), np.array([3.0, 3.0, -3.0]))
+    assert a[0] == a[1] == a[2]
+
+
+# --------------------------------------------------------------------------- envelope
+
+
+T0, P_MAX, N_MAX = 53.0, 19015.0, 6746.0
+N_BASE = 30.0 * P_MAX / (math.pi * T0)  # 3426.0 rpm
+
+
+def test_envelope_constant_torque_then_constant_power_then_zero():
+    assert math.isclose(N_BASE, 3426.0, abs_tol=0.5)
+    n = np.array([0.0, 1000.0, N_BASE, 5000.0, N_MAX, N_MAX + 1.0, 9000.0])
+    t = mot.max_torque_nm(n, T0, P_MAX, N_MAX)
+    omega = n * math.pi / 30.0
+    expected = [53.0, 53.0, 53.0, P_MAX / omega[3], P_MAX / omega[4], 0.0, 0.0]
+    np.testing.assert_allclose(t, expected, rtol=1e-12)
+    assert t[4] == pytest.approx(26.92, abs=0.01)  # 19015 W / 706.4 rad/s at the speed limit
+    # scalar and negative speed (reverse, or recuperation bookkeeping): magnitude used
+    assert float(mot.max_torque_nm(-5000.0, T0, P_MAX, N_MAX)) == pytest.approx(expected[3])
+
+
+def test_motor_component_envelope_and_base_speed(e2o):
+    m = e2o.motor
+    assert m.base_speed_rpm == pytest.approx(N_BASE, rel=HAND)
+    np.testing.assert_allclose(
+        m.max_torque_nm([0.0, 3000.0, 6000.0, 7000.0]),
+        [53.0, 53.0, P_MAX / (6000.0 * math.pi / 30.0), 0.0],
+        rtol=1e-12,
+    )
+
+
+# --------------------------------------------------------------------------- electrical power
+
+
+def test_electrical_power_both_directions():
+    p = mot.electrical_power_w(np.array([3222.0, 0.0, -4000.0]), np.array([0.854, 0.9, 0.8]))
+    np.testing.assert_allclose(p, [3222.0 / 0.854, 0.0, -4000.0 * 0.8], rtol=HAND)
+    assert float(mot.electrical_power_w(1000.0, 0.5)) == pytest.approx(2000.0, rel=HAND)
+
+
+# --------------------------------------------------------------------------- loss model
+
+COEF = {
+    "copper_w_per_nm2": 1.0,
+    "iron_w_per_radps": 0.5,
+    "windage_w_per_radps3": 1e-6,
+    "constant_w": 100.0,
+    "base_speed_rpm": 3000.0,
+}
+
+
+def hand_loss(t: float, n: float) -> float:
+    w = n * math.pi / 30.0
+    weak = max(1.0, n / 3000.0)
+    return 1.0 * (t * weak) ** 2 + 0.5 * w + 1e-6 * w**3 + 100.0
+
+
+def test_loss_model_below_and_above_base_speed():
+    # below base speed: 400 + 104.72 + 9.19 + 100 = 613.9 W; above (field weakening x2): 1062.2 W
+    assert float(mot.induction_drive_loss_w(20.0, 2000.0, **COEF)) == pytest.approx(
+        hand_loss(20.0, 2000.0), rel=HAND
+    )
+    assert hand_loss(20.0, 2000.0) == pytest.approx(613.91, abs=0.01)
+    t = np.array([0.0, 20.0, 10.0, -10.0])
+    n = np.array([0.0, 2000.0, 6000.0, -6000.0])
+    got = mot.induction_drive_loss_w(t, n, **COEF)
+    np.testing.assert_allclose(got, [hand_loss(abs(a), abs(b)) for a, b in zip(t, n, strict=True)])
+    assert got[0] == 100.0  # only the constant at rest
+    assert got[2] == got[3]
+
+
+def test_efficiency_from_loss():
+    t = np.array([20.0, 0.0, 10.0])
+    n = np.array([2000.0, 2000.0, 0.0])
+    loss = mot.induction_drive_loss_w(t, n, **COEF)
+    eta = mot.efficiency_from_loss(t, n, loss)
+    p = 20.0 * 2000.0 * math.pi / 30.0  # 4188.8 W
+    assert eta[0] == pytest.approx(p / (p + hand_loss(20.0, 2000.0)), rel=HAND)
+    assert eta[1] == 0.0
+    assert eta[2] == 0.0
+
+
+def test_loss_model_component_tabulates_onto_evsims_grid():
+    lm = LossModel(**COEF)
+    emap = lm.to_map(6000.0, 50.0, source="test")
+    assert emap.speed_rpm[0] == 0.0
+    assert emap.speed_rpm[-1] == 6000.0
+    assert np.allclose(np.diff(emap.speed_rpm), 100.0)
+    assert emap.torque_nm[-1] == 50.0
+    assert np.allclose(np.diff(emap.torque_nm), 0.5)
+    assert emap.efficiency.shape == (61, 101)
+    i, j = 20, 40  # 2000 rpm, 20 N m
+    assert emap.efficiency[i, j] == pytest.approx(float(lm.efficiency(20.0, 2000.0)), rel=HAND)
+    m = Motor(53.0, 19015.0, 6746.0, loss_model=lm)
+    eta, out = m.efficiency(2000.0, 20.0)
+    assert float(eta) == pytest.approx(float(lm.efficiency(20.0, 2000.0)), rel=HAND)
+    assert not out.any()
+
+
+def test_constant_efficiency_motor_and_missing_efficiency():
+    m = Motor(53.0, 19015.0, 6746.0, constant_efficiency=0.9)
+    eta, out = m.efficiency(np.array([0.0, 4000.0, 9000.0]), 10.0)
+    np.testing.assert_array_equal(eta, [0.9, 0.9, 0.9])
+    assert not out.any()
+    with pytest.raises(ValueError, match="neither"):
+        Motor(53.0, 19015.0, 6746.0).efficiency(1000.0, 10.0)
+
+
+def test_separate_regen_map_is_used_only_when_recuperating():
+    mot_eta = np.full((2, 2), 0.9)
+    reg_eta = np.full((2, 2), 0.7)
+    emap = EfficiencyMap(np.array([0.0, 1000.0]), np.array([0.0, 10.0]), mot_eta, reg_eta)
+    m = Motor(10.0, 1000.0, 1000.0, efficiency_map=emap)
+    eta, _ = m.efficiency(np.array([500.0, 500.0]), np.array([5.0, 5.0]), regen=[False, True])
+    np.testing.assert_array_equal(eta, [0.9, 0.7])
+
+
+# --------------------------------------------------------------------------- the bundled e2o map
+
+
+def test_e2o_map_gives_the_papers_point(e2o):
+    eta, outside = e2o.motor.efficiency(4166.0, 7.4)
+    # Issue 2: 0.854 +/- 0.003 at (7.4 N m, 4166 rpm), the paper's one published point
+    assert float(eta) == pytest.approx(0.854, abs=0.003)
+    assert not bool(outside)
+    # recuperation reads the same map at |T| (the paper's choice; e2o has no regen table)
+    eta_r, _ = e2o.motor.efficiency(4166.0, -7.4, regen=True)
+    assert float(eta_r) == float(eta)
+
+
+def test_e2o_map_at_table_ii_81_kmh_point_and_plausible_shape(e2o):
+    # Table II's 81 km/h rows imply about 0.880 at (12.0 N m, 6746 rpm) (PAPER.md)
+    eta81, _ = e2o.motor.efficiency(6746.0, 12.0)
+    assert float(eta81) == pytest.approx(0.880, abs=0.003)
+    emap = e2o.motor.efficiency_map
+    assert np.all((emap.efficiency >= 0.0) & (emap.efficiency <= 1.0))
+    n, t = np.meshgrid(emap.speed_rpm, emap.torque_nm, indexing="ij")
+    inside = (n > 0) & (t > 0) & (t <= e2o.motor.max_torque_nm(n))
+    peak = float(emap.efficiency[inside].max())
+    # a 2015-era induction motor + inverter: peak around 0.85-0.95, never near 1
+    assert 0.85 < peak < 0.95
+    # the grid reaches past the envelope so the 'ignore' policy can price flagged demands
+    assert emap.speed_rpm[-1] > e2o.motor.speed_max_rpm
+    assert emap.torque_nm[-1] > e2o.motor.torque_max_nm
+
+
+def test_map_csv_round_trip_and_errors(tmp_path, e2o):
+    small = replace(
+        e2o.motor.efficiency_map,
+        speed_rpm=np.array([0.0, 1000.0, 2000.0]),
+        torque_nm=np.array([0.0, 10.0]),
+        efficiency=np.array([[0.0, 0.0], [0.5, 0.8], [0.6, 0.85]]),
+    )
+    p = tmp_path / "m.csv"
+    write_map_csv(p, small, comment="test map")
+    back = read_map_csv(p)
+    np.testing.assert_array_equal(back.speed_rpm, small.speed_rpm)
+    np.testing.assert_array_equal(back.torque_nm, small.torque_nm)
+    np.testing.assert_allclose(back.efficiency, small.efficiency, atol=5e-6)  # written to 5 places
+    bad = tmp_path / "bad.csv"
+    bad.write_text("speed_rpm,torque_nm,efficiency\n0,0,0\n0,1,0.5\n1,0,0.5\n1,1,1.2\n")
+    with pytest.raises(MapError, match="outside") as e:
+        read_map_csv(bad)
+    assert isinstance(e.value, InputError)
+    assert "bad.csv" in str(e.value)
+    holey = tmp_path / "holey.csv"
+    holey.write_text("speed_rpm,torque_nm,efficiency\n0,0,0\n0,1,0.5\n1,0,0.5\n")
+    with pytest.raises(MapError, match="rectangular"):
+        read_map_csv(holey)
