@@ -1,0 +1,60 @@
+"""Fixtures of the output tests: the paper scenario's recording, written once per session."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from evsim.runner import ScenarioResult
+
+
+@dataclass(frozen=True)
+class Recording:
+    path: Path
+    #: Wall-clock time of the first ``write_recording`` in this process [s] (imports included).
+    write_s: float
+
+
+@pytest.fixture(scope="session")
+def paper_recording(
+    paper_result: ScenarioResult, tmp_path_factory: pytest.TempPathFactory
+) -> Recording:
+    """``recording.rrd`` of ``scenarios/paper_e2o.toml``, as ``evsim`` writes it."""
+    from evsim.output.recording import write_recording
+
+    path = tmp_path_factory.mktemp("recording") / "recording.rrd"
+    t0 = time.perf_counter()
+    write_recording(paper_result, path)
+    return Recording(path, time.perf_counter() - t0)
+
+
+def skip_or_fail(reason: str) -> None:
+    """Skip with the reason; fail instead where every test must run (CI sets
+    ``EVSIM_REQUIRE_ALL_TESTS``)."""
+    if os.environ.get("EVSIM_REQUIRE_ALL_TESTS"):
+        pytest.fail(f"{reason}; EVSIM_REQUIRE_ALL_TESTS is set")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def require_tool() -> Callable[[str], None]:
+    """``require_tool(reason)``: skip (or, in CI, fail) a test whose tool is missing."""
+    return skip_or_fail
+
+
+@pytest.fixture(scope="session")
+def rerun_exe() -> str:
+    """The ``rerun`` command of this environment (the venv's, even when not on PATH)."""
+    beside = Path(sys.executable).with_name("rerun")
+    exe = str(beside) if beside.is_file() else shutil.which("rerun")
+    if exe is None:
+        skip_or_fail("the 'rerun' command (rerun-sdk) is not installed in this environment")
+    assert exe is not None
+    return exe
