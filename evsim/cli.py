@@ -226,7 +226,9 @@ def cmd_view(target: Path) -> int:
             file=rrd,
             expected="an output folder with recording.rrd or an .rrd file",
         )
-    exe = shutil.which("rerun")
+    # the viewer ships with rerun-sdk next to this interpreter, also in a venv that is not activated
+    beside = Path(sys.executable).with_name("rerun")
+    exe = str(beside) if beside.exists() else shutil.which("rerun")
     if exe is None:
         raise InputError(
             "the 'rerun' viewer command is not on PATH",
@@ -294,8 +296,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             timings["parquet"] = time.perf_counter() - t
         if "rrd" in want:
             t = time.perf_counter()
-            from evsim.output.recording import write_recording
+            from evsim.output.recording import write_recording  # imports rerun: timed apart
 
+            timings["rerun import"] = time.perf_counter() - t
+            t = time.perf_counter()
             write_recording(sr, stage.path("recording.rrd"))
             timings["recording"] = time.perf_counter() - t
         if "html" in want or "pdf" in want:

@@ -271,9 +271,8 @@ def run_variations(
             if var["from"] is not None and not math.isclose(
                 var["from"], before_val, rel_tol=1e-12, abs_tol=1e-12
             ):
-                spec_b = with_parameter(
-                    base.spec, path, node.check(var["from"], f"{key}.from", sc.file)
-                )
+                frm = node.check(var["from"], f"{key}.from", sc.file)
+                spec_b = _renamed(with_parameter(base.spec, path, frm), f"{rid}@{path}={frm:g}")
                 before = run_one(sc, spec_b, vehicles)
                 before.variant_of, before.label = rid, f"{path} = {var['from']:g}"
                 outs.append(before)
