@@ -68,22 +68,26 @@ def check_claims(sr: ScenarioResult) -> list[dict[str, Any]]:
             )
         )
     j1015 = _rng(sr, "japanese_1015")
-    if nedc and jap and j1015:
+    jap100, j1015_100 = _rng(sr, "japanese", "100"), _rng(sr, "japanese_1015", "100")
+    if nedc and jap and j1015 and jap100 and j1015_100:
         # The paper does not name its Japanese cycle. Absolute ranges carry evsim's cycle-independent
-        # offsets (map, recuperation), so compare each candidate's range relative to NEDC's with the paper's.
-        paper_ratio = 76.27 / 64.04
-        r_jc08, r_1015 = jap / nedc, j1015 / nedc
-        jc08_closer = abs(r_jc08 - paper_ratio) < abs(r_1015 - paper_ratio)
+        # offsets (map, recuperation), so compare two ratios that depend on the cycle's shape: the
+        # range relative to NEDC's, and the 100 % / 80 % range ratio (the lap structure at the threshold).
+        p_nedc, p_full = 76.27 / 64.04, 95.11 / 76.27
+
+        def miss(r80: float, r100: float) -> float:
+            return (r80 / nedc / p_nedc - 1) ** 2 + (r100 / r80 / p_full - 1) ** 2
+
+        m_jc08, m_1015 = miss(jap, jap100), miss(j1015, j1015_100)
         out.append(
             _claim(
-                "Which Japanese cycle the paper used (evsim's inference; the paper does not say)",
-                f"Japanese / NEDC range at 80 %: {paper_ratio:.3f}",
-                f"JC08 / NEDC {r_jc08:.3f}, 10-15 / NEDC {r_1015:.3f}: "
-                + ("JC08 fits" if jc08_closer else "the 10-15 mode fits")
-                + f" (absolute: JC08 {jap:.2f} km, 10-15 {j1015:.2f} km, paper 76.27 km)",
-                "the candidate whose range ratio to NEDC is closer to the paper's; 'holds' = JC08, Japan's"
-                " type-approval cycle in 2016",
-                jc08_closer,
+                "The paper's 'Japanese driving cycle' is JC08 rather than the 10-15 mode (evsim's inference; the paper does not say)",
+                f"Japanese / NEDC at 80 %: {p_nedc:.3f}; Japanese 100 % / 80 %: {p_full:.4f}",
+                f"JC08: {jap / nedc:.3f} and {jap100 / jap:.4f}; 10-15: {j1015 / nedc:.3f} and {j1015_100 / j1015:.4f}; "
+                + ("JC08 fits closer" if m_jc08 < m_1015 else "the 10-15 mode fits closer")
+                + f" (absolute 80 %: JC08 {jap:.2f} km, 10-15 {j1015:.2f} km, paper 76.27 km)",
+                "sum of squared relative misses of both ratios; fails = the 10-15 mode fits the paper closer",
+                m_jc08 < m_1015,
             )
         )
     g_n, g_i = _var(sr, "drivetrain.gear_ratio", "nedc"), _var(sr, "drivetrain.gear_ratio", "idc")

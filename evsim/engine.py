@@ -980,7 +980,7 @@ def _time_at_charge(
         # (Illinois false position, bracketed by the step's start and end)
         v_start = float(seg.v0[j])
         sl = _segment_slope(st, seg.grade)
-        slope_j = sl if isinstance(sl, float) else float(np.asarray(sl)[j])
+        slope_j = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
         p = st.params
 
         def excess(x: float) -> float:
@@ -1019,13 +1019,13 @@ def _time_at_charge(
                 side = 1
             x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
         return t0 + x
-    for _ in range(4):
+    for _ in range(60):  # stops on convergence; a hard low-speed acceleration needs more than a few
         # the sub-step [t0, t0 + tau] at its own mean speed
         v0 = float(seg.v0[j])
         v1 = float(seg.v1[j])
         vtau = v0 + (v1 - v0) * tau / dt
         sl = _segment_slope(st, seg.grade)
-        slope = sl if isinstance(sl, float) else float(np.asarray(sl)[j])
+        slope = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
         p = st.params
         kk = step_kernel(
             veh,

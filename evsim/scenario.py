@@ -564,6 +564,9 @@ def load_scenario(path: str | Path) -> Scenario:
                     value=rid,
                     expected=f"one of {', '.join(ids)}",
                 )
+    from evsim.study import check_studies
+
+    check_studies(data["studies"], ids, f)
     return Scenario(
         name=name,
         title=meta["title"] or name,

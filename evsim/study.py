@@ -1,10 +1,1336 @@
-"""Parameter studies (sweeps, grids, random sampling, calibration). See issue 4."""
+"""Parameter studies: one at a time, full-factorial grids, seeded random sampling, calibration.
+
+A study names its base runs (run ids of the scenario) and its parameters by
+path: every vehicle parameter (``drivetrain.gear_ratio``,
+``motor.loss_model.copper_w_per_nm2``, ...), the switches
+``vehicle.rotating_mass_in_inertia`` and ``regen.limit_to_envelope``, and
+the loads ``road.slope_pct``, ``loads.payload_kg``, ``loads.auxiliary_w``.
+
+Kinds
+-----
+``oat``
+    One at a time: each parameter over its ``values`` (or ``range``), the
+    others at the run's values.
+``grid``
+    The full factorial product of every parameter's values.
+``random``
+    ``samples`` draws (seeded by ``seed``) from each parameter's
+    ``distribution``: ``uniform`` (low, high), ``normal`` (mean, std),
+    ``lognormal`` (median, sigma of the logarithm) or ``triangular`` (low,
+    mode, high); ``low``/``high`` truncate normal and lognormal draws.
+``calibration``
+    Fit the parameters within ``[low, high]`` to reference results
+    (:mod:`evsim.calibration`); writes the calibrated vehicle file.
+
+Every sweep study also evaluates the base, a central difference around it
+for each numeric parameter (``elasticity_step_pct``) and each parameter's
+low and high value: from these come the elasticities (% change of range per
+% change of the parameter) and the tornado ranking. All variants of a run
+are evaluated as one batch (:func:`evsim.batch.run_batch`): vectorised,
+across local processes or on a Dask cluster (``scheduler``, or ``evsim
+--scheduler``); only the variants named in ``record`` keep their time series.
+"""
 
 from __future__ import annotations
 
-from evsim.spec import Str, Table
+import itertools
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-STUDY_SPEC = Table(
-    doc="A parameter study",
-    fields={"kind": Str(choices=("sweep", "grid", "random", "calibration"))},
+import numpy as np
+import polars as pl
+
+from evsim.errors import ScenarioError, did_you_mean
+from evsim.spec import AnyOf, Bool, List, Num, Str, Table
+
+if TYPE_CHECKING:
+    from evsim.runner import RunOutcome, ScenarioResult
+    from evsim.scenario import Scenario
+
+KINDS = ("oat", "grid", "random", "calibration")
+DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
+#: Largest number of variants one study may ask for (per run).
+MAX_VARIANTS = 10_000_000
+
+PARAMETER_SPEC = Table(
+    doc="A parameter of a study, by path",
+    fields={
+        "path": Str(doc="Parameter path, e.g. drivetrain.gear_ratio or road.slope_pct"),
+        "values": List(
+            item=AnyOf(options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"),
+            doc="Values (oat, grid)",
+            default=None,
+            min_items=1,
+        ),
+        "range": Table(
+            doc="Evenly spaced values from start to stop (oat, grid): num values, or every step",
+            default=None,
+            fields={
+                "start": Num(),
+                "stop": Num(),
+                "num": Num(integer=True, minimum=2, maximum=1e6, default=None),
+                "step": Num(minimum=0.0, exclusive_minimum=True, default=None),
+            },
+        ),
+        "distribution": Str(
+            doc="Sampling distribution (random)", choices=DISTRIBUTIONS, default=None
+        ),
+        "mean": Num(doc="normal: mean", default=None),
+        "std": Num(
+            doc="normal: standard deviation", minimum=0.0, exclusive_minimum=True, default=None
+        ),
+        "median": Num(doc="lognormal: median", minimum=0.0, exclusive_minimum=True, default=None),
+        "sigma": Num(
+            doc="lognormal: standard deviation of the logarithm",
+            minimum=0.0,
+            exclusive_minimum=True,
+            default=None,
+        ),
+        "mode": Num(doc="triangular: mode", default=None),
+        "low": Num(
+            doc="Lower bound: uniform/triangular support, truncation (normal, lognormal), calibration bound",
+            default=None,
+        ),
+        "high": Num(doc="Upper bound (as low)", default=None),
+        "initial": Num(doc="calibration: start value (default: the base run's)", default=None),
+        "label": Str(doc="Display name", default=""),
+    },
 )
+TARGET_SPEC = Table(
+    doc="A reference result a calibration fits to",
+    fields={
+        "run": Str(doc="Run id"),
+        "set": Table(
+            doc="Parameters set for this target only (a Table III row), by path",
+            values=AnyOf(options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"),
+            default=None,
+        ),
+        "range_km": Table(
+            doc='Reference range by consumption label ("80" = SOC 0.2)',
+            values=Num(unit="km", minimum=0.0, exclusive_minimum=True),
+            key_pattern=r"\d+(\.\d+)?",
+            default=None,
+        ),
+        "energy_wh_per_km": Num(
+            unit="Wh/km", doc="Reference energy per km at the terminals", minimum=0.0, default=None
+        ),
+        "weight": Num(
+            doc="Weight of the residual", minimum=0.0, exclusive_minimum=True, default=1.0
+        ),
+        "label": Str(default=""),
+        "source": Str(default=""),
+    },
+)
+STUDY_SPEC = Table(
+    doc="A parameter study: oat, grid, random or calibration, on base runs of this scenario",
+    fields={
+        "name": Str(doc="Name (letters, digits, _ and -); names the output files"),
+        "kind": Str(choices=KINDS, doc="oat, grid, random or calibration"),
+        "runs": List(item=Str(), doc="Base run ids", min_items=1),
+        "parameters": List(item=PARAMETER_SPEC, doc="The parameters, by path", min_items=1),
+        "description": Str(default=""),
+        "samples": Num(
+            doc="random: number of draws",
+            integer=True,
+            minimum=1,
+            maximum=MAX_VARIANTS,
+            default=None,
+        ),
+        "seed": Num(doc="random: seed of the generator", integer=True, minimum=0, default=0),
+        "record": List(
+            item=AnyOf(
+                options=(
+                    Num(integer=True, minimum=0),
+                    Table(
+                        values=AnyOf(
+                            options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"
+                        )
+                    ),
+                ),
+                expected="a variant index or a table of parameter values",
+            ),
+            doc="Variants whose time series are kept (an index, or {path = value, ...})",
+            default=[],
+        ),
+        "elasticity_step_pct": Num(
+            unit="%",
+            doc="Step of the central differences around the base",
+            minimum=0.0,
+            exclusive_minimum=True,
+            maximum=50.0,
+            default=1.0,
+        ),
+        "threshold": Str(doc='Range label ranked in the tornado (default "80")', default="80"),
+        "workers": Num(
+            doc="Local processes (default: evsim --workers or all cores)",
+            integer=True,
+            minimum=1,
+            default=None,
+        ),
+        "scheduler": Str(
+            doc="Dask scheduler address, e.g. tcp://host:8786 (evsim --scheduler wins)",
+            default=None,
+        ),
+        "chunk_cells": Num(
+            doc="Kernel cells per chunk (bounds memory per worker)",
+            integer=True,
+            minimum=1000,
+            default=None,
+        ),
+        "targets": List(item=TARGET_SPEC, doc="calibration: reference results", default=None),
+        "targets_from": List(
+            item=Str(choices=("references", "variations")),
+            doc="calibration: also fit the runs' references and the scenario's variations (Table III rows) on these runs",
+            default=["references", "variations"],
+        ),
+        "residual": Str(
+            choices=("relative", "absolute"), doc="calibration: residual form", default="relative"
+        ),
+        "max_evaluations": Num(integer=True, minimum=1, default=200),
+        "vehicle_name": Str(doc="calibration: name of the calibrated vehicle", default=None),
+    },
+)
+
+BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
+LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
+
+
+# --------------------------------------------------------------------------- checking
+
+
+def check_studies(studies: list[dict[str, Any]], run_ids: list[str], file: str) -> None:
+    """Semantic checks of the studies of a scenario (the spec has checked the form)."""
+    from evsim.scenario import all_parameter_paths
+
+    paths = all_parameter_paths()
+    names: set[str] = set()
+    for i, st in enumerate(studies):
+        key = f"studies[{i}]"
+        name = st["name"]
+        if not name or not all(c.isalnum() or c in "_-" for c in name):
+            raise ScenarioError(
+                "study name may hold only letters, digits, '_' and '-'",
+                file=file,
+                key=f"{key}.name",
+                value=name,
+                expected="e.g. gear_sweep",
+            )
+        if name in names:
+            raise ScenarioError(
+                "duplicate study name",
+                file=file,
+                key=f"{key}.name",
+                value=name,
+                expected="unique names",
+            )
+        names.add(name)
+        for j, rid in enumerate(st["runs"]):
+            if rid not in run_ids:
+                raise ScenarioError(
+                    f"unknown run id{did_you_mean(rid, run_ids)}",
+                    file=file,
+                    key=f"{key}.runs[{j}]",
+                    value=rid,
+                    expected=f"one of {', '.join(run_ids)}",
+                )
+        seen: set[str] = set()
+        kind = st["kind"]
+        for j, p in enumerate(st["parameters"]):
+            pk = f"{key}.parameters[{j}]"
+            path = p["path"]
+            if path not in paths and path not in BOOL_PATHS:
+                raise ScenarioError(
+                    f"unknown parameter{did_you_mean(path, [*paths, *BOOL_PATHS])}",
+                    file=file,
+                    key=f"{pk}.path",
+                    value=path,
+                    expected="a parameter path such as vehicle.mass_kg, drivetrain.gear_ratio or road.slope_pct",
+                )
+            if path in seen:
+                raise ScenarioError(
+                    "parameter listed twice",
+                    file=file,
+                    key=f"{pk}.path",
+                    value=path,
+                    expected="each path once",
+                )
+            seen.add(path)
+            _check_parameter(kind, p, path, paths.get(path), file, pk)
+        if kind == "random" and st["samples"] is None:
+            raise ScenarioError(
+                "a random study needs a number of samples",
+                file=file,
+                key=f"{key}.samples",
+                expected="e.g. samples = 1000",
+            )
+        if kind == "grid":
+            total = math.prod(len(parameter_values(p)) for p in st["parameters"])
+            if total > MAX_VARIANTS:
+                raise ScenarioError(
+                    f"the grid has {total} variants",
+                    file=file,
+                    key=f"{key}.parameters",
+                    expected=f"at most {MAX_VARIANTS} (fewer values, or kind = random)",
+                )
+        if kind == "calibration":
+            for j, t in enumerate(st["targets"] or []):
+                tk = f"{key}.targets[{j}]"
+                if t["run"] not in run_ids:
+                    raise ScenarioError(
+                        f"unknown run id{did_you_mean(t['run'], run_ids)}",
+                        file=file,
+                        key=f"{tk}.run",
+                        value=t["run"],
+                        expected=f"one of {', '.join(run_ids)}",
+                    )
+                if not t["range_km"] and t["energy_wh_per_km"] is None:
+                    raise ScenarioError(
+                        "a target needs a value",
+                        file=file,
+                        key=tk,
+                        expected="range_km or energy_wh_per_km",
+                    )
+                for pth in t["set"] or {}:
+                    if pth not in paths and pth not in BOOL_PATHS:
+                        raise ScenarioError(
+                            f"unknown parameter{did_you_mean(pth, list(paths))}",
+                            file=file,
+                            key=f"{tk}.set.{pth}",
+                            expected="a parameter path",
+                        )
+        for j, r in enumerate(st["record"]):
+            if isinstance(r, dict):
+                for pth in r:
+                    if pth not in seen:
+                        raise ScenarioError(
+                            f"not a parameter of this study{did_you_mean(pth, seen)}",
+                            file=file,
+                            key=f"{key}.record[{j}].{pth}",
+                            expected=f"one of {', '.join(sorted(seen))}",
+                        )
+
+
+def _check_parameter(
+    kind: str, p: dict[str, Any], path: str, node: Num | None, file: str, key: str
+) -> None:
+    def fail(msg: str, expected: str, value: Any = None) -> ScenarioError:
+        return ScenarioError(msg, file=file, key=key, value=value, expected=expected)
+
+    is_bool = path in BOOL_PATHS
+    if kind in ("oat", "grid"):
+        if (p["values"] is None) == (p["range"] is None):
+            raise fail(
+                "give the values or a range",
+                "values = [...] or range = { start, stop, num | step }",
+            )
+        if p["range"] is not None:
+            r = p["range"]
+            if (r["num"] is None) == (r["step"] is None):
+                raise fail(
+                    "a range needs num or step (one of them)",
+                    "range = { start = 7, stop = 11, num = 9 }",
+                )
+            if is_bool:
+                raise fail("a switch takes values, not a range", "values = [true, false]")
+        vals = p["values"] if p["values"] is not None else []
+        for v in vals:
+            if is_bool != isinstance(v, bool):
+                raise fail("wrong kind of value", "true/false" if is_bool else "numbers", v)
+        if node is not None:
+            for v in parameter_values(p):
+                node.check(float(v), f"{key}.values", file)
+    elif kind == "random":
+        if is_bool:
+            raise fail("a switch cannot be sampled", "a numeric parameter")
+        d = p["distribution"]
+        need = {
+            "uniform": ("low", "high"),
+            "normal": ("mean", "std"),
+            "lognormal": ("median", "sigma"),
+            "triangular": ("low", "mode", "high"),
+            None: (),
+        }[d]
+        if d is None:
+            raise fail("a random study needs a distribution", f"one of {', '.join(DISTRIBUTIONS)}")
+        missing = [k for k in need if p[k] is None]
+        if missing:
+            raise fail(f"distribution {d} needs {', '.join(missing)}", ", ".join(need))
+        lo, hi = p["low"], p["high"]
+        if lo is not None and hi is not None and not lo < hi:
+            raise fail("bounds not increasing", "low < high", (lo, hi))
+        if d == "triangular" and not lo <= p["mode"] <= hi:
+            raise fail("mode outside [low, high]", "low <= mode <= high", p["mode"])
+        if d == "lognormal" and lo is not None and lo < 0:
+            raise fail("a lognormal draw is positive", "low >= 0", lo)
+        if node is not None:
+            for b in (lo, hi):
+                if b is not None:
+                    node.check(float(b), f"{key}.low/high", file)
+    elif kind == "calibration":
+        if is_bool:
+            raise fail(
+                "a switch cannot be fitted",
+                "a numeric parameter (compare the switch's settings as separate studies)",
+            )
+        if p["low"] is None or p["high"] is None:
+            raise fail("a free parameter needs bounds", "low = ..., high = ...")
+        if not p["low"] < p["high"]:
+            raise fail("bounds not increasing", "low < high", (p["low"], p["high"]))
+        if node is not None:
+            node.check(float(p["low"]), f"{key}.low", file)
+            node.check(float(p["high"]), f"{key}.high", file)
+        if p["initial"] is not None and not p["low"] <= p["initial"] <= p["high"]:
+            raise fail("start value outside the bounds", "low <= initial <= high", p["initial"])
+
+
+def parameter_values(p: dict[str, Any]) -> list[Any]:
+    """The values of an oat/grid parameter: its list, or its range."""
+    if p["values"] is not None:
+        return list(p["values"])
+    r = p["range"]
+    if r["num"] is not None:
+        return [float(x) for x in np.linspace(r["start"], r["stop"], int(r["num"]))]
+    step = r["step"] if r["stop"] >= r["start"] else -r["step"]
+    n = math.floor((r["stop"] - r["start"]) / step + 1e-9) + 1
+    return [float(r["start"] + k * step) for k in range(n)]
+
+
+def sample(params: list[dict[str, Any]], n: int, seed: int) -> dict[str, np.ndarray]:
+    """Seeded draws of each parameter (independent, in the order listed)."""
+    from scipy import stats
+
+    rng = np.random.default_rng(seed)
+    out: dict[str, np.ndarray] = {}
+    for p in params:
+        d, lo, hi = p["distribution"], p["low"], p["high"]
+        if d == "uniform":
+            x = rng.uniform(lo, hi, n)
+        elif d == "triangular":
+            x = rng.triangular(lo, p["mode"], hi, n)
+        elif d == "normal":
+            a = -np.inf if lo is None else (lo - p["mean"]) / p["std"]
+            b = np.inf if hi is None else (hi - p["mean"]) / p["std"]
+            x = stats.truncnorm.rvs(a, b, loc=p["mean"], scale=p["std"], size=n, random_state=rng)
+        else:  # lognormal: log x ~ N(log median, sigma), truncated in log space
+            mu = math.log(p["median"])
+            a = -np.inf if not lo else (math.log(lo) - mu) / p["sigma"]
+            b = np.inf if hi is None else (math.log(hi) - mu) / p["sigma"]
+            x = np.exp(
+                stats.truncnorm.rvs(a, b, loc=mu, scale=p["sigma"], size=n, random_state=rng)
+            )
+        out[p["path"]] = np.asarray(x, dtype=float)
+    return out
+
+
+def low_high(p: dict[str, Any], kind: str) -> tuple[Any, Any]:
+    """The tornado's low and high value of a parameter."""
+    if kind in ("oat", "grid"):
+        vals = parameter_values(p)
+        return min(vals), max(vals)
+    if p["low"] is not None and p["high"] is not None:
+        return p["low"], p["high"]
+    from scipy import stats
+
+    d = p["distribution"]
+    if d == "normal":
+        q = stats.truncnorm.ppf(
+            [0.05, 0.95],
+            -np.inf if p["low"] is None else (p["low"] - p["mean"]) / p["std"],
+            np.inf if p["high"] is None else (p["high"] - p["mean"]) / p["std"],
+            loc=p["mean"],
+            scale=p["std"],
+        )
+        return float(q[0]), float(q[1])
+    mu = math.log(p["median"])
+    q = np.exp(
+        stats.truncnorm.ppf(
+            [0.05, 0.95],
+            -np.inf if not p["low"] else (math.log(p["low"]) - mu) / p["sigma"],
+            np.inf if p["high"] is None else (math.log(p["high"]) - mu) / p["sigma"],
+            loc=mu,
+            scale=p["sigma"],
+        )
+    )
+    return float(q[0]), float(q[1])
+
+
+# --------------------------------------------------------------------------- helpers shared by kinds
+
+
+def base_value(o: RunOutcome, path: str) -> Any:
+    """A parameter's value in a base run (vehicle paths from its vehicle, loads from its spec)."""
+    from evsim.batch import parameter_value
+
+    if path == "road.slope_pct":
+        return o.spec.slope_pct
+    if path == "loads.payload_kg":
+        return o.spec.payload_kg
+    if path == "loads.auxiliary_w":
+        return o.spec.auxiliary_w if o.spec.auxiliary_w is not None else o.vehicle.auxiliary_w
+    return parameter_value(o.vehicle, path)
+
+
+def _trace_settings(sc: Scenario, o: RunOutcome) -> tuple[Any, Any]:
+    from evsim.engine import Trace
+
+    cyc = o.cycle
+    aux = o.vehicle.auxiliary_w if o.spec.auxiliary_w is None else o.spec.auxiliary_w
+    settings = replace(o.spec.settings(aux, sc.tolerance_mps), keep_series=False)
+    return Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name), settings
+
+
+def _execution(st: dict[str, Any]) -> tuple[int | None, str | None, int]:
+    """(workers, scheduler, chunk cells): the command line wins over the study."""
+    from evsim.batch import CHUNK_CELLS
+
+    env_sched = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip() or None
+    scheduler = env_sched or st.get("scheduler")
+    env_w = os.environ.get("EVSIM_WORKERS", "").strip()
+    workers = int(env_w) if env_w else st.get("workers")
+    return workers, scheduler, int(st.get("chunk_cells") or CHUNK_CELLS)
+
+
+def _fmt(x: Any, spec: str = ".2f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, spec)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _write_parquet(df: pl.DataFrame, path: Path) -> None:
+    """As evsim.output.tables.write_parquet (byte-identical files for identical inputs)."""
+    df.write_parquet(path, compression="zstd", statistics=False, row_group_size=max(df.height, 1))
+
+
+# --------------------------------------------------------------------------- sweeps: oat, grid, random
+
+
+class SweepStudy:
+    """An oat, grid or random study: every variant's results, elasticities, tornado, records."""
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        self.spec = spec
+        self.name: str = spec["name"]
+        self.kind: str = spec["kind"]
+        self.table: pl.DataFrame = pl.DataFrame()
+        self.elasticities: list[dict[str, Any]] = []
+        self.tornado: list[dict[str, Any]] = []
+        self.statistics: list[dict[str, Any]] = []
+        self.series: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+        self.recorded: list[dict[str, Any]] = []
+        self.throughput: dict[str, Any] = {}
+        self.notes: list[str] = []
+
+    # -- variants
+    def main_variants(self) -> tuple[dict[str, list[Any]], list[str], list[str]]:
+        """Columns of the study's own variants (None = the run's value), their roles and labels."""
+        params = self.spec["parameters"]
+        cols: dict[str, list[Any]] = {p["path"]: [] for p in params}
+        labels: list[str] = []
+        if self.kind == "oat":
+            for p in params:
+                for v in parameter_values(p):
+                    for q in params:
+                        cols[q["path"]].append(v if q is p else None)
+                    labels.append(f"{p['path']} = {_show(v)}")
+            roles = ["oat"] * len(labels)
+        elif self.kind == "grid":
+            vals = [parameter_values(p) for p in params]
+            for combo in itertools.product(*vals):
+                for p, v in zip(params, combo, strict=True):
+                    cols[p["path"]].append(v)
+                labels.append(
+                    ", ".join(
+                        f"{p['path']} = {_show(v)}" for p, v in zip(params, combo, strict=True)
+                    )
+                )
+            roles = ["grid"] * len(labels)
+        else:
+            n = int(self.spec["samples"])
+            draws = sample(params, n, int(self.spec["seed"]))
+            for p in params:
+                cols[p["path"]] = list(draws[p["path"]])
+            labels = [f"sample {i}" for i in range(n)]
+            roles = ["sample"] * n
+        return cols, roles, labels
+
+    def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
+        from evsim.batch import run_batch
+
+        params = self.spec["parameters"]
+        paths = [p["path"] for p in params]
+        h = float(self.spec["elasticity_step_pct"]) / 100.0
+        workers, scheduler, chunk = _execution(self.spec)
+        main_cols, main_roles, main_labels = self.main_variants()
+        n_main = len(main_roles)
+        frames = []
+        cells = steps = 0
+        seconds = 0.0
+        for rid in self.spec["runs"]:
+            o = sr.outcome(rid)
+            trace, settings = _trace_settings(sc, o)
+            base = {p: base_value(o, p) for p in paths}
+            # extra variants: base, central differences, low/high
+            cols = {p: list(main_cols[p]) for p in paths}
+            roles = list(main_roles)
+            labels = list(main_labels)
+            varied = (
+                [""] * n_main
+                if self.kind != "oat"
+                else [lab.split(" = ")[0] for lab in main_labels]
+            )
+            sides = [""] * n_main
+
+            def add(
+                values: dict[str, Any],
+                role: str,
+                label: str,
+                what: str,
+                side: str,
+                cols: dict[str, list[Any]] = cols,
+                rows: tuple[list[str], ...] = (roles, labels, varied, sides),
+            ) -> None:
+                for p in paths:
+                    cols[p].append(values.get(p))
+                for lst, val in zip(rows, (role, label, what, side), strict=True):
+                    lst.append(val)
+
+            add({}, "base", "base", "", "")
+            steps_used: dict[str, tuple[float, float]] = {}
+            for p in params:
+                path = p["path"]
+                x0 = base[path]
+                if path in BOOL_PATHS or x0 is None:
+                    continue
+                x0 = float(x0)
+                if x0 != 0.0 and math.isfinite(x0):
+                    lo_x, hi_x = x0 * (1 - h), x0 * (1 + h)
+                else:
+                    lo_v, hi_v = low_high(p, self.kind)
+                    span = abs(float(hi_v) - float(lo_v)) or 1.0
+                    lo_x, hi_x = x0 - h * span, x0 + h * span
+                lo_x, hi_x = _inside(path, lo_x, hi_x, x0)
+                steps_used[path] = (lo_x, hi_x)
+                add({path: lo_x}, "elasticity", f"{path} = {_show(lo_x)}", path, "-")
+                add({path: hi_x}, "elasticity", f"{path} = {_show(hi_x)}", path, "+")
+            for p in params:
+                lo_v, hi_v = low_high(p, self.kind)
+                add({p["path"]: lo_v}, "tornado", f"{p['path']} = {_show(lo_v)}", p["path"], "low")
+                add({p["path"]: hi_v}, "tornado", f"{p['path']} = {_show(hi_v)}", p["path"], "high")
+            table: dict[str, np.ndarray] = {}
+            for p in paths:
+                b = base[p]
+                arr = [b if v is None else v for v in cols[p]]
+                table[p] = np.asarray(arr, dtype=bool if p in BOOL_PATHS else float)
+            if "auxiliary.power_w" in paths and o.spec.auxiliary_w is not None:
+                table["loads.auxiliary_w"] = np.full(len(roles), float(o.spec.auxiliary_w))
+                self.notes.append(
+                    f"run {rid} sets loads.auxiliary_w = {o.spec.auxiliary_w:g} W, which overrides auxiliary.power_w"
+                )
+            stats: dict[str, Any] = {}
+            try:
+                df = run_batch(
+                    table,
+                    trace,
+                    settings,
+                    vehicle=o.vehicle,
+                    workers=workers,
+                    scheduler=scheduler,
+                    chunk_cells=chunk,
+                    log=log,
+                    label=f"study {self.name} run {rid}",
+                    stats=stats,
+                )
+            except ScenarioError:
+                raise
+            except Exception as e:
+                from evsim.errors import InputError
+
+                if isinstance(e, InputError):
+                    raise ScenarioError(
+                        f"study {self.name!r}, run {rid!r}: {e}", file=sc.file
+                    ) from None
+                raise
+            cells += stats["cells"]
+            steps += stats["steps"]
+            seconds += stats["seconds"]
+            df = df.with_columns(
+                pl.lit(self.name).alias("study"),
+                pl.lit(rid).alias("run"),
+                pl.Series("role", roles),
+                pl.Series("label", labels),
+                pl.Series("varied", varied),
+                pl.Series("side", sides),
+            )
+            front = ["study", "run", "variant", "role", "label", "varied", "side"]
+            df = df.select([*front, *[c for c in df.columns if c not in front]])
+            frames.append(df)
+            self._derive(rid, df, base, params, steps_used)
+            self._record(sc, o, df, n_main, main_cols, paths, log)
+        self.table = pl.concat(frames, how="diagonal_relaxed")
+        self.throughput = {
+            "variants": n_main,
+            "runs": len(self.spec["runs"]),
+            "evaluations": self.table.height,
+            "kernel_cells": cells,
+            "engine_steps": steps,
+            "seconds": seconds,
+            "workers": workers,
+            "scheduler": scheduler,
+        }
+
+    # -- results
+    def _derive(
+        self,
+        rid: str,
+        df: pl.DataFrame,
+        base: dict[str, Any],
+        params: list[dict[str, Any]],
+        steps_used: dict[str, tuple[float, float]],
+    ) -> None:
+        labels = [
+            c[len("range_") : -len("_km")]
+            for c in df.columns
+            if c.startswith("range_") and c.endswith("_km")
+        ]
+        b = df.filter(pl.col("role") == "base").row(0, named=True)
+        for p in params:
+            path = p["path"]
+            if path in steps_used:
+                lo_x, hi_x = steps_used[path]
+                rm = df.filter(
+                    (pl.col("role") == "elasticity")
+                    & (pl.col("varied") == path)
+                    & (pl.col("side") == "-")
+                ).row(0, named=True)
+                rp = df.filter(
+                    (pl.col("role") == "elasticity")
+                    & (pl.col("varied") == path)
+                    & (pl.col("side") == "+")
+                ).row(0, named=True)
+                x0 = float(base[path])
+                row: dict[str, Any] = {
+                    "run": rid,
+                    "parameter": path,
+                    "base_value": x0,
+                    "step_low": lo_x,
+                    "step_high": hi_x,
+                }
+                for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
+                    r0, a, c = b[q], rm[q], rp[q]
+                    key = (
+                        q.replace("_km", "").replace("range_", "range_")
+                        if q.startswith("range")
+                        else q
+                    )
+                    if None in (r0, a, c) or r0 == 0:
+                        row[f"elasticity_{key}"] = None
+                        row[f"sensitivity_{q}_per_unit"] = None
+                        continue
+                    sens = (c - a) / (hi_x - lo_x)
+                    row[f"sensitivity_{q}_per_unit"] = sens
+                    row[f"elasticity_{key}"] = sens * x0 / r0 if x0 != 0 else None
+                self.elasticities.append(row)
+        thr = self.spec["threshold"]
+        col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
+        bars = []
+        for p in params:
+            lo = df.filter(
+                (pl.col("role") == "tornado")
+                & (pl.col("varied") == p["path"])
+                & (pl.col("side") == "low")
+            ).row(0, named=True)
+            hi = df.filter(
+                (pl.col("role") == "tornado")
+                & (pl.col("varied") == p["path"])
+                & (pl.col("side") == "high")
+            ).row(0, named=True)
+            rl, rh = lo[col], hi[col]
+            swing = None if None in (rl, rh) else rh - rl
+            bars.append(
+                {
+                    "run": rid,
+                    "parameter": p["path"],
+                    "low": _scalar(lo[p["path"]]),
+                    "high": _scalar(hi[p["path"]]),
+                    "range_at_low_km": rl,
+                    "range_at_high_km": rh,
+                    "base_range_km": b[col],
+                    "swing_km": swing,
+                    "threshold": col[len("range_") : -len("_km")],
+                }
+            )
+        bars.sort(key=lambda r: -abs(r["swing_km"] or 0.0))
+        for k, r in enumerate(bars, start=1):
+            r["rank"] = k
+        self.tornado.extend(bars)
+        if self.kind in ("grid", "random"):
+            own = df.filter(pl.col("role").is_in(["grid", "sample"]))
+            for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
+                s = own[q].drop_nulls().to_numpy()
+                if s.size == 0:
+                    continue
+                stat = {
+                    "run": rid,
+                    "quantity": q,
+                    "n": int(s.size),
+                    "mean": float(s.mean()),
+                    "std": float(s.std(ddof=1)) if s.size > 1 else 0.0,
+                    "min": float(s.min()),
+                    "p5": float(np.percentile(s, 5)),
+                    "p50": float(np.percentile(s, 50)),
+                    "p95": float(np.percentile(s, 95)),
+                    "max": float(s.max()),
+                }
+                rho = {}
+                for p in params:
+                    if p["path"] in BOOL_PATHS:
+                        continue
+                    x = own[p["path"]].to_numpy().astype(float)
+                    y = own[q].to_numpy().astype(float)
+                    ok = np.isfinite(y)
+                    if ok.sum() > 2 and np.ptp(x[ok]) > 0:
+                        rho[p["path"]] = _spearman(x[ok], y[ok])
+                stat["spearman"] = rho
+                self.statistics.append(stat)
+
+    def _record(
+        self,
+        sc: Scenario,
+        o: RunOutcome,
+        df: pl.DataFrame,
+        n_main: int,
+        main_cols: dict[str, list[Any]],
+        paths: list[str],
+        log: Callable[[str], None],
+    ) -> None:
+        """Simulate the recorded variants with their time series (the others are summaries only)."""
+        from evsim.batch import variant_set
+        from evsim.engine import simulate
+
+        wanted: list[int] = []
+        for r in self.spec["record"]:
+            if isinstance(r, int):
+                if r >= n_main:
+                    raise ScenarioError(
+                        f"study {self.name!r}: record index {r} beyond its {n_main} variants",
+                        file=sc.file,
+                        key="record",
+                        value=r,
+                        expected=f"0 .. {n_main - 1}",
+                    )
+                wanted.append(r)
+                continue
+            hits = [
+                i for i in range(n_main) if all(_matches(main_cols[p][i], v) for p, v in r.items())
+            ]
+            if not hits:
+                raise ScenarioError(
+                    f"study {self.name!r}: no variant has {r}",
+                    file=sc.file,
+                    key="record",
+                    value=r,
+                    expected="values the study evaluates",
+                )
+            wanted.extend(hits)
+        if not wanted:
+            return
+        trace, settings = _trace_settings(sc, o)
+        table = df.select([p for p in paths if p in df.columns])
+        extra = {p: df[p].to_numpy() for p in ("loads.auxiliary_w",) if p in df.columns}
+        if extra:
+            table = table.with_columns(*(pl.Series(k, v) for k, v in extra.items()))
+        vs = variant_set(table, o.vehicle)
+        keep = replace(settings, keep_series=True)
+        base_idx = int(df.filter(pl.col("role") == "base")["variant"][0])
+        for i in [base_idx, *dict.fromkeys(wanted)]:
+            res = simulate(vs.vehicle(i), trace, vs.settings(i, keep))
+            label = df["label"][i]
+            self.series[(o.id, label)] = res.series or {}
+            self.recorded.append(
+                {
+                    "run": o.id,
+                    "variant": i,
+                    "label": label,
+                    "role": df["role"][i],
+                    "steps": res.n_steps,
+                }
+            )
+        log(
+            f"  study {self.name}: kept the time series of {len(dict.fromkeys(wanted)) + 1} variant(s) of run {o.id}"
+        )
+
+    def series_frame(self) -> pl.DataFrame:
+        """The recorded variants' time series, long form (``run``, ``variant_label`` + signals)."""
+        from evsim.engine import MODE_NAMES
+
+        frames = []
+        for (rid, label), s in self.series.items():
+            if not s:
+                continue
+            cols: dict[str, Any] = {}
+            for k, v in s.items():
+                if k == "mode":
+                    cols[k] = pl.Series(
+                        k, np.asarray(MODE_NAMES)[v], dtype=pl.Enum(list(MODE_NAMES))
+                    )
+                else:
+                    cols[k] = pl.Series(k, v)
+            df = pl.DataFrame(cols)
+            frames.append(
+                df.with_columns(pl.lit(rid).alias("run"), pl.lit(label).alias("variant_label"))
+            )
+        return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
+
+    def summary(self) -> dict[str, Any]:
+        tp = dict(self.throughput)
+        tp.pop("seconds", None)  # results.json is deterministic: no wall-clock times
+        return _jsonable(
+            {
+                "name": self.name,
+                "kind": self.kind,
+                "description": self.spec["description"],
+                "runs": self.spec["runs"],
+                "parameters": [
+                    {k: v for k, v in p.items() if v is not None and v != ""}
+                    for p in self.spec["parameters"]
+                ],
+                "samples": self.spec["samples"],
+                "seed": self.spec["seed"] if self.kind == "random" else None,
+                "variants": tp.get("variants"),
+                "evaluations": tp.get("evaluations"),
+                "kernel_cells": tp.get("kernel_cells"),
+                "engine_steps": tp.get("engine_steps"),
+                "elasticity_step_pct": self.spec["elasticity_step_pct"],
+                "elasticities": self.elasticities,
+                "tornado": self.tornado,
+                "statistics": self.statistics,
+                "recorded": self.recorded,
+                "files": self.files(),
+                "notes": self.notes,
+            }
+        )
+
+    def files(self) -> list[str]:
+        out = [f"studies/{self.name}.parquet"]
+        if self.series:
+            out.append(f"studies/{self.name}_series.parquet")
+        return out
+
+    def write(self, stage: Any) -> None:
+        _write_parquet(self.table, stage.path(f"studies/{self.name}.parquet"))
+        if self.series:
+            _write_parquet(self.series_frame(), stage.path(f"studies/{self.name}_series.parquet"))
+
+    def print_summary(self) -> None:
+        tp = self.throughput
+        print(
+            f"\nstudy {self.name} ({self.kind}): {tp.get('variants')} variants x {tp.get('runs')} run(s), {tp.get('evaluations')} evaluations"
+        )
+        sec = tp.get("seconds") or 0.0
+        if sec > 0:
+            print(
+                f"  {tp['kernel_cells']:.3g} kernel cells, {tp['engine_steps']:.3g} engine steps in {sec:.2f} s: "
+                f"{tp['engine_steps'] / sec:.3g} variant-steps/s ({tp['kernel_cells'] / sec:.3g} kernel cells/s)"
+            )
+        if self.elasticities:
+            lab = self.spec["threshold"]
+            key = f"elasticity_range_{lab}"
+            print(
+                f"  {'run':<10}{'parameter':<36}{'base':>10}{'elasticity ' + lab + ' %':>18}{'Wh/km':>9}"
+            )
+            for e in self.elasticities:
+                print(
+                    f"  {e['run']:<10}{e['parameter']:<36}{e['base_value']:>10.4g}{_fmt(e.get(key), '+.3f'):>18}"
+                    f"{_fmt(e.get('elasticity_energy_wh_per_km'), '+.3f'):>9}"
+                )
+        if self.tornado:
+            print("  tornado (range at the parameter's low and high value):")
+            for t in self.tornado:
+                print(
+                    f"  {t['rank']:>3} {t['run']:<10}{t['parameter']:<36}{_show(t['low']):>9} -> {_show(t['high']):<9}"
+                    f"{_fmt(t['range_at_low_km']):>9}{_fmt(t['range_at_high_km']):>9} km  swing {_fmt(t['swing_km'], '+.2f')} km"
+                )
+        for s in self.statistics:
+            if not s["quantity"].startswith("range_"):
+                continue
+            rho = ", ".join(f"{k} {v:+.2f}" for k, v in s["spearman"].items())
+            print(
+                f"  {s['run']:<10}{s['quantity']:<16} mean {s['mean']:.2f}  p5 {s['p5']:.2f}  p50 {s['p50']:.2f}  "
+                f"p95 {s['p95']:.2f}  (Spearman: {rho})"
+            )
+        for n in self.notes:
+            print(f"  note: {n}")
+
+
+def _inside(path: str, lo_x: float, hi_x: float, x0: float) -> tuple[float, float]:
+    """Keep a central-difference pair inside the parameter's valid range (one-sided at a bound)."""
+    from evsim.scenario import all_parameter_paths
+
+    node = all_parameter_paths().get(path)
+    if node is None:
+        return lo_x, hi_x
+    if node.maximum is not None and hi_x > node.maximum:
+        hi_x = x0
+    if node.minimum is not None and (
+        lo_x < node.minimum or (node.exclusive_minimum and lo_x <= node.minimum)
+    ):
+        lo_x = x0
+    return lo_x, hi_x
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, float | int | np.floating):
+        return f"{float(v):.6g}"
+    return str(v)
+
+
+def _scalar(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _matches(a: Any, b: Any) -> bool:
+    if a is None:
+        return False
+    if isinstance(b, bool) or isinstance(a, bool):
+        return bool(a) == bool(b)
+    return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    from scipy.stats import rankdata
+
+    rx, ry = rankdata(x), rankdata(y)
+    c = np.corrcoef(rx, ry)[0, 1]
+    return float(c) if np.isfinite(c) else 0.0
+
+
+# --------------------------------------------------------------------------- calibration
+
+
+class CalibrationStudy:
+    """Fit parameters to reference results; residuals, identifiability and the calibrated vehicle."""
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        self.spec = spec
+        self.name: str = spec["name"]
+        self.kind = "calibration"
+        self.result: Any = None
+        self.targets: list[Any] = []
+        self.free: list[Any] = []
+        self.seconds = 0.0
+        self._vehicle_args: dict[str, Any] = {}
+
+    def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
+        from evsim.calibration import Case, FreeParameter, Target, calibrate
+        from evsim.errors import InputError
+
+        runs = list(self.spec["runs"])
+        first = sr.outcome(runs[0])
+        free = []
+        for p in self.spec["parameters"]:
+            x0 = p["initial"] if p["initial"] is not None else base_value(first, p["path"])
+            if x0 is None:
+                raise ScenarioError(
+                    f"study {self.name!r}: the vehicle has no {p['path']}",
+                    file=sc.file,
+                    key=f"studies.{self.name}.parameters",
+                    value=p["path"],
+                    expected="a parameter the base vehicle has (a loss model for motor.loss_model.*)",
+                )
+            free.append(
+                FreeParameter(
+                    p["path"],
+                    float(p["low"]),
+                    float(p["high"]),
+                    float(np.clip(x0, p["low"], p["high"])),
+                )
+            )
+        self.free = free
+        cases: dict[str, Any] = {}
+        targets: list[Any] = []
+
+        def case_for(rid: str, setv: dict[str, Any]) -> str:
+            o = sr.outcome(rid)
+            key = (
+                rid
+                if not setv
+                else f"{rid}@" + ",".join(f"{k}={_show(v)}" for k, v in setv.items())
+            )
+            if key not in cases:
+                trace, settings = _trace_settings(sc, o)
+                cases[key] = Case(key, o.vehicle, trace, settings, fixed=dict(setv), label=key)
+            return key
+
+        want = set(self.spec["targets_from"] or [])
+        if "references" in want:
+            for rid in runs:
+                o = sr.outcome(rid)
+                ref = o.spec.reference or {}
+                src = ref.get("source") or ""
+                for lab, val in (ref.get("range_km") or {}).items():
+                    targets.append(
+                        Target(
+                            case_for(rid, {}), "range_km", float(val), lab, label=rid, source=src
+                        )
+                    )
+                if ref.get("energy_wh_per_km") is not None:
+                    targets.append(
+                        Target(
+                            case_for(rid, {}),
+                            "energy_wh_per_km",
+                            float(ref["energy_wh_per_km"]),
+                            label=rid,
+                            source=src,
+                        )
+                    )
+        if "variations" in want:
+            for var in sc.variations:
+                for rid in var["runs"]:
+                    if rid not in runs:
+                        continue
+                    after = (var["reference_after_km"] or {}).get(rid)
+                    if after is not None:
+                        key = case_for(rid, {var["parameter"]: var["to"]})
+                        targets.append(
+                            Target(
+                                key, "range_km", float(after), "80", label=key, source=var["source"]
+                            )
+                        )
+                    before = (var["reference_before_km"] or {}).get(rid)
+                    if before is not None and var["from"] is not None:
+                        o = sr.outcome(rid)
+                        b0 = base_value(o, var["parameter"])
+                        if b0 is None or not math.isclose(
+                            float(var["from"]), float(b0), rel_tol=1e-12, abs_tol=1e-12
+                        ):
+                            key = case_for(rid, {var["parameter"]: var["from"]})
+                            targets.append(
+                                Target(
+                                    key,
+                                    "range_km",
+                                    float(before),
+                                    "80",
+                                    label=key,
+                                    source=var["source"],
+                                )
+                            )
+        for t in self.spec["targets"] or []:
+            key = case_for(t["run"], dict(t["set"] or {}))
+            for lab, val in (t["range_km"] or {}).items():
+                targets.append(
+                    Target(
+                        key,
+                        "range_km",
+                        float(val),
+                        lab,
+                        weight=t["weight"],
+                        label=t["label"] or key,
+                        source=t["source"],
+                    )
+                )
+            if t["energy_wh_per_km"] is not None:
+                targets.append(
+                    Target(
+                        key,
+                        "energy_wh_per_km",
+                        float(t["energy_wh_per_km"]),
+                        weight=t["weight"],
+                        label=t["label"] or key,
+                        source=t["source"],
+                    )
+                )
+        if not targets:
+            raise ScenarioError(
+                f"study {self.name!r}: no targets",
+                file=sc.file,
+                key="targets",
+                expected="references on the runs, variations with references, or targets = [...]",
+            )
+        # a target whose set changes a free parameter would be ill-posed
+        freep = {p.path for p in free}
+        for c in cases.values():
+            clash = freep & set(c.fixed)
+            if clash:
+                raise ScenarioError(
+                    f"study {self.name!r}: case {c.key} sets a fitted parameter",
+                    file=sc.file,
+                    key="targets",
+                    value=sorted(clash),
+                    expected="targets that do not set free parameters",
+                )
+        self.targets = targets
+        workers, scheduler, _ = _execution(self.spec)
+        t0 = time.perf_counter()
+        try:
+            self.result = calibrate(
+                list(cases.values()),
+                free,
+                targets,
+                residual=self.spec["residual"],
+                workers=1 if workers is None else workers,
+                scheduler=scheduler,
+                max_evaluations=int(self.spec["max_evaluations"]),
+                log=log,
+            )
+        except InputError as e:
+            if isinstance(e, ScenarioError):
+                raise
+            raise ScenarioError(f"study {self.name!r}: {e}", file=sc.file) from None
+        self.seconds = time.perf_counter() - t0
+        from evsim.vehicle import resolve_vehicle_path
+
+        self._vehicle_args = {
+            "base_file": resolve_vehicle_path(sc.vehicle_preset, sc.base_dir, file=sc.file),
+            "overrides": dict(sc.vehicle_overrides),
+            "scenario": f"{Path(sc.file).parent.name}/{Path(sc.file).name}",
+            "base_name": first.vehicle.name,
+        }
+
+    # -- the calibrated vehicle
+    def vehicle_text(self, out_dir: Path | None = None) -> str:
+        """The calibrated vehicle file (TOML), each fitted value commented with what it was fitted to."""
+        from evsim import __version__
+        from evsim.calibration import vehicle_toml
+
+        a = self._vehicle_args
+        res = self.result
+        rms = float(np.sqrt(np.mean(res.residuals["residual_pct"].to_numpy() ** 2)))
+        what = _targets_phrase(self.targets)
+        comments: dict[str, str] = {}
+        sources: dict[str, str] = {}
+        for p in self.free:
+            v = res.values[p.path]
+            se = res.identifiability["standard_errors"].get(p.path)
+            sources[p.path] = (
+                f"calibrated by study '{self.name}' of {a['scenario']} to {what}; "
+                f"start {p.initial:.6g}, bounds [{p.low:g}, {p.high:g}]"
+                + (f", standard error {se:.3g}" if se is not None else ", not identifiable alone")
+                + (" (ended on a bound)" if p.path in res.identifiability["at_bounds"] else "")
+            )
+            comments[p.path] = f"fitted ({v:.6g}): {what}"
+        for path, val in a["overrides"].items():
+            sources.setdefault(path, f"set by {a['scenario']} (vehicle.overrides = {_show(val)})")
+        header = (
+            f"{self.spec['vehicle_name'] or a['base_name'] + ' (calibrated)'}\n"
+            f"Written by evsim {__version__}: study '{self.name}' (kind calibration) of {a['scenario']}.\n"
+            f"Base: {a['base_file'].name}; fitted: {', '.join(p.path for p in self.free)}\n"
+            f"to {len(self.targets)} targets ({what}): rms residual {rms:.2f} %, largest "
+            f"{float(res.residuals['residual_pct'].abs().max()):.2f} %.\n"
+            f"Regenerate: python -m evsim.calibration {a['scenario']} {self.name} --write FILE\n"
+            "Every value has its source beside it and again in [sources]."
+        )
+        values = {**a["overrides"], **res.values}
+        return vehicle_toml(
+            a["base_file"],
+            values,
+            name=self.spec["vehicle_name"] or f"{a['base_name']} (calibrated)",
+            header=header,
+            comments=comments,
+            sources=sources,
+            out_dir=out_dir,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        from evsim.calibration import describe_identifiability
+
+        res = self.result
+        s = res.summary()
+        return _jsonable(
+            {
+                "name": self.name,
+                "kind": "calibration",
+                "description": self.spec["description"],
+                "runs": self.spec["runs"],
+                **s,
+                "findings": describe_identifiability(res.identifiability),
+                "vehicle_file": f"studies/{self.name}_vehicle.toml",
+                "files": [
+                    f"studies/{self.name}_residuals.parquet",
+                    f"studies/{self.name}_vehicle.toml",
+                ],
+            }
+        )
+
+    def write(self, stage: Any) -> None:
+        _write_parquet(self.result.residuals, stage.path(f"studies/{self.name}_residuals.parquet"))
+        p = stage.path(f"studies/{self.name}_vehicle.toml")
+        p.write_text(self.vehicle_text(out_dir=None), encoding="utf-8")
+
+    def print_summary(self) -> None:
+        from evsim.calibration import describe_identifiability
+
+        res = self.result
+        ident = res.identifiability
+        r = res.residuals
+        print(
+            f"\nstudy {self.name} (calibration): {len(self.free)} parameter(s) fitted to {len(self.targets)} target(s) "
+            f"in {res.evaluations} evaluations ({self.seconds:.1f} s); {res.message}"
+        )
+        print(f"  {'parameter':<40}{'start':>12}{'fitted':>12}{'std err':>11}   bounds")
+        for p in self.free:
+            se = ident["standard_errors"].get(p.path)
+            flag = "  (on a bound)" if p.path in ident["at_bounds"] else ""
+            print(
+                f"  {p.path:<40}{p.initial:>12.5g}{res.values[p.path]:>12.5g}{_fmt(se, '.3g'):>11}   [{p.low:g}, {p.high:g}]{flag}"
+            )
+        print(f"  {'target':<52}{'reference':>10}{'start':>10}{'fitted':>10}{'resid %':>9}")
+        for row in r.iter_rows(named=True):
+            print(
+                f"  {row['target'][:51]:<52}{row['reference']:>10.2f}{row['initial']:>10.2f}{row['fitted']:>10.2f}{row['residual_pct']:>+9.2f}"
+            )
+        rr = r["residual_pct"].to_numpy()
+        print(
+            f"  rms residual {np.sqrt(np.mean(rr * rr)):.2f} %, largest {np.abs(rr).max():.2f} % (start: "
+            f"{np.sqrt(np.mean(r['residual_initial_pct'].to_numpy() ** 2)):.2f} %)"
+        )
+        for line in describe_identifiability(ident):
+            print(f"  {line}")
+        print(f"  calibrated vehicle: studies/{self.name}_vehicle.toml")
+
+
+def _targets_phrase(targets: list[Any]) -> str:
+    """``20 values of Bhatt 2016 Tables II and III``-style summary of what was fitted to."""
+    srcs = sorted({t.source.split(" (")[0] for t in targets if t.source})
+    return f"{len(targets)} values of " + ("; ".join(srcs) if srcs else "the reference results")
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def run_studies(
+    sc: Scenario, sr: ScenarioResult, log: Callable[[str], None] | None = None
+) -> list[Any]:
+    """Run every study of a scenario (called by :func:`evsim.runner.run_scenario`)."""
+    say = log or (lambda s: None)
+    check_studies(list(sc.studies), [r.id for r in sc.runs], sc.file)
+    out: list[Any] = []
+    for spec in sc.studies:
+        t0 = time.perf_counter()
+        st: SweepStudy | CalibrationStudy = (
+            CalibrationStudy(spec) if spec["kind"] == "calibration" else SweepStudy(spec)
+        )
+        st.run(sc, sr, say)
+        say(f"  study {spec['name']} ({spec['kind']}) in {time.perf_counter() - t0:.2f} s")
+        out.append(st)
+    return out

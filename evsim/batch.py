@@ -1,0 +1,1214 @@
+"""Many variants of a vehicle on one input, evaluated at once: vectorised over a variant axis.
+
+What it computes
+----------------
+For every variant, exactly what :func:`evsim.engine.simulate` reports for a
+repeating input under the ``ignore`` policy: the range (distance, time, lap)
+at each SOC threshold, and at the stop (the lowest threshold) the distance,
+duration, charge, energies of every kind of the balance, terminal and cell
+energy, recovered and traction energy and the limit flags. It agrees with
+``simulate`` to round-off (tests hold ranges to 1e-9 relative).
+
+How
+---
+Under ``ignore`` the vehicle follows the trace whatever it demands, so every
+lap of a repeated input is the same: one lap is evaluated with
+:func:`evsim.engine.step_kernel` on ``(n_variants, n_steps)`` arrays (the
+vehicle's scalar parameters stacked as ``(n_variants, 1)`` columns, which the
+physics functions broadcast), and the run is then solved lap-free. With the
+lap's cumulative charge ``q_k`` (step ends), its total ``Q_lap`` and its
+highest prefix ``q_max``, a threshold charge ``Q_thr`` is first reached in
+lap ``j = ceil((Q_thr - q_max) / Q_lap)`` (0-based, ``j >= 0``), at the first
+step of that lap with ``j Q_lap + q_k >= Q_thr``; inside the step charge is
+linear in time (constant current), as in the engine. The lowest threshold
+ends the run: like the engine, its step is split at the crossing and the
+split step re-evaluated at its own mean speed until the crossing time is
+self-consistent. Totals at the stop are ``j`` laps plus the partial lap.
+"Laps" are accumulated by the engine's own sequential sums, so even the
+round-off follows it.
+
+Memory is bounded: variants are processed in chunks of at most
+``chunk_cells`` kernel cells (variant x step); a lap longer than that is cut
+into blocks of steps (two passes). Chunks run in this process, in a pool of
+local processes, or on a Dask cluster; chunk boundaries depend only on
+``chunk_cells``, never on the number of workers, so every way of running
+gives bit-identical results. Each chunk returns only its variants' summaries.
+
+What falls back
+---------------
+Inputs the lap argument does not cover are evaluated variant by variant with
+:func:`evsim.engine.simulate` (and logged, never silently): the ``follow``
+policy (the achieved speed depends on the vehicle), scheduled events, and
+distance, time or lap stops. Grade columns are covered (per-step slope).
+A parameter the kernel only takes as a scalar (it branches on it in Python)
+splits the batch into groups of equal values; :func:`scalar_only_parameters`
+says which those are for the installed engine.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from functools import cache
+from typing import Any
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from evsim.components import Vehicle
+from evsim.constants import RPM_TO_RADPS
+from evsim.engine import (
+    ENERGY_KINDS,
+    RunResult,
+    RunSettings,
+    StepParams,
+    Trace,
+    simulate,
+    step_energies_j,
+    step_kernel,
+    threshold_label,
+)
+from evsim.errors import InputError, did_you_mean
+
+Array = NDArray[np.float64]
+
+#: Default bound on the kernel cells (variants x steps) of one chunk: about 60 float64
+#: temporaries per cell, so some 60 MB of working memory per worker.
+CHUNK_CELLS = 131_072
+
+#: Below this many kernel cells a batch runs in this process unless workers are asked for.
+SMALL_BATCH_CELLS = 2_000_000
+#: How long to try to reach a Dask scheduler before giving up [s].
+DASK_CONNECT_TIMEOUT_S = 20.0
+
+#: Parameter path -> (component attribute of Vehicle, field). ``None`` component: the Vehicle itself.
+PATH_FIELDS: dict[str, tuple[str | None, str]] = {
+    "vehicle.mass_kg": ("chassis", "mass_kg"),
+    "vehicle.frontal_area_m2": ("chassis", "frontal_area_m2"),
+    "vehicle.drag_coefficient": ("chassis", "drag_coefficient"),
+    "vehicle.rotating_mass_factor": ("chassis", "rotating_mass_factor"),
+    "vehicle.rotating_mass_in_inertia": ("chassis", "rotating_mass_in_inertia"),
+    "vehicle.top_speed_kmh": (None, "top_speed_kmh"),
+    "vehicle.acceleration_0_60_s": (None, "acceleration_0_60_s"),
+    "environment.gravity_mps2": ("environment", "gravity_mps2"),
+    "environment.air_density_kgpm3": ("environment", "air_density_kgpm3"),
+    "environment.wind_mps": ("environment", "wind_mps"),
+    "tyres.diameter_m": ("tyres", "diameter_m"),
+    "tyres.rolling_f0": ("tyres", "f_r0"),
+    "tyres.rolling_f1": ("tyres", "f_r1"),
+    "tyres.rolling_f4": ("tyres", "f_r4"),
+    "tyres.bearing_k_b": ("tyres", "k_b"),
+    "drivetrain.gear_ratio": ("gearbox", "ratio"),
+    "drivetrain.gearbox_efficiency": ("gearbox", "efficiency"),
+    "motor.torque_max_nm": ("motor", "torque_max_nm"),
+    "motor.power_max_w": ("motor", "power_max_w"),
+    "motor.speed_max_rpm": ("motor", "speed_max_rpm"),
+    "motor.constant_efficiency": ("motor", "constant_efficiency"),
+    "motor.loss_model.copper_w_per_nm2": ("motor.loss_model", "copper_w_per_nm2"),
+    "motor.loss_model.iron_w_per_radps": ("motor.loss_model", "iron_w_per_radps"),
+    "motor.loss_model.windage_w_per_radps3": ("motor.loss_model", "windage_w_per_radps3"),
+    "motor.loss_model.constant_w": ("motor.loss_model", "constant_w"),
+    "motor.loss_model.base_speed_rpm": ("motor.loss_model", "base_speed_rpm"),
+    "battery.open_circuit_voltage_v": ("battery", "open_circuit_voltage_v"),
+    "battery.resistance_ohm": ("battery", "resistance_ohm"),
+    "battery.capacity_ah": ("battery", "capacity_ah"),
+    "battery.initial_soc": ("battery", "initial_soc"),
+    "auxiliary.power_w": (None, "auxiliary_w"),
+    "regen.fraction": ("regen", "fraction"),
+    "regen.max_torque_nm": ("regen", "max_torque_nm"),
+    "regen.max_power_w": ("regen", "max_power_w"),
+    "regen.fade_speed_kmh": ("regen", "fade_speed_kmh"),
+    "regen.limit_to_envelope": ("regen", "limit_to_envelope"),
+}
+#: Per-step loads, by their scenario paths (they go to the kernel, not into the vehicle).
+LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
+#: Switches the kernel branches on: variants are grouped by their value.
+BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
+#: Fields the kernel reads in a Python ``if`` in some versions; probed by :func:`scalar_only_parameters`.
+_PROBED = ("regen.fade_speed_kmh", "battery.resistance_ohm", "motor.constant_efficiency")
+#: Fields that do not enter the physics (reported only).
+_REPORT_ONLY = ("vehicle.top_speed_kmh", "vehicle.acceleration_0_60_s")
+#: Iterations of the split-step fixed point (the engine stops at 4; see the report to the lead).
+_SPLIT_ITERATIONS = 60
+FLAG_KINDS = ("limited", "over_torque", "over_speed", "over_battery", "outside_map")
+
+
+# --------------------------------------------------------------------------- variants
+
+
+def parameter_value(veh: Vehicle, path: str) -> Any:
+    """The value of a parameter path in a vehicle (``None`` where the component is absent)."""
+    comp, attr = _field(path)
+    obj = _component(veh, comp)
+    return None if obj is None else getattr(obj, attr)
+
+
+def _field(path: str) -> tuple[str | None, str]:
+    if path not in PATH_FIELDS:
+        raise InputError(
+            f"unknown parameter{did_you_mean(path, [*PATH_FIELDS, *LOAD_PATHS])}",
+            key=path,
+            expected="a parameter path such as drivetrain.gear_ratio (tyres.size: use tyres.diameter_m)",
+        )
+    return PATH_FIELDS[path]
+
+
+def _component(veh: Vehicle, comp: str | None) -> Any:
+    if comp is None:
+        return veh
+    if comp == "motor.loss_model":
+        return veh.motor.loss_model
+    return getattr(veh, comp)
+
+
+def with_values(veh: Vehicle, values: Mapping[str, Any]) -> Vehicle:
+    """A copy of ``veh`` with parameters set by path (scalars, or ``(n, 1)`` arrays for a stack).
+
+    Follows :func:`evsim.vehicle.build_vehicle`: a loss model whose base speed
+    was not given keeps following ``power_max / torque_max``. Load paths
+    (``road.*``, ``loads.*``) are not vehicle parameters and are refused.
+    """
+    by_comp: dict[str | None, dict[str, Any]] = {}
+    for path, val in values.items():
+        if path in LOAD_PATHS:
+            raise InputError(
+                "a load, not a vehicle parameter",
+                key=path,
+                expected="a vehicle path; pass loads to run_batch",
+            )
+        comp, attr = _field(path)
+        if comp == "motor.loss_model" and veh.motor.loss_model is None:
+            raise InputError(
+                "the vehicle's motor has no loss model",
+                key=path,
+                expected="a vehicle with [motor.loss_model] (its map or constant efficiency cannot take loss coefficients)",
+            )
+        if path == "motor.constant_efficiency" and veh.motor.constant_efficiency is None:
+            raise InputError(
+                "the vehicle's motor has no constant efficiency",
+                key=path,
+                expected="a vehicle with motor.constant_efficiency",
+            )
+        by_comp.setdefault(comp, {})[attr] = val
+    mo = veh.motor
+    lm_changes = by_comp.pop("motor.loss_model", {})
+    mo_changes = by_comp.pop("motor", {})
+    if (
+        mo.loss_model is not None
+        and "base_speed_rpm" not in lm_changes
+        and veh.parameters.get("motor.loss_model.base_speed_rpm", 0.0) is None
+        and ("power_max_w" in mo_changes or "torque_max_nm" in mo_changes)
+    ):
+        p = mo_changes.get("power_max_w", mo.power_max_w)
+        t = mo_changes.get("torque_max_nm", mo.torque_max_nm)
+        lm_changes["base_speed_rpm"] = p / (t * RPM_TO_RADPS)
+    if lm_changes:
+        assert mo.loss_model is not None
+        mo_changes["loss_model"] = replace(mo.loss_model, **lm_changes)
+    changes: dict[str, Any] = by_comp.pop(None, {})
+    if mo_changes:
+        changes["motor"] = replace(mo, **mo_changes)
+    for comp, ch in by_comp.items():
+        assert comp is not None
+        changes[comp] = replace(getattr(veh, comp), **ch)
+    if all(np.ndim(v) == 0 for v in values.values()):
+        params = dict(veh.parameters)
+        for path, val in values.items():
+            params[path] = val
+        changes["parameters"] = params
+    return replace(veh, **changes)
+
+
+@dataclass(frozen=True)
+class VariantSet:
+    """Variants as a base vehicle and columns of parameter values (one row per variant).
+
+    ``columns`` maps parameter paths (vehicle paths and ``road.slope_pct``,
+    ``loads.payload_kg``, ``loads.auxiliary_w``) to 1-D arrays of length ``n``.
+    Vehicle parameters absent from ``columns`` keep the base's values; loads
+    absent from it come from the run settings.
+    """
+
+    base: Vehicle
+    columns: dict[str, NDArray[Any]]
+    n: int
+
+    def vehicle(self, i: int) -> Vehicle:
+        """Variant ``i`` as an ordinary (scalar) Vehicle."""
+        vals = {p: _scalar(c[i]) for p, c in self.columns.items() if p not in LOAD_PATHS}
+        return with_values(self.base, vals) if vals else self.base
+
+    def settings(self, i: int, settings: RunSettings) -> RunSettings:
+        """Run settings of variant ``i`` (its loads)."""
+        sl, pl_, aux = _loads(self, settings)
+        return replace(
+            settings,
+            params=StepParams(float(sl[i]), float(pl_[i]), float(aux[i])),
+        )
+
+
+def _scalar(x: Any) -> Any:
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    return float(x)
+
+
+def variant_set(
+    variants: Sequence[Vehicle] | pl.DataFrame | Mapping[str, Any],
+    vehicle: Vehicle | None = None,
+) -> VariantSet:
+    """Normalise what :func:`run_batch` accepts into a :class:`VariantSet`."""
+    if isinstance(variants, pl.DataFrame | Mapping):
+        if vehicle is None:
+            raise InputError(
+                "a parameter table needs a base vehicle",
+                key="vehicle",
+                expected="run_batch(table, trace, settings, vehicle=load_vehicle(...))",
+            )
+        cols: dict[str, NDArray[Any]] = {}
+        items = (
+            [(c, variants[c].to_numpy()) for c in variants.columns]
+            if isinstance(variants, pl.DataFrame)
+            else [(c, np.asarray(v)) for c, v in variants.items()]
+        )
+        n = None
+        for name, arr in items:
+            if name == "variant":
+                continue
+            if name not in PATH_FIELDS and name not in LOAD_PATHS:
+                raise InputError(
+                    f"unknown parameter column{did_you_mean(name, [*PATH_FIELDS, *LOAD_PATHS])}",
+                    key=name,
+                    expected="columns named by parameter paths (and optionally 'variant')",
+                )
+            a = np.asarray(arr)
+            if a.ndim != 1:
+                raise InputError("not a column", key=name, value=a.shape, expected="a 1-D column")
+            if n is None:
+                n = a.size
+            elif a.size != n:
+                raise InputError(
+                    "columns of different lengths", key=name, value=a.size, expected=f"{n} values"
+                )
+            cols[name] = a.astype(bool) if name in BOOL_PATHS else a.astype(float)
+        if n is None:
+            n = variants.height if isinstance(variants, pl.DataFrame) else 0
+        _check_columns(vehicle, cols)
+        return VariantSet(vehicle, cols, int(n))
+    vs = list(variants)
+    if not vs:
+        raise InputError("no variants", key="variants", expected="at least one vehicle")
+    base = vs[0]
+    cols = {}
+    for path in PATH_FIELDS:
+        if path in _REPORT_ONLY:
+            continue
+        vals = [parameter_value(v, path) for v in vs]
+        if any(x is None for x in vals):
+            if all(x is None for x in vals):
+                continue
+            raise InputError(
+                "the variants' motors are not of one kind",
+                key=path,
+                expected="vehicles whose motors all use the same efficiency description",
+            )
+        if any(x != vals[0] for x in vals):
+            cols[path] = np.asarray(vals, dtype=bool if path in BOOL_PATHS else float)
+    for v in vs[1:]:
+        if not _same_structure(base, v):
+            raise InputError(
+                "the variants differ in more than numeric parameters (motor map, motor kind)",
+                key="variants",
+                expected="vehicles that differ only by parameter values; run other maps as separate batches",
+            )
+    return VariantSet(base, cols, len(vs))
+
+
+def _same_structure(a: Vehicle, b: Vehicle) -> bool:
+    ma, mb = a.motor, b.motor
+    if (ma.efficiency_map is None) != (mb.efficiency_map is None):
+        return False
+    if ma.efficiency_map is not None and mb.efficiency_map is not None:
+        ea, eb = ma.efficiency_map, mb.efficiency_map
+        if ea is not eb and not (
+            np.array_equal(ea.speed_rpm, eb.speed_rpm)
+            and np.array_equal(ea.torque_nm, eb.torque_nm)
+            and np.array_equal(ea.efficiency, eb.efficiency)
+            and _same_table(ea.regen_efficiency, eb.regen_efficiency)
+        ):
+            return False
+    return (ma.loss_model is None) == (mb.loss_model is None) and (
+        ma.constant_efficiency is None
+    ) == (mb.constant_efficiency is None)
+
+
+def _same_table(a: Array | None, b: Array | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(a, b))
+
+
+def _check_columns(base: Vehicle, cols: dict[str, NDArray[Any]]) -> None:
+    """Bounds of every value, checked vectorised against the vehicle and scenario specs."""
+    from evsim.scenario import all_parameter_paths
+
+    specs = all_parameter_paths()
+    for path, a in cols.items():
+        if path in BOOL_PATHS:
+            continue
+        comp, _ = PATH_FIELDS.get(path, (None, ""))
+        if comp == "motor.loss_model" and base.motor.loss_model is None:
+            with_values(base, {path: 1.0})  # raises the explanation
+        if path == "motor.constant_efficiency" and base.motor.constant_efficiency is None:
+            with_values(base, {path: 0.9})
+        node = specs.get(path)
+        if node is None:
+            continue
+        bad = ~np.isfinite(a)
+        if node.allow_inf:
+            bad = np.isnan(a)
+        if node.minimum is not None:
+            bad |= (a < node.minimum) | ((a == node.minimum) & node.exclusive_minimum)
+        if node.maximum is not None:
+            bad |= (a > node.maximum) | ((a == node.maximum) & node.exclusive_maximum)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"variant {i}: value out of bounds ({int(bad.sum())} of {a.size} variants)",
+                key=path,
+                value=float(a[i]),
+                expected=node.describe(),
+            )
+
+
+def _loads(vs: VariantSet, s: RunSettings) -> tuple[Array, Array, Array]:
+    n = vs.n
+    p = s.params
+    slope = vs.columns.get("road.slope_pct")
+    payload = vs.columns.get("loads.payload_kg")
+    aux = vs.columns.get("loads.auxiliary_w")
+    if aux is None:
+        aux = vs.columns.get("auxiliary.power_w")
+    return (
+        np.full(n, p.slope_pct) if slope is None else np.asarray(slope, dtype=float),
+        np.full(n, p.payload_kg) if payload is None else np.asarray(payload, dtype=float),
+        np.full(n, p.auxiliary_w) if aux is None else np.asarray(aux, dtype=float),
+    )
+
+
+# --------------------------------------------------------------------------- what the kernel takes as arrays
+
+
+@cache
+def _probe(path: str) -> bool:
+    """Whether the installed kernel takes ``path`` as an ``(n, 1)`` array, with the same results."""
+    from evsim.components import (
+        Battery,
+        Chassis,
+        Gearbox,
+        Motor,
+        Regen,
+        Tyres,
+    )
+
+    veh = Vehicle(
+        "probe",
+        Chassis(1000.0, 2.0, 0.3, 1.05),
+        Tyres("probe", 0.55, 0.009, 0.001, 0.001, 0.005),
+        Gearbox(8.0, 0.97),
+        Motor(50.0, 20000.0, 8000.0, constant_efficiency=0.9),
+        Battery(50.0, 0.01, 100.0),
+        300.0,
+        Regen(fraction=0.8, fade_speed_kmh=5.0),
+    )
+    a, b = {
+        "regen.fade_speed_kmh": (0.0, 8.0),
+        "battery.resistance_ohm": (0.0, 0.02),
+        "motor.constant_efficiency": (0.85, 0.9),
+    }[path]
+    v0 = np.array([0.0, 5.0, 10.0, 3.0])
+    v1 = np.array([5.0, 10.0, 3.0, 0.0])
+    dt = np.ones(4)
+    try:
+        stacked = with_values(veh, {path: np.array([[a], [b]])})
+        ks = step_kernel(
+            stacked,
+            np.broadcast_to(v0, (2, 4)),
+            np.broadcast_to(v1, (2, 4)),
+            np.broadcast_to(dt, (2, 4)),
+            0.0,
+            0.0,
+            300.0,
+        )
+        for i, x in enumerate((a, b)):
+            k1 = step_kernel(with_values(veh, {path: x}), v0, v1, dt, 0.0, 0.0, 300.0)
+            if not np.array_equal(ks["battery_current_a"][i], k1["battery_current_a"]):
+                return False
+    except (ValueError, TypeError):
+        return False
+    return True
+
+
+def scalar_only_parameters() -> list[str]:
+    """Parameter paths the installed kernel cannot take as arrays: batches split by their value."""
+    return [p for p in _PROBED if not _probe(p)] + list(BOOL_PATHS)
+
+
+# --------------------------------------------------------------------------- chunk evaluation
+
+
+@dataclass(frozen=True)
+class _Task:
+    """One chunk of variants: a stacked vehicle and its loads (pickled to workers)."""
+
+    vehicle: Vehicle
+    time_s: Array
+    speed_mps: Array
+    grade_pct: Array | None
+    settings: RunSettings
+    slope_pct: Array
+    payload_kg: Array
+    auxiliary_w: Array
+    chunk_cells: int
+
+
+_SUM_KEYS = (*ENERGY_KINDS, "terminal", "recovered", "traction")
+
+
+def _step_sums(k: dict[str, Array]) -> dict[str, Array]:
+    """Per-step quantities summed into a run's totals [J], and flags (0/1)."""
+    dt = k["dt_s"]
+    en = step_energies_j(k)
+    out = {kind: np.broadcast_to(en[kind], k["battery_current_a"].shape) for kind in ENERGY_KINDS}
+    out["terminal"] = k["battery_power_w"] * dt
+    mm = k["motor_mech_power_w"]
+    out["recovered"] = np.where(mm < 0, -mm, 0.0) * dt
+    ps = k["shaft_power_w"]
+    out["traction"] = np.broadcast_to(np.where(ps > 0, ps, 0.0) * dt, mm.shape)
+    for f in FLAG_KINDS:
+        out[f] = np.broadcast_to(k[f], mm.shape)
+    return out
+
+
+def _col(x: Any, n: int) -> Array:
+    """A vehicle field (scalar or (n, 1)) as a length-n vector."""
+    return np.broadcast_to(np.asarray(x, dtype=float).reshape(-1), (n,)).astype(float)
+
+
+def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
+    """Summaries of one chunk of variants (see the module docstring)."""
+    veh, s = task.vehicle, task.settings
+    nv = task.slope_pct.size
+    t = task.time_s - task.time_s[0]
+    dur = float(task.time_s[-1] - task.time_s[0])
+    t0, t1 = t[:-1], t[1:]
+    dt = t1 - t0
+    v0s, v1s = task.speed_mps[:-1], task.speed_mps[1:]
+    grade = None if task.grade_pct is None else task.grade_pct[:-1]
+    m = dt.size
+    sl = task.slope_pct[:, None]
+    pay = task.payload_kg[:, None]
+    aux = task.auxiliary_w[:, None]
+
+    def slope_at(a: int, b: int) -> Array:
+        return sl if grade is None else grade[None, a:b] + sl
+
+    def kernel(a: int, b: int) -> dict[str, Array]:
+        shape = (nv, b - a)
+        return step_kernel(
+            veh,
+            np.broadcast_to(v0s[a:b], shape),
+            np.broadcast_to(v1s[a:b], shape),
+            np.broadcast_to(dt[a:b], shape),
+            slope_at(a, b),
+            pay,
+            aux,
+        )
+
+    bs = max(1, task.chunk_cells // max(nv, 1))
+    blocks = [(a, min(a + bs, m)) for a in range(0, m, bs)]
+    # pass 1: the lap's charge per step (and, over blocks of steps, its totals)
+    dq = np.empty((nv, m))
+    lap: dict[str, Array] | None = None
+    cached: dict[str, Array] | None = None
+    if len(blocks) == 1:
+        k = kernel(0, m)
+        dq[:] = k["battery_current_a"] * dt
+        cached = _step_sums(k)  # totals and partial sums later, in one pass (reduceat)
+        del k
+    else:
+        lap = {key: np.zeros(nv) for key in (*_SUM_KEYS, *FLAG_KINDS)}
+        for a, b in blocks:
+            k = kernel(a, b)
+            dq[:, a:b] = k["battery_current_a"] * dt[a:b]
+            sums = _step_sums(k)
+            for key in lap:
+                lap[key] = lap[key] + sums[key].sum(axis=1)
+            del k, sums
+    cumq = np.cumsum(dq, axis=1)
+    del dq
+    cumd = np.cumsum(0.5 * (v0s + v1s) * dt)
+    q_lap = cumq[:, -1]
+    q_max = cumq.max(axis=1)
+    d_lap = float(cumd[-1])
+
+    cap = _col(veh.battery.capacity_c, nv)
+    soc0 = _col(veh.battery.initial_soc, nv)
+    tol = 1e-9 * cap
+    thresholds = sorted(s.soc_thresholds, reverse=True)
+    pending = [x for x in thresholds if np.any(x < soc0)]
+    lowest = pending[-1] if pending else None
+
+    # laps before the crossing: the engine's own sequential sums (cumsum of repeats)
+    def laps_needed(q_thr: Array) -> Array:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            est = np.ceil((q_thr - tol - q_max) / q_lap)
+        est = np.where(q_max >= q_thr - tol, 0.0, est)
+        ok = (q_lap > 0) | (q_max >= q_thr - tol)
+        if not s.repeat:
+            ok &= q_max >= q_thr - tol
+        return np.where(ok, np.maximum(est, 0.0), -1.0)
+
+    q_stop = (soc0 - lowest) * cap if lowest is not None else np.full(nv, np.inf)
+    j_low = laps_needed(q_stop) if lowest is not None else np.full(nv, -1.0)
+    j_cap = int(np.max(j_low, initial=0)) + 2
+    exact_folds = j_cap <= 20_000
+
+    def fold(x: Array, j: Array) -> Array:
+        """``x`` added ``j`` times to 0.0, sequentially (as the engine accumulates laps)."""
+        ji = np.clip(j, 0, None).astype(np.int64)
+        if not exact_folds:
+            return ji * x
+        jm = int(ji.max(initial=0))
+        if jm == 0:
+            return np.zeros_like(np.asarray(x, dtype=float) * ji)
+        xx = np.broadcast_to(np.asarray(x, dtype=float), ji.shape)
+        reps = np.cumsum(np.broadcast_to(xx[:, None], (ji.size, jm)), axis=1)
+        reps = np.concatenate([np.zeros((ji.size, 1)), reps], axis=1)
+        return reps[np.arange(ji.size), ji]
+
+    def first_lap(q_thr: Array) -> Array:
+        j = laps_needed(q_thr)
+        # the estimate is one off at most where the sequential sums round differently
+        for _ in range(2):
+            ok = j >= 0
+            lo = np.where(ok & (j > 0), j - 1, j)
+            earlier = ok & (j > 0) & (fold(q_lap, lo) + q_max >= q_thr - tol)
+            j = np.where(earlier, lo, j)
+            later = ok & (fold(q_lap, j) + q_max < q_thr - tol)
+            j = np.where(later, j + 1, j)
+        return j
+
+    rows = np.arange(nv)
+    out: dict[str, NDArray[Any]] = {}
+
+    def step_of(q_prev: Array, q_thr: Array, band: Array | float) -> Array:
+        hit = (q_prev[:, None] + cumq) >= (q_thr - band)[:, None]
+        return np.argmax(hit, axis=1)
+
+    def kernel_at(idx: Array, v0: Array, v1: Array, dtt: Array) -> dict[str, Array]:
+        slope = sl if grade is None else grade[idx][:, None] + sl
+        return step_kernel(veh, v0[:, None], v1[:, None], dtt[:, None], slope, pay, aux)
+
+    for i_thr, thr in enumerate(thresholds):
+        label = threshold_label(thr)
+        is_lowest = lowest is not None and i_thr == thresholds.index(lowest)
+        dist = np.full(nv, np.nan)
+        tim = np.full(nv, np.nan)
+        lapn = np.full(nv, -1, dtype=np.int64)
+        at_start = thr >= soc0
+        dist[at_start], tim[at_start], lapn[at_start] = 0.0, 0.0, 0
+        if not is_lowest and not at_start.all():
+            q_thr = (soc0 - thr) * cap
+            j = first_lap(q_thr)
+            ok = (j >= 0) & ~at_start
+            qp = fold(q_lap, j)
+            kk = step_of(qp, q_thr, tol)
+            qb = np.where(kk > 0, qp + cumq[rows, np.maximum(kk - 1, 0)], qp)
+            cur = kernel_at(kk, v0s[kk], v1s[kk], dt[kk])["battery_current_a"][:, 0]
+            dtk = dt[kk]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tau = np.where(cur > 0, np.clip((q_thr - qb) / cur, 0.0, dtk), dtk)
+            t0k = t0[kk] + j * dur
+            dp = fold(np.full(nv, d_lap), j)
+            db = np.where(kk > 0, dp + cumd[np.maximum(kk - 1, 0)], dp)
+            acc = (v1s[kk] - v0s[kk]) / dtk
+            dd = db + v0s[kk] * tau + 0.5 * acc * tau * tau
+            dist = np.where(ok, dd, dist)
+            tim = np.where(ok, t0k + tau, tim)
+            lapn = np.where(ok, j + 1, lapn)
+        out[f"range_{label}_m"] = dist
+        out[f"time_{label}_s"] = tim
+        out[f"lap_{label}"] = lapn
+
+    # the stop: the lowest threshold (its step split at the crossing, as the engine does)
+    totals = {key: np.full(nv, np.nan) for key in (*_SUM_KEYS, *FLAG_KINDS)}
+    stop = {
+        "distance_m": np.full(nv, np.nan),
+        "duration_s": np.full(nv, np.nan),
+        "charge_c": np.full(nv, np.nan),
+        "n_steps": np.full(nv, -1, dtype=np.int64),
+    }
+    reason = np.full(nv, "lowest SOC threshold", dtype=object)
+    if lowest is None:
+        reason[:] = "no threshold below the initial SOC"
+    else:
+        label = threshold_label(lowest)
+        j = first_lap(q_stop)
+        ok = (j >= 0) & (lowest < soc0)
+        jj = np.where(ok, j, 0)
+        qp = fold(q_lap, jj)
+        kk = step_of(qp, q_stop, 1e-12)
+        none = ~((qp[:, None] + cumq) >= (q_stop - 1e-12)[:, None]).any(axis=1)
+        kk = np.where(none, step_of(qp, q_stop, tol), kk)
+        qb = np.where(kk > 0, qp + cumq[rows, np.maximum(kk - 1, 0)], qp)
+        v0k, v1k, dtk = v0s[kk], v1s[kk], dt[kk]
+        cur = kernel_at(kk, v0k, v1k, dtk)["battery_current_a"][:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = np.where(cur > 0, np.clip((q_stop - qb) / cur, 0.0, dtk), dtk)
+        active = ok.copy()
+        # the engine's fixed point, run to convergence (its first iterations are the engine's)
+        for _ in range(_SPLIT_ITERATIONS):
+            if not active.any():
+                break
+            vtau = v0k + (v1k - v0k) * tau / dtk
+            i_sub = kernel_at(kk, v0k, vtau, np.maximum(tau, 1e-12))["battery_current_a"][:, 0]
+            stop_now = active & (i_sub <= 0)
+            active &= ~stop_now
+            with np.errstate(divide="ignore", invalid="ignore"):
+                new = np.clip((q_stop - qb) / i_sub, 0.0, dtk)
+            conv = active & (np.abs(new - tau) < 1e-13 * np.maximum(1.0, dtk))
+            tau = np.where(active, new, tau)
+            active &= ~conv
+        t0k = t0[kk] + jj * dur
+        t1k = t1[kk] + jj * dur
+        t_cut = t0k + tau
+        at_end = np.abs(t_cut - t1k) <= 1e-9
+        at_begin = (np.abs(t_cut - t0k) <= 1e-9) & (kk > 0) & ~at_end
+        # the split step: speed linear in time up to the cut
+        slope_v = (v1k - v0k) / (t1k - t0k)
+        v_cut = np.where(at_end, v1k, slope_v * (t_cut - t0k) + v0k)
+        t_end = np.where(at_end, t1k, t_cut)
+        dt_sub = np.where(at_end, dtk, t_end - t0k)
+        ksub = kernel_at(kk, v0k, v_cut, np.where(at_begin, dtk, dt_sub))
+        sub = {key: np.asarray(v)[:, 0] for key, v in _step_sums(ksub).items()}
+        i2 = ksub["battery_current_a"][:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau2 = np.where(i2 > 0, np.clip((q_stop - qb) / i2, 0.0, dt_sub), dt_sub)
+            acc = (v_cut - v0k) / dt_sub
+        dp = fold(np.full(nv, d_lap), jj)
+        cd_before = np.where(kk > 0, cumd[np.maximum(kk - 1, 0)], 0.0)
+        db = np.where(kk > 0, dp + cd_before, dp)
+        dd = db + v0k * tau2 + 0.5 * acc * tau2 * tau2
+        d_sub = 0.5 * (v0k + v_cut) * dt_sub
+        # partial lap: the steps before the split one
+        lap, partial = _lap_and_partial(kernel, blocks, cached, lap, np.where(ok, kk, 0), nv, m)
+        include_sub = ~at_begin
+        for key in (*_SUM_KEYS, *FLAG_KINDS):
+            full = fold(lap[key], jj) if key in _SUM_KEYS else jj * lap[key]
+            part = partial[key] + np.where(include_sub, sub[key], 0.0)
+            totals[key] = np.where(ok, full + part, np.nan)
+        dist_stop = dp + np.where(include_sub, cd_before + d_sub, cd_before)
+        cq_before = np.where(kk > 0, cumq[rows, np.maximum(kk - 1, 0)], 0.0)
+        charge = qp + np.where(include_sub, cq_before + i2 * dt_sub, cq_before)
+        stop["distance_m"] = np.where(ok, dist_stop, np.nan)
+        stop["duration_s"] = np.where(ok, np.where(at_begin, t0k, t_end), np.nan)
+        stop["charge_c"] = np.where(ok, charge, np.nan)
+        stop["n_steps"] = np.where(ok, jj * m + kk + np.where(include_sub, 1, 0), -1)
+        rng = np.where(at_begin, db, dd)
+        out[f"range_{label}_m"] = np.where(ok, rng, out.get(f"range_{label}_m", np.nan))
+        out[f"time_{label}_s"] = np.where(ok, np.where(at_begin, t0k, t0k + tau2), np.nan)
+        out[f"lap_{label}"] = np.where(ok, jj + 1, -1)
+        reason = np.where(
+            ok,
+            reason,
+            "no net charge drawn per lap: the threshold is never reached"
+            if s.repeat
+            else "end of input",
+        )
+        if not s.repeat:
+            # a single pass that does not reach the threshold stops at the end of the input
+            endp = ~ok
+            for key in (*_SUM_KEYS, *FLAG_KINDS):
+                totals[key] = np.where(endp, lap[key], totals[key])
+            stop["distance_m"] = np.where(endp, d_lap, stop["distance_m"])
+            stop["duration_s"] = np.where(endp, dur, stop["duration_s"])
+            stop["charge_c"] = np.where(endp, q_lap, stop["charge_c"])
+            stop["n_steps"] = np.where(endp, m, stop["n_steps"])
+    for key in _SUM_KEYS:
+        out[f"e_{key}_j"] = totals[key]
+    for f in FLAG_KINDS:
+        out[f"{f}_steps"] = np.where(np.isnan(totals[f]), -1, totals[f]).astype(np.int64)
+    out.update(stop)
+    out["stop_reason"] = reason.astype(str)
+    out["soc0"] = soc0
+    out["capacity_c"] = cap
+    out["lap_duration_s"] = np.full(nv, dur)
+    out["lap_charge_c"] = q_lap
+    out["cells"] = np.full(nv, m, dtype=np.int64)
+    return out
+
+
+def _lap_and_partial(
+    kernel: Callable[[int, int], dict[str, Array]],
+    blocks: list[tuple[int, int]],
+    cached: dict[str, Array] | None,
+    lap: dict[str, Array] | None,
+    kk: NDArray[np.intp],
+    nv: int,
+    m: int,
+) -> tuple[dict[str, Array], dict[str, Array]]:
+    """The lap's totals and the sums over its steps before ``kk`` (per variant)."""
+    keys = (*_SUM_KEYS, *FLAG_KINDS)
+    if cached is not None:
+        # one pass per quantity: row r splits at r*m + kk[r] into the partial and the rest
+        idx = np.empty(2 * nv, dtype=np.intp)
+        idx[0::2] = np.arange(nv) * m
+        idx[1::2] = idx[0::2] + kk
+        empty = kk == 0  # reduceat gives the element itself for an empty segment
+        tot: dict[str, Array] = {}
+        part: dict[str, Array] = {}
+        for key in keys:
+            x = np.ascontiguousarray(cached[key], dtype=float).reshape(-1)
+            seg = np.add.reduceat(x, idx)
+            first, rest = seg[0::2], seg[1::2]
+            part[key] = np.where(empty, 0.0, first)
+            tot[key] = np.where(empty, rest, first + rest)
+        return tot, part
+    assert lap is not None
+    out = {key: np.zeros(nv) for key in keys}
+    kmax = int(kk.max(initial=0))
+    for a, b in blocks:
+        if a >= kmax:
+            break
+        sums = _step_sums(kernel(a, b))
+        mask = np.arange(a, b)[None, :] < kk[:, None]
+        for key in out:
+            out[key] = out[key] + np.where(mask, sums[key], 0.0).sum(axis=1)
+    return lap, out
+
+
+# --------------------------------------------------------------------------- fallback
+
+
+def needs_simulate(settings: RunSettings) -> str | None:
+    """Why a run's settings need the engine's own loop (``None``: the batch covers them)."""
+    if settings.trace_miss != "ignore":
+        return f"trace_miss = {settings.trace_miss!r}"
+    if settings.events:
+        return "scheduled events"
+    if math.isfinite(settings.max_distance_m):
+        return "a distance stop"
+    if math.isfinite(settings.max_time_s):
+        return "a time stop"
+    if math.isfinite(settings.max_laps):
+        return "a lap stop"
+    return None
+
+
+@dataclass(frozen=True)
+class _SimTask:
+    vehicles: tuple[Vehicle, ...]
+    settings: tuple[RunSettings, ...]
+    trace: Trace
+
+
+def _eval_simulate(task: _SimTask) -> dict[str, NDArray[Any]]:
+    rows = [
+        summarise(simulate(v, task.trace, replace(s, keep_series=False)))
+        for v, s in zip(task.vehicles, task.settings, strict=True)
+    ]
+    return {k: np.asarray([r[k] for r in rows]) for k in rows[0]}
+
+
+def summarise(r: RunResult) -> dict[str, Any]:
+    """A run's result in the batch's raw form (SI), for the fallback and for comparisons."""
+    out: dict[str, Any] = {}
+    for t in r.thresholds:
+        out[f"range_{t.label}_m"] = np.nan if t.distance_m is None else t.distance_m
+        out[f"time_{t.label}_s"] = np.nan if t.time_s is None else t.time_s
+        out[f"lap_{t.label}"] = -1 if t.lap is None else t.lap
+    for kind in ENERGY_KINDS:
+        out[f"e_{kind}_j"] = r.totals_j[kind]
+    out["e_terminal_j"] = r.terminal_energy_j
+    out["e_recovered_j"] = r.recovered_j
+    out["e_traction_j"] = r.traction_j
+    for f in FLAG_KINDS:
+        out[f"{f}_steps"] = r.flags[f"{f}_steps"]
+    out["distance_m"] = r.distance_m
+    out["duration_s"] = r.duration_s
+    out["charge_c"] = r.charge_c
+    out["n_steps"] = r.n_steps
+    out["stop_reason"] = r.stop_reason
+    out["soc0"] = r.vehicle.battery.initial_soc
+    out["capacity_c"] = r.vehicle.battery.capacity_c
+    out["lap_duration_s"] = r.duration_s / r.laps if r.laps else math.nan
+    out["lap_charge_c"] = math.nan
+    out["cells"] = r.n_steps
+    return out
+
+
+# --------------------------------------------------------------------------- running chunks
+
+
+def default_workers() -> int:
+    """``EVSIM_WORKERS`` (set by ``evsim --workers``) or all cores."""
+    env = os.environ.get("EVSIM_WORKERS", "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise InputError(
+                "not an integer", key="EVSIM_WORKERS", value=env, expected="an integer >= 1"
+            ) from None
+    return os.cpu_count() or 1
+
+
+class Progress:
+    """A one-line progress bar on stderr, drawn only when stderr is a terminal."""
+
+    def __init__(self, total: int, label: str, *, enabled: bool | None = None) -> None:
+        self.total = max(total, 1)
+        self.label = label
+        self.done = 0
+        self.t0 = time.perf_counter()
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self._last = 0.0
+
+    def advance(self, n: int) -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.1 and self.done < self.total:
+            return
+        self._last = now
+        frac = self.done / self.total
+        el = now - self.t0
+        eta = el / frac - el if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(
+            f"\r  {self.label} [{bar:<30}] {self.done}/{self.total} variants  {el:5.1f} s  eta {eta:5.1f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _dask_client(scheduler: Any) -> Any:
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise InputError(
+            "Dask distributed is not installed",
+            key="scheduler",
+            value=str(scheduler),
+            expected="pip install 'evsim[dask]', or no scheduler (local processes)",
+        ) from None
+    if isinstance(scheduler, str):
+        try:
+            return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
+        except OSError as e:
+            raise InputError(
+                f"cannot reach the Dask scheduler: {e}",
+                key="scheduler",
+                value=scheduler,
+                expected="the address of a running dask scheduler, e.g. tcp://host:8786",
+            ) from None
+    return scheduler
+
+
+def _run_tasks(
+    fn: Callable[[Any], dict[str, NDArray[Any]]],
+    tasks: list[Any],
+    sizes: list[int],
+    *,
+    workers: int,
+    scheduler: Any,
+    progress: Progress | None,
+) -> list[dict[str, NDArray[Any]]]:
+    """Evaluate tasks in order: here, in local processes or on Dask."""
+    results: list[dict[str, NDArray[Any]] | None] = [None] * len(tasks)
+
+    def done(i: int, r: dict[str, NDArray[Any]]) -> None:
+        results[i] = r
+        if progress is not None:
+            progress.advance(sizes[i])
+
+    if scheduler is not None:
+        from dask.distributed import as_completed
+
+        client = _dask_client(scheduler)
+        own = isinstance(scheduler, str)
+        try:
+            futs = client.map(fn, tasks, pure=False)
+            index = {f.key: i for i, f in enumerate(futs)}
+            for f in as_completed(futs):
+                done(index[f.key], f.result())
+        finally:
+            if own:
+                client.close()
+    elif workers > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as ex:
+            futs = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
+            from concurrent.futures import as_completed as cf_done
+
+            for f in cf_done(futs):
+                done(futs[f], f.result())
+    else:
+        for i, t in enumerate(tasks):
+            done(i, fn(t))
+    return [r for r in results if r is not None]
+
+
+# --------------------------------------------------------------------------- the public entry
+
+
+def run_batch(
+    variants: Sequence[Vehicle] | pl.DataFrame | Mapping[str, Any],
+    trace: Trace,
+    settings: RunSettings,
+    *,
+    vehicle: Vehicle | None = None,
+    workers: int | None = None,
+    scheduler: Any = None,
+    chunk_cells: int = CHUNK_CELLS,
+    progress: bool | None = None,
+    log: Callable[[str], None] | None = None,
+    label: str = "batch",
+    stats: dict[str, Any] | None = None,
+) -> pl.DataFrame:
+    """Evaluate many variants of a vehicle on one input; one summary row per variant.
+
+    Parameters
+    ----------
+    variants : sequence of Vehicle, or a parameter table
+        Either vehicles that differ only in numeric parameters (same motor
+        description), or a table (polars DataFrame or ``{path: values}``)
+        whose columns are parameter paths (``drivetrain.gear_ratio``,
+        ``motor.loss_model.copper_w_per_nm2``, ...) and the loads
+        ``road.slope_pct``, ``loads.payload_kg``, ``loads.auxiliary_w``;
+        a column ``variant`` is carried through. Values are checked against
+        the vehicle file's bounds.
+    trace : Trace
+        The input (one lap), as for :func:`evsim.engine.simulate`.
+    settings : RunSettings
+        Stop thresholds, repeat, loads (the defaults of the load columns).
+        The engine draws ``settings.params.auxiliary_w``; a column
+        ``auxiliary.power_w`` also sets it unless ``loads.auxiliary_w`` is given.
+    vehicle : Vehicle
+        The base vehicle of a parameter table.
+    workers : int
+        Local processes (default ``EVSIM_WORKERS`` or all cores, for batches of
+        at least :data:`SMALL_BATCH_CELLS` cells; 1: this process). Workers
+        run numpy only (no polars, no threads), so the platform's default
+        start method (fork on Linux) is safe and costs no re-import.
+    scheduler : str or dask.distributed.Client
+        Run the chunks on a Dask cluster instead (``"tcp://host:8786"``).
+    chunk_cells : int
+        Kernel cells (variants x steps) per chunk: bounds the memory of each worker.
+    progress : bool
+        Draw a progress bar on stderr (default: when stderr is a terminal and
+        the batch is large).
+    log : callable
+        Receives one-line notes (fallbacks, groups).
+    stats : dict
+        If given, receives ``cells`` (kernel cells evaluated), ``steps``
+        (engine steps the runs stand for), ``seconds``, ``engine``.
+
+    Returns
+    -------
+    polars.DataFrame
+        One row per variant, in input order: ``variant``, the parameter
+        columns, ``range_<label>_km`` / ``time_<label>_s`` / ``lap_<label>``
+        per SOC threshold (``"80"`` is SOC 0.2), and at the stop:
+        ``distance_km``, ``duration_s``, ``laps``, ``steps``,
+        ``charge_drawn_c``, ``final_soc``, ``energy_wh_per_km`` (terminals),
+        ``energy_cell_wh_per_km``, ``energy_terminal_wh``, ``energy_cell_wh``,
+        ``recovered_wh``, ``traction_wh``, ``energy_<kind>_wh`` for each kind
+        of the balance (:data:`evsim.engine.ENERGY_KINDS`),
+        ``<flag>_steps``, ``stop_reason`` and ``engine`` (``batch`` or
+        ``simulate``). Unreached thresholds are null.
+    """
+    say = log or (lambda s: None)
+    t_start = time.perf_counter()
+    vs = variant_set(variants, vehicle)
+    n = vs.n
+    m_steps = max(trace.time_s.size - 1, 1)
+    if workers is None:
+        # small batches: starting processes costs more than it saves
+        nw = default_workers() if n * m_steps >= SMALL_BATCH_CELLS else 1
+    else:
+        nw = max(1, int(workers))
+    if scheduler is None:
+        env = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip()
+        scheduler = env or None
+    sl, pay, aux = _loads(vs, settings)
+    why = needs_simulate(settings)
+    m = max(trace.time_s.size - 1, 1)
+    prog = Progress(n, label, enabled=progress if progress is not None else None)
+    if progress is None and n * m < 5_000_000:
+        prog.enabled = False
+    tasks: list[Any] = []
+    sizes: list[int] = []
+    order: list[NDArray[np.intp]] = []
+    if why is not None:
+        say(
+            f"  {label}: {why} is beyond the batch: {n} variant(s) run one by one with evsim.engine.simulate"
+        )
+        per = max(1, min(64, math.ceil(n / max(nw * 4, 1))))
+        for a in range(0, n, per):
+            idx = np.arange(a, min(a + per, n))
+            tasks.append(
+                _SimTask(
+                    tuple(vs.vehicle(int(i)) for i in idx),
+                    tuple(vs.settings(int(i), settings) for i in idx),
+                    trace,
+                )
+            )
+            sizes.append(idx.size)
+            order.append(idx)
+        fn: Callable[[Any], dict[str, NDArray[Any]]] = _eval_simulate
+        engine = "simulate"
+    else:
+        groups = _groups(vs)
+        if len(groups) > 1:
+            say(
+                f"  {label}: {len(groups)} groups of variants (the kernel takes "
+                f"{', '.join(p for p in scalar_only_parameters() if p in vs.columns)} only as scalars)"
+            )
+        nv_chunk = max(1, chunk_cells // m)
+        for idx_g in groups:
+            for a in range(0, idx_g.size, nv_chunk):
+                idx = idx_g[a : a + nv_chunk]
+                tasks.append(
+                    _Task(
+                        _stack(vs, idx),
+                        np.asarray(trace.time_s, dtype=float),
+                        np.asarray(trace.speed_mps, dtype=float),
+                        None if trace.grade_pct is None else np.asarray(trace.grade_pct, float),
+                        settings,
+                        sl[idx],
+                        pay[idx],
+                        aux[idx],
+                        chunk_cells,
+                    )
+                )
+                sizes.append(idx.size)
+                order.append(idx)
+        fn = _eval_chunk
+        engine = "batch"
+    parts = _run_tasks(fn, tasks, sizes, workers=nw, scheduler=scheduler, progress=prog)
+    prog.close()
+    raw: dict[str, NDArray[Any]] = {}
+    if parts:
+        keys = list(parts[0])
+        perm = np.concatenate(order)
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        for key in keys:
+            raw[key] = np.concatenate([p[key] for p in parts])[inv]
+    df = _frame(vs, raw, settings, engine)
+    if stats is not None:
+        el = time.perf_counter() - t_start
+        stats.update(
+            cells=int(np.sum(raw["cells"])) if raw else 0,
+            steps=int(np.sum(np.maximum(raw["n_steps"], 0))) if raw else 0,
+            seconds=el,
+            engine=engine,
+            variants=n,
+            tasks=len(tasks),
+            workers=1 if scheduler is None and (nw <= 1 or len(tasks) <= 1) else nw,
+            scheduler=None if scheduler is None else str(scheduler),
+        )
+    return df
+
+
+def _groups(vs: VariantSet) -> list[NDArray[np.intp]]:
+    """Indices of variants that one stacked vehicle can carry."""
+    keys = [p for p in scalar_only_parameters() if p in vs.columns]
+    if not keys:
+        return [np.arange(vs.n)]
+    table = np.stack([np.asarray(vs.columns[p], dtype=float) for p in keys], axis=1)
+    _, inverse = np.unique(table, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return [np.flatnonzero(inverse == g) for g in range(int(inverse.max()) + 1)]
+
+
+def _stack(vs: VariantSet, idx: NDArray[np.intp]) -> Vehicle:
+    """The base vehicle with the variants' parameters as ``(len(idx), 1)`` columns."""
+    scal = set(scalar_only_parameters())
+    vals: dict[str, Any] = {}
+    for p, col in vs.columns.items():
+        if p in LOAD_PATHS or p in _REPORT_ONLY:
+            continue
+        c = col[idx]
+        if p in scal:
+            vals[p] = _scalar(c[0])  # one value per group
+        else:
+            vals[p] = np.asarray(c, dtype=float).reshape(-1, 1)
+    return with_values(vs.base, vals) if vals else vs.base
+
+
+def _frame(
+    vs: VariantSet, raw: dict[str, NDArray[Any]], settings: RunSettings, engine: str
+) -> pl.DataFrame:
+    n = vs.n
+    cols: dict[str, Any] = {"variant": np.arange(n, dtype=np.int64)}
+    for p, c in vs.columns.items():
+        cols[p] = c
+    if not raw:
+        return pl.DataFrame(cols)
+
+    def nul(x: NDArray[Any]) -> pl.Series:
+        return pl.Series(values=np.asarray(x, dtype=float), nan_to_null=True)
+
+    for thr in sorted(settings.soc_thresholds, reverse=True):
+        lab = threshold_label(thr)
+        cols[f"range_{lab}_km"] = nul(raw[f"range_{lab}_m"] / 1000.0)
+        cols[f"time_{lab}_s"] = nul(raw[f"time_{lab}_s"])
+        lp = raw[f"lap_{lab}"].astype(np.int64)
+        cols[f"lap_{lab}"] = pl.Series(lp).scatter(np.flatnonzero(lp < 0), None)
+    km = raw["distance_m"] / 1000.0
+    e_cell: Array = np.sum([raw[f"e_{k}_j"] for k in ENERGY_KINDS], axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cols["distance_km"] = nul(km)
+        cols["duration_s"] = nul(raw["duration_s"])
+        cols["laps"] = nul(raw["duration_s"] / raw["lap_duration_s"])
+        cols["steps"] = raw["n_steps"].astype(np.int64)
+        cols["charge_drawn_c"] = nul(raw["charge_c"])
+        cols["final_soc"] = nul(raw["soc0"] - raw["charge_c"] / raw["capacity_c"])
+        cols["energy_wh_per_km"] = nul(np.where(km > 0, raw["e_terminal_j"] / 3600.0 / km, np.nan))
+        cols["energy_cell_wh_per_km"] = nul(np.where(km > 0, e_cell / 3600.0 / km, np.nan))
+    cols["energy_terminal_wh"] = nul(raw["e_terminal_j"] / 3600.0)
+    cols["energy_cell_wh"] = nul(e_cell / 3600.0)
+    cols["recovered_wh"] = nul(raw["e_recovered_j"] / 3600.0)
+    cols["traction_wh"] = nul(raw["e_traction_j"] / 3600.0)
+    for k in ENERGY_KINDS:
+        cols[f"energy_{k}_wh"] = nul(raw[f"e_{k}_j"] / 3600.0)
+    for f in FLAG_KINDS:
+        cols[f"{f}_steps"] = raw[f"{f}_steps"].astype(np.int64)
+    cols["stop_reason"] = np.asarray(raw["stop_reason"], dtype=str)
+    cols["engine"] = np.full(n, engine)
+    return pl.DataFrame(cols)
+
+
+def rows_equal(a: pl.DataFrame, b: pl.DataFrame) -> bool:
+    """Whether two batch results are identical (bit for bit, nulls in the same places)."""
+    return a.columns == b.columns and a.equals(b, null_equal=True)
+
+
+def vehicles_from_table(base: Vehicle, table: pl.DataFrame) -> Iterable[Vehicle]:
+    """The variants of a parameter table as ordinary vehicles (for per-variant runs)."""
+    vs = variant_set(table, base)
+    for i in range(vs.n):
+        yield vs.vehicle(i)

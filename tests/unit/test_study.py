@@ -1,0 +1,353 @@
+"""Parameter studies: the spec, the variants of each kind, elasticities, tornado, records, outputs.
+
+Tolerances: elasticities against finite differences of ``simulate`` runs at
+1e-9 relative (the batch agrees with simulate to that); sample moments of
+20,000 draws within 3 standard errors.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from evsim.cycles import load_bundled
+from evsim.engine import RunSettings, StepParams, Trace, simulate
+from evsim.errors import ScenarioError
+from evsim.runner import run_scenario
+from evsim.scenario import load_scenario
+from evsim.study import check_studies, low_high, parameter_values, sample
+from evsim.vehicle import load_vehicle
+
+HEAD = """
+[scenario]
+name = "t"
+[vehicle]
+preset = "e2o"
+[stop]
+soc = [0.2, 0.0]
+[[runs]]
+id = "idc"
+cycle = "idc"
+record = false
+[[runs]]
+id = "jp"
+cycle = "jp1015"
+record = false
+loads = { auxiliary_w = 500.0 }
+"""
+
+
+def scenario(tmp_path: Path, body: str, name: str = "s.toml"):
+    p = tmp_path / name
+    p.write_text(HEAD + body, encoding="utf-8")
+    return load_scenario(p)
+
+
+def checked(tmp_path: Path, body: str) -> None:
+    sc = scenario(tmp_path, body)
+    check_studies(list(sc.studies), [r.id for r in sc.runs], sc.file)
+
+
+# --------------------------------------------------------------------------- the spec
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        (
+            '[[studies]]\nname = "a"\nkind = "oat"\nruns = ["idc"]\n[[studies.parameters]]\npath = "vehicle.mas_kg"\nvalues = [1.0]\n',
+            'did you mean "vehicle.mass_kg"',
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "oat"\nruns = ["idx"]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [1000.0]\n',
+            "unknown run id",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "oat"\nruns = ["idc"]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\n',
+            "give the values or a range",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "oat"\nruns = ["idc"]\n[[studies.parameters]]\npath = "regen.fraction"\nvalues = [0.5, 1.5]\n',
+            "<= 1",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "random"\nruns = ["idc"]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\ndistribution = "normal"\nmean = 1000.0\nstd = 50.0\n',
+            "needs a number of samples",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "random"\nruns = ["idc"]\nsamples = 5\n[[studies.parameters]]\npath = "vehicle.mass_kg"\ndistribution = "triangular"\nlow = 900.0\nhigh = 1100.0\n',
+            "needs mode",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "calibration"\nruns = ["idc"]\n[[studies.parameters]]\npath = "regen.fraction"\nlow = 0.2\n',
+            "needs bounds",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "grid"\nruns = ["idc"]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\nrange = { start = 900.0, stop = 1100.0, num = 4000 }\n[[studies.parameters]]\npath = "drivetrain.gear_ratio"\nrange = { start = 7.0, stop = 11.0, num = 4000 }\n',
+            "the grid has 16000000 variants",
+        ),
+        (
+            '[[studies]]\nname = "a"\nkind = "oat"\nruns = ["idc"]\nrecord = [{ "drivetrain.gear_ratio" = 9.0 }]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [1000.0]\n',
+            "not a parameter of this study",
+        ),
+    ],
+)
+def test_bad_studies_are_refused_with_the_key(tmp_path, body, message):
+    with pytest.raises(ScenarioError, match="studies") as e:
+        checked(tmp_path, body)
+    assert message in str(e.value)
+
+
+def test_unknown_kind_is_refused_at_load(tmp_path):
+    with pytest.raises(ScenarioError, match="kind"):
+        scenario(
+            tmp_path,
+            '[[studies]]\nname = "a"\nkind = "sweeep"\nruns = ["idc"]\n[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [1.0]\n',
+        )
+
+
+def test_parameter_values_lists_and_ranges():
+    p = {"values": None, "range": {"start": 7.0, "stop": 11.0, "num": 5, "step": None}}
+    assert parameter_values(p) == [7.0, 8.0, 9.0, 10.0, 11.0]
+    p = {"values": None, "range": {"start": 7.5, "stop": 10.5, "num": None, "step": 0.5}}
+    assert parameter_values(p) == pytest.approx([7.5, 8.0, 8.5, 9.0, 9.5, 10.0, 10.5])
+    assert parameter_values({"values": [3.0, 1.0], "range": None}) == [3.0, 1.0]
+
+
+def _p(path, dist, **kw):
+    base = dict.fromkeys(("mean", "std", "median", "sigma", "mode", "low", "high"))
+    return {"path": path, "distribution": dist, **base, **kw}
+
+
+def test_sampling_is_seeded_bounded_and_has_the_stated_moments():
+    ps = [
+        _p("a", "uniform", low=2.0, high=4.0),
+        _p("b", "normal", mean=10.0, std=2.0),
+        _p("c", "normal", mean=10.0, std=2.0, low=9.0, high=13.0),
+        _p("d", "lognormal", median=350.0, sigma=0.5),
+        _p("e", "triangular", low=0.0, mode=1.0, high=4.0),
+    ]
+    n = 20_000
+    x = sample(ps, n, seed=1)
+    y = sample(ps, n, seed=1)
+    z = sample(ps, n, seed=2)
+    for k in x:
+        assert np.array_equal(x[k], y[k])
+        assert not np.array_equal(x[k], z[k])
+    se = 3.0 / math.sqrt(n)
+    assert x["a"].min() >= 2.0
+    assert x["a"].max() <= 4.0
+    assert abs(x["a"].mean() - 3.0) < se * (2.0 / math.sqrt(12)) * 1.01 + 1e-12
+    assert abs(x["b"].mean() - 10.0) < se * 2.0
+    assert abs(x["b"].std() - 2.0) < 0.05
+    assert x["c"].min() >= 9.0
+    assert x["c"].max() <= 13.0
+    assert abs(np.median(x["d"]) - 350.0) < 350.0 * 0.5 * 4 * se
+    assert x["e"].min() >= 0.0
+    assert x["e"].max() <= 4.0
+    assert abs(x["e"].mean() - 5.0 / 3.0) < se * 0.85
+    # the tornado of an unbounded distribution spans its 5 % and 95 % quantiles
+    lo, hi = low_high(ps[1], "random")
+    assert (lo, hi) == pytest.approx((10.0 - 1.6449 * 2.0, 10.0 + 1.6449 * 2.0), rel=1e-4)
+
+
+# --------------------------------------------------------------------------- oat, end to end
+
+
+OAT = """
+[[studies]]
+name = "oat"
+kind = "oat"
+runs = ["idc", "jp"]
+record = [{ "drivetrain.gear_ratio" = 10.5 }]
+[[studies.parameters]]
+path = "drivetrain.gear_ratio"
+values = [8.0, 10.5]
+[[studies.parameters]]
+path = "vehicle.mass_kg"
+values = [900.0, 1000.0, 1140.0]
+[[studies.parameters]]
+path = "road.slope_pct"
+values = [0.0, 2.0]
+[[studies.parameters]]
+path = "auxiliary.power_w"
+values = [200.0, 700.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def oat(tmp_path_factory):
+    sc = scenario(tmp_path_factory.mktemp("oat"), OAT)
+    sr = run_scenario(sc)
+    return sc, sr, sr.studies[0]
+
+
+def _simulate(rid: str, over: dict, slope: float = 0.0, aux: float | None = None) -> float:
+    cyc = load_bundled("idc" if rid == "idc" else "jp1015")
+    tr = Trace(cyc.time_s, cyc.speed_mps, None, rid)
+    veh = load_vehicle("e2o", over)
+    a = aux if aux is not None else (500.0 if rid == "jp" else veh.auxiliary_w)
+    r = simulate(veh, tr, RunSettings(params=StepParams(slope, 0.0, a), keep_series=False))
+    return r.range_km["80"]
+
+
+def test_oat_varies_one_parameter_at_a_time(oat):
+    _, _, st = oat
+    t = st.table
+    own = t.filter((pl.col("role") == "oat") & (pl.col("run") == "idc"))
+    assert own.height == 2 + 3 + 2 + 2
+    row = own.filter(pl.col("label") == "vehicle.mass_kg = 1140").row(0, named=True)
+    assert row["drivetrain.gear_ratio"] == 8.59
+    assert row["road.slope_pct"] == 0.0
+    assert row["range_80_km"] == pytest.approx(
+        _simulate("idc", {"vehicle.mass_kg": 1140.0}), rel=1e-9
+    )
+    slope = own.filter(pl.col("label") == "road.slope_pct = 2").row(0, named=True)
+    assert slope["range_80_km"] == pytest.approx(_simulate("idc", {}, slope=2.0), rel=1e-9)
+
+
+def test_elasticities_are_central_differences_around_the_base(oat):
+    _, _, st = oat
+    e = next(
+        x
+        for x in st.elasticities
+        if x["run"] == "idc" and x["parameter"] == "drivetrain.gear_ratio"
+    )
+    r0 = _simulate("idc", {})
+    rm = _simulate("idc", {"drivetrain.gear_ratio": 8.59 * 0.99})
+    rp = _simulate("idc", {"drivetrain.gear_ratio": 8.59 * 1.01})
+    assert e["elasticity_range_80"] == pytest.approx((rp - rm) / r0 / 0.02, rel=1e-6)
+    # at a base of zero (the slope) there is no percent change: a sensitivity per unit instead
+    s = next(x for x in st.elasticities if x["run"] == "idc" and x["parameter"] == "road.slope_pct")
+    assert s["elasticity_range_80"] is None
+    assert s["sensitivity_range_80_km_per_unit"] < 0
+
+
+def test_tornado_ranks_by_swing(oat):
+    _, _, st = oat
+    bars = [b for b in st.tornado if b["run"] == "idc"]
+    swings = [abs(b["swing_km"]) for b in bars]
+    assert swings == sorted(swings, reverse=True)
+    assert [b["rank"] for b in bars] == [1, 2, 3, 4]
+    assert bars[0]["parameter"] == "road.slope_pct"
+
+
+def test_a_run_level_auxiliary_load_overrides_the_vehicle_parameter(oat):
+    _, _, st = oat
+    jp = st.table.filter((pl.col("run") == "jp") & (pl.col("varied") == "auxiliary.power_w"))
+    assert jp["range_80_km"].n_unique() == 1  # the run's loads.auxiliary_w = 500 W wins
+    assert any("overrides auxiliary.power_w" in n for n in st.notes)
+    idc = st.table.filter((pl.col("run") == "idc") & (pl.col("label") == "auxiliary.power_w = 700"))
+    assert idc["range_80_km"][0] == pytest.approx(_simulate("idc", {}, aux=700.0), rel=1e-9)
+
+
+def test_recorded_variants_keep_their_series_and_overlay(oat):
+    _, _, st = oat
+    frame = st.series_frame()
+    assert set(frame["variant_label"]) == {"base", "drivetrain.gear_ratio = 10.5"}
+    assert set(frame["run"]) == {"idc", "jp"}
+    assert {"time_s", "soc", "motor_speed_rpm"} <= set(frame.columns)
+    hi = frame.filter((pl.col("run") == "idc") & (pl.col("variant_label") != "base"))
+    assert hi["soc"][-1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_summary_is_json_and_outputs_are_written(oat, tmp_path):
+    _, _sr, st = oat
+    doc = st.summary()
+    json.dumps(doc, allow_nan=False)
+    assert doc["files"] == ["studies/oat.parquet", "studies/oat_series.parquet"]
+    assert "seconds" not in json.dumps(doc)  # results.json stays deterministic
+
+    class Stage:
+        def path(self, name: str) -> Path:
+            p = tmp_path / name
+            p.parent.mkdir(parents=True, exist_ok=True)
+            return p
+
+    st.write(Stage())
+    back = pl.read_parquet(tmp_path / "studies" / "oat.parquet")
+    assert back.height == st.table.height
+    assert (tmp_path / "studies" / "oat_series.parquet").stat().st_size > 0
+    st.print_summary()
+
+
+# --------------------------------------------------------------------------- grid, random
+
+
+def test_grid_is_the_full_product_with_statistics(tmp_path):
+    body = """
+[[studies]]
+name = "g"
+kind = "grid"
+runs = ["idc"]
+[[studies.parameters]]
+path = "vehicle.mass_kg"
+range = { start = 900.0, stop = 1200.0, num = 4 }
+[[studies.parameters]]
+path = "regen.fraction"
+values = [0.5, 1.0]
+[[studies.parameters]]
+path = "vehicle.rotating_mass_in_inertia"
+values = [false, true]
+"""
+    sr = run_scenario(scenario(tmp_path, body))
+    st = sr.studies[0]
+    g = st.table.filter(pl.col("role") == "grid")
+    assert g.height == 16
+    assert (
+        g.select("vehicle.mass_kg", "regen.fraction", "vehicle.rotating_mass_in_inertia").n_unique()
+        == 16
+    )
+    stat = next(s for s in st.statistics if s["quantity"] == "range_80_km")
+    assert stat["spearman"]["vehicle.mass_kg"] < 0 < stat["spearman"]["regen.fraction"]
+    assert stat["p5"] <= stat["p50"] <= stat["p95"]
+
+
+def test_random_studies_are_reproducible(tmp_path):
+    body = """
+[[studies]]
+name = "r"
+kind = "random"
+runs = ["idc"]
+samples = 50
+seed = {seed}
+[[studies.parameters]]
+path = "loads.payload_kg"
+distribution = "triangular"
+low = 0.0
+mode = 75.0
+high = 300.0
+[[studies.parameters]]
+path = "tyres.rolling_f0"
+distribution = "normal"
+mean = 0.009
+std = 0.001
+low = 0.006
+"""
+    a = run_scenario(scenario(tmp_path, body.replace("{seed}", "3"), "a.toml")).studies[0].table
+    b = run_scenario(scenario(tmp_path, body.replace("{seed}", "3"), "b.toml")).studies[0].table
+    c = run_scenario(scenario(tmp_path, body.replace("{seed}", "4"), "c.toml")).studies[0].table
+    cols = ["loads.payload_kg", "tyres.rolling_f0", "range_80_km"]
+    assert a.select(cols).equals(b.select(cols))
+    assert not a.select(cols).equals(c.select(cols))
+    s = a.filter(pl.col("role") == "sample")
+    assert s.height == 50
+    assert s["tyres.rolling_f0"].min() >= 0.006
+    # one sample against simulate
+    row = s.row(7, named=True)
+    cyc = load_bundled("idc")
+    veh = load_vehicle("e2o", {"tyres.rolling_f0": row["tyres.rolling_f0"]})
+    r = simulate(
+        veh,
+        Trace(cyc.time_s, cyc.speed_mps, None, "idc"),
+        replace(
+            RunSettings(params=StepParams(0.0, row["loads.payload_kg"], 350.0)), keep_series=False
+        ),
+    )
+    assert row["range_80_km"] == pytest.approx(r.range_km["80"], rel=1e-9)
