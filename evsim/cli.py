@@ -180,13 +180,9 @@ def cmd_validate(path: Path) -> int:
     raw = read_toml(path, "file")
     if "runs" in raw or "scenario" in raw or "stop" in raw:
         sc = load_scenario(path)
-        from evsim.runner import _VehicleCache, make_input
+        from evsim.runner import preflight
 
-        cache = _VehicleCache(sc)
-        cache.get({})
-        for r in sc.runs:
-            cache.get(r.overrides)
-            make_input(sc, r)
+        preflight(sc)
         print(
             f"{path}: valid scenario '{sc.name}' with {len(sc.runs)} run(s), {len(sc.variations)} variation(s), {len(sc.studies)} stud(y/ies)"
         )
@@ -251,7 +247,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from evsim.scenario import load_scenario
 
     t_start = time.perf_counter()
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr))
+    # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
+    interactive = sys.stderr.isatty() and not args.quiet
+    say = (lambda s: print(s, file=sys.stderr)) if interactive else (lambda s: None)
     sc = load_scenario(args.scenario)
     out = _out_dir(args, sc)
     check_output_dir(out)
@@ -265,6 +263,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     os.environ.setdefault("EVSIM_WORKERS", str(args.workers or ""))
     if args.scheduler:
         os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
+    from evsim.runner import preflight
+
+    preflight(sc)  # every file read before the first line is printed
     say(f"evsim {__version__}: {sc.title} ({args.scenario})")
     command = (
         "evsim " + " ".join(sys.argv[1:])

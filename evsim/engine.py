@@ -613,30 +613,35 @@ def simulate(
             progress(st.t)
         if done:
             break
-        if (
-            settings.repeat
-            and pending_thr
-            and lap == 0
-            and settings.max_distance_m == math.inf
-            and settings.max_time_s == math.inf
-            and settings.max_laps == math.inf
-            and not sched
-            and st.q <= 0.0
-        ):
-            raise InputError(
-                "the input draws no net charge (it idles, or recovers as much as it uses), so the SOC "
-                f"threshold {pending_thr[0].soc:g} can never be reached",
-                key="stop.soc",
-                value=[t.soc for t in thresholds],
-                expected="an input that consumes energy, an auxiliary load, or a distance/time/laps stop",
-            )
-        if settings.repeat and pending_thr and st.q <= 0.0 and lap >= 1000:
-            raise InputError(
-                "no net charge drawn after 1000 laps: the SOC threshold cannot be reached",
-                key="stop.soc",
-                value=[t.soc for t in thresholds],
-                expected="an input that consumes energy",
-            )
+        if settings.repeat and (lap == 0 or lap >= 1000) and (not sched or lap >= 1000):
+            # After a lap, each remaining stop is reachable only if the lap makes progress towards it;
+            # time and lap stops always are. (With scheduled events, which may change the load, the
+            # verdict waits 1000 laps.)
+            soc_ok = bool(pending_thr) and st.q > 0.0
+            dist_ok = math.isfinite(settings.max_distance_m) and st.d > 0.0
+            other_ok = math.isfinite(settings.max_time_s) or math.isfinite(settings.max_laps)
+            if not (soc_ok or dist_ok or other_ok):
+                wanted = []
+                if pending_thr:
+                    wanted.append(f"SOC {pending_thr[-1].soc:g} (the lap draws no net charge)")
+                if math.isfinite(settings.max_distance_m):
+                    wanted.append(
+                        f"{settings.max_distance_m / 1000:g} km (the lap covers no distance)"
+                    )
+                keys = (["stop.soc"] if pending_thr else []) + (
+                    ["stop.distance_km"] if math.isfinite(settings.max_distance_m) else []
+                )
+                raise InputError(
+                    "the stop can never be reached: " + " and ".join(wanted),
+                    key=keys[0] if len(keys) == 1 else "stop",
+                    value={
+                        "soc": [t.soc for t in thresholds],
+                        "distance_km": settings.max_distance_m / 1000,
+                    }
+                    if math.isfinite(settings.max_distance_m)
+                    else [t.soc for t in thresholds],
+                    expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
+                )
     if st.follow_deficit_open:
         _close_trace_miss(st, events)
     series = acc.result()

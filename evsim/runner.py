@@ -20,6 +20,7 @@ from evsim.check import analytic_check, check_json
 from evsim.components import Vehicle
 from evsim.cycles import Cycle, constant_speed, resample, resolve_cycle
 from evsim.engine import ENERGY_KINDS, RunResult, Trace, simulate
+from evsim.errors import InputError, ScenarioError
 from evsim.scenario import RunSpec, Scenario, with_parameter
 from evsim.vehicle import load_vehicle
 
@@ -150,21 +151,48 @@ class _VehicleCache:
         return self.cache[key]
 
 
+def _where(sc: Scenario, spec: RunSpec) -> str:
+    """``FILE: runs[i] (id)``, the place a run's error points at."""
+    for i, r in enumerate(sc.runs):
+        if r.id == spec.id:
+            return f"{sc.file}: runs[{i}] ({spec.id})"
+    return f"{sc.file}: run {spec.id!r}"
+
+
 def make_input(sc: Scenario, spec: RunSpec) -> Cycle:
     """The input of a run as a :class:`~evsim.cycles.Cycle` (resampled if asked)."""
     inp = spec.input
-    if inp.kind == "cycle":
-        assert inp.cycle is not None
-        cyc = resolve_cycle(inp.cycle, base_dir=sc.base_dir)
-    else:
-        assert inp.speed_kmh is not None
-        if inp.distance_km is not None:
-            cyc = constant_speed(inp.speed_kmh, distance_km=inp.distance_km)
+    key = "cycle"
+    try:
+        if inp.kind == "cycle":
+            assert inp.cycle is not None
+            cyc = resolve_cycle(inp.cycle, base_dir=sc.base_dir)
         else:
-            cyc = constant_speed(inp.speed_kmh, duration_s=inp.duration_s or 3600.0)
-    if spec.dt_s is not None:
-        cyc = resample(cyc, spec.dt_s)
+            key = "constant"
+            assert inp.speed_kmh is not None
+            if inp.distance_km is not None:
+                cyc = constant_speed(inp.speed_kmh, distance_km=inp.distance_km)
+            else:
+                cyc = constant_speed(inp.speed_kmh, duration_s=inp.duration_s or 3600.0)
+        if spec.dt_s is not None:
+            key = "dt_s"
+            cyc = resample(cyc, spec.dt_s)
+    except InputError as e:
+        raise type(e)(f"{_where(sc, spec)}.{key}: {e}") from None
     return cyc
+
+
+def preflight(sc: Scenario) -> _VehicleCache:
+    """Read every vehicle, map and input file the scenario names, before anything runs.
+
+    Bad input then fails at once, with nothing printed or written.
+    """
+    cache = _VehicleCache(sc)
+    cache.get({})
+    for r in sc.runs:
+        cache.get(r.overrides)
+        make_input(sc, r)
+    return cache
 
 
 def run_one(
@@ -177,13 +205,26 @@ def run_one(
     cyc = make_input(sc, spec)
     trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name)
     aux = veh.auxiliary_w if spec.auxiliary_w is None else spec.auxiliary_w
+    if spec.trace_miss == "follow" and spec.slope_pct > 0:
+        from evsim.performance import max_gradeability_pct
+
+        grade_max = max_gradeability_pct(veh)
+        if spec.slope_pct > grade_max:
+            raise ScenarioError(
+                "under trace_miss = 'follow' the vehicle cannot move on this slope",
+                file=sc.file,
+                key=f"{_where(sc, spec).split(': ', 1)[1]}.road.slope_pct",
+                value=spec.slope_pct,
+                expected=f"a slope up to the vehicle's gradeability, {grade_max:.2f} % "
+                "(or trace_miss = 'ignore' to price the demand anyway)",
+            )
     try:
         res = simulate(veh, trace, spec.settings(aux, sc.tolerance_mps), progress=progress)
     except Exception as e:  # add the run id to input errors
         from evsim.errors import InputError
 
         if isinstance(e, InputError):
-            raise type(e)(f"run {spec.id!r}: {e}") from None
+            raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
     return RunOutcome(spec, veh, cyc, res)
 
@@ -194,8 +235,8 @@ def run_scenario(
     """Run everything a scenario asks for."""
     say = log or (lambda s: None)
     timings: dict[str, float] = {}
-    vehicles = _VehicleCache(sc)
     t0 = time.perf_counter()
+    vehicles = preflight(sc)
     base = vehicles.get({})
     check = None
     if sc.analytic_check_kmh is not None:

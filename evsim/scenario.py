@@ -554,7 +554,10 @@ def load_scenario(path: str | Path) -> Scenario:
     ids = [r.id for r in runs]
     for i, v in enumerate(data["variations"]):
         key = f"variations[{i}]"
-        _check_parameter(v["parameter"], f, f"{key}.parameter")
+        node = _check_parameter(v["parameter"], f, f"{key}.parameter")
+        node.check(v["to"], f"{key}.to", f)
+        if v["from"] is not None:
+            node.check(v["from"], f"{key}.from", f)
         for j, rid in enumerate(v["runs"]):
             if rid not in ids:
                 raise ScenarioError(
