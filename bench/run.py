@@ -130,19 +130,40 @@ def paper_range_runs(repeats: int) -> dict[str, float]:
 
 
 def batch_throughput(n_variants: int) -> dict[str, float]:
-    """A grid of vehicle variants on NEDC, through the study API, in a fresh process (peak RSS)."""
+    """A grid of e2o variants (mass x drag x gear ratio) on NEDC to SOC 0.2 and 0, in a fresh process.
+
+    Two throughputs: kernel cells (variant x step evaluated: one lap each,
+    the threshold lap is solved without stepping through the others) and the
+    engine steps those ranges stand for (what a stepping simulator such as
+    FASTSim has to run to reach the same thresholds).
+    """
     code = f"""
 import json, time
-from evsim.batch import benchmark_grid
-r = benchmark_grid({n_variants})
-print(json.dumps(r))
+import numpy as np
+from evsim.batch import run_batch
+from evsim.cycles import load_bundled
+from evsim.engine import RunSettings, StepParams, Trace
+from evsim.vehicle import load_vehicle
+n = {n_variants}
+k = int(round(n ** (1 / 3)))
+while k ** 3 < n:
+    k += 1
+m, cd, i = np.meshgrid(np.linspace(900, 1300, k), np.linspace(0.25, 0.4, k), np.linspace(7, 11, k), indexing="ij")
+table = {{"vehicle.mass_kg": m.ravel()[:n], "vehicle.drag_coefficient": cd.ravel()[:n], "drivetrain.gear_ratio": i.ravel()[:n]}}
+veh = load_vehicle("e2o")
+c = load_bundled("nedc")
+tr = Trace(c.time_s, c.speed_mps, None, "nedc")
+st = RunSettings(params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(0.2, 0.0), keep_series=False)
+stats = {{}}
+t0 = time.perf_counter()
+df = run_batch(table, tr, st, vehicle=veh, stats=stats, progress=False)
+el = time.perf_counter() - t0
+assert df.height == n
+print(json.dumps({{"time_s": el, "cells_per_s": stats["cells"] / el, "variant_steps_per_s": stats["steps"] / el,
+                  "cells": stats["cells"], "steps": stats["steps"]}}))
 """
     wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
-    d = (
-        json.loads(out.strip().splitlines()[-1])
-        if out.strip().startswith("{")
-        else json.loads(out.split("\n")[0])
-    )
+    d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
     d["peak_rss_mb"] = rss
     d["wall_s"] = wall
     return d
@@ -256,11 +277,12 @@ def main() -> int:
         print(f"   {k:<14} {v * 1e3:8.1f} ms")
 
     print("\n3. batch throughput of a study (grid of variants on NEDC, one process per figure)")
-    for n in (200, 2000) if a.quick else (1000, 100_000):
+    for n in (200, 2000) if a.quick else (1000, 10_000, 100_000):
         b = batch_throughput(n)
         print(
-            f"   {n:>7} variants: {b['variant_steps_per_s'] / 1e6:8.1f} M variant-steps/s, "
-            f"{b['time_s']:.2f} s, peak RSS {b['peak_rss_mb']:.0f} MB"
+            f"   {n:>7} variants: {b['time_s']:6.2f} s; {b['cells_per_s'] / 1e6:5.2f} M kernel cells/s, "
+            f"{b['variant_steps_per_s'] / 1e6:6.1f} M engine-steps/s equivalent; "
+            f"peak RSS {b['peak_rss_mb']:.0f} MB (largest process)"
         )
         single[f"batch_{n}"] = b
 
