@@ -8,6 +8,7 @@ Exit statuses: 0 success; 2 bad input or usage (one line, no traceback);
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -90,7 +91,21 @@ def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (exit 143)."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated("terminated; earlier outputs are untouched")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+
+    with contextlib.suppress(
+        ValueError
+    ):  # not the main thread (e.g. called from a test runner thread)
+        signal.signal(signal.SIGTERM, _on_sigterm)
     args_in = list(sys.argv[1:] if argv is None else argv)
     if args_in and not args_in[0].startswith("-") and args_in[0] not in SUBCOMMANDS:
         args_in = ["run", *args_in]
@@ -100,8 +115,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             _parser().print_help()
             return 0
         return int(_dispatch(args) or 0)
-    except KeyboardInterrupt:
-        print("evsim: interrupted; earlier outputs are untouched", file=sys.stderr)
+    except Terminated as e:
+        print(f"evsim: {e}", file=sys.stderr)
+        return 143
+    except KeyboardInterrupt as e:
+        print(f"evsim: {str(e) or 'interrupted; earlier outputs are untouched'}", file=sys.stderr)
         return 130
     except InputError as e:
         print(f"evsim: error: {e}", file=sys.stderr)
