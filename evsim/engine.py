@@ -297,7 +297,7 @@ class RunSettings:
     record_mode_events: bool = True
 
 
-@dataclass
+@dataclass(slots=True)
 class Event:
     time_s: float
     distance_m: float
@@ -1089,9 +1089,12 @@ def _commit(
     soc0 = veh.battery.initial_soc
     dt = k["dt_s"]
     en = step_energies_j(k)
-    cum_e = {kind: st.cum[kind] + np.cumsum(en[kind]) for kind in ENERGY_KINDS}
-    for kind in ENERGY_KINDS:
-        totals[kind] += float(en[kind].sum())
+    # one 2-D cumulative sum for every kind (a row each) instead of a call per kind
+    stacked = np.cumsum(np.vstack([en[kind] for kind in ENERGY_KINDS]), axis=1)
+    cum_e = {}
+    for row, kind in enumerate(ENERGY_KINDS):
+        totals[kind] += float(stacked[row, -1])
+        cum_e[kind] = st.cum[kind] + stacked[row]
         st.cum[kind] = float(cum_e[kind][-1])
     p_term = k["battery_power_w"]
     e_term = st.e_terminal + np.cumsum(p_term * dt)
