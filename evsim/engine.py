@@ -205,11 +205,11 @@ def step_kernel(
         ),
     ).astype(np.int8)
     return {
-        "dt_s": np.broadcast_to(dt, np.shape(v)).astype(float),
+        "dt_s": _column(dt, v),
         "speed_mean_mps": v,
         "acceleration_mps2": a,
-        "mass_kg": np.broadcast_to(mass, np.shape(v)).astype(float),
-        "slope_pct": np.broadcast_to(np.asarray(slope_pct, dtype=float), np.shape(v)).astype(float),
+        "mass_kg": _column(mass, v),
+        "slope_pct": _column(slope_pct, v),
         "rolling_coefficient": f_r,
         "force_aero_n": f_aero,
         "force_rolling_n": f_roll,
@@ -229,7 +229,7 @@ def step_kernel(
         "motor_elec_power_w": p_elec,
         "motor_efficiency": np.where(moving, eta, 0.0),
         "motor_loss_w": motor_loss,
-        "auxiliary_w": aux.astype(float),
+        "auxiliary_w": _column(auxiliary_w, v),
         "battery_power_w": p_batt,
         "battery_unmet_w": p_batt_demand - p_batt,
         "battery_current_a": current,
@@ -244,6 +244,13 @@ def step_kernel(
         "over_battery": over_battery,
         "outside_map": outside & moving,
     }
+
+
+def _column(x: Array | float, like: Array) -> Array:
+    """``x`` as a fresh float array of ``like``'s shape (a scalar is filled, an array copied)."""
+    if np.ndim(x) == 0:
+        return np.full(np.shape(like), float(x))
+    return np.broadcast_to(np.asarray(x, dtype=float), np.shape(like)).astype(float)
 
 
 def step_energies_j(k: dict[str, Array]) -> dict[str, Array]:
@@ -1164,14 +1171,13 @@ def _commit(
                 crossing
                 & (modes[ch] != STANDSTILL)
                 & (modes[ch + 1] != STANDSTILL)
-                & np.isclose(acc_all[ch], acc_all[ch + 1], rtol=1e-9, atol=1e-12)
+                & (np.abs(acc_all[ch] - acc_all[ch + 1]) <= 1e-12 + 1e-9 * np.abs(acc_all[ch + 1]))
             )
             tt = np.where(smooth, ta + (tb - ta) * np.clip(frac, 0.0, 1.0), seg.t0[ch])
             dd = np.interp(tt, t_all, d_all)
             ss = np.interp(tt, t_all, soc_all)
-            names = MODE_NAMES
             events.extend(
-                Event(a, b, c, "mode", "DEBUG", f"{names[m0]} -> {names[m1]}")
+                Event(a, b, c, "mode", "DEBUG", _TRANSITIONS[m0][m1])
                 for a, b, c, m0, m1 in zip(
                     tt.tolist(),
                     dd.tolist(),
@@ -1276,6 +1282,8 @@ def _commit(
     st.v_actual = float(seg.v1[-1])
     return had_pending and not pending
 
+
+_TRANSITIONS = [[f"{a} -> {b}" for b in MODE_NAMES] for a in MODE_NAMES]
 
 _LIMIT_FLAGS = (
     ("over_torque", "WARN", "torque envelope exceeded", "torque back within the envelope"),
