@@ -25,7 +25,7 @@ SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # usage errors: one line, exit 2
-        raise InputError(f"{self.prog}: {message} (see '{self.prog} --help')")
+        raise InputError(f"{message} (see '{self.prog} --help')")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -284,6 +284,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from evsim.runner import preflight
 
     preflight(sc)  # every file read before the first line is printed
+    _warm_up_polars()
     say(f"evsim {__version__}: {sc.title} ({args.scenario})")
     command = (
         "evsim " + " ".join(sys.argv[1:])
@@ -336,6 +337,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warm_up_polars() -> None:
+    """Make polars load NumPy's C API now, not at the first Parquet file.
+
+    polars (Rust) loads it by running Python code the first time it reads a NumPy
+    array; a Ctrl-C that lands there raises inside that code, and the Rust side
+    panics (a traceback, and no clean exit 130). Once loaded, no Python code runs
+    inside those calls, so a KeyboardInterrupt arrives between statements as usual.
+    """
+    import numpy as np
+    import polars as pl
+
+    pl.Series("warm_up", np.zeros(1))
+
+
 def _safe(run_id: str) -> str:
     return "".join(c if c.isalnum() or c in "_-.=" else "_" for c in run_id).replace("@", "_at_")
 
@@ -360,6 +375,14 @@ def _print_summary(
             f"{o.id:<12}{s['input']['description'][:33]:<34}{_fmt(rk.get('80')):>11}{_fmt(ref.get('80')):>9}{_fmt(dev.get('80'), '+.1f'):>8}"
             f"{_fmt(rk.get('100')):>12}{_fmt(ref.get('100')):>9}{_fmt(dev.get('100'), '+.1f'):>8}{s['energy_wh_per_km']:>8.1f}"
         )
+        over = s["flags"].get("over_torque_steps", 0)
+        if over:
+            ignore = s["trace_miss_policy"] == "ignore"
+            print(
+                f"{'':<12}! {over} of {s['steps']} steps demand more torque than the motor has "
+                f"(slope {s['slope_pct']:g} %); policy '{s['trace_miss_policy']}'"
+                + (": computed anyway, as the paper's backward model does" if ignore else "")
+            )
         if not s["trace"]["reachable"]:
             print(
                 f"{'':<12}! the vehicle cannot reach this input's {s['trace']['max_target_speed_kmh']:.0f} km/h "

@@ -298,7 +298,8 @@ def resolve_cycle(spec: str, *, base_dir: Path | None = None) -> Cycle:
     if "/" in spec or "\\" in spec or spec.lower().endswith(".csv"):
         path = Path(spec).expanduser()
         if not path.is_absolute():
-            path = (Path(base_dir) if base_dir is not None else Path.cwd()) / path
+            # resolved, so messages and results name the file without "../" detours
+            path = ((Path(base_dir) if base_dir is not None else Path.cwd()) / path).resolve()
         return read_cycle_csv(path)
     return load_bundled(spec)
 

@@ -301,6 +301,9 @@ class RunSettings:
     keep_series: bool = True
     #: Give up after this many steps (guards against inputs that never reach a stop).
     max_steps: int = 50_000_000
+    #: Longest block of steps evaluated at once: bounds the kernel's working memory
+    #: (about 40 arrays of this length) whatever the length of the input.
+    block_steps: int = 65_536
     record_mode_events: bool = True
 
 
@@ -401,6 +404,17 @@ def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array
     dur = trace.duration_s
     while True:
         t = trace.time_s - trace.time_s[0] + lap * dur
+        same = np.flatnonzero(np.diff(t) <= 0.0)
+        if same.size:  # two samples closer than the float spacing at this lap's times
+            i = int(same[0])
+            raise InputError(
+                f"samples {trace.time_s[i + 1] - trace.time_s[i]:.3g} s apart (at t = "
+                f"{trace.time_s[i]:g} s) fall on the same instant in lap {lap + 1}, where times "
+                f"are resolved to {np.spacing(t[i]):.3g} s",
+                key="input",
+                value=trace.name,
+                expected="samples at least a microsecond apart",
+            )
         yield lap, t, trace.speed_mps, trace.grade_pct
         lap += 1
         if not repeat:
@@ -411,25 +425,46 @@ def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array
 
 
 class _Acc:
-    """Accumulates the series of a run chunk by chunk."""
+    """Accumulates the series of a run chunk by chunk.
+
+    Small chunks (one per block or segment) are merged into large ones every
+    ``merge_steps`` steps, and the large ones joined column by column at the
+    end, each released once joined: the peak stays near one copy of the series
+    (large arrays go back to the system when freed; many small chunks joined
+    at the end would need two copies).
+    """
+
+    merge_steps = 1 << 18
 
     def __init__(self, keep: bool) -> None:
         self.keep = keep
         self.chunks: list[dict[str, Array]] = []
+        self.merged: list[dict[str, Array]] = []
+        self.pending = 0
 
     def add(self, cols: dict[str, Array]) -> None:
-        if self.keep:
-            self.chunks.append(cols)
+        if not self.keep:
+            return
+        self.chunks.append(cols)
+        self.pending += len(cols["time_s"])
+        if self.pending >= self.merge_steps:
+            self.merged.append(_join(self.chunks))
+            self.chunks, self.pending = [], 0
 
     def result(self) -> dict[str, Array] | None:
         if not self.keep:
             return None
-        if not self.chunks:
+        parts = [*self.merged, *self.chunks]
+        self.merged, self.chunks = [], []
+        if not parts:
             return {}
-        if len(self.chunks) == 1:
-            return self.chunks[0]
-        keys = self.chunks[0].keys()
-        return {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
+        return parts[0] if len(parts) == 1 else _join(parts)
+
+
+def _join(parts: list[dict[str, Array]]) -> dict[str, Array]:
+    """Concatenate chunks column by column, emptying them as it goes."""
+    keys = list(parts[0].keys())
+    return {k: np.concatenate([c.pop(k) for c in parts]) for k in keys}
 
 
 def simulate(
@@ -512,6 +547,7 @@ def simulate(
             idx1 = len(t_arr) - 1
             if next_cut is not None:
                 idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))
+            idx1 = min(idx1, idx0 + settings.block_steps)
             seg = _run_segment(
                 veh,
                 settings,
@@ -823,6 +859,17 @@ def _follow(
         while i < n:
             target = vt1[i]
             cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p)
+            if v_start <= 0.0 < target and cand <= 0.0:
+                # the runner rejects a constant slope beyond the gradeability up front; this
+                # catches the rest (a cycle's grade column, a slope set by an event)
+                raise InputError(
+                    "under trace_miss = 'follow' the vehicle cannot move on this slope: from "
+                    "rest its drive (torque or battery power) is below the road load",
+                    key="road.slope_pct",
+                    value=float(slope_arr[i]),
+                    expected="a slope up to the vehicle's gradeability (or trace_miss = 'ignore' "
+                    "to price the demand anyway)",
+                )
             row = step_kernel(
                 veh,
                 np.array([v_start]),
@@ -977,7 +1024,7 @@ def _time_at_charge(
     """Absolute time at which the drawn charge first reaches ``q_target`` inside ``seg``.
 
     Current is constant inside a step, so charge is linear there; a split step
-    has its own (slightly different) current, so iterate to self-consistency.
+    has its own (slightly different) current, so the cut is solved for (below).
     """
     cum = st.q + seg.cum_charge
     j = int(np.flatnonzero(cum >= q_target - 1e-12)[0])
@@ -1031,32 +1078,42 @@ def _time_at_charge(
                 side = 1
             x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
         return t0 + x
-    for _ in range(60):  # stops on convergence; a hard low-speed acceleration needs more than a few
-        # the sub-step [t0, t0 + tau] at its own mean speed
-        v0 = float(seg.v0[j])
-        v1 = float(seg.v1[j])
-        vtau = v0 + (v1 - v0) * tau / dt
-        sl = _segment_slope(st, seg.grade)
-        slope = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
-        p = st.params
+    # the sub-step [t0, t0 + tau] has its own current (its own mean speed): solve
+    # q(tau) = I(tau) tau = need by bisection. A fixed-point iteration tau = need / I(tau)
+    # does not converge where I grows with tau (from standstill I is proportional to tau
+    # and the iteration swaps between two values); the bracket's upper end is returned,
+    # so the cut step always reaches the threshold.
+    need = q_target - q_before
+    if need <= 0.0:
+        return t0
+    v0 = float(seg.v0[j])
+    v1 = float(seg.v1[j])
+    sl = _segment_slope(st, seg.grade)
+    slope = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
+    p = st.params
+
+    def charge(x: float) -> float:  # charge drawn over the sub-step [t0, t0 + x] [C]
         kk = step_kernel(
             veh,
             np.array([v0]),
-            np.array([vtau]),
-            np.array([max(tau, 1e-12)]),
+            np.array([v0 + (v1 - v0) * x / dt]),
+            np.array([max(x, 1e-12)]),
             slope,
             p.payload_kg,
             p.auxiliary_w,
         )
-        i_sub = float(kk["battery_current_a"][0])
-        if i_sub <= 0:
+        return float(kk["battery_current_a"][0]) * x
+
+    lo, hi = 0.0, dt  # charge(lo) = 0 < need <= charge(hi): the whole step reaches it
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:  # the bracket is one float wide
             break
-        new = min(max((q_target - q_before) / i_sub, 0.0), dt)
-        if abs(new - tau) < 1e-13 * max(1.0, dt):
-            tau = new
-            break
-        tau = new
-    return t0 + tau
+        if charge(mid) >= need:
+            hi = mid
+        else:
+            lo = mid
+    return t0 + hi
 
 
 def _apply(st: _State, e: ScheduledEvent, events: list[Event]) -> None:

@@ -70,29 +70,37 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
                 x = float(c)
             except ValueError:
                 raise MapError(
-                    "not a number", file=p, key=f"row {lineno} {name}", value=c, expected="a number"
+                    "not a number",
+                    file=p,
+                    key=f"row {lineno}, column {name}",
+                    value=c,
+                    expected="a decimal number",
                 ) from None
             if not math.isfinite(x):
                 raise MapError(
                     "not finite",
                     file=p,
-                    key=f"row {lineno} {name}",
+                    key=f"row {lineno}, column {name}",
                     value=c,
-                    expected="a finite number",
+                    expected="a finite number (nan and inf are not allowed)",
                 )
             vals.append(x)
         n, t, eta = vals
         if n < 0:
             raise MapError(
-                "negative speed", file=p, key=f"row {lineno} speed_rpm", value=c, expected=">= 0"
+                "negative speed",
+                file=p,
+                key=f"row {lineno}, column speed_rpm",
+                value=cells[0],
+                expected="a speed >= 0 rpm (the map covers |n|)",
             )
         if not 0.0 <= eta <= 1.0:
             raise MapError(
                 "efficiency outside [0, 1]",
                 file=p,
-                key=f"row {lineno} efficiency",
-                value=eta,
-                expected="a fraction 0 <= eta <= 1",
+                key=f"row {lineno}, column efficiency",
+                value=cells[2],
+                expected="a fraction 0 <= eta <= 1 (0.92, not 92 %)",
             )
         rows.append((lineno, n, t, eta))
     if not header_seen:
@@ -129,12 +137,6 @@ def _grid(
             file=p,
             expected="at least 2 speeds and 2 torques",
         )
-    if pts.shape[0] != speeds.size * torques.size:
-        raise MapError(
-            f"not a rectangular grid: {pts.shape[0]} points for {speeds.size} speeds x {torques.size} torques",
-            file=p,
-            expected="every speed with every torque exactly once",
-        )
     i = np.searchsorted(speeds, pts[:, 0])
     j = np.searchsorted(torques, pts[:, 1])
     eff = np.full((speeds.size, torques.size), np.nan)
@@ -150,6 +152,14 @@ def _grid(
             )
         seen[a, b] = True
         eff[a, b] = pts[k, 2]
+    if not seen.all():
+        a, b = (int(x[0]) for x in np.nonzero(~seen))
+        raise MapError(
+            f"not a rectangular grid: {int(seen.sum())} points for {speeds.size} speeds x "
+            f"{torques.size} torques; no row for speed_rpm = {speeds[a]:g}, torque_nm = {torques[b]:g}",
+            file=p,
+            expected="every speed with every torque exactly once",
+        )
     return eff, speeds, torques
 
 

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
 from evsim.errors import ScenarioError, did_you_mean
 
 REQUIRED: Any = object()
+_INDEX = re.compile(r"\[\d+\]")  # the "[0]" of "runs[0].events"
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,11 @@ class List(Node):
 
     def check(self, value: Any, path: str, file: str) -> Any:
         if not isinstance(value, list):
-            raise _fail(file, path, value, f"a list of {_kind(self.item)}")
+            expected = _kind(self)
+            if isinstance(self.item, Table):  # name the TOML form: [[runs]], [[runs.events]]
+                toml_name = _INDEX.sub("", path)
+                expected = f"an array of tables ([[{toml_name}]] sections)"
+            raise _fail(file, path, value, expected)
         if len(value) < self.min_items:
             raise _fail(file, path, value, f"a list of at least {self.min_items} item(s)")
         if self.max_items is not None and len(value) > self.max_items:
@@ -207,16 +213,13 @@ class Table(Node):
             if key in self.fields:
                 out[key] = self.fields[key].check(v, sub, file)
             elif self.values is not None:
-                if self.key_pattern is not None:
-                    import re
-
-                    if not re.fullmatch(self.key_pattern, key):
-                        raise ScenarioError(
-                            f"key {key!r} is not valid",
-                            file=file,
-                            key=sub,
-                            expected=f"a key matching {self.key_pattern}",
-                        )
+                if self.key_pattern is not None and not re.fullmatch(self.key_pattern, key):
+                    raise ScenarioError(
+                        f"key {key!r} is not valid",
+                        file=file,
+                        key=sub,
+                        expected=f"a key matching {self.key_pattern}",
+                    )
                 out[key] = self.values.check(v, sub, file)
             else:
                 hint = did_you_mean(key, self.fields)
@@ -270,12 +273,27 @@ def _kind(node: Node) -> str:
     if isinstance(node, Bool):
         return "true or false"
     if isinstance(node, List):
-        return f"a list of {_kind(node.item)}"
+        if isinstance(node.item, Table):
+            return "an array of tables ([[...]] sections)"
+        return f"a list of {_plural(node.item)}"
     if isinstance(node, Table):
         return "a table"
     if isinstance(node, AnyOf):
         return node.expected or " or ".join(_kind(o) for o in node.options)
     return "a value"
+
+
+def _plural(node: Node) -> str:
+    """``_kind`` for the items of a list: "numbers >= 0", "strings (one of a, b)"."""
+    if isinstance(node, Num):
+        text = node.describe()
+        kind = "an integer" if node.integer else "a number"
+        return ("integers" if node.integer else "numbers") + text[len(kind) :]
+    if isinstance(node, Str):
+        return "strings" + (f" (one of {', '.join(node.choices)})" if node.choices else "")
+    if isinstance(node, Table):
+        return "tables"
+    return "values like " + _kind(node)
 
 
 def flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:

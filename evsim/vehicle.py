@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -252,10 +253,10 @@ def resolve_vehicle_path(
                 expected=f"one of {', '.join(names)} or a path to a .toml file",
             )
         return data_dir("vehicles") / f"{spec}.toml"
-    p = Path(spec)
+    p = Path(spec).expanduser()
     if not p.is_absolute() and base_dir is not None:
         p = base_dir / p
-    return p
+    return p.resolve()  # messages and results name the file without "../" detours
 
 
 def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
@@ -275,13 +276,36 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
+        line_no = raw.count(b"\n", 0, e.start) + 1
         raise ScenarioError(
-            f"not UTF-8 text (byte {e.start})", file=path, expected="a TOML text file"
+            f"not UTF-8 text (byte 0x{raw[e.start]:02x} at byte offset {e.start})",
+            file=path,
+            key=f"line {line_no}",
+            expected="a TOML text file saved as UTF-8",
         ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"TOML syntax error: {e}", file=path) from None
+        raise _toml_syntax_error(path, text, e) from None
+
+
+def _toml_syntax_error(path: Path, text: str, e: tomllib.TOMLDecodeError) -> ScenarioError:
+    """One line: the file, ``line L, column C``, tomllib's reason and the offending line."""
+    reason = str(e)
+    where = re.search(r"\s*\(at line (\d+), column (\d+)\)$", reason)
+    if where is None:  # tomllib always gives a position; keep its text if it ever does not
+        return ScenarioError(f"TOML syntax error: {reason}", file=path, expected="valid TOML")
+    reason = reason[: where.start()]
+    line_no, col = int(where[1]), int(where[2])
+    lines = text.splitlines()
+    source = lines[line_no - 1].strip() if 0 < line_no <= len(lines) else "(end of file)"
+    return ScenarioError(
+        f"TOML syntax error: {reason}",
+        file=path,
+        key=f"line {line_no}, column {col}",
+        value=source,
+        expected="valid TOML: key = value, [table], [[array of tables]] (see https://toml.io)",
+    )
 
 
 def load_vehicle_data(path: Path) -> dict[str, Any]:
@@ -361,9 +385,9 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
     emap = loss = None
     map_file = None
     if mo["map"] is not None:
-        mp = Path(mo["map"])
+        mp = Path(mo["map"]).expanduser()
         if not mp.is_absolute():
-            mp = base_dir / mp
+            mp = (base_dir / mp).resolve()
         emap = read_map_csv(mp)
         map_file = str(mp)
     elif mo["loss_model"] is not None:

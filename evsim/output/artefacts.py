@@ -25,26 +25,43 @@ STAGING_PREFIX = ".evsim-staging-"
 
 
 def check_output_dir(out: Path) -> None:
-    """Fail early (exit 2, nothing written) if ``out`` cannot become an output folder."""
-    if out.exists() and not out.is_dir():
+    """Fail early (exit 2, nothing written) if ``out`` cannot become an output folder.
+
+    The staging folder is made beside ``out``, so its parent must be writable too.
+    """
+    try:
+        if out.exists() and not out.is_dir():
+            raise OutputError(
+                "output path is a file, not a folder",
+                file=out,
+                expected="a folder (or a path that does not exist)",
+            )
+        # the folders that must be writable: out itself if it exists (files move into it)
+        # and the nearest existing ancestor of its parent (the staging folder goes there)
+        targets = [out] if out.exists() else []
+        parent = out.parent
+        while not parent.exists():
+            parent = parent.parent
+        targets.append(parent)
+    except OSError as e:  # e.g. an ancestor that cannot be searched
         raise OutputError(
-            "output path is a file, not a folder",
+            f"cannot inspect the output path: {e.strerror or e}",
             file=out,
-            expected="a folder (or a path that does not exist)",
-        )
-    parent = out
-    while not parent.exists():
-        parent = parent.parent
+            expected="a path in folders you can read and write",
+        ) from None
     if not parent.is_dir():
         raise OutputError(
-            "output path lies under a file", file=out, expected="a path under a folder"
+            f"output path lies under a file ({parent})",
+            file=out,
+            expected="a path under a folder",
         )
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(
-            "output folder cannot be written (permission denied)",
-            file=parent,
-            expected="a writable folder",
-        )
+    for folder in targets:
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise OutputError(
+                "output folder cannot be written (permission denied)",
+                file=folder,
+                expected="a writable folder",
+            )
 
 
 class Staging:
@@ -84,16 +101,31 @@ class Staging:
         return p
 
     def commit(self) -> list[Path]:
-        """Move every staged file into the output folder (SIGINT deferred until done)."""
+        """Move every staged file into the output folder (SIGINT deferred until done).
+
+        Every destination is checked before the first move, so a folder in the
+        way of a file (or a file in the way of a folder) fails with nothing moved.
+        A Ctrl-C during the moves is delivered after them, with a message that
+        says the outputs are complete.
+        """
         assert self.dir is not None
         files = sorted(p for p in self.dir.rglob("*") if p.is_file())
+        moves = [(src, self.out / src.relative_to(self.dir)) for src in files]
+        for _, dst in moves:
+            blocker = _blocker(self.out, dst)
+            if blocker is not None:
+                what = "a folder" if blocker == dst else "a file"
+                needs = f"output file {dst.name}" if blocker == dst else "an output folder"
+                raise OutputError(
+                    f"{what} is in the way of {needs}",
+                    file=blocker,
+                    expected="nothing at that path (remove or rename it); nothing was written",
+                )
         moved: list[Path] = []
-        with _defer_sigint():
+        with _defer_sigint(f"interrupted after the outputs were written in full to {self.out}"):
             try:
                 self.out.mkdir(parents=True, exist_ok=True)
-                for src in files:
-                    rel = src.relative_to(self.dir)
-                    dst = self.out / rel
+                for src, dst in moves:
                     dst.parent.mkdir(parents=True, exist_ok=True)
                     os.replace(src, dst)
                     moved.append(dst)
@@ -107,12 +139,24 @@ class Staging:
 
     def __exit__(self, *exc: object) -> None:
         if self.dir is not None:
-            shutil.rmtree(self.dir, ignore_errors=True)
+            with _defer_sigint("interrupted; earlier outputs are untouched"):
+                shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _blocker(out: Path, dst: Path) -> Path | None:
+    """The existing path that stops ``dst`` becoming a file: a folder at it or a file above it."""
+    if dst.is_dir():
+        return dst
+    for folder in dst.relative_to(out).parents:
+        p = out / folder
+        if p.exists() and not p.is_dir():
+            return p
+    return None
 
 
 @contextlib.contextmanager
-def _defer_sigint() -> Iterator[None]:
-    """Hold Ctrl-C until the block ends, then deliver it."""
+def _defer_sigint(message: str = "") -> Iterator[None]:
+    """Hold Ctrl-C until the block ends, then deliver it (as ``KeyboardInterrupt(message)``)."""
     got: list[tuple[int, Any]] = []
     try:
         old = signal.signal(signal.SIGINT, lambda s, f: got.append((s, f)))
@@ -124,4 +168,4 @@ def _defer_sigint() -> Iterator[None]:
     finally:
         signal.signal(signal.SIGINT, old)
         if got:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt(message)
