@@ -251,6 +251,25 @@ def cmd_view(target: Path) -> int:
     return subprocess.call([exe, str(rrd)])
 
 
+def _scenario_path(arg: Path) -> Path:
+    """A scenario file, or the name of a bundled one (``evsim paper_e2o`` from any folder)."""
+    if arg.exists() or arg.suffix or len(arg.parts) > 1:
+        return arg
+    from evsim.resources import data_dir
+
+    bundled = data_dir("scenarios") / f"{arg.name}.toml"
+    if bundled.is_file():
+        return bundled
+    names = sorted(q.stem for q in data_dir("scenarios").glob("*.toml"))
+    from evsim.errors import did_you_mean
+
+    raise InputError(
+        f"no scenario file or bundled scenario of that name{did_you_mean(arg.name, names)}",
+        file=arg,
+        expected=f"a path to a .toml file or one of {', '.join(names)}",
+    )
+
+
 def _out_dir(args: argparse.Namespace, sc: Any) -> Path:
     if args.out is not None:
         return args.out
@@ -268,7 +287,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
     interactive = sys.stderr.isatty() and not args.quiet
     say = (lambda s: print(s, file=sys.stderr)) if interactive else (lambda s: None)
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(_scenario_path(args.scenario))
     out = _out_dir(args, sc)
     check_output_dir(out)
     if args.workers is not None and args.workers < 1:
