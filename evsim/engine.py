@@ -522,6 +522,19 @@ def simulate(
     v_top = veh.top_speed_from_motor_mps
     prev_flags: dict[str, bool] = {}
     done = False
+    lap = 0
+
+    def finish(seg: _Segment, t_s: Array, v_s: Array, g_s: Array | None) -> tuple[bool, bool, str]:
+        """Cut ``seg`` at the first stop inside it and add it to the run: (threshold, other stop, reason)."""
+        seg, stop_now, reason = _apply_limits(veh, settings, st, seg, pending_thr, t_s, v_s, g_s)
+        crossed = _commit(
+            veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top
+        )
+        if (
+            reason == "lowest SOC threshold" and not crossed
+        ):  # pragma: no cover - guarded by the tolerance
+            raise RuntimeError(f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it")
+        return crossed, stop_now, reason
 
     for lap, t_lap, v_lap, g_lap in _laps(trace, settings.repeat):
         if lap >= settings.max_laps:
@@ -573,29 +586,11 @@ def simulate(
                         None if g_arr is None else g_arr[idx0 : idx1 + 1],
                     )
                     # a stop before the event (SOC threshold, distance, time) ends the run there
-                    seg, stop_now, reason = _apply_limits(
-                        veh,
-                        settings,
-                        st,
+                    stop_here, stop_now, reason = finish(
                         seg,
-                        pending_thr,
                         t_arr[idx0 : idx1 + 1],
                         v_arr[idx0 : idx1 + 1],
                         None if g_arr is None else g_arr[idx0 : idx1 + 1],
-                    )
-                    stop_here = _commit(
-                        veh,
-                        settings,
-                        st,
-                        seg,
-                        acc,
-                        totals,
-                        events,
-                        pending_thr,
-                        flags,
-                        lap,
-                        prev_flags,
-                        v_top,
                     )
                     if stop_here or stop_now:
                         done = True
@@ -609,36 +604,12 @@ def simulate(
                     idx0 = 0
                     continue
             # stop conditions inside the segment
-            seg, stop_now, reason = _apply_limits(
-                veh,
-                settings,
-                st,
+            stop_thr, stop_now, reason = finish(
                 seg,
-                pending_thr,
                 t_arr[idx0 : idx1 + 1],
                 v_arr[idx0 : idx1 + 1],
                 None if g_arr is None else g_arr[idx0 : idx1 + 1],
             )
-            stop_thr = _commit(
-                veh,
-                settings,
-                st,
-                seg,
-                acc,
-                totals,
-                events,
-                pending_thr,
-                flags,
-                lap,
-                prev_flags,
-                v_top,
-            )
-            if (
-                reason == "lowest SOC threshold" and not stop_thr
-            ):  # pragma: no cover - guarded by the tolerance above
-                raise RuntimeError(
-                    f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it"
-                )
             if stop_thr:
                 done, stop_reason = True, "lowest SOC threshold"
                 break
