@@ -107,7 +107,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ):  # not the main thread (e.g. called from a test runner thread)
         signal.signal(signal.SIGTERM, _on_sigterm)
     args_in = list(sys.argv[1:] if argv is None else argv)
-    if args_in and not args_in[0].startswith("-") and args_in[0] not in SUBCOMMANDS:
+    # 'evsim [options] SCENARIO' means 'evsim run [options] SCENARIO'
+    first = next((a for a in args_in if not a.startswith("-")), None)
+    if (
+        first is not None
+        and first not in SUBCOMMANDS
+        and not {"-h", "--help", "--version"} & set(args_in)
+    ):
         args_in = ["run", *args_in]
     try:
         args = _parser().parse_args(args_in)
@@ -195,6 +201,8 @@ def cmd_validate(path: Path) -> int:
     from evsim.scenario import load_scenario
     from evsim.vehicle import VEHICLE_SPEC, build_vehicle, read_toml
 
+    if path.suffix.lower() == ".csv":
+        return _validate_csv(path)
     raw = read_toml(path, "file")
     if "runs" in raw or "scenario" in raw or "stop" in raw:
         sc = load_scenario(path)
@@ -208,6 +216,31 @@ def cmd_validate(path: Path) -> int:
         data = VEHICLE_SPEC.check(raw, "", str(path))
         veh = build_vehicle(data, file=str(path), base_dir=path.resolve().parent)
         print(f"{path}: valid vehicle '{veh.name}'")
+    return 0
+
+
+def _validate_csv(path: Path) -> int:
+    """A CSV is a drive cycle or a motor map, told apart by its header."""
+    from evsim.cycles import read_cycle_csv
+    from evsim.motor_maps import HEADER, read_map_csv
+
+    head = ""
+    if path.is_file():
+        with path.open("rb") as f:
+            lines = [ln.decode("utf-8", "replace").strip() for ln in f.read(4096).splitlines()]
+        head = next((ln for ln in lines if ln and not ln.startswith("#")), "")
+    if [c.strip() for c in head.split(",")] == list(HEADER):
+        m = read_map_csv(path)
+        print(
+            f"{path}: valid motor map, {m.speed_rpm.size} speeds x {m.torque_nm.size} torques"
+            + (" (with a recuperation map)" if m.regen_efficiency is not None else "")
+        )
+    else:
+        c = read_cycle_csv(path)
+        print(
+            f"{path}: valid cycle, {c.duration_s:g} s, {c.distance_m / 1000:.4f} km, "
+            f"max {c.max_speed_mps * 3.6:.2f} km/h"
+        )
     return 0
 
 

@@ -964,6 +964,17 @@ def _apply_limits(
                     "lowest SOC threshold",
                 )
             )
+    soc0 = veh.battery.initial_soc
+    if not pending or pending[-1].soc > 0.0:
+        # an empty pack ends any run, whatever else its stop asks for (SOC never goes below 0)
+        q_empty = soc0 * cap
+        if st.q + seg.cum_charge.max() >= q_empty - 1e-9 * cap:
+            candidates.append(
+                (
+                    _time_at_charge(veh, s, st, seg, q_empty, t, v_target, grade),
+                    "battery empty (SOC 0)",
+                )
+            )
     if st.d + seg.cum_distance[-1] >= s.max_distance_m:
         candidates.append(
             (

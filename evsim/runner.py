@@ -178,7 +178,10 @@ def make_input(sc: Scenario, spec: RunSpec) -> Cycle:
             key = "dt_s"
             cyc = resample(cyc, spec.dt_s)
     except InputError as e:
-        raise type(e)(f"{_where(sc, spec)}.{key}: {e}") from None
+        text = str(e)
+        # the reader may already name the key ("cycle: unknown bundled cycle ..."): say it once
+        text = text[len(key) + 2 :] if text.startswith(f"{key}: ") else text
+        raise type(e)(f"{_where(sc, spec)}.{key}: {text}") from None
     return cyc
 
 

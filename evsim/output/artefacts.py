@@ -110,6 +110,14 @@ class Staging:
         """
         assert self.dir is not None
         files = sorted(p for p in self.dir.rglob("*") if p.is_file())
+        # the manifest lists what this run wrote, so the next run can remove what it no longer writes
+        manifest = self.dir / MANIFEST
+        manifest.write_text(
+            json.dumps(sorted(str(p.relative_to(self.dir)) for p in files), indent=0) + "\n",
+            encoding="utf-8",
+        )
+        stale = _stale(self.out, {str(p.relative_to(self.dir)) for p in files})
+        files.append(manifest)
         moves = [(src, self.out / src.relative_to(self.dir)) for src in files]
         for _, dst in moves:
             blocker = _blocker(self.out, dst)
@@ -128,7 +136,10 @@ class Staging:
                 for src, dst in moves:
                     dst.parent.mkdir(parents=True, exist_ok=True)
                     os.replace(src, dst)
-                    moved.append(dst)
+                    if src != manifest:  # report artefacts, not the bookkeeping
+                        moved.append(dst)
+                for old in stale:  # artefacts of an earlier run that this run does not write
+                    old.unlink(missing_ok=True)
             except OSError as e:
                 raise OutputError(
                     f"cannot write output: {e.strerror}",
@@ -141,6 +152,28 @@ class Staging:
         if self.dir is not None:
             with _defer_sigint("interrupted; earlier outputs are untouched"):
                 shutil.rmtree(self.dir, ignore_errors=True)
+
+
+MANIFEST = ".evsim-manifest.json"
+
+
+def _stale(out: Path, now: set[str]) -> list[Path]:
+    """Files an earlier evsim run wrote to ``out`` (per its manifest) that this run does not."""
+    try:
+        listed = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    if not isinstance(listed, list):
+        return []
+    base = out.resolve()
+    stale = []
+    for rel in listed:
+        if not isinstance(rel, str) or rel in now:
+            continue
+        p = (out / rel).resolve()
+        if base in p.parents and p.is_file():  # never outside the output folder
+            stale.append(p)
+    return stale
 
 
 def _blocker(out: Path, dst: Path) -> Path | None:

@@ -299,7 +299,8 @@ def test_ctrl_c_during_the_moves_is_held_until_the_outputs_are_complete(
     code = _run_in_process(previous, monkeypatch)
     err = capsys.readouterr().err
     assert code == 130, err
-    assert len(moved) == 3  # results.json and both Parquet files: all of them moved
+    artefacts_moved = [m for m in moved if not m.endswith(".evsim-manifest.json")]
+    assert len(artefacts_moved) == 3  # results.json and both Parquet files: all of them moved
     assert "written in full" in err.splitlines()[-1], err
     after = tree(previous)
     outputs = ["out/results.json", "out/timeseries/q1.parquet", "out/timeseries/q2.parquet"]
