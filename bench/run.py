@@ -191,7 +191,7 @@ import json, time, resource
 import numpy as np
 from evsim.engine import RunSettings, StepParams, Trace, simulate
 from evsim.vehicle import load_vehicle
-veh = load_vehicle("e2o")
+veh = load_vehicle("e2o", {"battery.capacity_ah": 10000.0})  # a pack that lasts the whole day
 n = 864_000
 t = np.arange(n + 1) * 0.1
 # a day of driving: the IDC repeated at 10 Hz with stops (bounded, realistic accelerations)
@@ -202,6 +202,7 @@ tr = Trace(t, v, None, "24h")
 t0 = time.perf_counter()
 r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=350.0), soc_thresholds=(), repeat=False))
 el = time.perf_counter() - t0
+assert r.n_steps == n, (r.n_steps, r.stop_reason)
 print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el,
                   "balance_rel": abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)}))
 """
