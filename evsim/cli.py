@@ -368,7 +368,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             timings["parquet"] = time.perf_counter() - t
         if "rrd" in want:
             t = time.perf_counter()
-            from evsim.output.recording import write_recording  # imports rerun: timed apart
+            import rerun  # 0.5 s of imports, timed apart from writing
+            import rerun.blueprint  # noqa: F401
+
+            from evsim.output.recording import write_recording
 
             timings["rerun import"] = time.perf_counter() - t
             t = time.perf_counter()
