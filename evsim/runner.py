@@ -13,14 +13,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from evsim import __version__
 from evsim.check import analytic_check, check_json
 from evsim.components import Vehicle
 from evsim.cycles import Cycle, constant_speed, resample, resolve_cycle
 from evsim.engine import ENERGY_KINDS, RunResult, Trace, simulate
 from evsim.errors import InputError, ScenarioError
+from evsim.jsonutil import jsonable
 from evsim.scenario import RunSpec, Scenario, with_parameter
 from evsim.vehicle import load_vehicle
 
@@ -389,7 +388,7 @@ def results_document(sr: ScenarioResult) -> dict[str, Any]:
         "vehicle": {
             "name": v.name,
             "file": v.file,
-            "parameters": _jsonable(v.parameters),
+            "parameters": jsonable(v.parameters),
             "sources": v.sources,
             "tyre_diameter_m": v.tyres.diameter_m,
             "motor_map": v.motor.map_file and v.motor.efficiency_map.source
@@ -409,16 +408,4 @@ def results_document(sr: ScenarioResult) -> dict[str, Any]:
         doc["claims"] = sr.claims
     if sr.studies:
         doc["studies"] = [s.summary() for s in sr.studies]
-    return _jsonable(doc)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    return x
+    return jsonable(doc)

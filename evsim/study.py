@@ -46,6 +46,7 @@ import numpy as np
 import polars as pl
 
 from evsim.errors import ScenarioError, did_you_mean
+from evsim.jsonutil import jsonable
 from evsim.spec import AnyOf, Bool, List, Num, Str, Table
 
 if TYPE_CHECKING:
@@ -501,18 +502,6 @@ def _fmt(x: Any, spec: str = ".2f") -> str:
     return format(x, spec)
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def _write_parquet(df: pl.DataFrame, path: Path) -> None:
     """As evsim.output.tables.write_parquet (byte-identical files for identical inputs)."""
     df.write_parquet(path, compression="zstd", statistics=False, row_group_size=max(df.height, 1))
@@ -901,7 +890,7 @@ class SweepStudy:
     def summary(self) -> dict[str, Any]:
         tp = dict(self.throughput)
         tp.pop("seconds", None)  # results.json is deterministic: no wall-clock times
-        return _jsonable(
+        return jsonable(
             {
                 "name": self.name,
                 "kind": self.kind,
@@ -1256,7 +1245,7 @@ class CalibrationStudy:
 
         res = self.result
         s = res.summary()
-        return _jsonable(
+        return jsonable(
             {
                 "name": self.name,
                 "kind": "calibration",
