@@ -368,10 +368,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             timings["parquet"] = time.perf_counter() - t
         if "rrd" in want:
             t = time.perf_counter()
-            import rerun  # 0.5 s of imports, timed apart from writing
-            import rerun.blueprint  # noqa: F401
+            from evsim.output.recording import load_rerun, write_recording
 
-            from evsim.output.recording import write_recording
+            load_rerun()  # 0.5 s of imports, timed apart from writing
 
             timings["rerun import"] = time.perf_counter() - t
             t = time.perf_counter()

@@ -322,6 +322,12 @@ def lane_states(column: str, values: NDArray[Any]) -> tuple[NDArray[np.str_], li
 # --------------------------------------------------------------------------- writing
 
 
+def load_rerun() -> None:
+    """Import rerun and its blueprint module (about 0.5 s), so that writing can be timed apart."""
+    import rerun
+    import rerun.blueprint  # noqa: F401
+
+
 def write_recording(sr: ScenarioResult, path: Path | str) -> None:
     """Write the scenario's recording, with its blueprint, to ``path`` (a finalised ``.rrd``).
 
