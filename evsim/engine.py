@@ -656,8 +656,6 @@ def simulate(
                     else [t.soc for t in thresholds],
                     expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
                 )
-    if st.follow_deficit_open:
-        _close_trace_miss(st, events)
     series = acc.result()
     cell = st.e_cell
     return RunResult(
@@ -1105,10 +1103,6 @@ def _apply(st: _State, e: ScheduledEvent, events: list[Event]) -> None:
     events.append(
         Event(st.t, st.d, st.soc, "scheduled", "INFO", f"{e.label or 'scheduled event'}: {what}")
     )
-
-
-def _close_trace_miss(st: _State, events: list[Event]) -> None:
-    st.follow_deficit_open = False
 
 
 def _commit(
