@@ -36,7 +36,9 @@ top speed) inside their steps.
 
 from __future__ import annotations
 
+import functools
 import math
+import weakref
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -253,6 +255,55 @@ def _column(x: Array | float, like: Array) -> Array:
     return np.broadcast_to(np.asarray(x, dtype=float), np.shape(like)).astype(float)
 
 
+_compiled: Any = None
+_packed: weakref.WeakKeyDictionary[Vehicle, Any] = weakref.WeakKeyDictionary()
+
+
+def run_steps(
+    veh: Vehicle,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope_pct: Array | float,
+    payload_kg: float,
+    auxiliary_w: float,
+) -> tuple[dict[str, Array], Array, NDArray[np.bool_]]:
+    """:func:`step_kernel`'s columns for one vehicle and 1-D steps, by the compiled kernel.
+
+    What :func:`simulate` runs (:mod:`evsim.compiled`: the same equations in
+    one pass, tested equal to :func:`step_kernel`). Returns the columns (views
+    of two blocks) and the blocks: float rows and flag rows.
+    """
+    global _compiled
+    if _compiled is None:  # numba is imported on the first run, not with evsim
+        import evsim.compiled
+
+        _compiled = evsim.compiled
+    packed = _packed.get(veh)
+    if packed is None:
+        packed = _packed[veh] = _compiled.Packed(veh)
+    f, flags, mode = _compiled.run_kernel(
+        packed,
+        _plain(v0),
+        _plain(v1),
+        _plain(dt),
+        np.full(v0.shape, slope_pct) if np.ndim(slope_pct) == 0 else _plain(slope_pct),
+        payload_kg,
+        auxiliary_w,
+    )
+    k = dict(zip(_compiled.FLOAT_COLUMNS, f, strict=True))
+    k["mode"] = mode
+    k.update(zip(_compiled.FLAG_COLUMNS, flags, strict=True))
+    return k, f, flags
+
+
+def _plain(x: Array) -> Array:
+    """A writable, contiguous float64 1-D array (the one signature the compiled kernel is built for)."""
+    if x.dtype == np.float64 and x.flags.c_contiguous and x.flags.writeable:
+        return x
+    return np.array(x, dtype=np.float64)
+
+
 def step_energies_j(k: dict[str, Array]) -> dict[str, Array]:
     """Per-step energy of each kind of the balance [J] (see module docstring)."""
     dt = k["dt_s"]
@@ -327,6 +378,61 @@ class Event:
         }
 
 
+class EventLog:
+    """A run's events as the engine finds them, built into :class:`Event` objects when read.
+
+    Single events (thresholds, scheduled events, trace misses) are kept as
+    objects; each block's mode changes and limit stretches as the arrays
+    :func:`evsim.compiled.segment_events` returns (a drive cycle has hundreds
+    of mode changes; a day of driving, hundreds of thousands), so a run whose
+    events nobody reads does not build them. :meth:`build` returns them in
+    time order (ties in the order found).
+    """
+
+    __slots__ = ("_parts",)
+
+    def __init__(self) -> None:
+        self._parts: list[Event | tuple[Any, ...]] = []
+
+    def append(self, e: Event) -> None:
+        self._parts.append(e)
+
+    def add_coded(
+        self, values: Array, codes: NDArray[np.int64], ignored: str, v_top: float
+    ) -> None:
+        """What :func:`evsim.compiled.segment_events` found in a block."""
+        self._parts.append((values, codes, ignored, v_top))
+
+    def build(self) -> list[Event]:
+        out: list[Event] = []
+        for part in self._parts:
+            if isinstance(part, Event):
+                out.append(part)
+            else:
+                out.extend(_decode(*part))
+        out.sort(key=lambda e: e.time_s)
+        return out
+
+
+def _decode(values: Array, codes: NDArray[np.int64], ignored: str, v_top: float) -> list[Event]:
+    """Events of evsim.compiled.segment_events' codes, with their messages."""
+    out = []
+    for (t, d, soc, x, y, z), code in zip(values.tolist(), codes.tolist(), strict=True):
+        if code == 0:
+            out.append(Event(t, d, soc, "mode", "DEBUG", _TRANSITIONS[int(x)][int(y)]))
+            continue
+        name, level, text, back = _LIMIT_FLAGS[(code - 1) % 4]
+        if code >= 5:
+            out.append(Event(t, d, soc, name + "_end", "INFO", back))
+            continue
+        if name == "over_speed":
+            text += f" (target {x * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
+        elif name == "over_torque":
+            text += f" ({x:.1f} N m > {y:.1f} N m at {z:.0f} rpm)"
+        out.append(Event(t, d, soc, name, level, text + ignored))
+    return out
+
+
 @dataclass
 class Threshold:
     soc: float
@@ -362,12 +468,17 @@ class RunResult:
     charge_c: float
     final_soc: float
     thresholds: list[Threshold]
-    events: list[Event]
+    event_log: EventLog = field(repr=False)
     laps: float
     n_steps: int
     stop_reason: str
     trace: dict[str, float]
     flags: dict[str, int]
+
+    @functools.cached_property
+    def events(self) -> list[Event]:
+        """Every event of the run, in time order (built from the log on first use)."""
+        return self.event_log.build()
 
     @property
     def range_km(self) -> dict[str, float | None]:
@@ -486,7 +597,7 @@ def simulate(
     for t in thresholds:
         if t.soc >= ba.initial_soc:
             t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
-    events: list[Event] = []
+    events = EventLog()
     acc = _Acc(settings.keep_series)
     totals = dict.fromkeys(ENERGY_KINDS, 0.0)
     st = _State(params=settings.params, soc=ba.initial_soc)
@@ -672,7 +783,7 @@ def simulate(
         charge_c=st.q,
         final_soc=st.soc,
         thresholds=thresholds,
-        events=events,
+        event_log=events,
         laps=st.t / lap_duration,
         n_steps=st.steps,
         stop_reason=stop_reason,
@@ -719,13 +830,29 @@ class _Segment:
     v1: Array
     grade: Array | None
     k: dict[str, Array]
-    cum_distance: Array
-    cum_target_distance: Array
-    cum_charge: Array
+    #: the blocks ``k``'s columns are views of (evsim.compiled.FLOAT_COLUMNS, FLAG_COLUMNS rows)
+    rows: Array
+    flags: NDArray[np.bool_]
+    #: evsim.compiled.accumulate's rows: energies (absolute), then distance, target distance and
+    #: charge from the segment's start; ``sums`` the segment's own sum of each row.
+    cum: Array
+    sums: Array
 
     @property
     def n(self) -> int:
         return int(self.t1.size)
+
+    @property
+    def cum_distance(self) -> Array:
+        return self.cum[_compiled.CUM_DISTANCE]
+
+    @property
+    def cum_target_distance(self) -> Array:
+        return self.cum[_compiled.CUM_TARGET_DISTANCE]
+
+    @property
+    def cum_charge(self) -> Array:
+        return self.cum[_compiled.CUM_CHARGE]
 
 
 def _insert_samples(
@@ -770,24 +897,14 @@ def _run_segment(
     if s.trace_miss == "follow" and st.v_actual is not None and v0.size:
         v0[0] = st.v_actual
     v1 = vt1.copy()
-    k = step_kernel(veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w)
+    k, rows, flags = run_steps(veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w)
     if s.trace_miss == "follow":
-        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)
-    dist = k["speed_mean_mps"] * dt
-    tdist = 0.5 * (vt0 + vt1) * dt
-    return _Segment(
-        t0,
-        t1,
-        vt0,
-        vt1,
-        v0,
-        v1,
-        grade,
-        k,
-        np.cumsum(dist),
-        np.cumsum(tdist),
-        np.cumsum(k["battery_current_a"] * dt),
+        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)  # fixes rows in place
+    offsets = np.array(
+        [*st.cum.values(), st.e_terminal, st.e_cell, st.e_recovered, st.e_traction, 0.0, 0.0, 0.0]
     )
+    cum, sums = _compiled.accumulate(rows, _plain(vt0), _plain(vt1), offsets)
+    return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, rows, flags, cum, sums)
 
 
 def _feasible(k: dict[str, Array]) -> NDArray[np.bool_]:
@@ -839,7 +956,7 @@ def _follow(
                     expected="a slope up to the vehicle's gradeability (or trace_miss = 'ignore' "
                     "to price the demand anyway)",
                 )
-            row = step_kernel(
+            row, *_ = run_steps(
                 veh,
                 np.array([v_start]),
                 np.array([cand]),
@@ -875,7 +992,7 @@ def _best_reachable(
     """Largest end speed <= target that the envelope, speed limit and battery allow (bisection)."""
 
     def feasible(x: Array) -> NDArray[np.bool_]:
-        kk = step_kernel(
+        kk, *_ = run_steps(
             veh,
             np.full(x.shape, v_start),
             x,
@@ -1026,7 +1143,7 @@ def _time_at_charge(
             # the last step of _truncate_segment(t0 + x): what _follow does for one step
             target = float(np.interp(t0 + x, t, v_target))
             v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p)
-            kk = step_kernel(
+            kk, *_ = run_steps(
                 veh,
                 np.array([v_start]),
                 np.array([v_end]),
@@ -1073,7 +1190,7 @@ def _time_at_charge(
     p = st.params
 
     def charge(x: float) -> float:  # charge drawn over the sub-step [t0, t0 + x] [C]
-        kk = step_kernel(
+        kk, *_ = run_steps(
             veh,
             np.array([v0]),
             np.array([v0 + (v1 - v0) * x / dt]),
@@ -1096,7 +1213,7 @@ def _time_at_charge(
     return t0 + hi
 
 
-def _apply(st: _State, e: ScheduledEvent, events: list[Event]) -> None:
+def _apply(st: _State, e: ScheduledEvent, events: EventLog) -> None:
     changes = {**st.params.__dict__, **e.set}
     st.params = StepParams(**changes)
     what = ", ".join(f"{k} = {v:g}" for k, v in e.set.items())
@@ -1112,7 +1229,7 @@ def _commit(
     seg: _Segment,
     acc: _Acc,
     totals: dict[str, float],
-    events: list[Event],
+    events: EventLog,
     pending: list[Threshold],
     flags: dict[str, int],
     lap: int,
@@ -1128,21 +1245,13 @@ def _commit(
     cap = veh.battery.capacity_c
     soc0 = veh.battery.initial_soc
     dt = k["dt_s"]
-    en = step_energies_j(k)
-    # one 2-D cumulative sum for every kind (a row each) instead of a call per kind
-    stacked = np.cumsum(np.vstack([en[kind] for kind in ENERGY_KINDS]), axis=1)
-    cum_e = {}
+    # cumulative energies (evsim.compiled.accumulate); the cell's from U_B0 * I, independently
+    # of the loss kinds (the balance test compares the two)
+    cum, sums = seg.cum, seg.sums.tolist()
     for row, kind in enumerate(ENERGY_KINDS):
-        totals[kind] += float(stacked[row, -1])
-        cum_e[kind] = st.cum[kind] + stacked[row]
-        st.cum[kind] = float(cum_e[kind][-1])
-    p_term = k["battery_power_w"]
-    e_term = st.e_terminal + np.cumsum(p_term * dt)
-    # cell energy from U_B0 * I, independently of the loss kinds (the balance test compares the two)
-    e_cell = st.e_cell + np.cumsum(k["cell_power_w"] * dt)
-    p_shaft = k["shaft_power_w"]
-    drive = np.where(p_shaft > 0, p_shaft, 0.0) * dt
-    rec = np.where(k["motor_mech_power_w"] < 0, -k["motor_mech_power_w"], 0.0) * dt
+        totals[kind] += sums[row]
+    e_term = cum[_compiled.CUM_TERMINAL]
+    e_cell = cum[_compiled.CUM_CELL]
     q = st.q + seg.cum_charge
     soc = soc0 - q / cap
     d = st.d + seg.cum_distance
@@ -1154,7 +1263,6 @@ def _commit(
     t_all = np.concatenate([[t_start], seg.t1])
     d_all = np.concatenate([[d_start], d])
     soc_all = np.concatenate([[soc_start], soc])
-    tmid = 0.5 * (seg.t0 + seg.t1)
 
     def at(tt: float) -> tuple[float, float]:
         return float(np.interp(tt, t_all, d_all)), float(np.interp(tt, t_all, soc_all))
@@ -1184,76 +1292,34 @@ def _commit(
                 )
             )
             pending.remove(thr)
-    if s.record_mode_events:
-        mode = k["mode"].astype(int)
-        prev_mode = st.last_mode if st.last_mode is not None else int(mode[0])
-        modes = np.concatenate([[prev_mode], mode])
-        ch = np.flatnonzero(modes[1:] != modes[:-1])
-        if ch.size:
-            p_all = np.concatenate([[k["shaft_power_w"][0]], k["shaft_power_w"]])
-            tm_all = np.concatenate([[t_start], tmid])
-            # each change lies between the mid-points of two steps: interpolate the shaft power's zero there
-            ta, tb = tm_all[ch], tm_all[ch + 1]
-            pa, pb = p_all[ch], p_all[ch + 1]
-            crossing = ((pa > 0) != (pb > 0)) & (pa != pb)
-            frac = np.where(crossing, pa / np.where(pa != pb, pa - pb, 1.0), 1.0)
-            # a smooth zero of the shaft power (both steps moving, same acceleration) is
-            # interpolated; starting, stopping and acceleration jumps happen at the sample
-            acc_all = np.concatenate([[np.nan], k["acceleration_mps2"]])
-            smooth = (
-                crossing
-                & (modes[ch] != STANDSTILL)
-                & (modes[ch + 1] != STANDSTILL)
-                & (np.abs(acc_all[ch] - acc_all[ch + 1]) <= 1e-12 + 1e-9 * np.abs(acc_all[ch + 1]))
-            )
-            tt = np.where(smooth, ta + (tb - ta) * np.clip(frac, 0.0, 1.0), seg.t0[ch])
-            dd = np.interp(tt, t_all, d_all)
-            ss = np.interp(tt, t_all, soc_all)
-            events.extend(
-                Event(a, b, c, "mode", "DEBUG", _TRANSITIONS[m0][m1])
-                for a, b, c, m0, m1 in zip(
-                    tt.tolist(),
-                    dd.tolist(),
-                    ss.tolist(),
-                    modes[ch].tolist(),
-                    modes[ch + 1].tolist(),
-                    strict=True,
-                )
-            )
-        st.last_mode = int(mode[-1])
-    # limit flags: start and end of each stretch (located first, then interpolated in one call)
-    found: list[tuple[float, str, str, str]] = []
-    for name, level, text, back in _LIMIT_FLAGS:
-        flag = k[name]
-        flags[f"{name}_steps"] += int(flag.sum())
-        before = prev.get(name, False)
-        prev[name] = bool(flag[-1])
-        if not before and not flag.any():
-            continue
-        f_all = np.concatenate([[before], flag])
-        for j in np.flatnonzero(~f_all[:-1] & f_all[1:]).tolist():
-            extra = ""
-            if name == "over_speed":
-                extra = (
-                    f" (target {seg.v_target1[j] * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
-                )
-            elif name == "over_torque":
-                extra = (
-                    f" ({k['motor_torque_nm'][j]:.1f} N m > {k['motor_torque_max_nm'][j]:.1f} N m"
-                    f" at {k['motor_speed_rpm'][j]:.0f} rpm)"
-                )
-            ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
-            found.append((_flag_time(name, seg, k, j, v_top), name, level, text + extra + ignored))
-        for j in np.flatnonzero(f_all[:-1] & ~f_all[1:]).tolist():
-            found.append((float(seg.t0[j]), name + "_end", "INFO", back))
-    if found:
-        tts = np.array([f[0] for f in found])
-        dds = np.interp(tts, t_all, d_all).tolist()
-        sss = np.interp(tts, t_all, soc_all).tolist()
-        events.extend(
-            Event(f[0], dd, ss, f[1], f[2], f[3]) for f, dd, ss in zip(found, dds, sss, strict=True)
-        )
-    flags["limited_steps"] += int(k["limited"].sum())
+    # mode changes and limit stretches (evsim.compiled.segment_events)
+    prev_flags = np.array([prev.get(name, False) for name, *_ in _LIMIT_FLAGS])
+    values, codes, counts = _compiled.segment_events(
+        seg.rows,
+        seg.flags,
+        k["mode"],
+        seg.t0,
+        seg.t1,
+        seg.v0,
+        seg.v1,
+        _plain(seg.v_target1),
+        t_all,
+        d_all,
+        soc_all,
+        -1 if st.last_mode is None else st.last_mode,
+        prev_flags,
+        v_top,
+        s.record_mode_events,
+    )
+    st.last_mode = int(k["mode"][-1])
+    counts = counts.tolist()
+    flags["limited_steps"] += counts[0]
+    for r, (name, *_) in enumerate(_LIMIT_FLAGS):
+        flags[f"{name}_steps"] += counts[r + 1]
+        prev[name] = bool(prev_flags[r])
+    if codes.size:
+        ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
+        events.add_coded(values, codes, ignored, v_top)
     # follow policy: trace-miss stretches
     if s.trace_miss == "follow":
         miss = deficit > 1e-9
@@ -1296,21 +1362,24 @@ def _commit(
             soc=soc,
             energy_terminal_j=e_term,
             energy_cell_j=e_cell,
-            energy_recovered_j=st.e_recovered + np.cumsum(rec),
-            energy_traction_j=st.e_traction + np.cumsum(drive),
+            energy_recovered_j=cum[_compiled.CUM_RECOVERED],
+            energy_traction_j=cum[_compiled.CUM_TRACTION],
         )
-        for kind in ENERGY_KINDS:
-            cols[f"energy_{kind}_j"] = cum_e[kind]
+        for row, kind in enumerate(ENERGY_KINDS):
+            cols[f"energy_{kind}_j"] = cum[row]
         acc.add(cols)
     st.t = float(seg.t1[-1])
     st.d = float(d[-1])
     st.d_target = float(d_t[-1])
     st.q = float(q[-1])
     st.soc = float(soc[-1])
-    st.e_terminal = float(e_term[-1])
-    st.e_cell = float(e_cell[-1])
-    st.e_recovered += float(rec.sum())
-    st.e_traction += float(drive.sum())
+    last = cum[:, -1].tolist()
+    for row, kind in enumerate(ENERGY_KINDS):
+        st.cum[kind] = last[row]
+    st.e_terminal = last[_compiled.CUM_TERMINAL]
+    st.e_cell = last[_compiled.CUM_CELL]
+    st.e_recovered = last[_compiled.CUM_RECOVERED]
+    st.e_traction = last[_compiled.CUM_TRACTION]
     st.steps += n
     st.v_actual = float(seg.v1[-1])
     return had_pending and not pending
@@ -1339,21 +1408,3 @@ _LIMIT_FLAGS = (
         "operating point back inside the map",
     ),
 )
-
-
-def _flag_time(name: str, seg: _Segment, k: dict[str, Array], j: int, v_top: float) -> float:
-    """Instant a limit starts inside step j (interpolated)."""
-    t0, t1 = float(seg.t0[j]), float(seg.t1[j])
-    if name == "over_speed":
-        v0, v1 = float(seg.v0[j]), float(seg.v1[j])
-        if v1 > v0 and v0 < v_top:
-            return t0 + (t1 - t0) * (v_top - v0) / (v1 - v0)
-        return t0
-    if name == "over_torque" and j > 0:
-        m0 = float(k["motor_torque_max_nm"][j - 1] - k["motor_torque_nm"][j - 1])
-        m1 = float(k["motor_torque_max_nm"][j] - k["motor_torque_nm"][j])
-        tm0 = 0.5 * (float(seg.t0[j - 1]) + float(seg.t1[j - 1]))
-        tm1 = 0.5 * (t0 + t1)
-        if m0 > 0 > m1:
-            return tm0 + (tm1 - tm0) * m0 / (m0 - m1)
-    return t0

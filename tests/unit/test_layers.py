@@ -175,13 +175,29 @@ def test_components_sit_on_physics_only():
 
 
 def test_engine_sits_on_components_and_physics_only():
-    allowed = ("evsim.components", "evsim.physics", "evsim.constants", "evsim.errors")
+    allowed = (
+        "evsim.components",
+        "evsim.physics",
+        "evsim.constants",
+        "evsim.errors",
+        "evsim.compiled",
+    )
     bad = [
         (i.module, i.line)
         for i in evsim_imports(PKG / "engine.py")
         if not under(i.module, *allowed)
     ]
     assert not bad, f"engine.py imports {bad} (scenario, runner, output and cli sit above it)"
+
+
+def test_the_compiled_kernel_sits_below_the_engine():
+    """evsim.compiled is the engine's kernel: components and constants, nothing above."""
+    bad = [
+        (i.module, i.line)
+        for i in evsim_imports(PKG / "compiled.py", include_type_checking=True)
+        if not under(i.module, "evsim.components", "evsim.constants")
+    ]
+    assert not bad, f"compiled.py imports {bad}"
 
 
 # --------------------------------------------------------------------------- inputs, analyses, outputs

@@ -1,0 +1,716 @@
+"""The step kernel of one vehicle, compiled (numba): what :func:`evsim.simulate` runs.
+
+:func:`evsim.engine.step_kernel` is the reference: vectorised numpy over any
+shape, with vehicle parameters that may themselves be arrays (the batch engine
+stacks variants that way). For one run of one vehicle that form pays numpy's
+call overhead about 150 times per block, several times the arithmetic itself
+on a drive cycle of a thousand steps. :func:`kernel` evaluates the very same
+equations (:mod:`evsim.physics`, eq. numbers there) in one compiled pass per
+step, and :func:`accumulate` forms the run's cumulative states in a second,
+so a drive cycle costs tens of microseconds instead of hundreds.
+
+The two kernels are kept equal by tests (``tests/unit/test_compiled.py``:
+every column over random vehicles, maps, loss models, regen limits, battery
+resistances, slopes and loads, within 1e-12 relative); the order of floating
+point operations follows the reference so that most columns agree bit for bit.
+
+numba compiles on first use and caches the machine code next to this file
+(``__pycache__``; numba's user cache where that is not writable): the first
+run after an install or an edit takes a few seconds more, later processes
+load it in about 0.1 s. ``NUMBA_DISABLE_JIT=1`` runs the same functions as
+plain Python (slowly), for debugging.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+from numpy.typing import NDArray
+
+from evsim.components import Vehicle
+from evsim.constants import ROLLING_REFERENCE_SPEED_MPS, RPM_TO_RADPS
+
+Array = NDArray[np.float64]
+
+#: Float columns of the kernel, in the order of the rows of its output (names as step_kernel's).
+FLOAT_COLUMNS = (
+    "dt_s",
+    "speed_mean_mps",
+    "acceleration_mps2",
+    "mass_kg",
+    "slope_pct",
+    "rolling_coefficient",
+    "force_aero_n",
+    "force_rolling_n",
+    "force_bearing_n",
+    "force_grade_n",
+    "force_inertia_n",
+    "force_shaft_n",
+    "shaft_speed_rpm",
+    "shaft_torque_nm",
+    "shaft_power_w",
+    "brake_power_w",
+    "gearbox_loss_w",
+    "motor_speed_rpm",
+    "motor_torque_nm",
+    "motor_torque_max_nm",
+    "motor_mech_power_w",
+    "motor_elec_power_w",
+    "motor_efficiency",
+    "motor_loss_w",
+    "auxiliary_w",
+    "battery_power_w",
+    "battery_unmet_w",
+    "battery_current_a",
+    "battery_voltage_v",
+    "battery_ocv_v",
+    "battery_loss_w",
+    "cell_power_w",
+)
+FLAG_COLUMNS = ("limited", "over_torque", "over_speed", "over_battery", "outside_map")
+N_FLOAT, N_FLAG = len(FLOAT_COLUMNS), len(FLAG_COLUMNS)
+(
+    _DT,
+    _V,
+    _A,
+    _M,
+    _SLOPE,
+    _FR,
+    _FAERO,
+    _FROLL,
+    _FBEAR,
+    _FGRADE,
+    _FINERT,
+    _FTOT,
+    _NSHAFT,
+    _TSHAFT,
+    _PSHAFT,
+    _PBRAKE,
+    _GBLOSS,
+    _NMOT,
+    _TMOT,
+    _TMAX,
+    _PMECH,
+    _PELEC,
+    _ETA,
+    _MLOSS,
+    _AUX,
+    _PBATT,
+    _UNMET,
+    _CUR,
+    _VOLT,
+    _OCV,
+    _BLOSS,
+    _PCELL,
+) = range(len(FLOAT_COLUMNS))
+
+#: Cumulative rows of :func:`accumulate`: the 11 energy kinds of the balance (engine.ENERGY_KINDS
+#: order), then terminal, cell, recovered and traction energy, all offset by the run's state at
+#: the segment's start; then distance, target distance and charge from the segment's start.
+N_KINDS = 11
+CUM_TERMINAL, CUM_CELL, CUM_RECOVERED, CUM_TRACTION = range(N_KINDS, N_KINDS + 4)
+CUM_DISTANCE, CUM_TARGET_DISTANCE, CUM_CHARGE = range(N_KINDS + 4, N_KINDS + 7)
+N_CUM = N_KINDS + 7
+
+# modes, as engine.MODE_NAMES
+_STANDSTILL, _MOTORING, _RECUPERATION, _BRAKING, _LIMITED = range(5)
+# efficiency models
+EFF_CONSTANT, EFF_MAP, EFF_LOSS = range(3)
+
+# the parameter vector (all floats; booleans as 0/1)
+_PARAM_NAMES = (
+    "mass_kg",
+    "frontal_area_m2",
+    "drag_coefficient",
+    "inertia_factor",
+    "f_r0",
+    "f_r1",
+    "f_r4",
+    "k_b",
+    "gravity_mps2",
+    "air_density_kgpm3",
+    "wind_mps",
+    "diameter_m",
+    "gear_ratio",
+    "gearbox_efficiency",
+    "regen_fraction",
+    "regen_fade_speed_kmh",
+    "regen_max_torque_nm",
+    "regen_max_power_w",
+    "regen_limit_to_envelope",
+    "torque_max_nm",
+    "power_max_w",
+    "speed_max_rpm",
+    "efficiency_model",
+    "constant_efficiency",
+    "copper_w_per_nm2",
+    "iron_w_per_radps",
+    "windage_w_per_radps3",
+    "constant_w",
+    "loss_base_speed_rpm",
+    "ocv_v",
+    "resistance_ohm",
+    "map_has_regen",
+    "map_speed_uniform",
+    "map_torque_uniform",
+)
+_P = {name: i for i, name in enumerate(_PARAM_NAMES)}
+
+
+class Packed:
+    """A vehicle's parameters and map as the compiled kernel takes them (built once per run)."""
+
+    __slots__ = ("params", "regen_table", "speed_grid", "table", "torque_grid")
+
+    def __init__(self, veh: Vehicle) -> None:
+        ch, ty, gb, mo, ba, rg, env = (
+            veh.chassis,
+            veh.tyres,
+            veh.gearbox,
+            veh.motor,
+            veh.battery,
+            veh.regen,
+            veh.environment,
+        )
+        p = np.zeros(len(_PARAM_NAMES))
+        values = {
+            "mass_kg": ch.mass_kg,
+            "frontal_area_m2": ch.frontal_area_m2,
+            "drag_coefficient": ch.drag_coefficient,
+            "inertia_factor": ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0,
+            "f_r0": ty.f_r0,
+            "f_r1": ty.f_r1,
+            "f_r4": ty.f_r4,
+            "k_b": ty.k_b,
+            "gravity_mps2": env.gravity_mps2,
+            "air_density_kgpm3": env.air_density_kgpm3,
+            "wind_mps": env.wind_mps,
+            "diameter_m": ty.diameter_m,
+            "gear_ratio": gb.ratio,
+            "gearbox_efficiency": gb.efficiency,
+            "regen_fraction": rg.fraction,
+            "regen_fade_speed_kmh": rg.fade_speed_kmh,
+            "regen_max_torque_nm": rg.max_torque_nm,
+            "regen_max_power_w": rg.max_power_w,
+            "regen_limit_to_envelope": float(rg.limit_to_envelope),
+            "torque_max_nm": mo.torque_max_nm,
+            "power_max_w": mo.power_max_w,
+            "speed_max_rpm": mo.speed_max_rpm,
+            "ocv_v": ba.open_circuit_voltage_v,
+            "resistance_ohm": ba.resistance_ohm,
+        }
+        empty = np.zeros(2)
+        self.speed_grid, self.torque_grid = empty, empty
+        self.table = self.regen_table = np.zeros((2, 2))
+        # the same precedence as Motor.efficiency: constant, then map, then loss model
+        if mo.constant_efficiency is not None:
+            values["efficiency_model"] = EFF_CONSTANT
+            values["constant_efficiency"] = mo.constant_efficiency
+        elif mo.efficiency_map is not None:
+            m = mo.efficiency_map
+            values["efficiency_model"] = EFF_MAP
+            self.speed_grid = np.ascontiguousarray(m.speed_rpm, dtype=float)
+            self.torque_grid = np.ascontiguousarray(m.torque_nm, dtype=float)
+            self.table = np.ascontiguousarray(m.efficiency, dtype=float)
+            if m.regen_efficiency is not None:
+                values["map_has_regen"] = 1.0
+                self.regen_table = np.ascontiguousarray(m.regen_efficiency, dtype=float)
+            values["map_speed_uniform"] = float(_uniform(self.speed_grid))
+            values["map_torque_uniform"] = float(_uniform(self.torque_grid))
+        elif mo.loss_model is not None:
+            lm = mo.loss_model
+            values["efficiency_model"] = EFF_LOSS
+            values["copper_w_per_nm2"] = lm.copper_w_per_nm2
+            values["iron_w_per_radps"] = lm.iron_w_per_radps
+            values["windage_w_per_radps3"] = lm.windage_w_per_radps3
+            values["constant_w"] = lm.constant_w
+            values["loss_base_speed_rpm"] = lm.base_speed_rpm
+        else:
+            raise ValueError("motor has neither a map, a loss model nor a constant efficiency")
+        for name, value in values.items():
+            p[_P[name]] = float(value)
+        self.params = p
+
+
+def _uniform(grid: Array) -> bool:
+    """The test of evsim.physics.motor._axis_position: a uniform axis is looked up by arithmetic."""
+    n = grid.size
+    step = (grid[-1] - grid[0]) / (n - 1)
+    return bool(np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0))
+
+
+def run_kernel(
+    packed: Packed,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope: Array,
+    payload_kg: float,
+    auxiliary_w: float,
+) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
+    """(floats[FLOAT_COLUMNS, n], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
+    return kernel(
+        packed.params,
+        packed.speed_grid,
+        packed.torque_grid,
+        packed.table,
+        packed.regen_table,
+        v0,
+        v1,
+        dt,
+        slope,
+        float(payload_kg),
+        float(auxiliary_w),
+    )
+
+
+# Explicit signatures: compiled (or loaded from the cache) when this module is imported, and
+# never again for other argument types (a read-only or strided array is an error, not a
+# silent second compilation); the engine passes plain arrays (engine._plain).
+_F1 = types.float64[::1]
+_F2 = types.float64[:, ::1]
+_B1 = types.boolean[::1]
+_B2 = types.boolean[:, ::1]
+_I8 = types.int8[::1]
+_I64 = types.int64[::1]
+
+
+@njit(cache=True, inline="always")
+def _axis(grid: Array, uniform: bool, x: float) -> tuple[int, float, bool]:
+    """Cell, fraction and outside flag along one map axis (evsim.physics.motor._axis_position)."""
+    n = grid.size
+    lo_edge = grid[0]
+    hi_edge = grid[n - 1]
+    outside = x < lo_edge or x > hi_edge
+    xc = min(max(x, lo_edge), hi_edge)
+    if uniform:
+        step = (hi_edge - lo_edge) / (n - 1)
+        pos = (xc - lo_edge) / step
+        idx = min(int(pos), n - 2)
+        return idx, pos - idx, outside
+    idx = np.searchsorted(grid, xc, side="right") - 1
+    idx = min(max(idx, 0), n - 2)
+    lo = grid[idx]
+    return idx, (xc - lo) / (grid[idx + 1] - lo), outside
+
+
+@njit(
+    types.Tuple((_F2, _B2, _I8))(
+        _F1, _F1, _F1, _F2, _F2, _F1, _F1, _F1, _F1, types.float64, types.float64
+    ),
+    cache=True,
+)
+def kernel(
+    p: Array,
+    speed_grid: Array,
+    torque_grid: Array,
+    table: Array,
+    regen_table: Array,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope: Array,
+    payload_kg: float,
+    auxiliary_w: float,
+) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
+    """Backward model of steps ``v0 -> v1`` over ``dt`` [m/s, s] on ``slope`` [%], one pass.
+
+    The equations, their order and their edge cases are those of
+    :func:`evsim.engine.step_kernel` (which cites :mod:`evsim.physics` for
+    each); see there. Scalars of the reference's broadcast (payload, auxiliary
+    load) are scalars here; ``slope`` has one value per step.
+    """
+    n = v0.size
+    out = np.empty((N_FLOAT, n))
+    flags = np.empty((N_FLAG, n), dtype=np.bool_)
+    mode = np.empty(n, dtype=np.int8)
+    mass = p[0] + payload_kg
+    area, cw, lam = p[1], p[2], p[3]
+    f_r0, f_r1, f_r4, k_b = p[4], p[5], p[6], p[7]
+    g, rho, wind = p[8], p[9], p[10]
+    diameter, ratio, eta_gb = p[11], p[12], p[13]
+    regen_fraction, fade_kmh, regen_t, regen_p, regen_env = p[14], p[15], p[16], p[17], p[18]
+    t_max, p_max, n_max = p[19], p[20], p[21]
+    eff_model, eta_const = int(p[22]), p[23]
+    k_cu, k_fe, k_w, p_0, n_base = p[24], p[25], p[26], p[27], p[28]
+    u0, r_batt = p[29], p[30]
+    has_regen_map, speed_uniform, torque_uniform = p[31] > 0, p[32] > 0, p[33] > 0
+    radius = diameter / 2.0
+    p_limit = u0 * u0 / (4.0 * r_batt) if r_batt > 0 else math.inf
+    rpm_per_mps = math.pi * diameter
+    slope_prev = math.nan
+    cos_theta = sin_theta = 0.0
+    for i in range(n):
+        s = slope[i]
+        if s != slope_prev:  # slopes are mostly constant: the trigonometry once per value
+            theta = math.atan(s / 100.0)
+            cos_theta, sin_theta = math.cos(theta), math.sin(theta)
+            slope_prev = s
+        a0, a1, h = v0[i], v1[i], dt[i]
+        v = 0.5 * (a0 + a1)
+        acc = (a1 - a0) / h
+        moving = v > 0.0
+        sign = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        # road load, eq. (1)-(4), and the inertia force
+        v_air = v + wind
+        f_aero = 0.5 * rho * area * cw * v_air * abs(v_air) if moving else 0.0
+        x = abs(v) / ROLLING_REFERENCE_SPEED_MPS
+        x2 = x * x
+        f_r = f_r0 + f_r1 * x + f_r4 * (x2 * x2)
+        f_roll = mass * g * f_r * cos_theta * sign
+        f_bear = mass * g * k_b * sign
+        f_grade = mass * g * sin_theta if moving else 0.0
+        f_inert = lam * mass * acc
+        f_total = f_aero + f_roll + f_bear + f_grade + f_inert
+        p_wheel = f_total * v
+        # braking: the share offered to the motor (faded at low speed), the rest friction-braked
+        braking = p_wheel < 0.0
+        p_drive = p_wheel
+        if braking:
+            share = regen_fraction
+            if fade_kmh > 0:
+                share = share * min(max(v / (fade_kmh / 3.6), 0.0), 1.0)
+            p_drive = p_wheel * share
+        n_shaft = 60.0 * v / rpm_per_mps
+        n_motor = n_shaft * ratio
+        omega = n_motor * (math.pi / 30.0)
+        # gearbox losses in the direction of the flow, eq. (9)-(11)
+        p_motor = p_drive / eta_gb if p_drive >= 0.0 else p_drive * eta_gb
+        # torque envelope: T0 up to base speed, P/omega above, none past n_max
+        n_abs = abs(n_motor)
+        om_abs = n_abs * RPM_TO_RADPS
+        t_env = min(t_max, p_max / om_abs if om_abs > 0 else math.inf)
+        if not n_abs <= n_max:
+            t_env = 0.0
+        if braking:
+            cap_t = min(regen_t, t_env) if regen_env > 0 else regen_t
+            cap_p = regen_p
+            if math.isfinite(cap_t):
+                cap_p = min(cap_p, cap_t * omega)
+            p_motor = max(p_motor, -cap_p)
+        t_motor = p_motor / omega if omega > 0 else 0.0
+        if braking:
+            p_drive = p_motor / eta_gb
+        p_brake = p_drive - p_wheel if braking else 0.0
+        gb_loss = p_motor - p_drive
+        # motor + inverter efficiency at (|n|, |T|)
+        outside = False
+        if eff_model == 0:
+            eta = eta_const
+        elif eff_model == 1:
+            ix, fx, ox = _axis(speed_grid, speed_uniform, n_abs)
+            iy, fy, oy = _axis(torque_grid, torque_uniform, abs(t_motor))
+            tab = regen_table if (has_regen_map and p_motor < 0.0) else table
+            eta = (tab[ix, iy] * (1 - fx) + tab[ix + 1, iy] * fx) * (1 - fy) + (
+                tab[ix, iy + 1] * (1 - fx) + tab[ix + 1, iy + 1] * fx
+            ) * fy
+            outside = ox or oy
+        else:
+            t_abs = abs(t_motor)
+            om = n_abs * RPM_TO_RADPS
+            weakening = max(1.0, om / (n_base * RPM_TO_RADPS))
+            loss = k_cu * (t_abs * weakening) ** 2 + k_fe * om + k_w * om**3.0 + p_0
+            pm = t_abs * n_abs * RPM_TO_RADPS
+            total = pm + loss
+            eta = pm / total if total > 0 else 0.0
+        # eq. (12): DC power of the drive, both directions
+        if moving:
+            p_elec = p_motor / (eta if eta > 0 else 1.0) if p_motor >= 0.0 else p_motor * eta
+        else:
+            p_elec = 0.0
+        # battery: eq. (13) at the pack's power limit U0^2/(4R)
+        demand = auxiliary_w + p_elec
+        over_battery = demand > p_limit
+        p_batt = min(demand, p_limit)
+        disc = max(u0 * u0 - 4.0 * r_batt * p_batt, 0.0)
+        current = 2.0 * p_batt / (u0 + math.sqrt(disc))
+        over_torque = t_motor > t_env * (1 + 1e-12) and p_motor > 0
+        n_peak = 60.0 * max(a0, a1) / rpm_per_mps * ratio
+        over_speed = n_peak > n_max * (1 + 1e-12)
+        limited = over_torque or over_speed or over_battery
+        if not moving:
+            m = _STANDSTILL
+        elif limited:
+            m = _LIMITED
+        elif not braking:
+            m = _MOTORING
+        elif p_motor < 0:
+            m = _RECUPERATION
+        else:
+            m = _BRAKING
+        mode[i] = m
+        out[_DT, i] = h
+        out[_V, i] = v
+        out[_A, i] = acc
+        out[_M, i] = mass
+        out[_SLOPE, i] = s
+        out[_FR, i] = f_r
+        out[_FAERO, i] = f_aero
+        out[_FROLL, i] = f_roll
+        out[_FBEAR, i] = f_bear
+        out[_FGRADE, i] = f_grade
+        out[_FINERT, i] = f_inert
+        out[_FTOT, i] = f_total
+        out[_NSHAFT, i] = n_shaft
+        out[_TSHAFT, i] = f_total * radius
+        out[_PSHAFT, i] = p_wheel
+        out[_PBRAKE, i] = p_brake
+        out[_GBLOSS, i] = gb_loss
+        out[_NMOT, i] = n_motor
+        out[_TMOT, i] = t_motor
+        out[_TMAX, i] = t_env
+        out[_PMECH, i] = p_motor
+        out[_PELEC, i] = p_elec
+        out[_ETA, i] = eta if moving else 0.0
+        out[_MLOSS, i] = p_elec - p_motor
+        out[_AUX, i] = auxiliary_w
+        out[_PBATT, i] = p_batt
+        out[_UNMET, i] = demand - p_batt
+        out[_CUR, i] = current
+        out[_VOLT, i] = u0 - r_batt * current
+        out[_OCV, i] = u0
+        out[_BLOSS, i] = r_batt * current * current
+        out[_PCELL, i] = u0 * current
+        flags[0, i] = limited
+        flags[1, i] = over_torque
+        flags[2, i] = over_speed
+        flags[3, i] = over_battery
+        flags[4, i] = outside and moving
+    return out, flags, mode
+
+
+@njit(types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1), cache=True)
+def accumulate(f: Array, vt0: Array, vt1: Array, offsets: Array) -> tuple[Array, Array]:
+    """Cumulative states of a segment from the kernel's rows ``f``.
+
+    Returns (cum[N_CUM, n], sums[N_CUM]) where the
+    energy rows are ``offsets[r] + cumsum(E_r)`` with the per-step energies
+    of :func:`evsim.engine.step_energies_j` (``E = F v dt`` for the road
+    loads, ``P dt`` for the rest, terminal ``P_batt dt``, cell ``U0 I dt``,
+    recovered ``-P_mech dt`` where ``P_mech < 0``, traction ``P_shaft dt``
+    where ``P_shaft > 0``), ``sums[r]`` the segment's own sums, and the last
+    three rows distance ``v dt``, target distance ``(v_t0 + v_t1)/2 dt`` and
+    charge ``I dt`` from the segment's start. Sums run in step order
+    (``np.cumsum``'s order).
+    """
+    n = f.shape[1]
+    cum = np.empty((N_CUM, n))
+    run = np.zeros(N_CUM)
+    e = np.empty(N_CUM)
+    for i in range(n):
+        h = f[_DT, i]
+        v = f[_V, i]
+        e[0] = f[_FAERO, i] * v * h
+        e[1] = f[_FROLL, i] * v * h
+        e[2] = f[_FBEAR, i] * v * h
+        e[3] = f[_FGRADE, i] * v * h
+        e[4] = f[_FINERT, i] * v * h
+        e[5] = f[_PBRAKE, i] * h
+        e[6] = f[_GBLOSS, i] * h
+        e[7] = f[_MLOSS, i] * h
+        e[8] = f[_BLOSS, i] * h
+        e[9] = f[_AUX, i] * h
+        e[10] = -f[_UNMET, i] * h
+        e[CUM_TERMINAL] = f[_PBATT, i] * h
+        e[CUM_CELL] = f[_PCELL, i] * h
+        pm = f[_PMECH, i]
+        e[CUM_RECOVERED] = (-pm if pm < 0 else 0.0) * h
+        ps = f[_PSHAFT, i]
+        e[CUM_TRACTION] = (ps if ps > 0 else 0.0) * h
+        e[CUM_DISTANCE] = v * h
+        e[CUM_TARGET_DISTANCE] = 0.5 * (vt0[i] + vt1[i]) * h
+        e[CUM_CHARGE] = f[_CUR, i] * h
+        for r in range(N_CUM):
+            run[r] += e[r]
+            cum[r, i] = offsets[r] + run[r]
+    return cum, run
+
+
+# --------------------------------------------------------------------------- state events
+
+#: Codes of :func:`segment_events`: a mode change, then the start and the end of each limit
+#: flag (FLAG_COLUMNS[1:] order: over_torque, over_speed, over_battery, outside_map).
+EV_MODE = 0
+EV_START = (1, 2, 3, 4)
+EV_END = (5, 6, 7, 8)
+
+
+@njit(cache=True, inline="always")
+def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
+    """``np.interp(x, xp, fp)`` for ``xp[0] <= x <= xp[-1]``, searching from interval ``j``.
+
+    The same formula and the same exact cases as numpy's (a sample's own value at
+    a sample time), so results equal the vectorised call's.
+    """
+    n = xp.size
+    while j + 1 < n and xp[j + 1] <= x:
+        j += 1
+    while j > 0 and xp[j] > x:
+        j -= 1
+    if j >= n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if math.isnan(y):
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(y) and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y
+
+
+@njit(
+    types.Tuple((_F2, _I64, _I64))(
+        _F2,
+        _B2,
+        _I8,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        types.int64,
+        _B1,
+        types.float64,
+        types.boolean,
+    ),
+    cache=True,
+)
+def segment_events(
+    f: Array,
+    flags: NDArray[np.bool_],
+    mode: NDArray[np.int8],
+    t0: Array,
+    t1: Array,
+    v0: Array,
+    v1: Array,
+    vt1: Array,
+    t_all: Array,
+    d_all: Array,
+    soc_all: Array,
+    last_mode: int,
+    prev_flags: NDArray[np.bool_],
+    v_top: float,
+    with_modes: bool,
+) -> tuple[Array, NDArray[np.int64], NDArray[np.int64]]:
+    """State events of a segment, located inside their steps.
+
+    * A **mode change** between steps ``j-1`` and ``j`` (``last_mode`` is the
+      previous segment's last mode; -1 for none) happens at the zero of the
+      shaft power interpolated between the two steps' mid-points when the
+      power changes sign smoothly (both moving, the same acceleration);
+      otherwise, starting, stopping or at a jump of the acceleration, at the
+      sample ``t0[j]``.
+    * A **limit** (over torque, over speed, over battery, outside the map)
+      starts inside its first step: over speed where the speed passes the top
+      speed ``v_top`` in an accelerating step; over torque where the torque
+      margin ``T_max - T`` changes sign between the mid-points of the
+      previous and this step; otherwise at ``t0[j]``. It ends at the start of
+      the first step without it. ``prev_flags`` (updated in place) carries
+      each flag over from the previous segment.
+
+    Distance and SOC at each event are interpolated in ``(t_all, d_all)`` and
+    ``(t_all, soc_all)`` (the segment's states with its start prepended).
+    Returns ``(values[n_ev, 6], codes[n_ev], counts[N_FLAG])``: per event its
+    time, distance, SOC and three numbers for its message (the modes before
+    and after; the torque, the envelope's torque and the speed; the target
+    speed), its code (``EV_*``) and the number of steps with each flag.
+    """
+    n = t1.size
+    cap = 64
+    vals = np.empty((cap, 6))
+    codes = np.empty(cap, dtype=np.int64)
+    counts = np.zeros(N_FLAG, dtype=np.int64)
+    k = 0
+    prev_mode = last_mode if last_mode >= 0 else (int(mode[0]) if n else 0)
+    times = np.empty(N_FLAG * 2)
+    ecodes = np.empty(N_FLAG * 2, dtype=np.int64)
+    for j in range(n):
+        for r in range(N_FLAG):
+            if flags[r, j]:
+                counts[r] += 1
+        found = 0
+        m0 = prev_mode
+        m1 = int(mode[j])
+        if with_modes and m1 != prev_mode:
+            tm1 = 0.5 * (t0[j] + t1[j])
+            pb = f[_PSHAFT, j]
+            if j == 0:
+                ta, pa, acc_a = t_all[0], pb, math.nan
+            else:
+                ta, pa, acc_a = 0.5 * (t0[j - 1] + t1[j - 1]), f[_PSHAFT, j - 1], f[_A, j - 1]
+            crossing = ((pa > 0) != (pb > 0)) and pa != pb
+            acc_b = f[_A, j]
+            smooth = (
+                crossing
+                and prev_mode != _STANDSTILL
+                and m1 != _STANDSTILL
+                and abs(acc_a - acc_b) <= 1e-12 + 1e-9 * abs(acc_b)
+            )
+            if smooth:
+                frac = min(max(pa / (pa - pb), 0.0), 1.0)
+                tt = ta + (tm1 - ta) * frac
+            else:
+                tt = t0[j]
+            times[found] = tt
+            ecodes[found] = EV_MODE
+            found += 1
+        for r in range(N_FLAG - 1):
+            now = flags[r + 1, j]
+            before = prev_flags[r] if j == 0 else flags[r + 1, j - 1]
+            if now and not before:
+                tt = t0[j]
+                if r == 1:  # over speed
+                    if v1[j] > v0[j] and v0[j] < v_top:
+                        tt = t0[j] + (t1[j] - t0[j]) * (v_top - v0[j]) / (v1[j] - v0[j])
+                elif r == 0 and j > 0:  # over torque
+                    m_a = f[_TMAX, j - 1] - f[_TMOT, j - 1]
+                    m_b = f[_TMAX, j] - f[_TMOT, j]
+                    if m_a > 0 > m_b:
+                        tm0 = 0.5 * (t0[j - 1] + t1[j - 1])
+                        tm1 = 0.5 * (t0[j] + t1[j])
+                        tt = tm0 + (tm1 - tm0) * m_a / (m_a - m_b)
+                times[found] = tt
+                ecodes[found] = EV_START[r]
+                found += 1
+            elif before and not now:
+                times[found] = t0[j]
+                ecodes[found] = EV_END[r]
+                found += 1
+        prev_mode = m1
+        for e in range(found):
+            if k == cap:
+                cap *= 2
+                vals2 = np.empty((cap, 6))
+                vals2[:k] = vals[:k]
+                vals = vals2
+                codes2 = np.empty(cap, dtype=np.int64)
+                codes2[:k] = codes[:k]
+                codes = codes2
+            tt = times[e]
+            c = ecodes[e]
+            vals[k, 0] = tt
+            vals[k, 1] = _interp(tt, t_all, d_all, j)
+            vals[k, 2] = _interp(tt, t_all, soc_all, j)
+            if c == EV_MODE:
+                vals[k, 3] = float(m0)
+                vals[k, 4] = float(m1)
+                vals[k, 5] = 0.0
+            elif c == EV_START[0]:
+                vals[k, 3] = f[_TMOT, j]
+                vals[k, 4] = f[_TMAX, j]
+                vals[k, 5] = f[_NMOT, j]
+            else:
+                vals[k, 3] = vt1[j]
+                vals[k, 4] = 0.0
+                vals[k, 5] = 0.0
+            codes[k] = c
+            k += 1
+    if n:
+        for r in range(N_FLAG - 1):
+            prev_flags[r] = flags[r + 1, n - 1]
+    return vals[:k], codes[:k], counts
