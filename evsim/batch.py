@@ -12,10 +12,10 @@ energy, recovered and traction energy and the limit flags. It agrees with
 How
 ---
 Under ``ignore`` the vehicle follows the trace whatever it demands, so every
-lap of a repeated input is the same: one lap is evaluated with
-:func:`evsim.engine.step_kernel` on ``(n_variants, n_steps)`` arrays (the
-vehicle's scalar parameters stacked as ``(n_variants, 1)`` columns, which the
-physics functions broadcast), and the run is then solved lap-free. With the
+lap of a repeated input is the same: one lap is evaluated for every variant
+by the compiled kernel simulate runs (:func:`evsim.compiled.lap_cells`, one
+row of parameters per variant, from the vehicle's parameters stacked as
+``(n_variants, 1)`` columns), and the run is then solved lap-free. With the
 lap's cumulative charge ``q_k`` (step ends), its total ``Q_lap`` and its
 highest prefix ``q_max``, a threshold charge ``Q_thr`` is first reached in
 lap ``j = ceil((Q_thr - q_max) / Q_lap)`` (0-based, ``j >= 0``), at the first
@@ -71,7 +71,6 @@ from evsim.engine import (
     Trace,
     simulate,
     step_energies_j,
-    step_kernel,
     threshold_label,
 )
 from evsim.errors import InputError, did_you_mean
@@ -407,7 +406,8 @@ def _loads(vs: VariantSet, s: RunSettings) -> tuple[Array, Array, Array]:
 
 @cache
 def _probe(path: str) -> bool:
-    """Whether the installed kernel takes ``path`` as an ``(n, 1)`` array, with the same results."""
+    """Whether the compiled kernel's packing takes ``path`` as an ``(n, 1)`` column, row for row."""
+    import evsim.compiled as compiled
     from evsim.components import (
         Battery,
         Chassis,
@@ -431,24 +431,14 @@ def _probe(path: str) -> bool:
         "regen.fade_speed_kmh": (0.0, 8.0),
         "battery.resistance_ohm": (0.0, 0.02),
         "motor.constant_efficiency": (0.85, 0.9),
+        "vehicle.rotating_mass_in_inertia": (False, True),
+        "regen.limit_to_envelope": (False, True),
     }[path]
-    v0 = np.array([0.0, 5.0, 10.0, 3.0])
-    v1 = np.array([5.0, 10.0, 3.0, 0.0])
-    dt = np.ones(4)
     try:
-        stacked = with_values(veh, {path: np.array([[a], [b]])})
-        ks = step_kernel(
-            stacked,
-            np.broadcast_to(v0, (2, 4)),
-            np.broadcast_to(v1, (2, 4)),
-            np.broadcast_to(dt, (2, 4)),
-            0.0,
-            0.0,
-            300.0,
-        )
+        stacked = compiled.Packed(with_values(veh, {path: np.array([[a], [b]], dtype=float)}), 2)
         for i, x in enumerate((a, b)):
-            k1 = step_kernel(with_values(veh, {path: x}), v0, v1, dt, 0.0, 0.0, 300.0)
-            if not np.array_equal(ks["battery_current_a"][i], k1["battery_current_a"]):
+            one = compiled.Packed(with_values(veh, {path: x}))
+            if not np.array_equal(stacked.params[i], one.params):
                 return False
     except (ValueError, TypeError):
         return False
@@ -456,8 +446,12 @@ def _probe(path: str) -> bool:
 
 
 def scalar_only_parameters() -> list[str]:
-    """Parameter paths the installed kernel cannot take as arrays: batches split by their value."""
-    return [p for p in _PROBED if not _probe(p)] + list(BOOL_PATHS)
+    """Parameter paths the kernel cannot take per variant: batches split by their value.
+
+    Empty for the compiled kernel, which takes every parameter per variant;
+    kept as a probe so a kernel that cannot is split into groups, not wrong.
+    """
+    return [p for p in (*_PROBED, *BOOL_PATHS) if not _probe(p)]
 
 
 # --------------------------------------------------------------------------- chunk evaluation
@@ -479,6 +473,8 @@ class _Task:
 
 
 _SUM_KEYS = (*ENERGY_KINDS, "terminal", "recovered", "traction")
+#: Rows of evsim.compiled.lap_cells' block, by name.
+_CELL_KEYS = (*ENERGY_KINDS, "terminal", "cell", "recovered", "traction", *FLAG_KINDS)
 
 
 def _step_sums(k: dict[str, Array]) -> dict[str, Array]:
@@ -494,6 +490,11 @@ def _step_sums(k: dict[str, Array]) -> dict[str, Array]:
     for f in FLAG_KINDS:
         out[f] = np.broadcast_to(k[f], mm.shape)
     return out
+
+
+def _plain(x: Any) -> Array:
+    """A writable, contiguous float64 array (the compiled kernel's signature)."""
+    return np.require(x, dtype=np.float64, requirements=["C", "W"])
 
 
 def _col(x: Any, n: int) -> Array:
@@ -512,24 +513,30 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     v0s, v1s = task.speed_mps[:-1], task.speed_mps[1:]
     grade = None if task.grade_pct is None else task.grade_pct[:-1]
     m = dt.size
-    sl = task.slope_pct[:, None]
-    pay = task.payload_kg[:, None]
-    aux = task.auxiliary_w[:, None]
+    # the compiled kernel (evsim.compiled: numba is imported where a batch runs, not with evsim)
+    # with one row of parameters per variant
+    import evsim.compiled as compiled
 
-    def slope_at(a: int, b: int) -> Array:
-        return sl if grade is None else grade[None, a:b] + sl
+    packed = compiled.Packed(veh, nv)
+    maps = (packed.speed_grid, packed.torque_grid, packed.table, packed.regen_table)
+    sl_v, pay_v, aux_v = (_plain(x) for x in (task.slope_pct, task.payload_kg, task.auxiliary_w))
+    no_grade = np.zeros(0)
 
-    def kernel(a: int, b: int) -> dict[str, Array]:
-        shape = (nv, b - a)
-        return step_kernel(
-            veh,
-            np.broadcast_to(v0s[a:b], shape),
-            np.broadcast_to(v1s[a:b], shape),
-            np.broadcast_to(dt[a:b], shape),
-            slope_at(a, b),
-            pay,
-            aux,
+    def kernel(a: int, b: int) -> tuple[Array, dict[str, Array]]:
+        """Steps a..b of every variant: their charge ``I dt`` and their sums (as _step_sums)."""
+        dq_ab, cells = compiled.lap_cells(
+            packed.params,
+            *maps,
+            _plain(v0s[a:b]),
+            _plain(v1s[a:b]),
+            _plain(dt[a:b]),
+            no_grade if grade is None else _plain(grade[a:b]),
+            grade is not None,
+            sl_v,
+            pay_v,
+            aux_v,
         )
+        return dq_ab, dict(zip(_CELL_KEYS, cells, strict=True))
 
     bs = max(1, task.chunk_cells // max(nv, 1))
     blocks = [(a, min(a + bs, m)) for a in range(0, m, bs)]
@@ -538,19 +545,15 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     lap: dict[str, Array] | None = None
     cached: dict[str, Array] | None = None
     if len(blocks) == 1:
-        k = kernel(0, m)
-        dq[:] = k["battery_current_a"] * dt
-        cached = _step_sums(k)  # totals and partial sums later, in one pass (reduceat)
-        del k
+        # totals and partial sums later, in one pass (reduceat)
+        dq[:], cached = kernel(0, m)
     else:
         lap = {key: np.zeros(nv) for key in (*_SUM_KEYS, *FLAG_KINDS)}
         for a, b in blocks:
-            k = kernel(a, b)
-            dq[:, a:b] = k["battery_current_a"] * dt[a:b]
-            sums = _step_sums(k)
+            dq[:, a:b], sums = kernel(a, b)
             for key in lap:
                 lap[key] = lap[key] + sums[key].sum(axis=1)
-            del k, sums
+            del sums
     cumq = np.cumsum(dq, axis=1)
     del dq
     cumd = np.cumsum(0.5 * (v0s + v1s) * dt)
@@ -613,8 +616,18 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         return np.argmax(hit, axis=1)
 
     def kernel_at(idx: Array, v0: Array, v1: Array, dtt: Array) -> dict[str, Array]:
-        slope = sl if grade is None else grade[idx][:, None] + sl
-        return step_kernel(veh, v0[:, None], v1[:, None], dtt[:, None], slope, pay, aux)
+        """One step per variant (step ``idx[r]`` of variant r), as step_kernel's (nv, 1) columns."""
+        slope = sl_v if grade is None else grade[idx] + sl_v
+        rows, fl = compiled.variant_steps(
+            packed.params,
+            *maps,
+            *(_plain(x) for x in (v0, v1, dtt, slope)),
+            pay_v,
+            aux_v,
+        )
+        k = {name: row[:, None] for name, row in zip(compiled.FLOAT_COLUMNS, rows, strict=True)}
+        k.update((name, row[:, None]) for name, row in zip(compiled.FLAG_COLUMNS, fl, strict=True))
+        return k
 
     for i_thr, thr in enumerate(thresholds):
         label = threshold_label(thr)
@@ -756,7 +769,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
 
 
 def _lap_and_partial(
-    kernel: Callable[[int, int], dict[str, Array]],
+    kernel: Callable[[int, int], tuple[Array, dict[str, Array]]],
     blocks: list[tuple[int, int]],
     cached: dict[str, Array] | None,
     lap: dict[str, Array] | None,
@@ -787,7 +800,7 @@ def _lap_and_partial(
     for a, b in blocks:
         if a >= kmax:
             break
-        sums = _step_sums(kernel(a, b))
+        _, sums = kernel(a, b)
         mask = np.arange(a, b)[None, :] < kk[:, None]
         for key in out:
             out[key] = out[key] + np.where(mask, sums[key], 0.0).sum(axis=1)

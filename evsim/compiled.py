@@ -160,11 +160,16 @@ _P = {name: i for i, name in enumerate(_PARAM_NAMES)}
 
 
 class Packed:
-    """A vehicle's parameters and map as the compiled kernel takes them (built once per run)."""
+    """A vehicle's parameters and map as the compiled kernel takes them (built once per run).
+
+    ``params`` is one vector, or with ``variants`` a matrix of one row per
+    variant of a stacked vehicle (the batch engine's: fields that are
+    ``(variants, 1)`` columns or scalars; the motor's map is shared).
+    """
 
     __slots__ = ("params", "regen_table", "speed_grid", "table", "torque_grid")
 
-    def __init__(self, veh: Vehicle) -> None:
+    def __init__(self, veh: Vehicle, variants: int | None = None) -> None:
         ch, ty, gb, mo, ba, rg, env = (
             veh.chassis,
             veh.tyres,
@@ -174,12 +179,11 @@ class Packed:
             veh.regen,
             veh.environment,
         )
-        p = np.zeros(len(_PARAM_NAMES))
-        values = {
+        values: dict[str, object] = {
             "mass_kg": ch.mass_kg,
             "frontal_area_m2": ch.frontal_area_m2,
             "drag_coefficient": ch.drag_coefficient,
-            "inertia_factor": ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0,
+            "inertia_factor": np.where(ch.rotating_mass_in_inertia, ch.rotating_mass_factor, 1.0),
             "f_r0": ty.f_r0,
             "f_r1": ty.f_r1,
             "f_r4": ty.f_r4,
@@ -194,7 +198,7 @@ class Packed:
             "regen_fade_speed_kmh": rg.fade_speed_kmh,
             "regen_max_torque_nm": rg.max_torque_nm,
             "regen_max_power_w": rg.max_power_w,
-            "regen_limit_to_envelope": float(rg.limit_to_envelope),
+            "regen_limit_to_envelope": rg.limit_to_envelope,
             "torque_max_nm": mo.torque_max_nm,
             "power_max_w": mo.power_max_w,
             "speed_max_rpm": mo.speed_max_rpm,
@@ -229,9 +233,10 @@ class Packed:
             values["loss_base_speed_rpm"] = lm.base_speed_rpm
         else:
             raise ValueError("motor has neither a map, a loss model nor a constant efficiency")
+        p = np.zeros((1 if variants is None else variants, len(_PARAM_NAMES)))
         for name, value in values.items():
-            p[_P[name]] = float(value)
-        self.params = p
+            p[:, _P[name]] = np.asarray(value, dtype=float).reshape(-1)
+        self.params = p[0] if variants is None else p
 
 
 def _uniform(grid: Array) -> bool:
@@ -481,6 +486,33 @@ def kernel(
     return out, flags, mode
 
 
+@njit(cache=True, inline="always")
+def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
+    """Step ``i``'s rows of :func:`accumulate` into ``e`` [J, m, C] (see there)."""
+    h = f[_DT, i]
+    v = f[_V, i]
+    e[0] = f[_FAERO, i] * v * h
+    e[1] = f[_FROLL, i] * v * h
+    e[2] = f[_FBEAR, i] * v * h
+    e[3] = f[_FGRADE, i] * v * h
+    e[4] = f[_FINERT, i] * v * h
+    e[5] = f[_PBRAKE, i] * h
+    e[6] = f[_GBLOSS, i] * h
+    e[7] = f[_MLOSS, i] * h
+    e[8] = f[_BLOSS, i] * h
+    e[9] = f[_AUX, i] * h
+    e[10] = -f[_UNMET, i] * h
+    e[CUM_TERMINAL] = f[_PBATT, i] * h
+    e[CUM_CELL] = f[_PCELL, i] * h
+    pm = f[_PMECH, i]
+    e[CUM_RECOVERED] = (-pm if pm < 0 else 0.0) * h
+    ps = f[_PSHAFT, i]
+    e[CUM_TRACTION] = (ps if ps > 0 else 0.0) * h
+    e[CUM_DISTANCE] = v * h
+    e[CUM_TARGET_DISTANCE] = 0.5 * (vt0 + vt1) * h
+    e[CUM_CHARGE] = f[_CUR, i] * h
+
+
 @njit(types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1), cache=True)
 def accumulate(f: Array, vt0: Array, vt1: Array, offsets: Array) -> tuple[Array, Array]:
     """Cumulative states of a segment from the kernel's rows ``f``.
@@ -500,28 +532,7 @@ def accumulate(f: Array, vt0: Array, vt1: Array, offsets: Array) -> tuple[Array,
     run = np.zeros(N_CUM)
     e = np.empty(N_CUM)
     for i in range(n):
-        h = f[_DT, i]
-        v = f[_V, i]
-        e[0] = f[_FAERO, i] * v * h
-        e[1] = f[_FROLL, i] * v * h
-        e[2] = f[_FBEAR, i] * v * h
-        e[3] = f[_FGRADE, i] * v * h
-        e[4] = f[_FINERT, i] * v * h
-        e[5] = f[_PBRAKE, i] * h
-        e[6] = f[_GBLOSS, i] * h
-        e[7] = f[_MLOSS, i] * h
-        e[8] = f[_BLOSS, i] * h
-        e[9] = f[_AUX, i] * h
-        e[10] = -f[_UNMET, i] * h
-        e[CUM_TERMINAL] = f[_PBATT, i] * h
-        e[CUM_CELL] = f[_PCELL, i] * h
-        pm = f[_PMECH, i]
-        e[CUM_RECOVERED] = (-pm if pm < 0 else 0.0) * h
-        ps = f[_PSHAFT, i]
-        e[CUM_TRACTION] = (ps if ps > 0 else 0.0) * h
-        e[CUM_DISTANCE] = v * h
-        e[CUM_TARGET_DISTANCE] = 0.5 * (vt0[i] + vt1[i]) * h
-        e[CUM_CHARGE] = f[_CUR, i] * h
+        _step_energies(f, i, vt0[i], vt1[i], e)
         for r in range(N_CUM):
             run[r] += e[r]
             cum[r, i] = offsets[r] + run[r]
@@ -714,3 +725,130 @@ def segment_events(
         for r in range(N_FLAG - 1):
             prev_flags[r] = flags[r + 1, n - 1]
     return vals[:k], codes[:k], counts
+
+
+# --------------------------------------------------------------------------- batch
+
+#: Rows of :func:`lap_cells`' per-cell block: the energy rows of :func:`accumulate` up to
+#: traction (kinds, terminal, cell, recovered, traction), then the flags (1.0 where set).
+N_CELL_ENERGY = CUM_TRACTION + 1
+N_CELL = N_CELL_ENERGY + N_FLAG
+_F3 = types.float64[:, :, ::1]
+
+
+@njit(
+    types.Tuple((_F2, _F3))(
+        _F2,
+        _F1,
+        _F1,
+        _F2,
+        _F2,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        types.boolean,
+        _F1,
+        _F1,
+        _F1,
+    ),
+    cache=True,
+)
+def lap_cells(
+    params: Array,
+    speed_grid: Array,
+    torque_grid: Array,
+    table: Array,
+    regen_table: Array,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    grade: Array,
+    has_grade: bool,
+    slope: Array,
+    payload_kg: Array,
+    auxiliary_w: Array,
+) -> tuple[Array, Array]:
+    """Steps ``v0 -> v1`` for every variant (a row of ``params``): what the batch engine sums.
+
+    Each variant runs :func:`kernel` on slope ``grade + slope[r]`` (or
+    ``slope[r]`` without a grade column) with its own payload and auxiliary
+    load. Returns the charge of each step ``I dt`` [C] as ``(variants, steps)``
+    and the per-step energies and flags as ``(N_CELL, variants, steps)``.
+    """
+    nv = params.shape[0]
+    m = v0.size
+    dq = np.empty((nv, m))
+    cells = np.empty((N_CELL, nv, m))
+    slope_row = np.empty(m)
+    e = np.empty(N_CUM)
+    for r in range(nv):
+        for i in range(m):
+            slope_row[i] = grade[i] + slope[r] if has_grade else slope[r]
+        f, flags, _mode = kernel(
+            params[r],
+            speed_grid,
+            torque_grid,
+            table,
+            regen_table,
+            v0,
+            v1,
+            dt,
+            slope_row,
+            payload_kg[r],
+            auxiliary_w[r],
+        )
+        for i in range(m):
+            _step_energies(f, i, v0[i], v1[i], e)
+            for q in range(N_CELL_ENERGY):
+                cells[q, r, i] = e[q]
+            for q in range(N_FLAG):
+                cells[N_CELL_ENERGY + q, r, i] = 1.0 if flags[q, i] else 0.0
+            dq[r, i] = e[CUM_CHARGE]
+    return dq, cells
+
+
+@njit(
+    types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _F1, _F1, _F1, _F1, _F1, _F1),
+    cache=True,
+)
+def variant_steps(
+    params: Array,
+    speed_grid: Array,
+    torque_grid: Array,
+    table: Array,
+    regen_table: Array,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope: Array,
+    payload_kg: Array,
+    auxiliary_w: Array,
+) -> tuple[Array, NDArray[np.bool_]]:
+    """One step per variant (row ``r`` of ``params`` steps ``v0[r] -> v1[r]``): the kernel's
+    float rows and flags as ``(N_FLOAT, variants)`` and ``(N_FLAG, variants)``."""
+    nv = params.shape[0]
+    out = np.empty((N_FLOAT, nv))
+    fl = np.empty((N_FLAG, nv), dtype=np.bool_)
+    a = np.empty(1)
+    b = np.empty(1)
+    h = np.empty(1)
+    s = np.empty(1)
+    for r in range(nv):
+        a[0], b[0], h[0], s[0] = v0[r], v1[r], dt[r], slope[r]
+        f, flags, _mode = kernel(
+            params[r],
+            speed_grid,
+            torque_grid,
+            table,
+            regen_table,
+            a,
+            b,
+            h,
+            s,
+            payload_kg[r],
+            auxiliary_w[r],
+        )
+        out[:, r] = f[:, 0]
+        fl[:, r] = flags[:, 0]
+    return out, fl

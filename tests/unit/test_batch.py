@@ -141,7 +141,7 @@ def test_single_pass_without_reaching_the_stop(e2o):
     assert_agrees(df, reference("e2o", table, tr, s))
 
 
-def test_parameters_the_kernel_takes_only_as_scalars_are_grouped(e2o):
+def test_every_parameter_varies_per_variant_in_one_group(e2o):
     tr = trace("nedc")
     table = pl.DataFrame(
         {
@@ -154,14 +154,8 @@ def test_parameters_the_kernel_takes_only_as_scalars_are_grouped(e2o):
     notes: list[str] = []
     df = run_batch(table, tr, s, vehicle=e2o, workers=1, log=notes.append)
     assert_agrees(df, reference("e2o", table, tr, s))
-    assert set(scalar_only_parameters()) <= {
-        "regen.fade_speed_kmh",
-        "battery.resistance_ohm",
-        "motor.constant_efficiency",
-        "vehicle.rotating_mass_in_inertia",
-        "regen.limit_to_envelope",
-    }
-    assert any("groups" in n for n in notes)
+    assert scalar_only_parameters() == []  # the compiled kernel takes them all per variant
+    assert not any("groups" in n for n in notes)
 
 
 def test_loss_model_coefficients_vary_per_variant():
