@@ -154,6 +154,7 @@ veh = load_vehicle("e2o")
 c = load_bundled("nedc")
 tr = Trace(c.time_s, c.speed_mps, None, "nedc")
 st = RunSettings(params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(0.2, 0.0), keep_series=False)
+import evsim.compiled  # numba's start-up, once per process: measured on its own (figure 0)
 stats = {{}}
 t0 = time.perf_counter()
 df = run_batch(table, tr, st, vehicle=veh, stats=stats, progress=False)
@@ -199,6 +200,7 @@ from evsim.cycles import load_bundled
 c = load_bundled("idc")
 v = np.interp(t % c.duration_s, c.time_s, c.speed_mps)
 tr = Trace(t, v, None, "24h")
+import evsim.compiled  # numba's start-up, once per process: measured on its own (figure 0)
 t0 = time.perf_counter()
 r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=350.0), soc_thresholds=(), repeat=False))
 el = time.perf_counter() - t0
@@ -206,6 +208,19 @@ assert r.n_steps == n, (r.n_steps, r.stop_reason)
 print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el,
                   "balance_rel": abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)}))
 """
+    _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+    d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
+    d["peak_rss_mb"] = rss
+    return d
+
+
+def compiled_startup() -> dict[str, float]:
+    """A fresh process's cost of the compiled kernel: importing numba and loading the cached code."""
+    code = (
+        "import time,json;t=time.perf_counter();import numba;t1=time.perf_counter();"
+        "import evsim.compiled;t2=time.perf_counter();"
+        "print(json.dumps({'numba_s':t1-t,'load_s':t2-t1}))"
+    )
     _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
     d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
     d["peak_rss_mb"] = rss
@@ -266,6 +281,13 @@ def main() -> int:
         f"RUST_BACKTRACE in this shell: {os.environ.get('RUST_BACKTRACE', '(unset)')} (FASTSim is run with 0)\n"
     )
 
+    cs = compiled_startup()  # also compiles and caches the kernel if nothing is cached yet
+    cs = compiled_startup()
+    print(
+        "0. compiled kernel start-up, once per process (not in the figures below): "
+        f"import numba {cs['numba_s']:.2f} s, load the cached machine code {cs['load_s']:.2f} s, "
+        f"{cs['peak_rss_mb']:.0f} MB\n"
+    )
     print("1. one run, full time series kept (e2o, median)")
     single = single_runs(repeats)
     for k, v in single.items():

@@ -13,7 +13,7 @@ How
 ---
 Under ``ignore`` the vehicle follows the trace whatever it demands, so every
 lap of a repeated input is the same: one lap is evaluated for every variant
-by the compiled kernel simulate runs (:func:`evsim.compiled.lap_cells`, one
+by the compiled kernel simulate runs (:func:`evsim.compiled.lap_sums`, one
 row of parameters per variant, from the vehicle's parameters stacked as
 ``(n_variants, 1)`` columns), and the run is then solved lap-free. With the
 lap's cumulative charge ``q_k`` (step ends), its total ``Q_lap`` and its
@@ -27,9 +27,12 @@ self-consistent. Totals at the stop are ``j`` laps plus the partial lap.
 "Laps" are accumulated by the engine's own sequential sums, so even the
 round-off follows it.
 
-Memory is bounded: variants are processed in chunks of at most
-``chunk_cells`` kernel cells (variant x step); a lap longer than that is cut
-into blocks of steps (two passes). Chunks run in this process, in a pool of
+Two passes over the lap: the first sums each variant's lap and keeps only
+the charge of each step (what locates the thresholds), the second sums the
+partial lap before the stop's step; no per-step energies are kept. Memory is
+bounded: variants are processed in chunks of at most ``chunk_cells`` kernel
+cells (variant x step), and the kernel runs on at most
+:data:`KERNEL_BLOCK_STEPS` steps at a time, however long the lap. Chunks run in this process, in a pool of
 local processes, or on a Dask cluster; chunk boundaries depend only on
 ``chunk_cells``, never on the number of workers, so every way of running
 gives bit-identical results. Each chunk returns only its variants' summaries.
@@ -77,9 +80,12 @@ from evsim.errors import InputError, did_you_mean
 
 Array = NDArray[np.float64]
 
-#: Default bound on the kernel cells (variants x steps) of one chunk: about 60 float64
-#: temporaries per cell, so some 60 MB of working memory per worker.
+#: Default bound on the kernel cells (variants x steps) of one chunk: each cell keeps its
+#: step's charge and the cumulative charge (two float64), so a few MB per worker.
 CHUNK_CELLS = 131_072
+#: Longest run of steps the compiled kernel evaluates at once for one variant (its working
+#: memory: about 40 rows of this length).
+KERNEL_BLOCK_STEPS = 65_536
 
 #: Below this many kernel cells a batch runs in this process unless workers are asked for.
 SMALL_BATCH_CELLS = 2_000_000
@@ -473,7 +479,7 @@ class _Task:
 
 
 _SUM_KEYS = (*ENERGY_KINDS, "terminal", "recovered", "traction")
-#: Rows of evsim.compiled.lap_cells' block, by name.
+#: Rows of evsim.compiled.lap_sums' sums, by name.
 _CELL_KEYS = (*ENERGY_KINDS, "terminal", "cell", "recovered", "traction", *FLAG_KINDS)
 
 
@@ -521,39 +527,30 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     maps = (packed.speed_grid, packed.torque_grid, packed.table, packed.regen_table)
     sl_v, pay_v, aux_v = (_plain(x) for x in (task.slope_pct, task.payload_kg, task.auxiliary_w))
     no_grade = np.zeros(0)
+    compiled_block_steps = max(1, min(task.chunk_cells, KERNEL_BLOCK_STEPS))
 
-    def kernel(a: int, b: int) -> tuple[Array, dict[str, Array]]:
-        """Steps a..b of every variant: their charge ``I dt`` and their sums (as _step_sums)."""
-        dq_ab, cells = compiled.lap_cells(
+    def sums_upto(upto: NDArray[np.int64], want_charge: bool) -> tuple[Array, dict[str, Array]]:
+        """Sums over the first ``upto[r]`` steps of every variant (and each step's charge)."""
+        dq_, tot = compiled.lap_sums(
             packed.params,
             *maps,
-            _plain(v0s[a:b]),
-            _plain(v1s[a:b]),
-            _plain(dt[a:b]),
-            no_grade if grade is None else _plain(grade[a:b]),
+            _plain(v0s),
+            _plain(v1s),
+            _plain(dt),
+            no_grade if grade is None else _plain(grade),
             grade is not None,
             sl_v,
             pay_v,
             aux_v,
+            np.require(upto, dtype=np.int64, requirements=["C", "W"]),
+            want_charge,
+            compiled_block_steps,
         )
-        return dq_ab, dict(zip(_CELL_KEYS, cells, strict=True))
+        return dq_, dict(zip(_CELL_KEYS, tot, strict=True))
 
-    bs = max(1, task.chunk_cells // max(nv, 1))
-    blocks = [(a, min(a + bs, m)) for a in range(0, m, bs)]
-    # pass 1: the lap's charge per step (and, over blocks of steps, its totals)
-    dq = np.empty((nv, m))
-    lap: dict[str, Array] | None = None
-    cached: dict[str, Array] | None = None
-    if len(blocks) == 1:
-        # totals and partial sums later, in one pass (reduceat)
-        dq[:], cached = kernel(0, m)
-    else:
-        lap = {key: np.zeros(nv) for key in (*_SUM_KEYS, *FLAG_KINDS)}
-        for a, b in blocks:
-            dq[:, a:b], sums = kernel(a, b)
-            for key in lap:
-                lap[key] = lap[key] + sums[key].sum(axis=1)
-            del sums
+    # pass 1: the lap's charge per step and its totals; the partial lap before each stop's
+    # step is a second pass (pass 2), so no per-step energies are kept
+    dq, lap = sums_upto(np.full(nv, m, dtype=np.int64), True)
     cumq = np.cumsum(dq, axis=1)
     del dq
     cumd = np.cumsum(0.5 * (v0s + v1s) * dt)
@@ -721,7 +718,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         dd = db + v0k * tau2 + 0.5 * acc * tau2 * tau2
         d_sub = 0.5 * (v0k + v_cut) * dt_sub
         # partial lap: the steps before the split one
-        lap, partial = _lap_and_partial(kernel, blocks, cached, lap, np.where(ok, kk, 0), nv, m)
+        _, partial = sums_upto(np.where(ok, kk, 0), False)
         include_sub = ~at_begin
         for key in (*_SUM_KEYS, *FLAG_KINDS):
             full = fold(lap[key], jj) if key in _SUM_KEYS else jj * lap[key]
@@ -766,45 +763,6 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     out["lap_charge_c"] = q_lap
     out["cells"] = np.full(nv, m, dtype=np.int64)
     return out
-
-
-def _lap_and_partial(
-    kernel: Callable[[int, int], tuple[Array, dict[str, Array]]],
-    blocks: list[tuple[int, int]],
-    cached: dict[str, Array] | None,
-    lap: dict[str, Array] | None,
-    kk: NDArray[np.intp],
-    nv: int,
-    m: int,
-) -> tuple[dict[str, Array], dict[str, Array]]:
-    """The lap's totals and the sums over its steps before ``kk`` (per variant)."""
-    keys = (*_SUM_KEYS, *FLAG_KINDS)
-    if cached is not None:
-        # one pass per quantity: row r splits at r*m + kk[r] into the partial and the rest
-        idx = np.empty(2 * nv, dtype=np.intp)
-        idx[0::2] = np.arange(nv) * m
-        idx[1::2] = idx[0::2] + kk
-        empty = kk == 0  # reduceat gives the element itself for an empty segment
-        tot: dict[str, Array] = {}
-        part: dict[str, Array] = {}
-        for key in keys:
-            x = np.ascontiguousarray(cached[key], dtype=float).reshape(-1)
-            seg = np.add.reduceat(x, idx)
-            first, rest = seg[0::2], seg[1::2]
-            part[key] = np.where(empty, 0.0, first)
-            tot[key] = np.where(empty, rest, first + rest)
-        return tot, part
-    assert lap is not None
-    out = {key: np.zeros(nv) for key in keys}
-    kmax = int(kk.max(initial=0))
-    for a, b in blocks:
-        if a >= kmax:
-            break
-        _, sums = kernel(a, b)
-        mask = np.arange(a, b)[None, :] < kk[:, None]
-        for key in out:
-            out[key] = out[key] + np.where(mask, sums[key], 0.0).sum(axis=1)
-    return lap, out
 
 
 # --------------------------------------------------------------------------- fallback

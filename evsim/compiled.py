@@ -729,15 +729,14 @@ def segment_events(
 
 # --------------------------------------------------------------------------- batch
 
-#: Rows of :func:`lap_cells`' per-cell block: the energy rows of :func:`accumulate` up to
-#: traction (kinds, terminal, cell, recovered, traction), then the flags (1.0 where set).
+#: Rows of :func:`lap_sums`: the energy rows of :func:`accumulate` up to traction (kinds,
+#: terminal, cell, recovered, traction), then the number of steps with each flag.
 N_CELL_ENERGY = CUM_TRACTION + 1
 N_CELL = N_CELL_ENERGY + N_FLAG
-_F3 = types.float64[:, :, ::1]
 
 
 @njit(
-    types.Tuple((_F2, _F3))(
+    types.Tuple((_F2, _F2))(
         _F2,
         _F1,
         _F1,
@@ -751,10 +750,13 @@ _F3 = types.float64[:, :, ::1]
         _F1,
         _F1,
         _F1,
+        _I64,
+        types.boolean,
+        types.int64,
     ),
     cache=True,
 )
-def lap_cells(
+def lap_sums(
     params: Array,
     speed_grid: Array,
     torque_grid: Array,
@@ -768,44 +770,59 @@ def lap_cells(
     slope: Array,
     payload_kg: Array,
     auxiliary_w: Array,
+    upto: NDArray[np.int64],
+    want_charge: bool,
+    block: int,
 ) -> tuple[Array, Array]:
-    """Steps ``v0 -> v1`` for every variant (a row of ``params``): what the batch engine sums.
+    """Sums over the first ``upto[r]`` steps of a lap for every variant: the batch engine's.
 
-    Each variant runs :func:`kernel` on slope ``grade + slope[r]`` (or
-    ``slope[r]`` without a grade column) with its own payload and auxiliary
-    load. Returns the charge of each step ``I dt`` [C] as ``(variants, steps)``
-    and the per-step energies and flags as ``(N_CELL, variants, steps)``.
+    Variant ``r`` (row ``r`` of ``params``) runs :func:`kernel` on slope
+    ``grade + slope[r]`` (or ``slope[r]`` without a grade column) with its
+    own payload and auxiliary load, ``block`` steps at a time (bounded
+    memory whatever the lap's length). Returns the charge of each step ``I
+    dt`` [C] as ``(variants, steps)`` when ``want_charge`` (else an empty
+    array), and ``(N_CELL, variants)`` sums: the energies of each kind
+    [J] in step order, as the engine accumulates them, then the count of
+    steps with each flag.
     """
     nv = params.shape[0]
     m = v0.size
-    dq = np.empty((nv, m))
-    cells = np.empty((N_CELL, nv, m))
-    slope_row = np.empty(m)
+    dq = np.empty((nv, m) if want_charge else (0, 0))
+    sums = np.zeros((N_CELL, nv))
     e = np.empty(N_CUM)
     for r in range(nv):
-        for i in range(m):
-            slope_row[i] = grade[i] + slope[r] if has_grade else slope[r]
-        f, flags, _mode = kernel(
-            params[r],
-            speed_grid,
-            torque_grid,
-            table,
-            regen_table,
-            v0,
-            v1,
-            dt,
-            slope_row,
-            payload_kg[r],
-            auxiliary_w[r],
-        )
-        for i in range(m):
-            _step_energies(f, i, v0[i], v1[i], e)
-            for q in range(N_CELL_ENERGY):
-                cells[q, r, i] = e[q]
-            for q in range(N_FLAG):
-                cells[N_CELL_ENERGY + q, r, i] = 1.0 if flags[q, i] else 0.0
-            dq[r, i] = e[CUM_CHARGE]
-    return dq, cells
+        for a in range(0, upto[r], block):
+            b = min(a + block, upto[r])
+            whole = a == 0 and b == m
+            va = v0 if whole else v0[a:b].copy()
+            vb = v1 if whole else v1[a:b].copy()
+            h = dt if whole else dt[a:b].copy()
+            slope_row = np.empty(b - a)
+            for i in range(b - a):
+                slope_row[i] = grade[a + i] + slope[r] if has_grade else slope[r]
+            f, flags, _mode = kernel(
+                params[r],
+                speed_grid,
+                torque_grid,
+                table,
+                regen_table,
+                va,
+                vb,
+                h,
+                slope_row,
+                payload_kg[r],
+                auxiliary_w[r],
+            )
+            for i in range(b - a):
+                _step_energies(f, i, va[i], vb[i], e)
+                for q in range(N_CELL_ENERGY):
+                    sums[q, r] += e[q]
+                for q in range(N_FLAG):
+                    if flags[q, i]:
+                        sums[N_CELL_ENERGY + q, r] += 1.0
+                if want_charge:
+                    dq[r, a + i] = e[CUM_CHARGE]
+    return dq, sums
 
 
 @njit(
