@@ -221,8 +221,7 @@ class Packed:
             if m.regen_efficiency is not None:
                 values["map_has_regen"] = 1.0
                 self.regen_table = np.ascontiguousarray(m.regen_efficiency, dtype=float)
-            values["map_speed_uniform"] = float(_uniform(self.speed_grid))
-            values["map_torque_uniform"] = float(_uniform(self.torque_grid))
+            values["map_speed_uniform"], values["map_torque_uniform"] = m.uniform
         elif mo.loss_model is not None:
             lm = mo.loss_model
             values["efficiency_model"] = EFF_LOSS
@@ -237,13 +236,6 @@ class Packed:
         for name, value in values.items():
             p[:, _P[name]] = np.asarray(value, dtype=float).reshape(-1)
         self.params = p[0] if variants is None else p
-
-
-def _uniform(grid: Array) -> bool:
-    """The test of evsim.physics.motor._axis_position: a uniform axis is looked up by arithmetic."""
-    n = grid.size
-    step = (grid[-1] - grid[0]) / (n - 1)
-    return bool(np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0))
 
 
 def run_kernel(

@@ -6,6 +6,7 @@ of a run (the engine keeps that). One dataclass per component, as in FASTSim 3.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -76,8 +77,13 @@ class EfficiencyMap:
             else self.efficiency
         )
         return motor_physics.map_efficiency(
-            self.speed_rpm, self.torque_nm, table, speed_rpm, torque_nm
+            self.speed_rpm, self.torque_nm, table, speed_rpm, torque_nm, self.uniform
         )
+
+    @functools.cached_property
+    def uniform(self) -> tuple[bool, bool]:
+        """Whether the speed and the torque axis are evenly spaced (looked up by arithmetic)."""
+        return motor_physics.is_uniform(self.speed_rpm), motor_physics.is_uniform(self.torque_nm)
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,31 @@ HEADER = ("speed_rpm", "torque_nm", "efficiency")
 MAX_BYTES = 20_000_000
 
 
+_READ: dict[tuple[str, int, int], EfficiencyMap] = {}
+
+
 def read_map_csv(path: str | Path) -> EfficiencyMap:
-    """Read an efficiency map; every problem is a one-line :class:`MapError`."""
+    """Read an efficiency map; every problem is a one-line :class:`MapError`.
+
+    A map read before is returned again while its file is unchanged (same
+    path, size and modification time): a scenario's vehicles and variations
+    share one map, which would otherwise be parsed once per vehicle.
+    """
     p = Path(path)
+    try:
+        st = p.resolve().stat()
+        key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _READ:
+        return _READ[key]
+    m = _read_map_csv(p)
+    if key is not None:
+        _READ[key] = m
+    return m
+
+
+def _read_map_csv(p: Path) -> EfficiencyMap:
     if not p.exists():
         raise MapError("motor map file not found", file=p, expected="an existing CSV file")
     if p.is_dir():

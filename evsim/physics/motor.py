@@ -22,14 +22,22 @@ Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
-def _axis_position(grid: Array, x: Array) -> tuple[NDArray[np.intp], Array, BoolArray]:
+def is_uniform(grid: Array) -> bool:
+    """Whether an axis is evenly spaced (to 1e-12): its cells then follow from arithmetic."""
+    step = (grid[-1] - grid[0]) / (grid.size - 1)
+    return bool(np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0))
+
+
+def _axis_position(
+    grid: Array, x: Array, uniform: bool | None = None
+) -> tuple[NDArray[np.intp], Array, BoolArray]:
     """Cell index, fractional position inside the cell and outside-mask along one axis."""
     n = grid.size
     lo_edge, hi_edge = grid[0], grid[-1]
     outside = (x < lo_edge) | (x > hi_edge)
     xc = np.clip(x, lo_edge, hi_edge)
     step = (hi_edge - lo_edge) / (n - 1)
-    if np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0):
+    if is_uniform(grid) if uniform is None else uniform:
         # uniform axis: the cell follows from arithmetic (no search)
         pos = (xc - lo_edge) / step
         idx = np.minimum(pos.astype(np.intp), n - 2)
@@ -42,7 +50,12 @@ def _axis_position(grid: Array, x: Array) -> tuple[NDArray[np.intp], Array, Bool
 
 
 def bilinear(
-    x_grid: Array, y_grid: Array, values: Array, x: ArrayLike, y: ArrayLike
+    x_grid: Array,
+    y_grid: Array,
+    values: Array,
+    x: ArrayLike,
+    y: ArrayLike,
+    uniform: tuple[bool, bool] | None = None,
 ) -> tuple[Array, BoolArray]:
     r"""Bilinear interpolation on a rectangular grid, clamped at the edges.
 
@@ -52,6 +65,7 @@ def bilinear(
     y_grid : strictly increasing axis of length ny (>= 2)
     values : table of shape (nx, ny)
     x, y : query points, broadcast together (any shape)
+    uniform : whether each axis is evenly spaced (:func:`is_uniform`), if known
 
     Returns
     -------
@@ -60,8 +74,9 @@ def bilinear(
     xa = np.asarray(x, dtype=float)
     ya = np.asarray(y, dtype=float)
     xa, ya = np.broadcast_arrays(xa, ya)
-    ix, fx, ox = _axis_position(x_grid, xa)
-    iy, fy, oy = _axis_position(y_grid, ya)
+    ux, uy = (None, None) if uniform is None else uniform
+    ix, fx, ox = _axis_position(x_grid, xa, ux)
+    iy, fy, oy = _axis_position(y_grid, ya, uy)
     v00 = values[ix, iy]
     v10 = values[ix + 1, iy]
     v01 = values[ix, iy + 1]
@@ -76,6 +91,7 @@ def map_efficiency(
     efficiency: Array,
     speed_rpm: ArrayLike,
     torque_nm: ArrayLike,
+    uniform: tuple[bool, bool] | None = None,
 ) -> tuple[Array, BoolArray]:
     """Motor-inverter efficiency at (|T|, |n|) from a map; see :func:`bilinear`.
 
@@ -85,7 +101,12 @@ def map_efficiency(
     Returns (efficiency [-], outside-grid mask).
     """
     return bilinear(
-        speed_grid_rpm, torque_grid_nm, efficiency, np.abs(speed_rpm), np.abs(torque_nm)
+        speed_grid_rpm,
+        torque_grid_nm,
+        efficiency,
+        np.abs(speed_rpm),
+        np.abs(torque_nm),
+        uniform,
     )
 
 

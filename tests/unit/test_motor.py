@@ -237,3 +237,29 @@ def test_map_csv_round_trip_and_errors(tmp_path, e2o):
     holey.write_text("speed_rpm,torque_nm,efficiency\n0,0,0\n0,1,0.5\n1,0,0.5\n")
     with pytest.raises(MapError, match="rectangular"):
         read_map_csv(holey)
+
+
+def test_an_unchanged_map_file_is_read_once_and_a_changed_one_again(tmp_path):
+    import os
+
+    p = tmp_path / "m.csv"
+    p.write_text("speed_rpm,torque_nm,efficiency\n0,0,0.5\n0,1,0.5\n1,0,0.5\n1,1,0.9\n")
+    a = read_map_csv(p)
+    assert read_map_csv(p) is a
+    p.write_text("speed_rpm,torque_nm,efficiency\n0,0,0.5\n0,1,0.5\n1,0,0.5\n1,1,0.8\n")
+    st = p.stat()
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # even within the clock's tick
+    b = read_map_csv(p)
+    assert b is not a
+    assert b.efficiency[1, 1] == 0.8
+
+
+def test_uniform_axes_are_found_once_and_give_the_searched_result(e2o):
+    m = e2o.motor.efficiency_map
+    assert m.uniform == (True, True)
+    n = np.array([0.0, 1234.5, 6000.0, 9000.0])
+    t = np.array([0.0, 7.4, 52.9, 60.0])
+    fast = mot.bilinear(m.speed_rpm, m.torque_nm, m.efficiency, n, t, m.uniform)
+    searched = mot.bilinear(m.speed_rpm, m.torque_nm, m.efficiency, n, t, (False, False))
+    np.testing.assert_allclose(fast[0], searched[0], rtol=1e-14)
+    np.testing.assert_array_equal(fast[1], searched[1])
