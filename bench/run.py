@@ -30,10 +30,11 @@ FASTSIM_VENV = BENCH / ".venv-fastsim"
 FASTSIM_VERSION = "3.1.0"
 
 
-def median_time(fn, repeats: int, warmup: int = 2) -> float:
+def median_time(fn, repeats: int, warmup: int = 2, times: list[float] | None = None) -> float:
+    """Median of ``repeats`` timed calls after ``warmup`` calls (``times`` receives them all)."""
     for _ in range(warmup):
         fn()
-    ts = []
+    ts = [] if times is None else times
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
@@ -106,10 +107,12 @@ def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
         cyc = load_bundled(name)
         tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
         res = simulate(veh, tr, settings)
-        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats)
+        ts = []
+        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats, times=ts)
         out[name] = {
             "steps": cyc.n_samples - 1,
             "time_s": t,
+            "time_min_s": min(ts),
             "wh_per_km": res.energy_wh_per_km("terminal"),
         }
     return out
@@ -328,22 +331,34 @@ def main() -> int:
     print(
         f"\n6. FASTSim {FASTSIM_VERSION} side by side (same cycles; configured alike: bench/FASTSIM.md)"
     )
-    fs = fastsim_figures(repeats, 100 if not a.quick else 20)
+    # This VM runs each process in one of two speed modes (bench/FASTSIM.md): FASTSim runs in
+    # two processes and the faster one is compared (which favours FASTSim), on medians and on
+    # best runs.
+    runs = [fastsim_figures(repeats, 100 if not a.quick else 20) for _ in range(2)]
+    fs = min(runs, key=lambda r: r["cycles"]["udds"]["time_per_run_s"])
     alike = alike_runs(repeats)
     print(
         f"   FASTSim run with RUST_BACKTRACE={fs.get('rust_backtrace')} (found {fs.get('rust_backtrace_on_entry')!r} on entry)"
     )
+    udds_ms = ", ".join(f"{r['cycles']['udds']['time_per_run_s'] * 1e3:.2f}" for r in runs)
+    print(f"   FASTSim in 2 processes, UDDS {udds_ms} ms: the faster one is compared")
     print(
-        f"   {'cycle':<7}{'evsim ms':>10}{'FASTSim ms':>12}{'speed-up':>10}{'evsim Wh/km':>13}{'FASTSim Wh/km':>15}{'ratio':>9}"
+        f"   {'cycle':<7}{'evsim ms':>10}{'FASTSim ms':>12}{'speed-up':>10}{'best runs':>18}{'speed-up':>10}"
+        f"{'evsim Wh/km':>13}{'FASTSim Wh/km':>15}{'ratio':>9}"
     )
     for c in ("nedc", "udds", "hwfet"):
         f = fs["cycles"][c]
         e = alike[c]
+        best = f"{e['time_min_s'] * 1e3:.3f} / {f['time_per_run_min_s'] * 1e3:.3f}"
         print(
             f"   {c:<7}{e['time_s'] * 1e3:>10.3f}{f['time_per_run_s'] * 1e3:>12.3f}{f['time_per_run_s'] / e['time_s']:>9.1f}x"
+            f"{best:>18}{f['time_per_run_min_s'] / e['time_min_s']:>9.1f}x"
             f"{e['wh_per_km']:>13.3f}{f['battery_wh_per_km']:>15.3f}{e['wh_per_km'] / f['battery_wh_per_km']:>9.5f}"
         )
-    fb = fs.get("batch") or {}
+    fb = max(
+        (r.get("batch") or {} for r in runs),
+        key=lambda b: b.get("no_history", {}).get("steps_per_s", 0),
+    )
     if fb:
         # FASTSim's best batch figure: a Python loop keeping no history (it has no batch API)
         fsps = fb["no_history"]["steps_per_s"]
@@ -353,6 +368,10 @@ def main() -> int:
                 f"{single[k]['variant_steps_per_s'] / fsps:.0f}x ({k.split('_')[1]} variants)"
                 for k in single
                 if k.startswith("batch_")
+            )
+            + " in engine steps; in kernel cells "
+            + ", ".join(
+                f"{single[k]['cells_per_s'] / fsps:.1f}x" for k in single if k.startswith("batch_")
             )
         )
     return 0
