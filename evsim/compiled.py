@@ -14,11 +14,13 @@ every column over random vehicles, maps, loss models, regen limits, battery
 resistances, slopes and loads, within 1e-12 relative); the order of floating
 point operations follows the reference so that most columns agree bit for bit.
 
-numba compiles on first use and caches the machine code next to this file
-(``__pycache__``; numba's user cache where that is not writable): the first
-run after an install or an edit takes a few seconds more, later processes
-load it in about 0.1 s. ``NUMBA_DISABLE_JIT=1`` runs the same functions as
-plain Python (slowly), for debugging.
+numba compiles these functions when this module is first imported and caches
+the machine code next to it (``__pycache__``; numba's user cache where that
+is not writable): the first import after an install or an edit takes about
+5 s, later processes about 0.7 s (numba's own start-up, most of it). Array
+copies are written as loops: numba's slice assignment compiles a formatted
+error message, which cost seconds of compilation. ``NUMBA_DISABLE_JIT=1``
+runs the same functions as plain Python (slowly), for debugging.
 """
 
 from __future__ import annotations
@@ -274,7 +276,7 @@ _I8 = types.int8[::1]
 _I64 = types.int64[::1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _axis(grid: Array, uniform: bool, x: float) -> tuple[int, float, bool]:
     """Cell, fraction and outside flag along one map axis (evsim.physics.motor._axis_position)."""
     n = grid.size
@@ -478,7 +480,7 @@ def kernel(
     return out, flags, mode
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     """Step ``i``'s rows of :func:`accumulate` into ``e`` [J, m, C] (see there)."""
     h = f[_DT, i]
@@ -540,7 +542,7 @@ EV_START = (1, 2, 3, 4)
 EV_END = (5, 6, 7, 8)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
     """``np.interp(x, xp, fp)`` for ``xp[0] <= x <= xp[-1]``, searching from interval ``j``.
 
@@ -686,14 +688,15 @@ def segment_events(
                 found += 1
         prev_mode = m1
         for e in range(found):
-            if k == cap:
+            if k == cap:  # grow (element by element: numba's slice assignment is slow to compile)
                 cap *= 2
                 vals2 = np.empty((cap, 6))
-                vals2[:k] = vals[:k]
-                vals = vals2
                 codes2 = np.empty(cap, dtype=np.int64)
-                codes2[:k] = codes[:k]
-                codes = codes2
+                for x in range(k):
+                    codes2[x] = codes[x]
+                    for y in range(6):
+                        vals2[x, y] = vals[x, y]
+                vals, codes = vals2, codes2
             tt = times[e]
             c = ecodes[e]
             vals[k, 0] = tt
@@ -858,6 +861,8 @@ def variant_steps(
             payload_kg[r],
             auxiliary_w[r],
         )
-        out[:, r] = f[:, 0]
-        fl[:, r] = flags[:, 0]
+        for q in range(N_FLOAT):
+            out[q, r] = f[q, 0]
+        for q in range(N_FLAG):
+            fl[q, r] = flags[q, 0]
     return out, fl
