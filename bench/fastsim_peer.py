@@ -295,6 +295,29 @@ def results_from(sd: fastsim.SimDrive) -> tuple[dict, float]:
     return out, df_s
 
 
+def bench_long(path: Path, cfg: dict) -> dict:
+    """One run of a long input (history kept) with a pack 100x the e2o's, so it lasts; its time
+    and this process's peak RSS (run it in a process of its own for a meaningful figure)."""
+    import copy
+    import resource
+
+    t, v = read_cycle_csv(path)
+    big = copy.deepcopy(cfg)
+    big["fastsim"]["res_energy_capacity_joules"] *= 100.0
+    cyc = build_cycle(t, v)
+    sd = fastsim.SimDrive(build_vehicle(big), cyc)
+    t0 = time.perf_counter()
+    sd.run()
+    el = time.perf_counter() - t0
+    steps = len(t) - 1
+    return {
+        "steps": steps,
+        "time_s": el,
+        "steps_per_s": steps / el,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
 def bench_cycle(path: Path, cfg: dict, repeats: int) -> dict:
     t, v = read_cycle_csv(path)
 
@@ -571,7 +594,10 @@ def print_table(report: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--cycle", action="append", type=Path, required=True, help="evsim cycle CSV (repeatable)"
+        "--cycle", action="append", type=Path, default=[], help="evsim cycle CSV (repeatable)"
+    )
+    ap.add_argument(
+        "--long", type=Path, help="time one run of this (long) cycle CSV, with a pack that lasts"
     )
     ap.add_argument("--repeats", type=int, default=20, help="timed runs per cycle (median)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -615,6 +641,10 @@ def main(argv: list[str] | None = None) -> int:
         "cycles": {},
         "config": {**cfg, "fastsim_vehicle_input": _vehicle_dict(cfg)},
     }
+    if not args.cycle and not args.long:
+        ap.error("give --cycle or --long")
+    if args.long:
+        report["long"] = bench_long(args.long, cfg)
     for path in args.cycle:
         report["cycles"][path.stem] = bench_cycle(path, cfg, args.repeats)
     if args.batch:

@@ -189,28 +189,50 @@ def end_to_end() -> dict[str, object]:
     return {"wall_s": wall, "peak_rss_mb": rss, "summary": line[-1] if line else "", "sizes": sizes}
 
 
-def long_input() -> dict[str, float]:
-    code = """
-import json, time, resource
-import numpy as np
+LONG_STEPS = 864_000
+
+
+def long_trace() -> tuple[np.ndarray, np.ndarray]:
+    """A day of driving: the IDC repeated at 10 Hz with its stops (bounded, realistic accelerations)."""
+    from evsim.cycles import load_bundled
+
+    t = np.arange(LONG_STEPS + 1) * 0.1
+    c = load_bundled("idc")
+    return t, np.interp(t % c.duration_s, c.time_s, c.speed_mps)
+
+
+_LONG_RUN = """
+import json, sys, time
+sys.path.insert(0, @BENCH@)
+from run import LONG_STEPS, long_trace
 from evsim.engine import RunSettings, StepParams, Trace, simulate
 from evsim.vehicle import load_vehicle
-veh = load_vehicle("e2o", {"battery.capacity_ah": 10000.0})  # a pack that lasts the whole day
-n = 864_000
-t = np.arange(n + 1) * 0.1
-# a day of driving: the IDC repeated at 10 Hz with stops (bounded, realistic accelerations)
-from evsim.cycles import load_bundled
-c = load_bundled("idc")
-v = np.interp(t % c.duration_s, c.time_s, c.speed_mps)
+veh = load_vehicle(@VEHICLE@, {"battery.capacity_ah": @CAPACITY@})  # a pack that lasts the day
+t, v = long_trace()
 tr = Trace(t, v, None, "24h")
+aux = @AUX@
+aux = veh.auxiliary_w if aux is None else aux
 import evsim.compiled  # numba's start-up, once per process: measured on its own (figure 0)
 t0 = time.perf_counter()
-r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=350.0), soc_thresholds=(), repeat=False))
+r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=aux), soc_thresholds=(), repeat=False))
 el = time.perf_counter() - t0
-assert r.n_steps == n, (r.n_steps, r.stop_reason)
-print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el,
-                  "balance_rel": abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)}))
+assert r.n_steps == LONG_STEPS, (r.n_steps, r.stop_reason)
+balance = abs(r.cell_energy_j - sum(r.totals_j.values())) / abs(r.cell_energy_j)
+print(json.dumps({"steps": r.n_steps, "time_s": el, "steps_per_s": r.n_steps / el, "balance_rel": balance}))
 """
+
+
+def long_input(
+    vehicle: str = "e2o", capacity_ah: float = 10000.0, aux_w: float | None = 350.0
+) -> dict:
+    """One run of the day-long input in a fresh process (peak RSS is the run's);
+    ``aux_w=None``: the vehicle's own auxiliary load."""
+    code = (
+        _LONG_RUN.replace("@BENCH@", repr(str(BENCH)))
+        .replace("@VEHICLE@", repr(vehicle))
+        .replace("@CAPACITY@", repr(capacity_ah))
+        .replace("@AUX@", repr(aux_w))
+    )
     _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
     d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
     d["peak_rss_mb"] = rss
@@ -264,6 +286,20 @@ def fastsim_figures(repeats: int, batch: int) -> dict[str, object]:
         cmd += ["--cycle", str(ROOT / "cycles" / f"{c}.csv")]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
     return json.loads(r.stdout)
+
+
+def fastsim_long() -> dict[str, float]:
+    """FASTSim on the day-long input (history kept), in a process of its own."""
+    py = ensure_fastsim()
+    env = {**os.environ, "RUST_BACKTRACE": "0", "RUST_LIB_BACKTRACE": "0"}
+    t, v = long_trace()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "day10hz.csv"
+        rows = "\n".join(f"{a:.1f},{b:.9f}" for a, b in zip(t, v * 3.6, strict=True))
+        path.write_text("time_s,speed_kmh\n" + rows + "\n")
+        cmd = [str(py), str(BENCH / "fastsim_peer.py"), "--json", "--long", str(path)]
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    return json.loads(r.stdout)["long"]
 
 
 # ----------------------------------------------------------------------------- report
@@ -355,6 +391,13 @@ def main() -> int:
             f"{best:>18}{f['time_per_run_min_s'] / e['time_min_s']:>9.1f}x"
             f"{e['wh_per_km']:>13.3f}{f['battery_wh_per_km']:>15.3f}{e['wh_per_km'] / f['battery_wh_per_km']:>9.5f}"
         )
+    fl = fastsim_long()
+    el = long_input(str(BENCH / "e2o_fastsim_alike.toml"), 20000.0, None)
+    print(
+        f"   864,000-step input, series/history kept: evsim {el['time_s']:.2f} s, "
+        f"{el['peak_rss_mb']:.0f} MB; FASTSim {fl['time_s']:.2f} s, {fl['peak_rss_mb']:.0f} MB: "
+        f"{fl['time_s'] / el['time_s']:.1f}x faster"
+    )
     fb = max(
         (r.get("batch") or {} for r in runs),
         key=lambda b: b.get("no_history", {}).get("steps_per_s", 0),
