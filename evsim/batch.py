@@ -27,13 +27,15 @@ self-consistent. Totals at the stop are ``j`` laps plus the partial lap.
 "Laps" are accumulated by the engine's own sequential sums, so even the
 round-off follows it.
 
-Two passes over the lap: the first sums each variant's lap and keeps only
-the charge of each step (what locates the thresholds), the second sums the
-partial lap before the stop's step; no per-step energies are kept. Memory is
-bounded: variants are processed in chunks of at most ``chunk_cells`` kernel
-cells (variant x step), and the kernel runs on at most
-:data:`KERNEL_BLOCK_STEPS` steps at a time, however long the lap. Chunks run in this process, in a pool of
-local processes, or on a Dask cluster; chunk boundaries depend only on
+One pass over the lap sums each variant's lap and keeps the charge of each
+step (what locates the thresholds) and the running sums every
+:data:`CHECKPOINT_STEPS` steps; the partial lap before the stop's step is
+then summed on from the checkpoint before it. No per-step energies are kept.
+Memory is bounded: variants are processed in chunks of at most
+``chunk_cells`` kernel cells (variant x step), and the kernel runs on at
+most :data:`KERNEL_BLOCK_STEPS` steps at a time, however long the lap.
+Chunks run in this process, in a pool of local processes, or on a Dask
+cluster; chunk boundaries depend only on
 ``chunk_cells``, never on the number of workers, so every way of running
 gives bit-identical results. Each chunk returns only its variants' summaries.
 
@@ -86,6 +88,9 @@ CHUNK_CELLS = 131_072
 #: Longest run of steps the compiled kernel evaluates at once for one variant (its working
 #: memory: about 40 rows of this length).
 KERNEL_BLOCK_STEPS = 65_536
+#: Running sums are kept every this many steps of the first pass, so the second (the partial
+#: lap before a stop) evaluates at most this many steps per variant.
+CHECKPOINT_STEPS = 64
 
 #: Below this many kernel cells a batch runs in this process unless workers are asked for.
 SMALL_BATCH_CELLS = 2_000_000
@@ -529,9 +534,11 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     no_grade = np.zeros(0)
     compiled_block_steps = max(1, min(task.chunk_cells, KERNEL_BLOCK_STEPS))
 
-    def sums_upto(upto: NDArray[np.int64], want_charge: bool) -> tuple[Array, dict[str, Array]]:
-        """Sums over the first ``upto[r]`` steps of every variant (and each step's charge)."""
-        dq_, tot = compiled.lap_sums(
+    def lap_sums(
+        start: NDArray[np.int64], upto: NDArray[np.int64], init: Array, first: bool
+    ) -> tuple[Array, Array, Array]:
+        """evsim.compiled.lap_sums over this chunk's variants (steps start..upto-1)."""
+        return compiled.lap_sums(
             packed.params,
             *maps,
             _plain(v0s),
@@ -542,15 +549,30 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
             sl_v,
             pay_v,
             aux_v,
+            np.require(start, dtype=np.int64, requirements=["C", "W"]),
             np.require(upto, dtype=np.int64, requirements=["C", "W"]),
-            want_charge,
+            init,
+            first,
+            CHECKPOINT_STEPS if first else 0,
             compiled_block_steps,
         )
-        return dq_, dict(zip(_CELL_KEYS, tot, strict=True))
 
-    # pass 1: the lap's charge per step and its totals; the partial lap before each stop's
-    # step is a second pass (pass 2), so no per-step energies are kept
-    dq, lap = sums_upto(np.full(nv, m, dtype=np.int64), True)
+    # pass 1: the lap's totals, each step's charge, and the running sums every
+    # CHECKPOINT_STEPS steps; the partial lap before each stop's step (pass 2) then takes at
+    # most CHECKPOINT_STEPS steps from the checkpoint before it
+    zeros = np.zeros((compiled.N_CELL, nv))
+    dq, lap_tot, checkpoints = lap_sums(
+        np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True
+    )
+    lap = dict(zip(_CELL_KEYS, lap_tot, strict=True))
+
+    def partial_sums(kk: NDArray[np.intp]) -> dict[str, Array]:
+        """Sums over the steps before ``kk[r]`` of each variant."""
+        c = kk // CHECKPOINT_STEPS
+        init = np.ascontiguousarray(checkpoints[:, np.arange(nv), c])
+        _, tot, _ = lap_sums(c * CHECKPOINT_STEPS, kk, init, False)
+        return dict(zip(_CELL_KEYS, tot, strict=True))
+
     cumq = np.cumsum(dq, axis=1)
     del dq
     cumd = np.cumsum(0.5 * (v0s + v1s) * dt)
@@ -718,7 +740,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         dd = db + v0k * tau2 + 0.5 * acc * tau2 * tau2
         d_sub = 0.5 * (v0k + v_cut) * dt_sub
         # partial lap: the steps before the split one
-        _, partial = sums_upto(np.where(ok, kk, 0), False)
+        partial = partial_sums(np.where(ok, kk, 0))
         include_sub = ~at_begin
         for key in (*_SUM_KEYS, *FLAG_KINDS):
             full = fold(lap[key], jj) if key in _SUM_KEYS else jj * lap[key]

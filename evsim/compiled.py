@@ -730,8 +730,11 @@ N_CELL_ENERGY = CUM_TRACTION + 1
 N_CELL = N_CELL_ENERGY + N_FLAG
 
 
+_F3 = types.float64[:, :, ::1]
+
+
 @njit(
-    types.Tuple((_F2, _F2))(
+    types.Tuple((_F2, _F2, _F3))(
         _F2,
         _F1,
         _F1,
@@ -746,7 +749,10 @@ N_CELL = N_CELL_ENERGY + N_FLAG
         _F1,
         _F1,
         _I64,
+        _I64,
+        _F2,
         types.boolean,
+        types.int64,
         types.int64,
     ),
     cache=True,
@@ -765,28 +771,41 @@ def lap_sums(
     slope: Array,
     payload_kg: Array,
     auxiliary_w: Array,
+    start: NDArray[np.int64],
     upto: NDArray[np.int64],
+    init: Array,
     want_charge: bool,
+    every: int,
     block: int,
-) -> tuple[Array, Array]:
-    """Sums over the first ``upto[r]`` steps of a lap for every variant: the batch engine's.
+) -> tuple[Array, Array, Array]:
+    """Sums over steps ``start[r] .. upto[r]-1`` of a lap for every variant: the batch engine's.
 
     Variant ``r`` (row ``r`` of ``params``) runs :func:`kernel` on slope
     ``grade + slope[r]`` (or ``slope[r]`` without a grade column) with its
     own payload and auxiliary load, ``block`` steps at a time (bounded
-    memory whatever the lap's length). Returns the charge of each step ``I
-    dt`` [C] as ``(variants, steps)`` when ``want_charge`` (else an empty
-    array), and ``(N_CELL, variants)`` sums: the energies of each kind
-    [J] in step order, as the engine accumulates them, then the count of
-    steps with each flag.
+    memory whatever the lap's length). The sums start from ``init[:, r]``
+    and add the steps in order, as the engine accumulates them. Returns
+
+    * the charge of each step ``I dt`` [C] as ``(variants, steps)`` when
+      ``want_charge`` (else an empty array);
+    * ``(N_CELL, variants)`` sums: the energies of each kind [J], then the
+      count of steps with each flag;
+    * with ``every > 0``, checkpoints ``(N_CELL, variants, n)``: the running
+      sums before steps ``0, every, 2 every, ...``, from which a later call
+      sums a partial lap in at most ``every`` steps (bit for bit the same
+      as from the start).
     """
     nv = params.shape[0]
     m = v0.size
     dq = np.empty((nv, m) if want_charge else (0, 0))
-    sums = np.zeros((N_CELL, nv))
+    sums = np.empty((N_CELL, nv))
+    n_ck = (m + every - 1) // every if every > 0 else 0
+    ck = np.empty((N_CELL, nv, n_ck))
     e = np.empty(N_CUM)
     for r in range(nv):
-        for a in range(0, upto[r], block):
+        for q in range(N_CELL):
+            sums[q, r] = init[q, r]
+        for a in range(start[r], upto[r], block):
             b = min(a + block, upto[r])
             whole = a == 0 and b == m
             va = v0 if whole else v0[a:b].copy()
@@ -809,6 +828,9 @@ def lap_sums(
                 auxiliary_w[r],
             )
             for i in range(b - a):
+                if every > 0 and (a + i) % every == 0:
+                    for q in range(N_CELL):
+                        ck[q, r, (a + i) // every] = sums[q, r]
                 _step_energies(f, i, va[i], vb[i], e)
                 for q in range(N_CELL_ENERGY):
                     sums[q, r] += e[q]
@@ -817,7 +839,7 @@ def lap_sums(
                         sums[N_CELL_ENERGY + q, r] += 1.0
                 if want_charge:
                     dq[r, a + i] = e[CUM_CHARGE]
-    return dq, sums
+    return dq, sums, ck
 
 
 @njit(

@@ -193,3 +193,44 @@ def test_events_are_in_time_order_and_on_the_run_s_states(e2o):
             assert np.interp(e.time_s, t_all, v_all) == pytest.approx(
                 r.trace["top_speed_mps"], rel=1e-12
             )
+
+
+def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
+    """lap_sums' second pass (from a checkpoint) gives bit for bit the sequential sums."""
+    import evsim.compiled as C
+    from evsim.cycles import load_bundled
+
+    c = load_bundled("idc")
+    v0, v1, dt = c.speed_mps[:-1].copy(), c.speed_mps[1:].copy(), np.diff(c.time_s)
+    nv, m, every = 5, v0.size, 64
+    veh = replace(e2o, chassis=replace(e2o.chassis, mass_kg=np.linspace(900, 1300, nv)[:, None]))
+    pk = C.Packed(veh, nv)
+    maps = (pk.speed_grid, pk.torque_grid, pk.table, pk.regen_table)
+    loads = (np.zeros(0), False, np.zeros(nv), np.zeros(nv), np.full(nv, 300.0))
+    zeros = np.zeros((C.N_CELL, nv))
+
+    def sums(start, upto, init, first):
+        return C.lap_sums(
+            pk.params,
+            *maps,
+            v0,
+            v1,
+            dt,
+            *loads,
+            start,
+            upto,
+            init,
+            first,
+            every if first else 0,
+            97,
+        )
+
+    dq, total, ck = sums(np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True)
+    np.testing.assert_array_equal(dq.sum(axis=1) > 0, True)
+    kk = np.array([0, 1, 64, 500, m - 1], dtype=np.int64)
+    c = kk // every
+    _, part, _ = sums(c * every, kk, np.ascontiguousarray(ck[:, np.arange(nv), c]), False)
+    _, direct, _ = sums(np.zeros(nv, dtype=np.int64), kk, zeros, False)
+    np.testing.assert_array_equal(part, direct)
+    _, whole, _ = sums(np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, False)
+    np.testing.assert_array_equal(whole, total)  # blocks of 97 steps: the same sums
