@@ -234,3 +234,39 @@ def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
     np.testing.assert_array_equal(part, direct)
     _, whole, _ = sums(np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, False)
     np.testing.assert_array_equal(whole, total)  # blocks of 97 steps: the same sums
+
+
+def test_the_same_code_runs_as_plain_python_for_debugging(e2o):
+    """NUMBA_DISABLE_JIT=1 (documented for debugging) gives the compiled run's results."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from evsim.cycles import load_bundled
+    from evsim.engine import RunSettings, StepParams, Trace, simulate
+
+    code = (
+        "import json\n"
+        "from evsim.cycles import load_bundled\n"
+        "from evsim.engine import RunSettings, StepParams, Trace, simulate\n"
+        "from evsim.vehicle import load_vehicle\n"
+        "veh = load_vehicle('e2o'); c = load_bundled('udds')\n"
+        "r = simulate(veh, Trace(c.time_s, c.speed_mps, None, 'u'), RunSettings("
+        "params=StepParams(auxiliary_w=300.0), soc_thresholds=(), repeat=False))\n"
+        "print(json.dumps([r.energy_wh_per_km(), r.cell_energy_j, len(r.events)]))\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    wh, cell, n_events = json.loads(out.stdout)
+    c = load_bundled("udds")
+    r = simulate(
+        e2o,
+        Trace(c.time_s, c.speed_mps, None, "u"),
+        RunSettings(params=StepParams(auxiliary_w=300.0), soc_thresholds=(), repeat=False),
+    )
+    assert wh == pytest.approx(r.energy_wh_per_km(), rel=1e-12)
+    assert cell == pytest.approx(r.cell_energy_j, rel=1e-12)
+    assert n_events == len(r.events)
