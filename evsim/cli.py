@@ -366,26 +366,32 @@ def cmd_run(args: argparse.Namespace) -> int:
             for st in sr.studies:
                 st.write(stage)
             timings["parquet"] = time.perf_counter() - t
+        with contextlib.ExitStack() as recording:
+            if "rrd" in want:
+                t = time.perf_counter()
+                from evsim.output.recording import load_rerun, open_recording
+
+                load_rerun()  # 0.5 s of imports, timed apart from writing
+
+                timings["rerun import"] = time.perf_counter() - t
+                t = time.perf_counter()
+                # Rerun compresses and writes in its own thread: the report is made meanwhile,
+                # and the recording is finalised when this block ends
+                recording.enter_context(open_recording(sr, stage.path("recording.rrd")))
+                timings["recording"] = time.perf_counter() - t
+            if "html" in want or "pdf" in want:
+                t = time.perf_counter()
+                from evsim.output.report import render_report
+
+                render_report(
+                    sr,
+                    stage.path("report.html") if "html" in want else None,
+                    stage.path("report.pdf") if "pdf" in want else None,
+                )
+                timings["report"] = time.perf_counter() - t
+            t = time.perf_counter()
         if "rrd" in want:
-            t = time.perf_counter()
-            from evsim.output.recording import load_rerun, write_recording
-
-            load_rerun()  # 0.5 s of imports, timed apart from writing
-
-            timings["rerun import"] = time.perf_counter() - t
-            t = time.perf_counter()
-            write_recording(sr, stage.path("recording.rrd"))
-            timings["recording"] = time.perf_counter() - t
-        if "html" in want or "pdf" in want:
-            t = time.perf_counter()
-            from evsim.output.report import render_report
-
-            render_report(
-                sr,
-                stage.path("report.html") if "html" in want else None,
-                stage.path("report.pdf") if "pdf" in want else None,
-            )
-            timings["report"] = time.perf_counter() - t
+            timings["recording flush"] = time.perf_counter() - t
         written = stage.commit()
     _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
     return 0

@@ -34,9 +34,10 @@ verify`` passes). This module reads results only; it computes no physics.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -337,6 +338,19 @@ def write_recording(sr: ScenarioResult, path: Path | str) -> None:
         false``) still gets its events and properties.
     path : the ``.rrd`` file to write (replaced if it exists).
     """
+    with open_recording(sr, path):
+        pass
+
+
+@contextlib.contextmanager
+def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
+    """Send the scenario's recording to ``path``; the file is finalised when the block ends.
+
+    Rerun's encoder thread compresses and writes what was sent in the
+    background: other work done inside the block (the report) overlaps with
+    it, and leaving the block waits for it (``disconnect`` flushes and writes
+    the footer), whether the block succeeds or raises.
+    """
     import rerun as rr
 
     outcomes = [*sr.runs, *sr.variation_runs]
@@ -352,6 +366,7 @@ def write_recording(sr: ScenarioResult, path: Path | str) -> None:
             _send_run(rec, o, key)
         # active as well as default: opening the file shows this layout, not a stale one
         rec.send_blueprint(blueprint(sr), make_active=True, make_default=True)
+        yield
     finally:
         rec.disconnect()  # flushes and writes the footer: the file verifies
 
