@@ -109,12 +109,14 @@ N_FLOAT, N_FLAG = len(FLOAT_COLUMNS), len(FLAG_COLUMNS)
 ) = range(len(FLOAT_COLUMNS))
 
 #: Cumulative rows of :func:`accumulate`: the 11 energy kinds of the balance (engine.ENERGY_KINDS
-#: order), then terminal, cell, recovered and traction energy, all offset by the run's state at
-#: the segment's start; then distance, target distance and charge from the segment's start.
+#: order), then terminal, cell, recovered and traction energy, distance, target distance and
+#: charge, all offset by the run's state at the segment's start; then the SOC.
 N_KINDS = 11
 CUM_TERMINAL, CUM_CELL, CUM_RECOVERED, CUM_TRACTION = range(N_KINDS, N_KINDS + 4)
 CUM_DISTANCE, CUM_TARGET_DISTANCE, CUM_CHARGE = range(N_KINDS + 4, N_KINDS + 7)
+#: the summed rows; accumulate() adds the SOC after them (from the charge)
 N_CUM = N_KINDS + 7
+CUM_SOC = N_CUM
 
 # modes, as engine.MODE_NAMES
 _STANDSTILL, _MOTORING, _RECUPERATION, _BRAKING, _LIMITED = range(5)
@@ -507,22 +509,28 @@ def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     e[CUM_CHARGE] = f[_CUR, i] * h
 
 
-@njit(types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1), cache=True)
-def accumulate(f: Array, vt0: Array, vt1: Array, offsets: Array) -> tuple[Array, Array]:
+@njit(
+    types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1, types.float64, types.float64),
+    cache=True,
+)
+def accumulate(
+    f: Array, vt0: Array, vt1: Array, offsets: Array, soc0: float, capacity_c: float
+) -> tuple[Array, Array]:
     """Cumulative states of a segment from the kernel's rows ``f``.
 
-    Returns (cum[N_CUM, n], sums[N_CUM]) where the
-    energy rows are ``offsets[r] + cumsum(E_r)`` with the per-step energies
-    of :func:`evsim.engine.step_energies_j` (``E = F v dt`` for the road
-    loads, ``P dt`` for the rest, terminal ``P_batt dt``, cell ``U0 I dt``,
+    Returns (cum[N_CUM + 1, n], sums[N_CUM]) where row ``r < N_CUM`` is
+    ``offsets[r] + cumsum(x_r)`` (the run's state at the segment's start plus
+    the segment's sum, in step order as ``np.cumsum``) with the per-step
+    quantities of :func:`_step_energies`: the energies of
+    :func:`evsim.engine.step_energies_j` (``E = F v dt`` for the road loads,
+    ``P dt`` for the rest), terminal ``P_batt dt``, cell ``U0 I dt``,
     recovered ``-P_mech dt`` where ``P_mech < 0``, traction ``P_shaft dt``
-    where ``P_shaft > 0``), ``sums[r]`` the segment's own sums, and the last
-    three rows distance ``v dt``, target distance ``(v_t0 + v_t1)/2 dt`` and
-    charge ``I dt`` from the segment's start. Sums run in step order
-    (``np.cumsum``'s order).
+    where ``P_shaft > 0``, distance ``v dt``, target distance
+    ``(v_t0 + v_t1)/2 dt`` and charge ``I dt``. The last row is the SOC,
+    ``soc0 - Q / Q_N`` (eq. 14). ``sums[r]`` is the segment's own sum.
     """
     n = f.shape[1]
-    cum = np.empty((N_CUM, n))
+    cum = np.empty((N_CUM + 1, n))
     run = np.zeros(N_CUM)
     e = np.empty(N_CUM)
     for i in range(n):
@@ -530,6 +538,7 @@ def accumulate(f: Array, vt0: Array, vt1: Array, offsets: Array) -> tuple[Array,
         for r in range(N_CUM):
             run[r] += e[r]
             cum[r, i] = offsets[r] + run[r]
+        cum[CUM_SOC, i] = soc0 - cum[CUM_CHARGE, i] / capacity_c
     return cum, run
 
 
@@ -575,7 +584,9 @@ def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
         _F1,
         _F1,
         _F1,
-        _F1,
+        types.float64,
+        types.float64,
+        types.float64,
         _F1,
         _F1,
         types.int64,
@@ -594,9 +605,11 @@ def segment_events(
     v0: Array,
     v1: Array,
     vt1: Array,
-    t_all: Array,
-    d_all: Array,
-    soc_all: Array,
+    t_start: float,
+    d_start: float,
+    soc_start: float,
+    distance: Array,
+    soc: Array,
     last_mode: int,
     prev_flags: NDArray[np.bool_],
     v_top: float,
@@ -618,14 +631,21 @@ def segment_events(
       the first step without it. ``prev_flags`` (updated in place) carries
       each flag over from the previous segment.
 
-    Distance and SOC at each event are interpolated in ``(t_all, d_all)`` and
-    ``(t_all, soc_all)`` (the segment's states with its start prepended).
+    Distance and SOC at each event are interpolated linearly in time between
+    the step ends (``distance``, ``soc``, with the segment's start values
+    ``t_start``, ``d_start``, ``soc_start`` before them), as ``np.interp``.
     Returns ``(values[n_ev, 6], codes[n_ev], counts[N_FLAG])``: per event its
     time, distance, SOC and three numbers for its message (the modes before
     and after; the torque, the envelope's torque and the speed; the target
     speed), its code (``EV_*``) and the number of steps with each flag.
     """
     n = t1.size
+    t_all = np.empty(n + 1)
+    d_all = np.empty(n + 1)
+    soc_all = np.empty(n + 1)
+    t_all[0], d_all[0], soc_all[0] = t_start, d_start, soc_start
+    for i in range(n):
+        t_all[i + 1], d_all[i + 1], soc_all[i + 1] = t1[i], distance[i], soc[i]
     cap = 64
     vals = np.empty((cap, 6))
     codes = np.empty(cap, dtype=np.int64)

@@ -631,7 +631,8 @@ def simulate(
             expected="a SOC threshold below the initial SOC, a distance, a time or a number of laps",
         )
     v_top = veh.top_speed_from_motor_mps
-    prev_flags: dict[str, bool] = {}
+    # each limit flag at the end of the last block (FLAG_COLUMNS[1:] order), carried over
+    prev_flags = np.zeros(len(_LIMIT_FLAGS), dtype=bool)
     done = False
     lap = 0
 
@@ -682,7 +683,7 @@ def simulate(
             )
             # distance events inside the segment: cut at the exact instant, re-run the rest
             if dist_events and seg.n:
-                d_end = st.d + seg.cum_distance[-1]
+                d_end = float(seg.distance[-1])
                 e = dist_events[0]
                 if e.value <= d_end and e.value > st.d:
                     tau_abs = _time_at_distance(seg, st.d, e.value)
@@ -843,16 +844,22 @@ class _Segment:
         return int(self.t1.size)
 
     @property
-    def cum_distance(self) -> Array:
+    def distance(self) -> Array:
+        """The run's distance at each step's end [m]."""
         return self.cum[_compiled.CUM_DISTANCE]
 
     @property
-    def cum_target_distance(self) -> Array:
+    def target_distance(self) -> Array:
         return self.cum[_compiled.CUM_TARGET_DISTANCE]
 
     @property
-    def cum_charge(self) -> Array:
+    def charge(self) -> Array:
+        """The run's drawn charge at each step's end [C]."""
         return self.cum[_compiled.CUM_CHARGE]
+
+    @property
+    def soc(self) -> Array:
+        return self.cum[_compiled.CUM_SOC]
 
 
 def _insert_samples(
@@ -901,9 +908,21 @@ def _run_segment(
     if s.trace_miss == "follow":
         k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)  # fixes rows in place
     offsets = np.array(
-        [*st.cum.values(), st.e_terminal, st.e_cell, st.e_recovered, st.e_traction, 0.0, 0.0, 0.0]
+        [
+            *st.cum.values(),
+            st.e_terminal,
+            st.e_cell,
+            st.e_recovered,
+            st.e_traction,
+            st.d,
+            st.d_target,
+            st.q,
+        ]
     )
-    cum, sums = _compiled.accumulate(rows, _plain(vt0), _plain(vt1), offsets)
+    ba = veh.battery
+    cum, sums = _compiled.accumulate(
+        rows, _plain(vt0), _plain(vt1), offsets, ba.initial_soc, ba.capacity_c
+    )
     return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, rows, flags, cum, sums)
 
 
@@ -1024,7 +1043,7 @@ def _best_reachable(
 
 def _time_at_distance(seg: _Segment, d0: float, d_target: float) -> float:
     """Absolute time at which the run's distance reaches ``d_target`` inside ``seg``."""
-    cum = d0 + seg.cum_distance
+    cum = seg.distance
     j = int(np.searchsorted(cum, d_target - 1e-12))
     start = d0 if j == 0 else cum[j - 1]
     need = d_target - start
@@ -1072,7 +1091,7 @@ def _apply_limits(
     candidates: list[tuple[float, str]] = []
     if pending:
         q_stop = (veh.battery.initial_soc - pending[-1].soc) * cap
-        if st.q + seg.cum_charge.max() >= q_stop - 1e-9 * cap:
+        if seg.charge.max() >= q_stop - 1e-9 * cap:
             candidates.append(
                 (
                     _time_at_charge(veh, s, st, seg, q_stop, t, v_target, grade),
@@ -1083,14 +1102,14 @@ def _apply_limits(
     if not pending or pending[-1].soc > 0.0:
         # an empty pack ends any run, whatever else its stop asks for (SOC never goes below 0)
         q_empty = soc0 * cap
-        if st.q + seg.cum_charge.max() >= q_empty - 1e-9 * cap:
+        if seg.charge.max() >= q_empty - 1e-9 * cap:
             candidates.append(
                 (
                     _time_at_charge(veh, s, st, seg, q_empty, t, v_target, grade),
                     "battery empty (SOC 0)",
                 )
             )
-    if st.d + seg.cum_distance[-1] >= s.max_distance_m:
+    if seg.distance[-1] >= s.max_distance_m:
         candidates.append(
             (
                 _time_at_distance(seg, st.d, s.max_distance_m),
@@ -1123,7 +1142,7 @@ def _time_at_charge(
     Current is constant inside a step, so charge is linear there; a split step
     has its own (slightly different) current, so the cut is solved for (below).
     """
-    cum = st.q + seg.cum_charge
+    cum = seg.charge
     j = int(np.flatnonzero(cum >= q_target - 1e-12)[0])
     q_before = st.q if j == 0 else float(cum[j - 1])
     t0 = float(seg.t0[j])
@@ -1233,7 +1252,7 @@ def _commit(
     pending: list[Threshold],
     flags: dict[str, int],
     lap: int,
-    prev: dict[str, bool],
+    prev: NDArray[np.bool_],
     v_top: float,
 ) -> bool:
     """Add a computed segment to the run: states, series, events. True when the last threshold was crossed."""
@@ -1252,19 +1271,14 @@ def _commit(
         totals[kind] += sums[row]
     e_term = cum[_compiled.CUM_TERMINAL]
     e_cell = cum[_compiled.CUM_CELL]
-    q = st.q + seg.cum_charge
-    soc = soc0 - q / cap
-    d = st.d + seg.cum_distance
-    d_t = st.d_target + seg.cum_target_distance
+    q, soc, d, d_t = seg.charge, seg.soc, seg.distance, seg.target_distance
     deficit = seg.v_target1 - seg.v1
     # --- state events, located inside their steps
-    t_start = float(seg.t0[0])
-    d_start, soc_start = st.d, st.soc
-    t_all = np.concatenate([[t_start], seg.t1])
-    d_all = np.concatenate([[d_start], d])
-    soc_all = np.concatenate([[soc_start], soc])
 
     def at(tt: float) -> tuple[float, float]:
+        t_all = np.concatenate([[float(seg.t0[0])], seg.t1])
+        d_all = np.concatenate([[st.d], d])
+        soc_all = np.concatenate([[st.soc], soc])
         return float(np.interp(tt, t_all, d_all)), float(np.interp(tt, t_all, soc_all))
 
     for thr in pending[:]:
@@ -1293,21 +1307,22 @@ def _commit(
             )
             pending.remove(thr)
     # mode changes and limit stretches (evsim.compiled.segment_events)
-    prev_flags = np.array([prev.get(name, False) for name, *_ in _LIMIT_FLAGS])
     values, codes, counts = _compiled.segment_events(
         seg.rows,
         seg.flags,
         k["mode"],
-        seg.t0,
-        seg.t1,
+        _plain(seg.t0),
+        _plain(seg.t1),
         seg.v0,
         seg.v1,
         _plain(seg.v_target1),
-        t_all,
-        d_all,
-        soc_all,
+        float(seg.t0[0]),
+        st.d,
+        st.soc,
+        d,
+        soc,
         -1 if st.last_mode is None else st.last_mode,
-        prev_flags,
+        prev,
         v_top,
         s.record_mode_events,
     )
@@ -1316,7 +1331,6 @@ def _commit(
     flags["limited_steps"] += counts[0]
     for r, (name, *_) in enumerate(_LIMIT_FLAGS):
         flags[f"{name}_steps"] += counts[r + 1]
-        prev[name] = bool(prev_flags[r])
     if codes.size:
         ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
         events.add_coded(values, codes, ignored, v_top)
