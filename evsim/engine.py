@@ -26,12 +26,13 @@ unless flagged.) Tests hold it to 1e-9.
 Structure
 ---------
 :func:`step_kernel` is a pure, vectorised backward model of one or many steps
-(any array shape: time, or variants x time). :func:`simulate` walks the input
-block by block: it applies scheduled events at their exact time or distance
-(splitting the step there), evaluates each block with the kernel, fixes the
-steps a ``follow`` policy cannot follow with a short sequential loop, and
-locates state events (SOC thresholds, mode changes, envelope and limits,
-top speed) inside their steps.
+(any array shape: time, or variants x time), the reference. :func:`simulate`
+evaluates the same model compiled (:func:`run_steps`, :mod:`evsim.compiled`;
+tests hold the two equal) and walks the input block by block: it applies
+scheduled events at their exact time or distance (splitting the step there),
+evaluates each block with the kernel, fixes the steps a ``follow`` policy
+cannot follow with a short sequential loop, and locates state events (SOC
+thresholds, mode changes, envelope and limits, top speed) inside their steps.
 """
 
 from __future__ import annotations
@@ -834,8 +835,8 @@ class _Segment:
     #: the blocks ``k``'s columns are views of (evsim.compiled.FLOAT_COLUMNS, FLAG_COLUMNS rows)
     rows: Array
     flags: NDArray[np.bool_]
-    #: evsim.compiled.accumulate's rows: energies (absolute), then distance, target distance and
-    #: charge from the segment's start; ``sums`` the segment's own sum of each row.
+    #: evsim.compiled.accumulate's rows, the run's states at each step's end (energies,
+    #: distance, target distance, charge, SOC); ``sums`` the segment's own sum of each row.
     cum: Array
     sums: Array
 
