@@ -239,6 +239,31 @@ def long_input(
     return d
 
 
+def outputs_separately() -> dict[str, float]:
+    """The paper scenario's recording, HTML and PDF, each timed on its own (a fresh process)."""
+    code = f"""
+import json, tempfile, time
+from pathlib import Path
+from evsim.scenario import load_scenario
+from evsim.runner import run_scenario
+from evsim.output.recording import load_rerun, write_recording
+from evsim.output.report import render_report
+sr = run_scenario(load_scenario({str(ROOT / "scenarios" / "paper_e2o.toml")!r}))
+load_rerun()
+out = Path(tempfile.mkdtemp(prefix="evsim-bench-out-"))
+t = time.perf_counter()
+write_recording(sr, out / "recording.rrd")
+rec = time.perf_counter() - t
+html = render_report(sr, out / "report.html", None)
+pdf = render_report(sr, None, out / "report.pdf")
+print(json.dumps({{"recording_s": rec, "figures_s": html["figures"], "html_s": html["html"],
+                  "pdf_s": pdf["pdf"], "html_total_s": html["total"], "pdf_total_s": pdf["total"],
+                  "sizes_mb": {{p.name: p.stat().st_size / 1e6 for p in out.iterdir()}}}}))
+"""
+    _wall, _rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+    return json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
+
+
 def compiled_startup() -> dict[str, float]:
     """A fresh process's cost of the compiled kernel: importing numba and loading the cached code."""
     code = (
@@ -354,6 +379,16 @@ def main() -> int:
     print(f"   {e2e['summary']}")
     for name, size in sorted(e2e["sizes"].items()):
         print(f"   {name:<16} {size / 1e6:7.2f} MB")
+
+    o = outputs_separately()
+    sizes = o["sizes_mb"]
+    print(
+        f"   each alone: recording {o['recording_s']:.2f} s ({sizes['recording.rrd']:.1f} MB); "
+        f"HTML {o['html_total_s']:.2f} s ({sizes['report.html']:.2f} MB); "
+        f"PDF {o['pdf_total_s']:.2f} s ({sizes['report.pdf']:.2f} MB). Each report draws the "
+        f"figures ({o['figures_s']:.2f} s; shared when both are made), then writes the HTML "
+        f"({o['html_s']:.2f} s) or compiles the PDF ({o['pdf_s']:.2f} s)"
+    )
 
     print("\n5. 24-hour input at 10 Hz (864,000 steps)")
     li = long_input()
