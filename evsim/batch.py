@@ -74,6 +74,7 @@ from evsim.engine import (
     RunSettings,
     StepParams,
     Trace,
+    compiled_kernels,
     simulate,
     step_energies_j,
     threshold_label,
@@ -418,7 +419,7 @@ def _loads(vs: VariantSet, s: RunSettings) -> tuple[Array, Array, Array]:
 @cache
 def _probe(path: str) -> bool:
     """Whether the compiled kernel's packing takes ``path`` as an ``(n, 1)`` column, row for row."""
-    import evsim.compiled as compiled
+    compiled = compiled_kernels()
     from evsim.components import (
         Battery,
         Chassis,
@@ -526,8 +527,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     m = dt.size
     # the compiled kernel (evsim.compiled: numba is imported where a batch runs, not with evsim)
     # with one row of parameters per variant
-    import evsim.compiled as compiled
-
+    compiled = compiled_kernels()
     packed = compiled.Packed(veh, nv)
     maps = (packed.speed_grid, packed.torque_grid, packed.table, packed.regen_table)
     sl_v, pay_v, aux_v = (_plain(x) for x in (task.slope_pct, task.payload_kg, task.auxiliary_w))

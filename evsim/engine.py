@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import weakref
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -48,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim.components import Vehicle
-from evsim.errors import InputError
+from evsim.errors import InputError, OutputError
 from evsim.physics import battery as bat
 from evsim.physics import drivetrain as drv
 from evsim.physics import road_load as rl
@@ -275,11 +276,7 @@ def run_steps(
     one pass, tested equal to :func:`step_kernel`). Returns the columns (views
     of two blocks) and the blocks: float rows and flag rows.
     """
-    global _compiled
-    if _compiled is None:  # numba is imported on the first run, not with evsim
-        import evsim.compiled
-
-        _compiled = evsim.compiled
+    compiled_kernels()
     packed = _packed.get(veh)
     if packed is None:
         packed = _packed[veh] = _compiled.Packed(veh)
@@ -296,6 +293,31 @@ def run_steps(
     k["mode"] = mode
     k.update(zip(_compiled.FLAG_COLUMNS, flags, strict=True))
     return k, f, flags
+
+
+def compiled_kernels() -> Any:
+    """:mod:`evsim.compiled`, imported on first use: numba loads (or compiles) it then, not with evsim.
+
+    numba caches the machine code next to the module or in its user cache;
+    where neither is writable it cannot load it at all, which is reported as
+    an output error naming the setting that fixes it.
+    """
+    global _compiled
+    if _compiled is None:
+        try:
+            import evsim.compiled
+        except RuntimeError as e:
+            if "cannot cache function" not in str(e):
+                raise
+            raise OutputError(
+                "numba finds no writable folder to cache evsim's compiled kernel in",
+                key="NUMBA_CACHE_DIR",
+                value=os.environ.get("NUMBA_CACHE_DIR", "(unset)"),
+                expected="a writable folder in NUMBA_CACHE_DIR (or a writable evsim install or "
+                "home folder)",
+            ) from None
+        _compiled = evsim.compiled
+    return _compiled
 
 
 def _plain(x: Array) -> Array:

@@ -195,3 +195,25 @@ def test_every_exit_status_is_documented() -> None:
     for status in ("| 0 |", "| 1 |", "| 2 |", "| 130 |", "| 143 |"):
         assert status in doc
     assert "0 success" in cli.__doc__  # the module docstring states them too
+
+
+def test_no_writable_cache_for_the_compiled_kernel_is_one_clear_line(tmp_path: Path) -> None:
+    """Where numba can cache evsim's kernel nowhere (here: only a locator that never applies),
+    a run fails with one line naming the setting that fixes it, exit 2, no outputs."""
+    env = {k: v for k, v in os.environ.items() if k != "EVSIM_DEBUG"}
+    env["NUMBA_CACHE_LOCATOR_CLASSES"] = "ZipCacheLocator"
+    r = subprocess.run(
+        [sys.executable, "-m", "evsim", str(REPO / "scenarios" / "paper_e2o.toml"), "--out", "o"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "NUMBA_CACHE_DIR" in lines[0]
+    assert "writable" in lines[0]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
