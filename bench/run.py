@@ -74,9 +74,9 @@ def measure_isolated(
 
 
 def single_runs(repeats: int) -> dict[str, dict[str, float]]:
-    from evsim.cycles import constant_speed, load_bundled
-    from evsim.engine import RunSettings, StepParams, Trace, simulate
-    from evsim.vehicle import load_vehicle
+    from evsim.inputs.cycles import constant_speed, load_bundled
+    from evsim.inputs.vehicle import load_vehicle
+    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
     veh = load_vehicle("e2o")
     settings = RunSettings(
@@ -94,9 +94,9 @@ def single_runs(repeats: int) -> dict[str, dict[str, float]]:
 
 def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
     """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals."""
-    from evsim.cycles import load_bundled
-    from evsim.engine import RunSettings, StepParams, Trace, simulate
-    from evsim.vehicle import load_vehicle
+    from evsim.inputs.cycles import load_bundled
+    from evsim.inputs.vehicle import load_vehicle
+    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
     veh = load_vehicle(BENCH / "e2o_fastsim_alike.toml")
     settings = RunSettings(
@@ -119,8 +119,8 @@ def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
 
 
 def paper_range_runs(repeats: int) -> dict[str, float]:
-    from evsim.runner import _VehicleCache, run_one
-    from evsim.scenario import load_scenario
+    from evsim.inputs.scenario import load_scenario
+    from evsim.runs.runner import _VehicleCache, run_one
 
     sc = load_scenario(ROOT / "scenarios" / "paper_e2o.toml")
     cache = _VehicleCache(sc)
@@ -143,10 +143,10 @@ def batch_throughput(n_variants: int) -> dict[str, float]:
     code = f"""
 import json, time
 import numpy as np
-from evsim.batch import run_batch
-from evsim.cycles import load_bundled
-from evsim.engine import RunSettings, StepParams, Trace
-from evsim.vehicle import load_vehicle
+from evsim.sim.batch import run_batch
+from evsim.inputs.cycles import load_bundled
+from evsim.sim.engine import RunSettings, StepParams, Trace
+from evsim.inputs.vehicle import load_vehicle
 n = {n_variants}
 k = int(round(n ** (1 / 3)))
 while k ** 3 < n:
@@ -157,7 +157,7 @@ veh = load_vehicle("e2o")
 c = load_bundled("nedc")
 tr = Trace(c.time_s, c.speed_mps, None, "nedc")
 st = RunSettings(params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(0.2, 0.0), keep_series=False)
-import evsim.compiled  # numba's start-up, once per process: measured on its own (figure 0)
+import evsim.sim.kernel  # numba's start-up, once per process: measured on its own (figure 0)
 stats = {{}}
 t0 = time.perf_counter()
 df = run_batch(table, tr, st, vehicle=veh, stats=stats, progress=False)
@@ -194,7 +194,7 @@ LONG_STEPS = 864_000
 
 def long_trace() -> tuple[np.ndarray, np.ndarray]:
     """A day of driving: the IDC repeated at 10 Hz with its stops (bounded, realistic accelerations)."""
-    from evsim.cycles import load_bundled
+    from evsim.inputs.cycles import load_bundled
 
     t = np.arange(LONG_STEPS + 1) * 0.1
     c = load_bundled("idc")
@@ -205,14 +205,14 @@ _LONG_RUN = """
 import json, sys, time
 sys.path.insert(0, @BENCH@)
 from run import LONG_STEPS, long_trace
-from evsim.engine import RunSettings, StepParams, Trace, simulate
-from evsim.vehicle import load_vehicle
+from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
+from evsim.inputs.vehicle import load_vehicle
 veh = load_vehicle(@VEHICLE@, {"battery.capacity_ah": @CAPACITY@})  # a pack that lasts the day
 t, v = long_trace()
 tr = Trace(t, v, None, "24h")
 aux = @AUX@
 aux = veh.auxiliary_w if aux is None else aux
-import evsim.compiled  # numba's start-up, once per process: measured on its own (figure 0)
+import evsim.sim.kernel  # numba's start-up, once per process: measured on its own (figure 0)
 t0 = time.perf_counter()
 r = simulate(veh, tr, RunSettings(params=StepParams(auxiliary_w=aux), soc_thresholds=(), repeat=False))
 el = time.perf_counter() - t0
@@ -244,8 +244,8 @@ def outputs_separately() -> dict[str, float]:
     code = f"""
 import json, tempfile, time
 from pathlib import Path
-from evsim.scenario import load_scenario
-from evsim.runner import run_scenario
+from evsim.inputs.scenario import load_scenario
+from evsim.pipeline import run_scenario
 from evsim.output.recording import load_rerun, write_recording
 from evsim.output.report import render_report
 sr = run_scenario(load_scenario({str(ROOT / "scenarios" / "paper_e2o.toml")!r}))
@@ -268,7 +268,7 @@ def compiled_startup() -> dict[str, float]:
     """A fresh process's cost of the compiled kernel: importing numba and loading the cached code."""
     code = (
         "import time,json;t=time.perf_counter();import numba;t1=time.perf_counter();"
-        "import evsim.compiled;t2=time.perf_counter();"
+        "import evsim.sim.kernel;t2=time.perf_counter();"
         "print(json.dumps({'numba_s':t1-t,'load_s':t2-t1}))"
     )
     _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)

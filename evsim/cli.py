@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from evsim import __version__
-from evsim.errors import EvsimError, InputError
+from evsim.errors import EvsimError, InputError, did_you_mean
+from evsim.resources import data_dir
 
 SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
 
@@ -154,7 +155,8 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd == "validate":
         return cmd_validate(args.file)
     if cmd == "schema":
-        from evsim.scenario import scenario_spec
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.inputs.scenario import scenario_spec
 
         schema = {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -171,8 +173,9 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from evsim.check import analytic_check, check_json
-    from evsim.vehicle import load_vehicle
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.analysis.check import analytic_check, check_json
+    from evsim.inputs.vehicle import load_vehicle
 
     if not (0 < args.speed_kmh <= 300):
         raise InputError(
@@ -198,15 +201,17 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(path: Path) -> int:
-    from evsim.scenario import load_scenario
-    from evsim.vehicle import VEHICLE_SPEC, build_vehicle, read_toml
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.scenario import load_scenario
+    from evsim.inputs.vehicle import VEHICLE_SPEC, build_vehicle, read_toml
 
     if path.suffix.lower() == ".csv":
         return _validate_csv(path)
     raw = read_toml(path, "file")
     if "runs" in raw or "scenario" in raw or "stop" in raw:
         sc = load_scenario(path)
-        from evsim.runner import preflight
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.runs.runner import preflight
 
         preflight(sc)
         print(
@@ -221,8 +226,9 @@ def cmd_validate(path: Path) -> int:
 
 def _validate_csv(path: Path) -> int:
     """A CSV is a drive cycle or a motor map, told apart by its header."""
-    from evsim.cycles import read_cycle_csv
-    from evsim.motor_maps import HEADER, read_map_csv
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.cycles import read_cycle_csv
+    from evsim.inputs.motor_maps import HEADER, read_map_csv
 
     head = ""
     if path.is_file():
@@ -245,7 +251,8 @@ def _validate_csv(path: Path) -> int:
 
 
 def cmd_cycles(as_json: bool) -> int:
-    from evsim.cycles import cycle_table
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.cycles import cycle_table
 
     df = cycle_table()
     if as_json:
@@ -288,13 +295,11 @@ def _scenario_path(arg: Path) -> Path:
     """A scenario file, or the name of a bundled one (``evsim paper_e2o`` from any folder)."""
     if arg.exists() or arg.suffix or len(arg.parts) > 1:
         return arg
-    from evsim.resources import data_dir
 
     bundled = data_dir("scenarios") / f"{arg.name}.toml"
     if bundled.is_file():
         return bundled
     names = sorted(q.stem for q in data_dir("scenarios").glob("*.toml"))
-    from evsim.errors import did_you_mean
 
     raise InputError(
         f"no scenario file or bundled scenario of that name{did_you_mean(arg.name, names)}",
@@ -312,9 +317,11 @@ def _out_dir(args: argparse.Namespace, sc: Any) -> Path:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.scenario import load_scenario
     from evsim.output.artefacts import Staging, check_output_dir
-    from evsim.runner import results_document, run_scenario
-    from evsim.scenario import load_scenario
+    from evsim.pipeline import run_scenario
+    from evsim.runs.results import results_document
 
     t_start = time.perf_counter()
     # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
@@ -333,7 +340,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     os.environ.setdefault("EVSIM_WORKERS", str(args.workers or ""))
     if args.scheduler:
         os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
-    from evsim.runner import preflight
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.runs.runner import preflight
 
     preflight(sc)  # every file read before the first line is printed
     _warm_up_polars()
@@ -358,6 +366,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             stage.write_json("results.json", results_document(sr))
         if "parquet" in want:
             t = time.perf_counter()
+            # lazy: a command imports only what it runs (start-up time)
             from evsim.output.tables import series_frame, write_parquet
 
             for o in [*sr.runs, *sr.variation_runs]:
@@ -369,6 +378,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with contextlib.ExitStack() as recording:
             if "rrd" in want:
                 t = time.perf_counter()
+                # lazy: a command imports only what it runs (start-up time)
                 from evsim.output.recording import load_rerun, open_recording
 
                 load_rerun()  # 0.5 s of imports, timed apart from writing
@@ -381,6 +391,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 timings["recording"] = time.perf_counter() - t
             if "html" in want or "pdf" in want:
                 t = time.perf_counter()
+                # lazy: a command imports only what it runs (start-up time)
                 from evsim.output.report import render_report
 
                 render_report(

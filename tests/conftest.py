@@ -6,10 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from evsim.components import Vehicle
-from evsim.runner import ScenarioResult, run_scenario
-from evsim.scenario import load_scenario
-from evsim.vehicle import load_vehicle
+from evsim.inputs.scenario import load_scenario
+from evsim.inputs.vehicle import load_vehicle
+from evsim.model.components import Vehicle
+from evsim.pipeline import run_scenario
+from evsim.runs.results import ScenarioResult
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_SCENARIO = REPO / "scenarios" / "paper_e2o.toml"

@@ -31,9 +31,9 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from evsim.components import LossModel  # noqa: E402
 from evsim.constants import RPM_TO_RADPS  # noqa: E402
-from evsim.motor_maps import read_map_csv, write_map_csv  # noqa: E402
+from evsim.inputs.motor_maps import read_map_csv, write_map_csv  # noqa: E402
+from evsim.model.components import LossModel  # noqa: E402
 from evsim.physics.motor import max_torque_nm  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "motor_maps"

@@ -1,1 +1,7 @@
-"""Outputs read results; they never recompute physics."""
+"""The outputs: the Rerun recording, the figures, the HTML and PDF reports, Parquet
+tables and the all-or-nothing staging of artefacts.
+
+Outputs read results and never recompute physics. Imports: the result types of
+:mod:`evsim.runs` and the display constants of :mod:`evsim.sim`; rerun, matplotlib,
+jinja2 and typst are imported only here.
+"""

@@ -1,6 +1,6 @@
 """The report's figures: matplotlib, drawn once, kept as SVG text.
 
-Every figure reads a :class:`~evsim.runner.ScenarioResult` (series, summaries,
+Every figure reads a :class:`~evsim.runs.results.ScenarioResult` (series, summaries,
 the motor map) and never recomputes physics. The same SVG goes inline into
 ``report.html`` and as an image file into the Typst PDF, so both show exactly
 the same drawing.
@@ -34,13 +34,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from evsim.engine import ENERGY_KINDS, MODE_NAMES
+from evsim.sim.engine import ENERGY_KINDS, MODE_NAMES
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from evsim.runner import RunOutcome, ScenarioResult
+    from evsim.runs.results import RunOutcome, ScenarioResult
 
 #: Most vertices drawn for one line (min/max decimation beyond).
 MAX_POINTS = 2000

@@ -46,14 +46,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim import __version__
-from evsim.engine import MODE_NAMES
+from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from evsim.components import Motor
-    from evsim.runner import RunOutcome, ScenarioResult
+    from evsim.model.components import Motor
+    from evsim.runs.results import RunOutcome, ScenarioResult
 
 #: The simulation-time timeline (duration, integer ns).
 TIME_TIMELINE = "sim_time"

@@ -1,6 +1,6 @@
 """The HTML and PDF reports of a scenario, from jinja2 templates shipped in the package.
 
-Pipeline: :func:`report_context` turns a :class:`~evsim.runner.ScenarioResult`
+Pipeline: :func:`report_context` turns a :class:`~evsim.runs.results.ScenarioResult`
 into plain, already formatted values (so the HTML and the PDF print exactly
 the same numbers); :mod:`evsim.output.figures` draws every figure once as SVG;
 ``templates/report.html.j2`` renders a self-contained HTML page (inline CSS and
@@ -31,12 +31,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from evsim import __version__
+from evsim.output import figures as F
 from evsim.output.figures import ReportFigure, slug
 
 if TYPE_CHECKING:
     import jinja2
 
-    from evsim.runner import RunOutcome, ScenarioResult
+    from evsim.runs.results import RunOutcome, ScenarioResult
 
 #: Deviation bands [%]: |dev| <= OK is green, <= WARN amber, above red.
 TOL_OK_PCT = 1.0
@@ -1015,7 +1016,6 @@ def report_figures(
     sr: ScenarioResult, ctx: dict[str, Any], timings: dict[str, float] | None = None
 ) -> dict[str, list[ReportFigure]]:
     """The figures of each section: ``{"vehicle": [...], "table2": [...], ...}``."""
-    from evsim.output import figures as F
 
     figs = F.scenario_figures(sr, timings)
     by: dict[str, list[ReportFigure]] = {k: [] for k in FIGURE_SECTIONS}

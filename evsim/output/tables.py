@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import polars as pl
 
-from evsim.engine import MODE_NAMES
+from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
-    from evsim.runner import RunOutcome
+    from evsim.runs.results import RunOutcome
 
 
 def series_frame(o: RunOutcome) -> pl.DataFrame:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from evsim import __version__, cli, runner
+from evsim import __version__, cli, pipeline
 
 REPO = Path(__file__).resolve().parents[2]
 CORPUS = REPO / "tests" / "data" / "bad_inputs"
@@ -160,7 +160,7 @@ def test_an_internal_fault_is_one_line_exit_1(
     def broken(*args: object, **kwargs: object) -> None:
         raise ZeroDivisionError("float division by zero")
 
-    monkeypatch.setattr(runner, "run_scenario", broken)
+    monkeypatch.setattr(pipeline, "run_scenario", broken)
     monkeypatch.delenv("EVSIM_DEBUG", raising=False)
     monkeypatch.chdir(tmp_path)
     code = cli.main([str(CORPUS / "scenarios" / "ok.toml"), "--out", "out", "-q", *NO_EXTRAS])
@@ -182,7 +182,7 @@ def test_ctrl_c_is_exit_130_with_one_line(
     def interrupted(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "run_scenario", interrupted)
+    monkeypatch.setattr(pipeline, "run_scenario", interrupted)
     monkeypatch.chdir(tmp_path)
     code = cli.main([str(CORPUS / "scenarios" / "ok.toml"), "--out", "out", "-q", *NO_EXTRAS])
     assert code == 130

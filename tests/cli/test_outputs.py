@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evsim.engine import RunSettings, StepParams, Trace, simulate
-from evsim.vehicle import load_vehicle
+from evsim.inputs.vehicle import load_vehicle
+from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = """

@@ -19,8 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evsim.batch import run_batch
-from evsim.calibration import (
+from evsim.inputs.cycles import constant_speed, load_bundled
+from evsim.inputs.scenario import load_scenario
+from evsim.inputs.vehicle import load_vehicle, resolve_vehicle_path
+from evsim.pipeline import run_scenario
+from evsim.sim.batch import run_batch
+from evsim.sim.engine import RunSettings, StepParams, Trace
+from evsim.studies.calibration import (
     Case,
     FreeParameter,
     Target,
@@ -28,11 +33,6 @@ from evsim.calibration import (
     describe_identifiability,
     vehicle_toml,
 )
-from evsim.cycles import constant_speed, load_bundled
-from evsim.engine import RunSettings, StepParams, Trace
-from evsim.runner import run_scenario
-from evsim.scenario import load_scenario
-from evsim.vehicle import load_vehicle, resolve_vehicle_path
 
 REPO = Path(__file__).resolve().parents[2]
 SETTINGS = RunSettings(params=StepParams(0.0, 0.0, 350.0), keep_series=False)

@@ -13,12 +13,12 @@ import numpy as np
 import polars as pl
 import pytest
 
-from evsim.batch import rows_equal, run_batch
-from evsim.cycles import load_bundled
-from evsim.engine import RunSettings, StepParams, Trace
-from evsim.runner import run_scenario
-from evsim.scenario import load_scenario
-from evsim.vehicle import load_vehicle
+from evsim.inputs.cycles import load_bundled
+from evsim.inputs.scenario import load_scenario
+from evsim.inputs.vehicle import load_vehicle
+from evsim.pipeline import run_scenario
+from evsim.sim.batch import rows_equal, run_batch
+from evsim.sim.engine import RunSettings, StepParams, Trace
 
 distributed = pytest.importorskip("dask.distributed")
 
@@ -104,10 +104,10 @@ def test_a_study_on_the_cluster_equals_the_local_study(cluster, tmp_path, monkey
 
 
 def test_an_unreachable_scheduler_is_an_input_error(monkeypatch):
-    import evsim.batch
+    import evsim.sim.batch
     from evsim.errors import InputError
 
-    monkeypatch.setattr(evsim.batch, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(evsim.sim.batch, "DASK_CONNECT_TIMEOUT_S", 1.0)
     veh = load_vehicle("e2o")
     cyc = load_bundled("idc")
     tr = Trace(cyc.time_s, cyc.speed_mps, None, "idc")

@@ -15,8 +15,10 @@ import math
 import numpy as np
 import pytest
 
-from evsim.cycles import load_bundled
-from evsim.engine import (
+from evsim.inputs.cycles import load_bundled
+from evsim.inputs.scenario import load_scenario
+from evsim.pipeline import run_scenario
+from evsim.sim.engine import (
     ENERGY_KINDS,
     MODE_NAMES,
     RunSettings,
@@ -25,8 +27,6 @@ from evsim.engine import (
     Trace,
     simulate,
 )
-from evsim.runner import run_scenario
-from evsim.scenario import load_scenario
 
 BALANCE = 1e-9
 EXACT_CUT = 1e-9

@@ -13,7 +13,7 @@ import math
 
 import pytest
 
-from evsim.runner import results_document
+from evsim.runs.results import results_document
 
 TABLE_RANGE = 5e-3  # issue 3: constant-speed ranges within 0.5 % of Table II
 

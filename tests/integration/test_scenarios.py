@@ -16,7 +16,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from evsim.engine import ENERGY_KINDS
+from evsim.sim.engine import ENERGY_KINDS
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted((REPO / "scenarios").glob("*.toml"))

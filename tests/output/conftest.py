@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from evsim.runner import ScenarioResult
+from evsim.runs.results import ScenarioResult
 
 
 @dataclass(frozen=True)

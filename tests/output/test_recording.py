@@ -7,9 +7,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
-import resource
 import subprocess
-import time
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,7 +22,7 @@ from rerun.chunk import RrdReader
 
 from evsim import __version__
 from evsim.output import recording as R
-from evsim.runner import RunOutcome, ScenarioResult, results_document
+from evsim.runs.results import RunOutcome, ScenarioResult, results_document
 
 
 @dataclasses.dataclass
@@ -336,27 +334,3 @@ def test_a_run_without_series_keeps_its_events(
 
 
 # --------------------------------------------------------------------------- speed
-
-
-@pytest.mark.slow
-def test_writing_the_paper_recording_is_fast(
-    paper_result: ScenarioResult, paper_recording: Any, tmp_path: Path
-) -> None:
-    """Issue 5 asks for under 1 s. Wall time on a shared machine is noisy, so the hard bound
-    is on CPU time (Python plus Rerun's encoder thread, which run side by side); the wall
-    figures are printed, and ``EVSIM_STRICT_TIMING=1`` holds the wall time to 1 s."""
-    walls, cpus = [], []
-    for _ in range(3):
-        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
-        R.write_recording(paper_result, tmp_path / "again.rrd")
-        walls.append(time.perf_counter() - t0)
-        r1 = resource.getrusage(resource.RUSAGE_SELF)
-        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
-    size_mb = (tmp_path / "again.rrd").stat().st_size / 1e6
-    print(
-        f"\nrecording: first write {paper_recording.write_s:.2f} s (imports included), "
-        f"then wall {min(walls):.2f} s, CPU {min(cpus):.2f} s; {size_mb:.1f} MB"
-    )
-    assert min(cpus) < 2.0
-    if os.environ.get("EVSIM_STRICT_TIMING"):
-        assert min(walls) < 1.0

@@ -1,4 +1,4 @@
-"""The variant-batched engine against evsim.engine.simulate, run by run.
+"""The variant-batched engine against evsim.sim.engine.simulate, run by run.
 
 Tolerances:
 
@@ -20,7 +20,11 @@ import numpy as np
 import polars as pl
 import pytest
 
-from evsim.batch import (
+from evsim.errors import InputError
+from evsim.inputs.cycles import constant_speed, load_bundled
+from evsim.inputs.parameters import all_parameter_paths
+from evsim.inputs.vehicle import load_vehicle
+from evsim.sim.batch import (
     needs_simulate,
     rows_equal,
     run_batch,
@@ -28,10 +32,7 @@ from evsim.batch import (
     variant_set,
     with_values,
 )
-from evsim.cycles import constant_speed, load_bundled
-from evsim.engine import RunSettings, StepParams, Trace, simulate
-from evsim.errors import InputError
-from evsim.vehicle import load_vehicle
+from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
 SAME = 1e-9
 AUX = StepParams(0.0, 0.0, 350.0)
@@ -215,7 +216,7 @@ def test_features_beyond_the_batch_fall_back_to_simulate_and_say_so(e2o):
     table = pl.DataFrame({"vehicle.mass_kg": [950.0, 1100.0]})
     df = run_batch(table, tr, s, vehicle=e2o, workers=1, log=notes.append)
     assert set(df["engine"]) == {"simulate"}
-    assert any("one by one with evsim.engine.simulate" in n for n in notes)
+    assert any("one by one with evsim.sim.engine.simulate" in n for n in notes)
     assert_agrees(df, reference("e2o", table, tr, s))
 
 
@@ -232,7 +233,15 @@ def test_an_input_that_draws_no_charge_never_reaches_its_threshold(e2o):
 def test_values_are_checked_against_the_vehicle_file_bounds(e2o):
     tr = trace("idc")
     with pytest.raises(InputError, match=r"regen\.fraction.*variant 1"):
-        run_batch(pl.DataFrame({"regen.fraction": [0.5, 1.2]}), tr, RunSettings(), vehicle=e2o)
+        run_batch(
+            pl.DataFrame({"regen.fraction": [0.5, 1.2]}),
+            tr,
+            RunSettings(),
+            vehicle=e2o,
+            bounds=all_parameter_paths(),
+        )
+    with pytest.raises(InputError, match=r"vehicle\.mass_kg.*variant 0: not a finite"):
+        run_batch({"vehicle.mass_kg": [math.nan]}, tr, RunSettings(), vehicle=e2o)
     with pytest.raises(InputError, match=re.escape('did you mean "vehicle.mass_kg"')):
         run_batch(pl.DataFrame({"vehicle.mas_kg": [1000.0]}), tr, RunSettings(), vehicle=e2o)
     with pytest.raises(InputError, match="no loss model"):

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from evsim.components import Battery
 from evsim.errors import EvsimError, PhysicsLimitError
+from evsim.model.components import Battery
 from evsim.physics import battery as bat
 
 HAND = 1e-9

@@ -1,7 +1,7 @@
 """The paper's Section II analytic check: ``evsim check --json`` acceptance (issue 2) and the table.
 
 The reference numbers are PAPER.md's table typed in here (not imported from
-evsim.check). Tolerances, as issue 2 states them: every value within 0.1 % of
+evsim.analysis.check). Tolerances, as issue 2 states them: every value within 0.1 % of
 the "exact" column (eta_m within 0.003 of 0.854) and within 0.5 % of the
 paper's printed value, except F_L and what inherits it, which the table flags
 (those are held to 1 %: the 0.42 % F_L slip, diluted downstream).
@@ -15,7 +15,7 @@ import sys
 
 import pytest
 
-from evsim.check import analytic_check, check_json
+from evsim.analysis.check import analytic_check, check_json
 
 SYMBOLS = [
     "F_L",

@@ -1,4 +1,4 @@
-"""The compiled kernel (evsim.compiled) against the reference numpy kernel (engine.step_kernel).
+"""The compiled kernel (evsim.sim.kernel) against the reference numpy kernel (engine.step_kernel).
 
 simulate runs the compiled one, the batch engine and the analytic check the
 reference: they must be the same model. Every column is compared over random
@@ -17,8 +17,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from evsim.components import EfficiencyMap, LossModel, Regen, Vehicle
-from evsim.engine import run_steps, step_kernel
+from evsim.model.components import EfficiencyMap, LossModel, Regen, Vehicle
+from evsim.sim.engine import run_steps, step_kernel
 
 #: Relative tolerance between the kernels. The arithmetic follows the same order, so nearly
 #: every value is bit-identical; libm and numpy's own transcendental functions (atan, cos,
@@ -138,7 +138,7 @@ def test_paper_vehicle_on_a_cycle_agrees_to_rounding(e2o):
     """On the e2o and NEDC the kernels differ by rounding only (the v^4 of f_R4 is
     x*x*x*x compiled, numpy's vectorised pow in the reference): most columns are
     bit-identical, the rest within RTOL."""
-    from evsim.cycles import load_bundled
+    from evsim.inputs.cycles import load_bundled
 
     c = load_bundled("nedc")
     v = c.speed_mps
@@ -166,8 +166,8 @@ def test_inputs_of_any_layout_are_taken(e2o):
 def test_events_are_in_time_order_and_on_the_run_s_states(e2o):
     """segment_events' distance and SOC are the run's, interpolated at the event's time,
     and an over-speed start lies where the speed passes the top speed."""
-    from evsim.cycles import load_bundled
-    from evsim.engine import RunSettings, StepParams, Trace, simulate
+    from evsim.inputs.cycles import load_bundled
+    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
     c = load_bundled("nedc")
     r = simulate(
@@ -197,8 +197,8 @@ def test_events_are_in_time_order_and_on_the_run_s_states(e2o):
 
 def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
     """lap_sums' second pass (from a checkpoint) gives bit for bit the sequential sums."""
-    import evsim.compiled as C
-    from evsim.cycles import load_bundled
+    import evsim.sim.kernel as C
+    from evsim.inputs.cycles import load_bundled
 
     c = load_bundled("idc")
     v0, v1, dt = c.speed_mps[:-1].copy(), c.speed_mps[1:].copy(), np.diff(c.time_s)
@@ -243,14 +243,14 @@ def test_the_same_code_runs_as_plain_python_for_debugging(e2o):
     import subprocess
     import sys
 
-    from evsim.cycles import load_bundled
-    from evsim.engine import RunSettings, StepParams, Trace, simulate
+    from evsim.inputs.cycles import load_bundled
+    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
     code = (
         "import json\n"
-        "from evsim.cycles import load_bundled\n"
-        "from evsim.engine import RunSettings, StepParams, Trace, simulate\n"
-        "from evsim.vehicle import load_vehicle\n"
+        "from evsim.inputs.cycles import load_bundled\n"
+        "from evsim.sim.engine import RunSettings, StepParams, Trace, simulate\n"
+        "from evsim.inputs.vehicle import load_vehicle\n"
         "veh = load_vehicle('e2o'); c = load_bundled('udds')\n"
         "r = simulate(veh, Trace(c.time_s, c.speed_mps, None, 'u'), RunSettings("
         "params=StepParams(auxiliary_w=300.0), soc_thresholds=(), repeat=False))\n"

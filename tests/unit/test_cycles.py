@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import evsim.cycles as cycles_module
-from evsim.cycles import (
+import evsim.inputs.cycles as cycles_module
+from evsim.errors import CycleError, InputError
+from evsim.inputs.cycles import (
     Cycle,
     bundled_cycle_names,
     constant_speed,
@@ -20,7 +21,6 @@ from evsim.cycles import (
     resample,
     resolve_cycle,
 )
-from evsim.errors import CycleError, InputError
 from evsim.resources import data_dir
 
 CYCLES_DIR = data_dir("cycles")

@@ -16,9 +16,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from evsim.check import analytic_check
-from evsim.cycles import load_bundled
-from evsim.engine import (
+from evsim.analysis.check import analytic_check
+from evsim.errors import InputError
+from evsim.inputs.cycles import load_bundled
+from evsim.sim.engine import (
     BRAKING,
     ENERGY_KINDS,
     LIMITED,
@@ -33,7 +34,6 @@ from evsim.engine import (
     step_kernel,
     threshold_label,
 )
-from evsim.errors import InputError
 
 HAND = 1e-12
 BALANCE = 1e-9

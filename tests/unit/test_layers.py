@@ -1,9 +1,12 @@
 """Layering (STYLE.md habit 1), held by parsing imports with ``ast``.
 
-physics (pure numpy functions, no I/O) <- components <- engine <- inputs
-(scenario, cycles, vehicle files) and outputs <- cli. Imports inside functions
-count (a lazy import is still a dependency); imports under ``if TYPE_CHECKING:``
-are annotations only and count only where a rule says so.
+foundation <- physics (equations, no I/O) <- model (components) <- sim (kernel,
+engine, batch) <- inputs (scenario, vehicle, cycle and map files) <- analysis <-
+runs <- studies <- pipeline <- output <- cli: every module of evsim is in one of
+:data:`LAYERS` and imports only its own layer and those below, with no cycle.
+Imports inside functions count (a lazy import is still a dependency) and must say
+why they are lazy; imports under ``if TYPE_CHECKING:`` are annotations only and
+count only where a rule says so.
 """
 
 from __future__ import annotations
@@ -101,9 +104,35 @@ def ids(paths: list[Path]) -> list[str]:
 
 PHYSICS = files("physics")
 OUTPUT = files("output")
-INPUTS = [p for p in files("scenario.py", "cycles.py", "vehicle.py", "motor_maps.py", "spec.py")]
-ANALYSES = files("check.py", "performance.py", "claims.py", "runner.py")
 ALL = sorted(PKG.rglob("*.py"))
+
+#: The layers, bottom up: a module may import modules of its own layer (no cycle, see
+#: test_no_import_cycle) and of the layers below it, never above.
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("evsim", "evsim.constants", "evsim.errors", "evsim.jsonutil", "evsim.resources"),
+    ("evsim.physics",),
+    ("evsim.model",),
+    ("evsim.sim",),
+    ("evsim.inputs",),
+    ("evsim.analysis",),
+    ("evsim.runs",),
+    ("evsim.studies",),
+    ("evsim.pipeline",),
+    ("evsim.output", "evsim.calibrate"),
+    ("evsim.cli", "evsim.__main__"),
+)
+
+
+def layer(module: str) -> int:
+    """The rank of a module: the layer whose longest prefix names it."""
+    best, rank = -1, -1
+    for i, names in enumerate(LAYERS):
+        for n in names:
+            if (module == n or module.startswith(n + ".")) and len(n) > best:
+                best, rank = len(n), i
+    assert rank >= 0, f"{module} is in no layer: add it to LAYERS"
+    return rank
+
 
 IO_MODULES = {
     "os",
@@ -130,99 +159,98 @@ HEAVY = ("rerun", "matplotlib", "jinja2", "typst")
 
 def test_the_layers_exist():
     assert {p.stem for p in PHYSICS} >= {"road_load", "drivetrain", "motor", "battery"}
-    assert (PKG / "components.py").exists()
-    assert (PKG / "engine.py").exists()
+    for pkg in ("physics", "model", "sim", "inputs", "analysis", "runs", "studies", "output"):
+        init = PKG / pkg / "__init__.py"
+        assert init.exists(), pkg
+        doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8")))
+        assert doc, f"{pkg}/__init__.py must say what lives there"
+        assert "import" in doc.lower(), f"{pkg}/__init__.py must say what it may import"
 
 
-# --------------------------------------------------------------------------- physics
-
-
-@pytest.mark.parametrize("path", PHYSICS, ids=ids(PHYSICS))
-def test_physics_imports_only_physics_constants_errors(path):
+@pytest.mark.parametrize("path", ALL, ids=ids(ALL))
+def test_every_module_is_in_a_layer_and_imports_only_downwards(path):
+    name = _module_name(path)
+    rank = layer(name)
     bad = [
         (i.module, i.line)
         for i in evsim_imports(path, include_type_checking=True)
-        if not under(i.module, "evsim.physics", "evsim.constants", "evsim.errors")
+        if layer(i.module) > rank
     ]
-    assert not bad, f"{path.name} imports {bad}"
+    assert not bad, f"{name} (layer {rank}) imports from above: {bad}"
 
 
-@pytest.mark.parametrize("path", PHYSICS, ids=ids(PHYSICS))
-def test_physics_does_no_io(path):
-    bad = [(i.module, i.line) for i in imports(path) if i.module.split(".")[0] in IO_MODULES]
-    assert not bad, f"{path.name} imports I/O modules {bad}"
+def _graph() -> dict[str, set[str]]:
+    names = {_module_name(p) for p in ALL}
+    g: dict[str, set[str]] = {}
+    for p in ALL:
+        deps = set()
+        for i in evsim_imports(p):
+            m = i.module
+            while m not in names and "." in m:
+                m = m.rsplit(".", 1)[0]
+            if m in names and m != _module_name(p) and m != "evsim":
+                deps.add(m)
+        g[_module_name(p)] = deps
+    return g
+
+
+def test_no_import_cycle():
+    """Among every module, function-level imports included (only TYPE_CHECKING ones are not)."""
+    g = _graph()
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> None:
+        state[n] = 1
+        stack.append(n)
+        for d in sorted(g[n]):
+            if state.get(d) == 1:
+                cycle = [*stack[stack.index(d) :], d]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if d not in state:
+                visit(d)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(g):
+        if n not in state:
+            visit(n)
+    assert len(g) > 30  # the walk saw the package
+
+
+def _function_imports(path: Path) -> list[tuple[int, str]]:
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    calls = [
-        (n.func.id, n.lineno)
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call)
-        and isinstance(n.func, ast.Name)
-        and n.func.id in ("open", "print", "input")
-    ]
-    assert not calls, f"{path.name} does I/O: {calls}"
+    out = []
+    for fn in ast.walk(tree):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            for node in ast.walk(fn):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("evsim"):
+                    out.append((node.lineno, node.module or ""))
+                elif isinstance(node, ast.Import) and any(
+                    a.name.startswith("evsim") for a in node.names
+                ):
+                    out.append((node.lineno, node.names[0].name))
+    return out
 
 
-# --------------------------------------------------------------------------- components, engine
+@pytest.mark.parametrize("path", ALL, ids=ids(ALL))
+def test_imports_inside_functions_say_why(path):
+    """An evsim import inside a function is a lazy one for start-up time, and says so.
 
-
-def test_components_sit_on_physics_only():
-    bad = [
-        (i.module, i.line)
-        for i in evsim_imports(PKG / "components.py", include_type_checking=True)
-        if not under(i.module, "evsim.physics", "evsim.constants", "evsim.errors")
-    ]
-    assert not bad, f"components.py imports {bad}"
-
-
-def test_engine_sits_on_components_and_physics_only():
-    allowed = (
-        "evsim.components",
-        "evsim.physics",
-        "evsim.constants",
-        "evsim.errors",
-        "evsim.compiled",
-    )
-    bad = [
-        (i.module, i.line)
-        for i in evsim_imports(PKG / "engine.py")
-        if not under(i.module, *allowed)
-    ]
-    assert not bad, f"engine.py imports {bad} (scenario, runner, output and cli sit above it)"
-
-
-def test_the_compiled_kernel_sits_below_the_engine():
-    """evsim.compiled is the engine's kernel: components and constants, nothing above."""
-    bad = [
-        (i.module, i.line)
-        for i in evsim_imports(PKG / "compiled.py", include_type_checking=True)
-        if not under(i.module, "evsim.components", "evsim.constants")
-    ]
-    assert not bad, f"compiled.py imports {bad}"
-
-
-# --------------------------------------------------------------------------- inputs, analyses, outputs
-
-
-@pytest.mark.parametrize("path", INPUTS, ids=ids(INPUTS))
-def test_inputs_do_not_import_orchestrator_outputs_or_cli(path):
-    bad = [
-        (i.module, i.line)
-        for i in evsim_imports(path)
-        if under(i.module, "evsim.runner", "evsim.output", "evsim.cli")
-    ]
-    assert not bad, f"{path.name} imports {bad}"
-
-
-@pytest.mark.parametrize("path", ANALYSES, ids=ids(ANALYSES))
-def test_analyses_and_orchestrator_do_not_import_outputs_or_cli(path):
-    bad = [
-        (i.module, i.line)
-        for i in evsim_imports(path)
-        if under(i.module, "evsim.output", "evsim.cli")
-    ]
-    assert not bad, (
-        f"{path.name} imports {bad}: outputs read results, the orchestrator never writes"
-    )
+    The command line imports what a command needs when it runs; everything else
+    imports at the top. A comment with "lazy" on the line before the block of
+    imports (or on the import's own line) marks it.
+    """
+    lines = path.read_text(encoding="utf-8").splitlines()
+    bad = []
+    for lineno, module in _function_imports(path):
+        first = lineno - 1  # the import's line, then back over the block of imports it is in
+        while first > 0 and lines[first - 1].strip().startswith(("from ", "import ")):
+            first -= 1
+        window = " ".join(lines[max(0, first - 1) : lineno]).lower()
+        if "lazy" not in window:
+            bad.append((lineno, module))
+    assert not bad, f"{path.name}: evsim imports inside functions without a 'lazy' reason: {bad}"
 
 
 @pytest.mark.parametrize("path", OUTPUT, ids=ids(OUTPUT))
@@ -232,23 +260,19 @@ def test_outputs_never_recompute_physics(path):
     constants = {"MODE_NAMES", "ENERGY_KINDS"}
     bad = []
     for i in evsim_imports(path):
-        if under(i.module, "evsim.physics", "evsim.components", "evsim.performance", "evsim.check"):
+        if under(
+            i.module,
+            "evsim.physics",
+            "evsim.model.components",
+            "evsim.analysis.performance",
+            "evsim.analysis.check",
+        ):
             bad.append((i.module, i.line))
-        elif i.module == "evsim.engine" and not set(i.names) <= constants:
+        elif i.module == "evsim.sim.engine" and not set(i.names) <= constants:
             bad.append((i.module, i.names, i.line))
-        elif under(i.module, "evsim.runner", "evsim.cli", "evsim.scenario"):
+        elif under(i.module, "evsim.runs.runner", "evsim.cli", "evsim.inputs.scenario"):
             bad.append((i.module, i.line))
     assert not bad, f"{path.name} imports {bad}"
-
-
-@pytest.mark.parametrize("path", ALL, ids=ids(ALL))
-def test_only_the_cli_is_on_top(path):
-    name = _module_name(path)
-    for i in evsim_imports(path, include_type_checking=True):
-        if under(i.module, "evsim.cli"):
-            assert name == "evsim.__main__", f"{name} imports the CLI (line {i.line})"
-        if under(i.module, "evsim.output"):
-            assert under(name, "evsim.output", "evsim.cli"), f"{name} imports {i.module}"
 
 
 @pytest.mark.parametrize("path", ALL, ids=ids(ALL))
@@ -262,7 +286,7 @@ def test_heavy_libraries_only_in_outputs(path):
 
 def test_the_rules_see_real_imports():
     # guard against a parser that finds nothing (every rule would pass vacuously)
-    eng = {i.module for i in evsim_imports(PKG / "engine.py")}
-    assert {"evsim.components", "evsim.physics.battery"} <= eng
+    eng = {i.module for i in evsim_imports(PKG / "sim" / "engine.py")}
+    assert {"evsim.model.components", "evsim.physics.battery"} <= eng
     tables = evsim_imports(PKG / "output" / "tables.py", include_type_checking=True)
-    assert any(i.module == "evsim.runner" and i.type_checking for i in tables)
+    assert any(i.module == "evsim.runs.results" and i.type_checking for i in tables)

@@ -12,9 +12,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from evsim.components import EfficiencyMap, LossModel, Motor
 from evsim.errors import InputError, MapError
-from evsim.motor_maps import read_map_csv, write_map_csv
+from evsim.inputs.motor_maps import read_map_csv, write_map_csv
+from evsim.model.components import EfficiencyMap, LossModel, Motor
 from evsim.physics import motor as mot
 
 HAND = 1e-12

@@ -6,7 +6,7 @@ bounded in examples, so the file runs in well under a minute.
 Properties and their tolerances:
 
 * energy balance: the cell energy integrated from ``U_B0 * I`` equals the sum of
-  every loss and store of :data:`evsim.engine.ENERGY_KINDS`, per step and per
+  every loss and store of :data:`evsim.sim.engine.ENERGY_KINDS`, per step and per
   run, to ``BALANCE`` = 1e-9 relative to the energy turned over (the sum of the
   magnitudes; the net can be near zero);
 * SOC: it rises only in steps with a negative (charging) current, and the pack
@@ -40,7 +40,9 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from evsim.components import (
+from evsim.errors import InputError
+from evsim.inputs.vehicle import load_vehicle
+from evsim.model.components import (
     Battery,
     Chassis,
     Environment,
@@ -50,7 +52,7 @@ from evsim.components import (
     Tyres,
     Vehicle,
 )
-from evsim.engine import (
+from evsim.sim.engine import (
     ENERGY_KINDS,
     RunResult,
     RunSettings,
@@ -59,8 +61,6 @@ from evsim.engine import (
     simulate,
     step_energies_j,
 )
-from evsim.errors import InputError
-from evsim.vehicle import load_vehicle
 
 BALANCE = 1e-9
 CHUNKING = 1e-9
@@ -404,8 +404,8 @@ def test_a_constant_speed_input_gives_the_same_range_however_it_is_chunked(
 
 def test_a_constant_speed_scenario_gives_the_same_range_however_it_is_written(tmp_path) -> None:
     """The same through the scenario format: duration, laps, distance, dt_s (the generators)."""
-    from evsim.runner import run_scenario
-    from evsim.scenario import load_scenario
+    from evsim.inputs.scenario import load_scenario
+    from evsim.pipeline import run_scenario
 
     forms = {
         "one_2h": "constant = { speed_kmh = 50.0, duration_s = 7200.0 }",

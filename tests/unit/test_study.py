@@ -16,13 +16,13 @@ import numpy as np
 import polars as pl
 import pytest
 
-from evsim.cycles import load_bundled
-from evsim.engine import RunSettings, StepParams, Trace, simulate
 from evsim.errors import ScenarioError
-from evsim.runner import run_scenario
-from evsim.scenario import load_scenario
-from evsim.study import check_studies, low_high, parameter_values, sample
-from evsim.vehicle import load_vehicle
+from evsim.inputs.cycles import load_bundled
+from evsim.inputs.scenario import load_scenario
+from evsim.inputs.vehicle import load_vehicle
+from evsim.pipeline import run_scenario
+from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
+from evsim.studies.study import check_studies, low_high, parameter_values, sample
 
 HEAD = """
 [scenario]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from evsim.errors import InputError, ScenarioError
-from evsim.vehicle import bundled_vehicle_names, load_vehicle, parameter_paths
+from evsim.inputs.vehicle import bundled_vehicle_names, load_vehicle, parameter_paths
 
 # PAPER.md "Vehicle" table: file path -> value
 PAPER_TABLE_I = {

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evsim.components import EfficiencyMap
 from evsim.errors import MapError
+from evsim.model.components import EfficiencyMap
 
 HEADER = ("speed_rpm", "torque_nm", "efficiency")
 MAX_BYTES = 20_000_000

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from evsim.components import Vehicle
+from evsim.model.components import Vehicle
 from evsim.physics import battery as bat
 from evsim.physics import drivetrain as drv
 from evsim.physics import road_load as rl

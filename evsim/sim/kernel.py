@@ -1,6 +1,6 @@
 """The step kernel of one vehicle, compiled (numba): what :func:`evsim.simulate` runs.
 
-:func:`evsim.engine.step_kernel` is the reference: vectorised numpy over any
+:func:`evsim.sim.engine.step_kernel` is the reference: vectorised numpy over any
 shape, with vehicle parameters that may themselves be arrays (the batch engine
 stacks variants that way). For one run of one vehicle that form pays numpy's
 call overhead about 150 times per block, several times the arithmetic itself
@@ -31,8 +31,8 @@ import numpy as np
 from numba import njit, types
 from numpy.typing import NDArray
 
-from evsim.components import Vehicle
 from evsim.constants import ROLLING_REFERENCE_SPEED_MPS, RPM_TO_RADPS
+from evsim.model.components import Vehicle
 
 Array = NDArray[np.float64]
 
@@ -319,7 +319,7 @@ def kernel(
     """Backward model of steps ``v0 -> v1`` over ``dt`` [m/s, s] on ``slope`` [%], one pass.
 
     The equations, their order and their edge cases are those of
-    :func:`evsim.engine.step_kernel` (which cites :mod:`evsim.physics` for
+    :func:`evsim.sim.engine.step_kernel` (which cites :mod:`evsim.physics` for
     each); see there. Scalars of the reference's broadcast (payload, auxiliary
     load) are scalars here; ``slope`` has one value per step.
     """
@@ -522,7 +522,7 @@ def accumulate(
     ``offsets[r] + cumsum(x_r)`` (the run's state at the segment's start plus
     the segment's sum, in step order as ``np.cumsum``) with the per-step
     quantities of :func:`_step_energies`: the energies of
-    :func:`evsim.engine.step_energies_j` (``E = F v dt`` for the road loads,
+    :func:`evsim.sim.engine.step_energies_j` (``E = F v dt`` for the road loads,
     ``P dt`` for the rest), terminal ``P_batt dt``, cell ``U0 I dt``,
     recovered ``-P_mech dt`` where ``P_mech < 0``, traction ``P_shaft dt``
     where ``P_shaft > 0``, distance ``v dt``, target distance

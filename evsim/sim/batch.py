@@ -2,7 +2,7 @@
 
 What it computes
 ----------------
-For every variant, exactly what :func:`evsim.engine.simulate` reports for a
+For every variant, exactly what :func:`evsim.sim.engine.simulate` reports for a
 repeating input under the ``ignore`` policy: the range (distance, time, lap)
 at each SOC threshold, and at the stop (the lowest threshold) the distance,
 duration, charge, energies of every kind of the balance, terminal and cell
@@ -13,7 +13,7 @@ How
 ---
 Under ``ignore`` the vehicle follows the trace whatever it demands, so every
 lap of a repeated input is the same: one lap is evaluated for every variant
-by the compiled kernel simulate runs (:func:`evsim.compiled.lap_sums`, one
+by the compiled kernel simulate runs (:func:`evsim.sim.kernel.lap_sums`, one
 row of parameters per variant, from the vehicle's parameters stacked as
 ``(n_variants, 1)`` columns), and the run is then solved lap-free. With the
 lap's cumulative charge ``q_k`` (step ends), its total ``Q_lap`` and its
@@ -42,7 +42,7 @@ gives bit-identical results. Each chunk returns only its variants' summaries.
 What falls back
 ---------------
 Inputs the lap argument does not cover are evaluated variant by variant with
-:func:`evsim.engine.simulate` (and logged, never silently): the ``follow``
+:func:`evsim.sim.engine.simulate` (and logged, never silently): the ``follow``
 policy (the achieved speed depends on the vehicle), scheduled events, and
 distance, time or lap stops. Grade columns are covered (per-step slope).
 A parameter the kernel only takes as a scalar (it branches on it in Python)
@@ -66,9 +66,10 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from evsim.components import Vehicle
 from evsim.constants import RPM_TO_RADPS
-from evsim.engine import (
+from evsim.errors import InputError, did_you_mean
+from evsim.model.components import Battery, Chassis, Gearbox, Motor, Regen, Tyres, Vehicle
+from evsim.sim.engine import (
     ENERGY_KINDS,
     RunResult,
     RunSettings,
@@ -79,7 +80,6 @@ from evsim.engine import (
     step_energies_j,
     threshold_label,
 )
-from evsim.errors import InputError, did_you_mean
 
 Array = NDArray[np.float64]
 
@@ -181,7 +181,7 @@ def _component(veh: Vehicle, comp: str | None) -> Any:
 def with_values(veh: Vehicle, values: Mapping[str, Any]) -> Vehicle:
     """A copy of ``veh`` with parameters set by path (scalars, or ``(n, 1)`` arrays for a stack).
 
-    Follows :func:`evsim.vehicle.build_vehicle`: a loss model whose base speed
+    Follows :func:`evsim.inputs.vehicle.build_vehicle`: a loss model whose base speed
     was not given keeps following ``power_max / torque_max``. Load paths
     (``road.*``, ``loads.*``) are not vehicle parameters and are refused.
     """
@@ -273,8 +273,9 @@ def _scalar(x: Any) -> Any:
 def variant_set(
     variants: Sequence[Vehicle] | pl.DataFrame | Mapping[str, Any],
     vehicle: Vehicle | None = None,
+    bounds: Mapping[str, Any] | None = None,
 ) -> VariantSet:
-    """Normalise what :func:`run_batch` accepts into a :class:`VariantSet`."""
+    """Normalise what :func:`run_batch` accepts into a :class:`VariantSet` (see its ``bounds``)."""
     if isinstance(variants, pl.DataFrame | Mapping):
         if vehicle is None:
             raise InputError(
@@ -310,7 +311,7 @@ def variant_set(
             cols[name] = a.astype(bool) if name in BOOL_PATHS else a.astype(float)
         if n is None:
             n = variants.height if isinstance(variants, pl.DataFrame) else 0
-        _check_columns(vehicle, cols)
+        _check_columns(vehicle, cols, bounds)
         return VariantSet(vehicle, cols, int(n))
     vs = list(variants)
     if not vs:
@@ -365,11 +366,15 @@ def _same_table(a: Array | None, b: Array | None) -> bool:
     return bool(np.array_equal(a, b))
 
 
-def _check_columns(base: Vehicle, cols: dict[str, NDArray[Any]]) -> None:
-    """Bounds of every value, checked vectorised against the vehicle and scenario specs."""
-    from evsim.scenario import all_parameter_paths
+def _check_columns(
+    base: Vehicle, cols: dict[str, NDArray[Any]], bounds: Mapping[str, Any] | None
+) -> None:
+    """Every value finite and within ``bounds`` (spec nodes by path), checked vectorised.
 
-    specs = all_parameter_paths()
+    The bounds are the input formats' (``evsim.inputs.parameters.all_parameter_paths()``),
+    handed down by the caller: the engines sit below the readers and never import them.
+    """
+    specs = bounds or {}
     for path, a in cols.items():
         if path in BOOL_PATHS:
             continue
@@ -380,6 +385,15 @@ def _check_columns(base: Vehicle, cols: dict[str, NDArray[Any]]) -> None:
             with_values(base, {path: 0.9})
         node = specs.get(path)
         if node is None:
+            bad = ~np.isfinite(a)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise InputError(
+                    f"variant {i}: not a finite number",
+                    key=path,
+                    value=float(a[i]),
+                    expected="a finite number",
+                )
             continue
         bad = ~np.isfinite(a)
         if node.allow_inf:
@@ -420,15 +434,6 @@ def _loads(vs: VariantSet, s: RunSettings) -> tuple[Array, Array, Array]:
 def _probe(path: str) -> bool:
     """Whether the compiled kernel's packing takes ``path`` as an ``(n, 1)`` column, row for row."""
     compiled = compiled_kernels()
-    from evsim.components import (
-        Battery,
-        Chassis,
-        Gearbox,
-        Motor,
-        Regen,
-        Tyres,
-    )
-
     veh = Vehicle(
         "probe",
         Chassis(1000.0, 2.0, 0.3, 1.05),
@@ -485,7 +490,7 @@ class _Task:
 
 
 _SUM_KEYS = (*ENERGY_KINDS, "terminal", "recovered", "traction")
-#: Rows of evsim.compiled.lap_sums' sums, by name.
+#: Rows of evsim.sim.kernel.lap_sums' sums, by name.
 _CELL_KEYS = (*ENERGY_KINDS, "terminal", "cell", "recovered", "traction", *FLAG_KINDS)
 
 
@@ -525,7 +530,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     v0s, v1s = task.speed_mps[:-1], task.speed_mps[1:]
     grade = None if task.grade_pct is None else task.grade_pct[:-1]
     m = dt.size
-    # the compiled kernel (evsim.compiled: numba is imported where a batch runs, not with evsim)
+    # the compiled kernel (evsim.sim.kernel: numba is imported where a batch runs, not with evsim)
     # with one row of parameters per variant
     compiled = compiled_kernels()
     packed = compiled.Packed(veh, nv)
@@ -537,7 +542,7 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     def lap_sums(
         start: NDArray[np.int64], upto: NDArray[np.int64], init: Array, first: bool
     ) -> tuple[Array, Array, Array]:
-        """evsim.compiled.lap_sums over this chunk's variants (steps start..upto-1)."""
+        """evsim.sim.kernel.lap_sums over this chunk's variants (steps start..upto-1)."""
         return compiled.lap_sums(
             packed.params,
             *maps,
@@ -979,6 +984,7 @@ def run_batch(
     log: Callable[[str], None] | None = None,
     label: str = "batch",
     stats: dict[str, Any] | None = None,
+    bounds: Mapping[str, Any] | None = None,
 ) -> pl.DataFrame:
     """Evaluate many variants of a vehicle on one input; one summary row per variant.
 
@@ -990,10 +996,10 @@ def run_batch(
         whose columns are parameter paths (``drivetrain.gear_ratio``,
         ``motor.loss_model.copper_w_per_nm2``, ...) and the loads
         ``road.slope_pct``, ``loads.payload_kg``, ``loads.auxiliary_w``;
-        a column ``variant`` is carried through. Values are checked against
-        the vehicle file's bounds.
+        a column ``variant`` is carried through. Values are checked to be
+        finite and, with ``bounds``, within them.
     trace : Trace
-        The input (one lap), as for :func:`evsim.engine.simulate`.
+        The input (one lap), as for :func:`evsim.sim.engine.simulate`.
     settings : RunSettings
         Stop thresholds, repeat, loads (the defaults of the load columns).
         The engine draws ``settings.params.auxiliary_w``; a column
@@ -1017,6 +1023,11 @@ def run_batch(
     stats : dict
         If given, receives ``cells`` (kernel cells evaluated), ``steps``
         (engine steps the runs stand for), ``seconds``, ``engine``.
+    bounds : mapping
+        Spec nodes by parameter path (``minimum``, ``maximum``, ``describe()``), the
+        bounds every value is checked against; studies pass the scenario format's
+        (:func:`evsim.inputs.parameters.all_parameter_paths`). Without them values
+        are only checked to be finite.
 
     Returns
     -------
@@ -1028,13 +1039,13 @@ def run_batch(
         ``charge_drawn_c``, ``final_soc``, ``energy_wh_per_km`` (terminals),
         ``energy_cell_wh_per_km``, ``energy_terminal_wh``, ``energy_cell_wh``,
         ``recovered_wh``, ``traction_wh``, ``energy_<kind>_wh`` for each kind
-        of the balance (:data:`evsim.engine.ENERGY_KINDS`),
+        of the balance (:data:`evsim.sim.engine.ENERGY_KINDS`),
         ``<flag>_steps``, ``stop_reason`` and ``engine`` (``batch`` or
         ``simulate``). Unreached thresholds are null.
     """
     say = log or (lambda s: None)
     t_start = time.perf_counter()
-    vs = variant_set(variants, vehicle)
+    vs = variant_set(variants, vehicle, bounds)
     n = vs.n
     m_steps = max(trace.time_s.size - 1, 1)
     if workers is None:
@@ -1056,7 +1067,7 @@ def run_batch(
     order: list[NDArray[np.intp]] = []
     if why is not None:
         say(
-            f"  {label}: {why} is beyond the batch: {n} variant(s) run one by one with evsim.engine.simulate"
+            f"  {label}: {why} is beyond the batch: {n} variant(s) run one by one with evsim.sim.engine.simulate"
         )
         per = max(1, min(64, math.ceil(n / max(nw * 4, 1))))
         for a in range(0, n, per):

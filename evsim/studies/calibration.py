@@ -14,7 +14,7 @@ minimises
 
 by :func:`scipy.optimize.least_squares` (trust-region reflective, bounds).
 Every evaluation of all cases at a set of points is one call of
-:func:`evsim.batch.run_batch` per case, so the Jacobian (forward differences,
+:func:`evsim.sim.batch.run_batch` per case, so the Jacobian (forward differences,
 one point per free parameter) costs one batch per case.
 
 Identifiability
@@ -32,7 +32,6 @@ smallest singular value); and parameters that ended on a bound.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,9 +41,12 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from evsim.components import Vehicle
-from evsim.engine import RunSettings, Trace
 from evsim.errors import InputError
+from evsim.inputs.parameters import all_parameter_paths
+from evsim.inputs.vehicle import VEHICLE_SPEC, apply_overrides, load_vehicle_data
+from evsim.model.components import Vehicle
+from evsim.sim.batch import run_batch
+from evsim.sim.engine import RunSettings, Trace, threshold_label
 
 Array = NDArray[np.float64]
 
@@ -224,7 +226,6 @@ class Evaluator:
 
     def values(self, x: Array) -> Array:
         """Model values, shape ``(n_points, n_targets)``, for points ``x`` of shape ``(n_points, n_free)``."""
-        from evsim.batch import run_batch
 
         x = np.atleast_2d(np.asarray(x, dtype=float))
         npt = x.shape[0]
@@ -247,6 +248,7 @@ class Evaluator:
                 scheduler=self.scheduler,
                 progress=False,
                 label=f"calibration {key}",
+                bounds=all_parameter_paths(),
             )
             for i in idx:
                 col = df[self.targets[i].column].to_numpy()
@@ -255,7 +257,6 @@ class Evaluator:
 
 
 def _label(soc: float) -> str:
-    from evsim.engine import threshold_label
 
     return threshold_label(soc)
 
@@ -534,7 +535,6 @@ def vehicle_toml(
     A relative motor map path is rewritten relative to ``out_dir`` (the folder
     the file will be written to), so the new file finds the same map.
     """
-    from evsim.vehicle import VEHICLE_SPEC, apply_overrides, load_vehicle_data
 
     data = load_vehicle_data(base_file)
     data = apply_overrides(data, dict(values), file=str(base_file), key_prefix="calibrated")
@@ -611,54 +611,3 @@ def _toml_value(v: Any) -> str:
         return r if ("." in r or "e" in r or "inf" in r) else r + ".0"
     s = str(v).replace("\\", "\\\\").replace('"', '\\"')
     return f'"{s}"'
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m evsim.calibration SCENARIO.toml STUDY --write FILE``: regenerate a calibrated preset."""
-    import argparse
-
-    from evsim.errors import EvsimError
-
-    ap = argparse.ArgumentParser(prog="python -m evsim.calibration", description=main.__doc__)
-    ap.add_argument("scenario")
-    ap.add_argument("study", help="name of the calibration study in the scenario")
-    ap.add_argument("--write", type=Path, help="write the calibrated vehicle file here")
-    args = ap.parse_args(argv)
-    try:
-        from evsim.runner import run_scenario
-        from evsim.scenario import load_scenario
-
-        sc = load_scenario(args.scenario)
-        sc = _only_study(sc, args.study)
-        sr = run_scenario(sc, log=lambda s: print(s, file=sys.stderr))
-        st = sr.studies[0]
-        st.print_summary()
-        if args.write:
-            args.write.write_text(st.vehicle_text(out_dir=args.write.parent), encoding="utf-8")
-            print(f"wrote {args.write}")
-    except EvsimError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
-
-
-def _only_study(sc: Any, name: str) -> Any:
-    from dataclasses import replace
-
-    keep = tuple(s for s in sc.studies if s["name"] == name)
-    if not keep:
-        raise InputError(
-            "no such study",
-            key="study",
-            value=name,
-            expected=f"one of {', '.join(s['name'] for s in sc.studies)}",
-        )
-    if keep[0]["kind"] != "calibration":
-        raise InputError(
-            "not a calibration study", key="study", value=name, expected="kind = calibration"
-        )
-    return replace(sc, studies=keep, claims=False, performance=None, analytic_check_kmh=None)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -27,7 +27,7 @@ Structure
 ---------
 :func:`step_kernel` is a pure, vectorised backward model of one or many steps
 (any array shape: time, or variants x time), the reference. :func:`simulate`
-evaluates the same model compiled (:func:`run_steps`, :mod:`evsim.compiled`;
+evaluates the same model compiled (:func:`run_steps`, :mod:`evsim.sim.kernel`;
 tests hold the two equal) and walks the input block by block: it applies
 scheduled events at their exact time or distance (splitting the step there),
 evaluates each block with the kernel, fixes the steps a ``follow`` policy
@@ -48,8 +48,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from evsim.components import Vehicle
 from evsim.errors import InputError, OutputError
+from evsim.model.components import Vehicle
 from evsim.physics import battery as bat
 from evsim.physics import drivetrain as drv
 from evsim.physics import road_load as rl
@@ -272,7 +272,7 @@ def run_steps(
 ) -> tuple[dict[str, Array], Array, NDArray[np.bool_]]:
     """:func:`step_kernel`'s columns for one vehicle and 1-D steps, by the compiled kernel.
 
-    What :func:`simulate` runs (:mod:`evsim.compiled`: the same equations in
+    What :func:`simulate` runs (:mod:`evsim.sim.kernel`: the same equations in
     one pass, tested equal to :func:`step_kernel`). Returns the columns (views
     of two blocks) and the blocks: float rows and flag rows.
     """
@@ -296,7 +296,7 @@ def run_steps(
 
 
 def compiled_kernels() -> Any:
-    """:mod:`evsim.compiled`, imported on first use: numba loads (or compiles) it then, not with evsim.
+    """:mod:`evsim.sim.kernel`, imported on first use: numba loads (or compiles) it then, not with evsim.
 
     numba caches the machine code next to the module or in its user cache;
     where neither is writable it cannot load it at all, which is reported as
@@ -305,7 +305,8 @@ def compiled_kernels() -> Any:
     global _compiled
     if _compiled is None:
         try:
-            import evsim.compiled
+            # lazy: numba loads (or compiles) the kernel on the first run, not on import evsim
+            import evsim.sim.kernel
         except RuntimeError as e:
             if "cannot cache function" not in str(e):
                 raise
@@ -316,7 +317,7 @@ def compiled_kernels() -> Any:
                 expected="a writable folder in NUMBA_CACHE_DIR (or a writable evsim install or "
                 "home folder)",
             ) from None
-        _compiled = evsim.compiled
+        _compiled = evsim.sim.kernel
     return _compiled
 
 
@@ -406,7 +407,7 @@ class EventLog:
 
     Single events (thresholds, scheduled events, trace misses) are kept as
     objects; each block's mode changes and limit stretches as the arrays
-    :func:`evsim.compiled.segment_events` returns (a drive cycle has hundreds
+    :func:`evsim.sim.kernel.segment_events` returns (a drive cycle has hundreds
     of mode changes; a day of driving, hundreds of thousands), so a run whose
     events nobody reads does not build them. :meth:`build` returns them in
     time order (ties in the order found).
@@ -423,7 +424,7 @@ class EventLog:
     def add_coded(
         self, values: Array, codes: NDArray[np.int64], ignored: str, v_top: float
     ) -> None:
-        """What :func:`evsim.compiled.segment_events` found in a block."""
+        """What :func:`evsim.sim.kernel.segment_events` found in a block."""
         self._parts.append((values, codes, ignored, v_top))
 
     def build(self) -> list[Event]:
@@ -438,7 +439,7 @@ class EventLog:
 
 
 def _decode(values: Array, codes: NDArray[np.int64], ignored: str, v_top: float) -> list[Event]:
-    """Events of evsim.compiled.segment_events' codes, with their messages."""
+    """Events of evsim.sim.kernel.segment_events' codes, with their messages."""
     out = []
     for (t, d, soc, x, y, z), code in zip(values.tolist(), codes.tolist(), strict=True):
         if code == 0:
@@ -854,10 +855,10 @@ class _Segment:
     v1: Array
     grade: Array | None
     k: dict[str, Array]
-    #: the blocks ``k``'s columns are views of (evsim.compiled.FLOAT_COLUMNS, FLAG_COLUMNS rows)
+    #: the blocks ``k``'s columns are views of (evsim.sim.kernel.FLOAT_COLUMNS, FLAG_COLUMNS rows)
     rows: Array
     flags: NDArray[np.bool_]
-    #: evsim.compiled.accumulate's rows, the run's states at each step's end (energies,
+    #: evsim.sim.kernel.accumulate's rows, the run's states at each step's end (energies,
     #: distance, target distance, charge, SOC); ``sums`` the segment's own sum of each row.
     cum: Array
     sums: Array
@@ -1287,7 +1288,7 @@ def _commit(
     cap = veh.battery.capacity_c
     soc0 = veh.battery.initial_soc
     dt = k["dt_s"]
-    # cumulative energies (evsim.compiled.accumulate); the cell's from U_B0 * I, independently
+    # cumulative energies (evsim.sim.kernel.accumulate); the cell's from U_B0 * I, independently
     # of the loss kinds (the balance test compares the two)
     cum, sums = seg.cum, seg.sums.tolist()
     for row, kind in enumerate(ENERGY_KINDS):
@@ -1329,7 +1330,7 @@ def _commit(
                 )
             )
             pending.remove(thr)
-    # mode changes and limit stretches (evsim.compiled.segment_events)
+    # mode changes and limit stretches (evsim.sim.kernel.segment_events)
     values, codes, counts = _compiled.segment_events(
         seg.rows,
         seg.flags,

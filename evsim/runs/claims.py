@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from evsim.runner import ScenarioResult
+    from evsim.runs.results import ScenarioResult
 
 
 def _var(sr: ScenarioResult, param: str, run: str) -> dict[str, Any] | None:

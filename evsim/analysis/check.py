@@ -1,8 +1,8 @@
 """The paper's Section II analytic check, computed by the model's own functions.
 
 Nothing here is a second formula sheet: forces, torques and powers come from
-:func:`evsim.engine.step_kernel` at a constant speed, charge, SOC and distance
-after one hour from :func:`evsim.engine.simulate`, the acceleration check from
+:func:`evsim.sim.engine.step_kernel` at a constant speed, charge, SOC and distance
+after one hour from :func:`evsim.sim.engine.simulate`, the acceleration check from
 the drivetrain functions. Only the paper's printed values are typed in, so
 they can be shown beside evsim's with the deviation.
 """
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from evsim.components import Vehicle
-from evsim.engine import RunSettings, StepParams, Trace, simulate, step_kernel
+from evsim.model.components import Vehicle
 from evsim.physics import drivetrain as drv
+from evsim.sim.engine import RunSettings, StepParams, Trace, simulate, step_kernel
 
 #: Bhatt (2016) Section II, as printed (PAPER.md "paper" column); v = 50 km/h.
 PAPER_SECTION_II: dict[str, float] = {

@@ -20,13 +20,13 @@ Kinds
     mode, high); ``low``/``high`` truncate normal and lognormal draws.
 ``calibration``
     Fit the parameters within ``[low, high]`` to reference results
-    (:mod:`evsim.calibration`); writes the calibrated vehicle file.
+    (:mod:`evsim.studies.calibration`); writes the calibrated vehicle file.
 
 Every sweep study also evaluates the base, a central difference around it
 for each numeric parameter (``elasticity_step_pct``) and each parameter's
 low and high value: from these come the elasticities (% change of range per
 % change of the parameter) and the tornado ranking. All variants of a run
-are evaluated as one batch (:func:`evsim.batch.run_batch`): vectorised,
+are evaluated as one batch (:func:`evsim.sim.batch.run_batch`): vectorised,
 across local processes or on a Dask cluster (``scheduler``, or ``evsim
 --scheduler``); only the variants named in ``record`` keep their time series.
 """
@@ -45,360 +45,30 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import polars as pl
 
-from evsim.errors import ScenarioError, did_you_mean
+from evsim import __version__
+from evsim.errors import InputError, ScenarioError
+from evsim.inputs.parameters import all_parameter_paths
+from evsim.inputs.study_spec import (
+    BOOL_PATHS,
+    check_studies,
+    parameter_values,
+)
+from evsim.inputs.vehicle import resolve_vehicle_path
 from evsim.jsonutil import jsonable
-from evsim.spec import AnyOf, Bool, List, Num, Str, Table
+from evsim.sim.batch import CHUNK_CELLS, parameter_value, run_batch, variant_set
+from evsim.sim.engine import MODE_NAMES, Trace, simulate
+from evsim.studies.calibration import (
+    Case,
+    FreeParameter,
+    Target,
+    calibrate,
+    describe_identifiability,
+    vehicle_toml,
+)
 
 if TYPE_CHECKING:
-    from evsim.runner import RunOutcome, ScenarioResult
-    from evsim.scenario import Scenario
-
-KINDS = ("oat", "grid", "random", "calibration")
-DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
-#: Largest number of variants one study may ask for (per run).
-MAX_VARIANTS = 10_000_000
-
-PARAMETER_SPEC = Table(
-    doc="A parameter of a study, by path",
-    fields={
-        "path": Str(doc="Parameter path, e.g. drivetrain.gear_ratio or road.slope_pct"),
-        "values": List(
-            item=AnyOf(options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"),
-            doc="Values (oat, grid)",
-            default=None,
-            min_items=1,
-        ),
-        "range": Table(
-            doc="Evenly spaced values from start to stop (oat, grid): num values, or every step",
-            default=None,
-            fields={
-                "start": Num(),
-                "stop": Num(),
-                "num": Num(integer=True, minimum=2, maximum=1e6, default=None),
-                "step": Num(minimum=0.0, exclusive_minimum=True, default=None),
-            },
-        ),
-        "distribution": Str(
-            doc="Sampling distribution (random)", choices=DISTRIBUTIONS, default=None
-        ),
-        "mean": Num(doc="normal: mean", default=None),
-        "std": Num(
-            doc="normal: standard deviation", minimum=0.0, exclusive_minimum=True, default=None
-        ),
-        "median": Num(doc="lognormal: median", minimum=0.0, exclusive_minimum=True, default=None),
-        "sigma": Num(
-            doc="lognormal: standard deviation of the logarithm",
-            minimum=0.0,
-            exclusive_minimum=True,
-            default=None,
-        ),
-        "mode": Num(doc="triangular: mode", default=None),
-        "low": Num(
-            doc="Lower bound: uniform/triangular support, truncation (normal, lognormal), calibration bound",
-            default=None,
-        ),
-        "high": Num(doc="Upper bound (as low)", default=None),
-        "initial": Num(doc="calibration: start value (default: the base run's)", default=None),
-        "label": Str(doc="Display name", default=""),
-    },
-)
-TARGET_SPEC = Table(
-    doc="A reference result a calibration fits to",
-    fields={
-        "run": Str(doc="Run id"),
-        "set": Table(
-            doc="Parameters set for this target only (a Table III row), by path",
-            values=AnyOf(options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"),
-            default=None,
-        ),
-        "range_km": Table(
-            doc='Reference range by consumption label ("80" = SOC 0.2)',
-            values=Num(unit="km", minimum=0.0, exclusive_minimum=True),
-            key_pattern=r"\d+(\.\d+)?",
-            default=None,
-        ),
-        "energy_wh_per_km": Num(
-            unit="Wh/km", doc="Reference energy per km at the terminals", minimum=0.0, default=None
-        ),
-        "weight": Num(
-            doc="Weight of the residual", minimum=0.0, exclusive_minimum=True, default=1.0
-        ),
-        "label": Str(default=""),
-        "source": Str(default=""),
-    },
-)
-STUDY_SPEC = Table(
-    doc="A parameter study: oat, grid, random or calibration, on base runs of this scenario",
-    fields={
-        "name": Str(doc="Name (letters, digits, _ and -); names the output files"),
-        "kind": Str(choices=KINDS, doc="oat, grid, random or calibration"),
-        "runs": List(item=Str(), doc="Base run ids", min_items=1),
-        "parameters": List(item=PARAMETER_SPEC, doc="The parameters, by path", min_items=1),
-        "description": Str(default=""),
-        "samples": Num(
-            doc="random: number of draws",
-            integer=True,
-            minimum=1,
-            maximum=MAX_VARIANTS,
-            default=None,
-        ),
-        "seed": Num(doc="random: seed of the generator", integer=True, minimum=0, default=0),
-        "record": List(
-            item=AnyOf(
-                options=(
-                    Num(integer=True, minimum=0),
-                    Table(
-                        values=AnyOf(
-                            options=(Num(allow_inf=True), Bool()), expected="a number or a boolean"
-                        )
-                    ),
-                ),
-                expected="a variant index or a table of parameter values",
-            ),
-            doc="Variants whose time series are kept (an index, or {path = value, ...})",
-            default=[],
-        ),
-        "elasticity_step_pct": Num(
-            unit="%",
-            doc="Step of the central differences around the base",
-            minimum=0.0,
-            exclusive_minimum=True,
-            maximum=50.0,
-            default=1.0,
-        ),
-        "threshold": Str(doc='Range label ranked in the tornado (default "80")', default="80"),
-        "workers": Num(
-            doc="Local processes (default: evsim --workers or all cores)",
-            integer=True,
-            minimum=1,
-            default=None,
-        ),
-        "scheduler": Str(
-            doc="Dask scheduler address, e.g. tcp://host:8786 (evsim --scheduler wins)",
-            default=None,
-        ),
-        "chunk_cells": Num(
-            doc="Kernel cells per chunk (bounds memory per worker)",
-            integer=True,
-            minimum=1000,
-            default=None,
-        ),
-        "targets": List(item=TARGET_SPEC, doc="calibration: reference results", default=None),
-        "targets_from": List(
-            item=Str(choices=("references", "variations")),
-            doc="calibration: also fit the runs' references and the scenario's variations (Table III rows) on these runs",
-            default=["references", "variations"],
-        ),
-        "residual": Str(
-            choices=("relative", "absolute"), doc="calibration: residual form", default="relative"
-        ),
-        "max_evaluations": Num(integer=True, minimum=1, default=200),
-        "vehicle_name": Str(doc="calibration: name of the calibrated vehicle", default=None),
-    },
-)
-
-BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
-LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
-
-
-# --------------------------------------------------------------------------- checking
-
-
-def check_studies(studies: list[dict[str, Any]], run_ids: list[str], file: str) -> None:
-    """Semantic checks of the studies of a scenario (the spec has checked the form)."""
-    from evsim.scenario import all_parameter_paths
-
-    paths = all_parameter_paths()
-    names: set[str] = set()
-    for i, st in enumerate(studies):
-        key = f"studies[{i}]"
-        name = st["name"]
-        if not name or not all(c.isalnum() or c in "_-" for c in name):
-            raise ScenarioError(
-                "study name may hold only letters, digits, '_' and '-'",
-                file=file,
-                key=f"{key}.name",
-                value=name,
-                expected="e.g. gear_sweep",
-            )
-        if name in names:
-            raise ScenarioError(
-                "duplicate study name",
-                file=file,
-                key=f"{key}.name",
-                value=name,
-                expected="unique names",
-            )
-        names.add(name)
-        for j, rid in enumerate(st["runs"]):
-            if rid not in run_ids:
-                raise ScenarioError(
-                    f"unknown run id{did_you_mean(rid, run_ids)}",
-                    file=file,
-                    key=f"{key}.runs[{j}]",
-                    value=rid,
-                    expected=f"one of {', '.join(run_ids)}",
-                )
-        seen: set[str] = set()
-        kind = st["kind"]
-        for j, p in enumerate(st["parameters"]):
-            pk = f"{key}.parameters[{j}]"
-            path = p["path"]
-            if path not in paths and path not in BOOL_PATHS:
-                raise ScenarioError(
-                    f"unknown parameter{did_you_mean(path, [*paths, *BOOL_PATHS])}",
-                    file=file,
-                    key=f"{pk}.path",
-                    value=path,
-                    expected="a parameter path such as vehicle.mass_kg, drivetrain.gear_ratio or road.slope_pct",
-                )
-            if path in seen:
-                raise ScenarioError(
-                    "parameter listed twice",
-                    file=file,
-                    key=f"{pk}.path",
-                    value=path,
-                    expected="each path once",
-                )
-            seen.add(path)
-            _check_parameter(kind, p, path, paths.get(path), file, pk)
-        if kind == "random" and st["samples"] is None:
-            raise ScenarioError(
-                "a random study needs a number of samples",
-                file=file,
-                key=f"{key}.samples",
-                expected="e.g. samples = 1000",
-            )
-        if kind == "grid":
-            total = math.prod(len(parameter_values(p)) for p in st["parameters"])
-            if total > MAX_VARIANTS:
-                raise ScenarioError(
-                    f"the grid has {total} variants",
-                    file=file,
-                    key=f"{key}.parameters",
-                    expected=f"at most {MAX_VARIANTS} (fewer values, or kind = random)",
-                )
-        if kind == "calibration":
-            for j, t in enumerate(st["targets"] or []):
-                tk = f"{key}.targets[{j}]"
-                if t["run"] not in run_ids:
-                    raise ScenarioError(
-                        f"unknown run id{did_you_mean(t['run'], run_ids)}",
-                        file=file,
-                        key=f"{tk}.run",
-                        value=t["run"],
-                        expected=f"one of {', '.join(run_ids)}",
-                    )
-                if not t["range_km"] and t["energy_wh_per_km"] is None:
-                    raise ScenarioError(
-                        "a target needs a value",
-                        file=file,
-                        key=tk,
-                        expected="range_km or energy_wh_per_km",
-                    )
-                for pth in t["set"] or {}:
-                    if pth not in paths and pth not in BOOL_PATHS:
-                        raise ScenarioError(
-                            f"unknown parameter{did_you_mean(pth, list(paths))}",
-                            file=file,
-                            key=f"{tk}.set.{pth}",
-                            expected="a parameter path",
-                        )
-        for j, r in enumerate(st["record"]):
-            if isinstance(r, dict):
-                for pth in r:
-                    if pth not in seen:
-                        raise ScenarioError(
-                            f"not a parameter of this study{did_you_mean(pth, seen)}",
-                            file=file,
-                            key=f"{key}.record[{j}].{pth}",
-                            expected=f"one of {', '.join(sorted(seen))}",
-                        )
-
-
-def _check_parameter(
-    kind: str, p: dict[str, Any], path: str, node: Num | None, file: str, key: str
-) -> None:
-    def fail(msg: str, expected: str, value: Any = None) -> ScenarioError:
-        return ScenarioError(msg, file=file, key=key, value=value, expected=expected)
-
-    is_bool = path in BOOL_PATHS
-    if kind in ("oat", "grid"):
-        if (p["values"] is None) == (p["range"] is None):
-            raise fail(
-                "give the values or a range",
-                "values = [...] or range = { start, stop, num | step }",
-            )
-        if p["range"] is not None:
-            r = p["range"]
-            if (r["num"] is None) == (r["step"] is None):
-                raise fail(
-                    "a range needs num or step (one of them)",
-                    "range = { start = 7, stop = 11, num = 9 }",
-                )
-            if is_bool:
-                raise fail("a switch takes values, not a range", "values = [true, false]")
-        vals = p["values"] if p["values"] is not None else []
-        for v in vals:
-            if is_bool != isinstance(v, bool):
-                raise fail("wrong kind of value", "true/false" if is_bool else "numbers", v)
-        if node is not None:
-            for v in parameter_values(p):
-                node.check(float(v), f"{key}.values", file)
-    elif kind == "random":
-        if is_bool:
-            raise fail("a switch cannot be sampled", "a numeric parameter")
-        d = p["distribution"]
-        need = {
-            "uniform": ("low", "high"),
-            "normal": ("mean", "std"),
-            "lognormal": ("median", "sigma"),
-            "triangular": ("low", "mode", "high"),
-            None: (),
-        }[d]
-        if d is None:
-            raise fail("a random study needs a distribution", f"one of {', '.join(DISTRIBUTIONS)}")
-        missing = [k for k in need if p[k] is None]
-        if missing:
-            raise fail(f"distribution {d} needs {', '.join(missing)}", ", ".join(need))
-        lo, hi = p["low"], p["high"]
-        if lo is not None and hi is not None and not lo < hi:
-            raise fail("bounds not increasing", "low < high", (lo, hi))
-        if d == "triangular" and not lo <= p["mode"] <= hi:
-            raise fail("mode outside [low, high]", "low <= mode <= high", p["mode"])
-        if d == "lognormal" and lo is not None and lo < 0:
-            raise fail("a lognormal draw is positive", "low >= 0", lo)
-        if node is not None:
-            for b in (lo, hi):
-                if b is not None:
-                    node.check(float(b), f"{key}.low/high", file)
-    elif kind == "calibration":
-        if is_bool:
-            raise fail(
-                "a switch cannot be fitted",
-                "a numeric parameter (compare the switch's settings as separate studies)",
-            )
-        if p["low"] is None or p["high"] is None:
-            raise fail("a free parameter needs bounds", "low = ..., high = ...")
-        if not p["low"] < p["high"]:
-            raise fail("bounds not increasing", "low < high", (p["low"], p["high"]))
-        if node is not None:
-            node.check(float(p["low"]), f"{key}.low", file)
-            node.check(float(p["high"]), f"{key}.high", file)
-        if p["initial"] is not None and not p["low"] <= p["initial"] <= p["high"]:
-            raise fail("start value outside the bounds", "low <= initial <= high", p["initial"])
-
-
-def parameter_values(p: dict[str, Any]) -> list[Any]:
-    """The values of an oat/grid parameter: its list, or its range."""
-    if p["values"] is not None:
-        return list(p["values"])
-    r = p["range"]
-    if r["num"] is not None:
-        return [float(x) for x in np.linspace(r["start"], r["stop"], int(r["num"]))]
-    step = r["step"] if r["stop"] >= r["start"] else -r["step"]
-    n = math.floor((r["stop"] - r["start"]) / step + 1e-9) + 1
-    return [float(r["start"] + k * step) for k in range(n)]
+    from evsim.inputs.scenario import Scenario
+    from evsim.runs.results import RunOutcome, ScenarioResult
 
 
 def sample(params: list[dict[str, Any]], n: int, seed: int) -> dict[str, np.ndarray]:
@@ -465,7 +135,6 @@ def low_high(p: dict[str, Any], kind: str) -> tuple[Any, Any]:
 
 def base_value(o: RunOutcome, path: str) -> Any:
     """A parameter's value in a base run (vehicle paths from its vehicle, loads from its spec)."""
-    from evsim.batch import parameter_value
 
     if path == "road.slope_pct":
         return o.spec.slope_pct
@@ -477,7 +146,6 @@ def base_value(o: RunOutcome, path: str) -> Any:
 
 
 def _trace_settings(sc: Scenario, o: RunOutcome) -> tuple[Any, Any]:
-    from evsim.engine import Trace
 
     cyc = o.cycle
     aux = o.vehicle.auxiliary_w if o.spec.auxiliary_w is None else o.spec.auxiliary_w
@@ -487,7 +155,6 @@ def _trace_settings(sc: Scenario, o: RunOutcome) -> tuple[Any, Any]:
 
 def _execution(st: dict[str, Any]) -> tuple[int | None, str | None, int]:
     """(workers, scheduler, chunk cells): the command line wins over the study."""
-    from evsim.batch import CHUNK_CELLS
 
     env_sched = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip() or None
     scheduler = env_sched or st.get("scheduler")
@@ -560,7 +227,6 @@ class SweepStudy:
         return cols, roles, labels
 
     def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
-        from evsim.batch import run_batch
 
         params = self.spec["parameters"]
         paths = [p["path"] for p in params]
@@ -645,12 +311,11 @@ class SweepStudy:
                     log=log,
                     label=f"study {self.name} run {rid}",
                     stats=stats,
+                    bounds=all_parameter_paths(),
                 )
             except ScenarioError:
                 raise
             except Exception as e:
-                from evsim.errors import InputError
-
                 if isinstance(e, InputError):
                     raise ScenarioError(
                         f"study {self.name!r}, run {rid!r}: {e}", file=sc.file
@@ -810,8 +475,6 @@ class SweepStudy:
         log: Callable[[str], None],
     ) -> None:
         """Simulate the recorded variants with their time series (the others are summaries only)."""
-        from evsim.batch import variant_set
-        from evsim.engine import simulate
 
         wanted: list[int] = []
         for r in self.spec["record"]:
@@ -845,7 +508,7 @@ class SweepStudy:
         extra = {p: df[p].to_numpy() for p in ("loads.auxiliary_w",) if p in df.columns}
         if extra:
             table = table.with_columns(*(pl.Series(k, v) for k, v in extra.items()))
-        vs = variant_set(table, o.vehicle)
+        vs = variant_set(table, o.vehicle, all_parameter_paths())
         keep = replace(settings, keep_series=True)
         base_idx = int(df.filter(pl.col("role") == "base")["variant"][0])
         for i in [base_idx, *dict.fromkeys(wanted)]:
@@ -867,7 +530,6 @@ class SweepStudy:
 
     def series_frame(self) -> pl.DataFrame:
         """The recorded variants' time series, long form (``run``, ``variant_label`` + signals)."""
-        from evsim.engine import MODE_NAMES
 
         frames = []
         for (rid, label), s in self.series.items():
@@ -970,8 +632,6 @@ class SweepStudy:
 
 def _inside(path: str, lo_x: float, hi_x: float, x0: float) -> tuple[float, float]:
     """Keep a central-difference pair inside the parameter's valid range (one-sided at a bound)."""
-    from evsim.scenario import all_parameter_paths
-
     node = all_parameter_paths().get(path)
     if node is None:
         return lo_x, hi_x
@@ -1031,8 +691,6 @@ class CalibrationStudy:
         self._vehicle_args: dict[str, Any] = {}
 
     def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
-        from evsim.calibration import Case, FreeParameter, Target, calibrate
-        from evsim.errors import InputError
 
         runs = list(self.spec["runs"])
         first = sr.outcome(runs[0])
@@ -1187,7 +845,6 @@ class CalibrationStudy:
                 raise
             raise ScenarioError(f"study {self.name!r}: {e}", file=sc.file) from None
         self.seconds = time.perf_counter() - t0
-        from evsim.vehicle import resolve_vehicle_path
 
         self._vehicle_args = {
             "base_file": resolve_vehicle_path(sc.vehicle_preset, sc.base_dir, file=sc.file),
@@ -1199,8 +856,6 @@ class CalibrationStudy:
     # -- the calibrated vehicle
     def vehicle_text(self, out_dir: Path | None = None) -> str:
         """The calibrated vehicle file (TOML), each fitted value commented with what it was fitted to."""
-        from evsim import __version__
-        from evsim.calibration import vehicle_toml
 
         a = self._vehicle_args
         res = self.result
@@ -1226,7 +881,7 @@ class CalibrationStudy:
             f"Base: {a['base_file'].name}; fitted: {', '.join(p.path for p in self.free)}\n"
             f"to {len(self.targets)} targets ({what}): rms residual {rms:.2f} %, largest "
             f"{float(res.residuals['residual_pct'].abs().max()):.2f} %.\n"
-            f"Regenerate: python -m evsim.calibration {a['scenario']} {self.name} --write FILE\n"
+            f"Regenerate: python -m evsim.calibrate {a['scenario']} {self.name} --write FILE\n"
             "Every value has its source beside it and again in [sources]."
         )
         values = {**a["overrides"], **res.values}
@@ -1241,7 +896,6 @@ class CalibrationStudy:
         )
 
     def summary(self) -> dict[str, Any]:
-        from evsim.calibration import describe_identifiability
 
         res = self.result
         s = res.summary()
@@ -1267,7 +921,6 @@ class CalibrationStudy:
         p.write_text(self.vehicle_text(out_dir=None), encoding="utf-8")
 
     def print_summary(self) -> None:
-        from evsim.calibration import describe_identifiability
 
         res = self.result
         ident = res.identifiability
@@ -1310,7 +963,7 @@ def _targets_phrase(targets: list[Any]) -> str:
 def run_studies(
     sc: Scenario, sr: ScenarioResult, log: Callable[[str], None] | None = None
 ) -> list[Any]:
-    """Run every study of a scenario (called by :func:`evsim.runner.run_scenario`)."""
+    """Run every study of a scenario (called by :func:`evsim.pipeline.run_scenario`)."""
     say = log or (lambda s: None)
     check_studies(list(sc.studies), [r.id for r in sc.runs], sc.file)
     out: list[Any] = []

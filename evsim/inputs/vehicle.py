@@ -15,7 +15,10 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from evsim.components import (
+from evsim.errors import ScenarioError, did_you_mean
+from evsim.inputs.motor_maps import read_map_csv
+from evsim.inputs.spec import Bool, Num, Str, Table, flatten
+from evsim.model.components import (
     Battery,
     Chassis,
     Environment,
@@ -26,10 +29,8 @@ from evsim.components import (
     Tyres,
     Vehicle,
 )
-from evsim.errors import ScenarioError, did_you_mean
 from evsim.physics.drivetrain import parse_tyre_size, tyre_diameter_m
 from evsim.resources import data_dir
-from evsim.spec import Bool, Num, Str, Table
 
 INF = math.inf
 _pos = {"minimum": 0.0, "exclusive_minimum": True}
@@ -352,8 +353,6 @@ def apply_overrides(
 
 def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle:
     """Turn validated vehicle data into components; cross-field checks happen here."""
-    from evsim.motor_maps import read_map_csv
-    from evsim.spec import flatten
 
     v, env, ty, dr, mo, ba, aux, rg = (data[s] for s in PARAMETER_SECTIONS)
     if ty["diameter_m"] is not None:

@@ -15,20 +15,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from evsim.engine import RunSettings, ScheduledEvent, StepParams
 from evsim.errors import ScenarioError, did_you_mean
-from evsim.spec import REQUIRED, AnyOf, Bool, List, Num, Str, Table, flatten
-from evsim.vehicle import parameter_paths, read_toml
+from evsim.inputs.parameters import all_parameter_paths
+from evsim.inputs.spec import REQUIRED, AnyOf, Bool, List, Num, Str, Table, flatten
+from evsim.inputs.study_spec import STUDY_SPEC, check_studies
+from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
+from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams
 
-SCENARIO_PARAMS = {
-    "road.slope_pct": Num(unit="%", doc="Road slope", minimum=-100.0, maximum=100.0),
-    "loads.payload_kg": Num(
-        unit="kg", doc="Payload added to the vehicle mass", minimum=0.0, maximum=1e5
-    ),
-    "loads.auxiliary_w": Num(
-        unit="W", doc="Auxiliary power (replaces the vehicle's)", minimum=0.0, maximum=1e6
-    ),
-}
 EVENT_SET_KEYS = {
     "slope_pct": "road.slope_pct",
     "payload_kg": "loads.payload_kg",
@@ -209,12 +202,6 @@ VARIATION_SPEC = Table(
 ARTEFACTS = ("results", "parquet", "rrd", "html", "pdf")
 
 
-def _study_spec() -> Table:
-    from evsim.study import STUDY_SPEC
-
-    return STUDY_SPEC
-
-
 def scenario_spec() -> Table:
     return Table(
         doc="An evsim scenario",
@@ -291,7 +278,7 @@ def scenario_spec() -> Table:
             ),
             "runs": List(item=RUN_SPEC, doc="The runs", default=[]),
             "variations": List(item=VARIATION_SPEC, default=[]),
-            "studies": List(item=_study_spec(), default=[]),
+            "studies": List(item=STUDY_SPEC, default=[]),
             "claims": Bool(
                 doc="Check the paper's qualitative claims (paper scenarios)", default=False
             ),
@@ -567,8 +554,6 @@ def load_scenario(path: str | Path) -> Scenario:
                     value=rid,
                     expected=f"one of {', '.join(ids)}",
                 )
-    from evsim.study import check_studies
-
     check_studies(data["studies"], ids, f)
     return Scenario(
         name=name,
@@ -599,10 +584,6 @@ def _ident(s: str) -> bool:
     return bool(s) and all(c.isalnum() or c in "_-." for c in s)
 
 
-def all_parameter_paths() -> dict[str, Num]:
-    return {**parameter_paths(), **SCENARIO_PARAMS}
-
-
 def _check_parameter(path: str, file: str, key: str) -> Num:
     paths = all_parameter_paths()
     if path not in paths:
@@ -617,8 +598,6 @@ def _check_parameter(path: str, file: str, key: str) -> Num:
 
 
 def _check_overrides(over: dict[str, Any], file: str, key: str) -> None:
-    from evsim.vehicle import VEHICLE_SPEC
-
     for path, value in over.items():
         node: Any = VEHICLE_SPEC
         for part in path.split("."):

@@ -1,0 +1,169 @@
+"""What a scenario's runs give: each run's outcome, the scenario's result, ``results.json``.
+
+Plain data and its serialisation. The runner (:mod:`evsim.runs.runner`) and the
+pipeline (:mod:`evsim.pipeline`) fill it; studies, claims and every output read it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from evsim import __version__
+from evsim.analysis.check import check_json
+from evsim.inputs.cycles import Cycle
+from evsim.inputs.scenario import RunSpec, Scenario
+from evsim.jsonutil import jsonable
+from evsim.model.components import Vehicle
+from evsim.sim.engine import ENERGY_KINDS, RunResult
+
+
+@dataclass
+class RunOutcome:
+    spec: RunSpec
+    vehicle: Vehicle
+    cycle: Cycle
+    result: RunResult
+    variant_of: str | None = None
+    label: str = ""
+
+    @property
+    def id(self) -> str:
+        return self.spec.id
+
+    def summary(self) -> dict[str, Any]:
+        r = self.result
+        ref = self.spec.reference or {}
+        ref_range = ref.get("range_km") or None
+        rng = r.range_km
+        dev = None
+        if ref_range:
+            dev = {k: (pct_change(rng.get(k), v)) for k, v in ref_range.items()}
+        km = r.distance_m / 1000.0
+        return {
+            "id": self.spec.id,
+            "name": self.spec.name,
+            "input": {
+                "kind": self.spec.input.kind,
+                "description": self.spec.input.describe(),
+                "cycle": self.cycle.name,
+                "source": self.cycle.source,
+                "sha256": self.cycle.sha256,
+                "lap_duration_s": self.cycle.duration_s,
+                "lap_distance_km": self.cycle.distance_m / 1000.0,
+                "max_speed_kmh": self.cycle.max_speed_mps * 3.6,
+                "mean_speed_kmh": self.cycle.mean_speed_mps * 3.6,
+            },
+            "trace_miss_policy": self.spec.trace_miss,
+            "range_km": rng,
+            "reference_range_km": ref_range,
+            "range_deviation_pct": dev,
+            "reference_source": ref.get("source") or None,
+            "reference_energy_wh_per_km": ref.get("energy_wh_per_km"),
+            "energy_wh_per_km": r.energy_wh_per_km("terminal"),
+            "energy_cell_wh_per_km": r.energy_wh_per_km("cell"),
+            "distance_km": km,
+            "duration_s": r.duration_s,
+            "laps": r.laps,
+            "steps": r.n_steps,
+            "stop_reason": r.stop_reason,
+            "final_soc": r.final_soc,
+            "charge_drawn_c": r.charge_c,
+            "energy_cell_wh": r.cell_energy_j / 3600.0,
+            "energy_terminal_wh": r.terminal_energy_j / 3600.0,
+            "traction_wh": r.traction_j / 3600.0,
+            "recovered_wh": r.recovered_j / 3600.0,
+            "energy_by_kind_wh": {k: r.totals_j[k] / 3600.0 for k in ENERGY_KINDS},
+            "thresholds": [
+                {
+                    "soc": t.soc,
+                    "label": t.label,
+                    "time_s": t.time_s,
+                    "distance_km": None if t.distance_m is None else t.distance_m / 1000.0,
+                    "lap": t.lap,
+                }
+                for t in r.thresholds
+            ],
+            "slope_pct": self.spec.slope_pct,
+            "payload_kg": self.spec.payload_kg,
+            "overrides": self.spec.overrides,
+            "trace": {
+                "max_speed_deficit_kmh": r.trace["max_speed_deficit_mps"] * 3.6,
+                "distance_deficit_km": r.trace["distance_deficit_m"] / 1000.0,
+                "time_out_of_tolerance_s": r.trace["time_out_of_tolerance_s"],
+                "max_target_speed_kmh": r.trace["max_target_speed_mps"] * 3.6,
+                "top_speed_kmh": r.trace["top_speed_mps"] * 3.6,
+                "reachable": r.trace["max_target_speed_mps"]
+                <= r.trace["top_speed_mps"] * (1 + 1e-9),
+            },
+            "flags": r.flags,
+            "note": self.spec.note,
+            "events": [e.to_dict() for e in r.events],
+        }
+
+
+@dataclass
+class ScenarioResult:
+    scenario: Scenario
+    vehicle: Vehicle
+    check: list[dict[str, Any]] | None
+    runs: list[RunOutcome]
+    variation_runs: list[RunOutcome]
+    variations: list[dict[str, Any]]
+    performance: dict[str, Any] | None
+    claims: list[dict[str, Any]] | None
+    studies: list[Any] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    command: str = ""
+
+    def outcome(self, run_id: str) -> RunOutcome:
+        for o in self.runs:
+            if o.id == run_id:
+                return o
+        raise KeyError(run_id)
+
+
+def pct_change(value: float | None, ref: float | None) -> float | None:
+    """``value`` against ``ref`` in per cent (None where either is missing or ref is 0)."""
+    if value is None or ref is None or ref == 0:
+        return None
+    return (value / ref - 1.0) * 100.0
+
+
+def results_document(sr: ScenarioResult) -> dict[str, Any]:
+    """The ``results.json`` content: deterministic (no wall-clock times or temp paths)."""
+    sc = sr.scenario
+    v = sr.vehicle
+    doc: dict[str, Any] = {
+        "evsim_version": __version__,
+        "scenario": {
+            "name": sc.name,
+            "title": sc.title,
+            "file": sc.file,
+            "sha256": sc.sha256,
+            "reference": sc.reference,
+        },
+        "vehicle": {
+            "name": v.name,
+            "file": v.file,
+            "parameters": jsonable(v.parameters),
+            "sources": v.sources,
+            "tyre_diameter_m": v.tyres.diameter_m,
+            "motor_map": v.motor.map_file and v.motor.efficiency_map.source
+            if v.motor.efficiency_map
+            else None,
+            "top_speed_from_motor_kmh": v.top_speed_from_motor_mps * 3.6,
+        },
+    }
+    if sr.check is not None:
+        doc["analytic_check"] = check_json(sr.check)
+        doc["analytic_check_detail"] = sr.check
+    doc["runs"] = [o.summary() for o in sr.runs]
+    doc["variations"] = sr.variations
+    if sr.performance is not None:
+        doc["performance"] = sr.performance
+    if sr.claims is not None:
+        doc["claims"] = sr.claims
+    if sr.studies:
+        doc["studies"] = [s.summary() for s in sr.studies]
+    return jsonable(doc)
