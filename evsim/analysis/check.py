@@ -1,7 +1,7 @@
 """The paper's Section II analytic check, computed by the model's own functions.
 
 Nothing here is a second formula sheet: forces, torques and powers come from
-:func:`evsim.sim.engine.step_kernel` at a constant speed, charge, SOC and distance
+:func:`evsim.sim.engine.run_steps` at a constant speed, charge, SOC and distance
 after one hour from :func:`evsim.sim.engine.simulate`, the acceleration check from
 the drivetrain functions. Only the paper's printed values are typed in, so
 they can be shown beside evsim's with the deviation.
@@ -16,7 +16,7 @@ import numpy as np
 
 from evsim.model.components import Vehicle
 from evsim.physics import drivetrain as drv
-from evsim.sim.engine import RunSettings, StepParams, Trace, simulate, step_kernel
+from evsim.sim.engine import RunSettings, StepParams, Trace, run_steps, simulate
 
 #: Bhatt (2016) Section II, as printed (PAPER.md "paper" column); v = 50 km/h.
 PAPER_SECTION_II: dict[str, float] = {
@@ -113,7 +113,7 @@ def analytic_check(
     aux = veh.auxiliary_w if auxiliary_w is None else auxiliary_w
     v = speed_kmh / 3.6
     one = np.array([v])
-    k = step_kernel(veh, one, one, np.array([1.0]), 0.0, 0.0, aux)
+    k, *_ = run_steps(veh, one, one.copy(), np.array([1.0]), 0.0, 0.0, aux)
     t = np.arange(0.0, 3601.0)
     hour = simulate(
         veh,

@@ -25,10 +25,9 @@ unless flagged.) Tests hold it to 1e-9.
 
 Structure
 ---------
-:func:`step_kernel` is a pure, vectorised backward model of one or many steps
-(any array shape: time, or variants x time), the reference. :func:`simulate`
-evaluates the same model compiled (:func:`run_steps`, :mod:`evsim.sim.kernel`;
-tests hold the two equal) and walks the input block by block: it applies
+The backward model of a step is :func:`evsim.sim.kernel.kernel`, composed of
+the equations of :mod:`evsim.physics` and compiled; :func:`run_steps` runs it
+on 1-D steps. :func:`simulate` walks the input block by block: it applies
 scheduled events at their exact time or distance (splitting the step there),
 evaluates each block with the kernel, fixes the steps a ``follow`` policy
 cannot follow with a short sequential loop, and locates state events (SOC
@@ -50,10 +49,6 @@ from numpy.typing import NDArray
 
 from evsim.errors import InputError, OutputError
 from evsim.model.components import Vehicle
-from evsim.physics import battery as bat
-from evsim.physics import drivetrain as drv
-from evsim.physics import road_load as rl
-from evsim.physics.motor import electrical_power_w
 
 Array = NDArray[np.float64]
 
@@ -89,174 +84,6 @@ class StepParams:
     auxiliary_w: float = 0.0
 
 
-def step_kernel(
-    veh: Vehicle,
-    v0: Array,
-    v1: Array,
-    dt: Array,
-    slope_pct: Array | float,
-    payload_kg: Array | float,
-    auxiliary_w: Array | float,
-) -> dict[str, Array]:
-    """Backward model of steps from speed ``v0`` to ``v1`` over ``dt`` [m/s, s].
-
-    Pure and vectorised: every argument broadcasts. Returns the step's flows
-    (SI, unit-suffixed names) and flags. See the module docstring for the
-    discretisation; the equations are those of :mod:`evsim.physics`.
-    """
-    ch, ty, gb, mo, ba, rg, env = (
-        veh.chassis,
-        veh.tyres,
-        veh.gearbox,
-        veh.motor,
-        veh.battery,
-        veh.regen,
-        veh.environment,
-    )
-    v0 = np.asarray(v0, dtype=float)
-    v1 = np.asarray(v1, dtype=float)
-    dt = np.asarray(dt, dtype=float)
-    shape = np.broadcast_shapes(
-        v0.shape,
-        v1.shape,
-        dt.shape,
-        np.shape(slope_pct),
-        np.shape(payload_kg),
-        np.shape(auxiliary_w),
-    )
-    v0, v1 = np.broadcast_to(v0, shape), np.broadcast_to(v1, shape)
-    mass = ch.mass_kg + np.asarray(payload_kg, dtype=float)
-    v = 0.5 * (v0 + v1)
-    a = (v1 - v0) / dt
-    moving = v > 0.0
-    g = env.gravity_mps2
-    f_aero = rl.aero_drag_n(
-        v, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps
-    )
-    f_aero = np.where(moving, f_aero, 0.0)
-    f_r = rl.rolling_coefficient(v, ty.f_r0, ty.f_r1, ty.f_r4)
-    f_roll = rl.rolling_resistance_n(v, mass, g, f_r, slope_pct)
-    f_bear = rl.bearing_friction_n(v, mass, g, ty.k_b)
-    f_grade = np.where(moving, rl.grade_force_n(mass, g, slope_pct), 0.0)
-    lam = ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0
-    f_inertia = rl.inertia_force_n(mass, a, lam)
-    f_total = f_aero + f_roll + f_bear + f_grade + f_inertia
-    p_wheel = drv.shaft_power_w(f_total, v)
-
-    # Braking: the share offered to the motor, faded at low speed; the rest is friction braking.
-    braking = p_wheel < 0.0
-    share = rg.fraction
-    if rg.fade_speed_kmh > 0:
-        share = share * np.clip(v / (rg.fade_speed_kmh / 3.6), 0.0, 1.0)
-    p_wheel_drive = np.where(braking, p_wheel * share, p_wheel)
-
-    r = ty.radius_m
-    n_shaft = drv.shaft_speed_rpm(v, ty.diameter_m)
-    n_motor = drv.motor_speed_rpm(n_shaft, gb.ratio)
-    omega = n_motor * (math.pi / 30.0)
-    # Motor mechanical power and torque, gearbox losses in the direction of flow (eq. 9-11)
-    p_motor = drv.motor_mech_power_w(p_wheel_drive, gb.efficiency)
-    # Regenerative caps (motor side): torque, power, optionally the envelope.
-    t_max_env = mo.max_torque_nm(n_motor)
-    if braking.any():
-        cap_p = np.full(np.shape(p_motor), rg.max_power_w)
-        cap_t = rg.max_torque_nm
-        if rg.limit_to_envelope:
-            cap_t = np.minimum(cap_t, t_max_env)
-        if np.any(np.isfinite(cap_t)):
-            cap_p = np.minimum(cap_p, np.where(np.isfinite(cap_t), cap_t * omega, np.inf))
-        p_motor = np.where(braking, np.maximum(p_motor, -cap_p), p_motor)
-    t_motor = np.where(omega > 0, p_motor / np.where(omega > 0, omega, 1.0), 0.0)
-    # Wheel power actually absorbed by the driveline when braking; the rest goes to the friction brakes.
-    p_wheel_drive = np.where(braking, p_motor / gb.efficiency, p_wheel_drive)
-    p_brake = np.where(braking, p_wheel_drive - p_wheel, 0.0)  # >= 0, dissipated
-    gearbox_loss = p_motor - p_wheel_drive  # >= 0 in both directions
-
-    regen = p_motor < 0.0
-    eta, outside = mo.efficiency(n_motor, t_motor, regen=regen)
-    p_elec = electrical_power_w(p_motor, eta)
-    p_elec = np.where(moving, p_elec, 0.0)
-    motor_loss = p_elec - p_motor
-
-    aux = np.broadcast_to(np.asarray(auxiliary_w, dtype=float), np.shape(p_elec))
-    p_batt_demand = aux + p_elec
-    p_limit = (
-        bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm)
-        if ba.resistance_ohm > 0
-        else math.inf
-    )
-    over_battery = p_batt_demand > p_limit
-    p_batt = np.minimum(p_batt_demand, p_limit)
-    current = bat.battery_current_a(
-        p_batt, ba.open_circuit_voltage_v, ba.resistance_ohm, over="clip"
-    )
-    voltage = bat.terminal_voltage_v(ba.open_circuit_voltage_v, ba.resistance_ohm, current)
-    p_cell = bat.cell_power_w(ba.open_circuit_voltage_v, current)
-    batt_loss = bat.resistive_loss_w(ba.resistance_ohm, current)
-
-    over_torque = (t_motor > t_max_env * (1 + 1e-12)) & (p_motor > 0)
-    # the speed limit holds at every instant of the step: check its faster end
-    n_peak = drv.motor_speed_rpm(drv.shaft_speed_rpm(np.maximum(v0, v1), ty.diameter_m), gb.ratio)
-    over_speed = n_peak > mo.speed_max_rpm * (1 + 1e-12)
-    limited = over_torque | over_speed | over_battery
-    mode = np.where(
-        ~moving,
-        STANDSTILL,
-        np.where(
-            limited,
-            LIMITED,
-            np.where(~braking, MOTORING, np.where(p_motor < 0, RECUPERATION, BRAKING)),
-        ),
-    ).astype(np.int8)
-    return {
-        "dt_s": _column(dt, v),
-        "speed_mean_mps": v,
-        "acceleration_mps2": a,
-        "mass_kg": _column(mass, v),
-        "slope_pct": _column(slope_pct, v),
-        "rolling_coefficient": f_r,
-        "force_aero_n": f_aero,
-        "force_rolling_n": f_roll,
-        "force_bearing_n": f_bear,
-        "force_grade_n": f_grade,
-        "force_inertia_n": f_inertia,
-        "force_shaft_n": f_total,
-        "shaft_speed_rpm": n_shaft,
-        "shaft_torque_nm": drv.shaft_torque_nm(f_total, r),
-        "shaft_power_w": p_wheel,
-        "brake_power_w": p_brake,
-        "gearbox_loss_w": gearbox_loss,
-        "motor_speed_rpm": n_motor,
-        "motor_torque_nm": t_motor,
-        "motor_torque_max_nm": t_max_env,
-        "motor_mech_power_w": p_motor,
-        "motor_elec_power_w": p_elec,
-        "motor_efficiency": np.where(moving, eta, 0.0),
-        "motor_loss_w": motor_loss,
-        "auxiliary_w": _column(auxiliary_w, v),
-        "battery_power_w": p_batt,
-        "battery_unmet_w": p_batt_demand - p_batt,
-        "battery_current_a": current,
-        "battery_voltage_v": voltage,
-        "battery_ocv_v": np.full(np.shape(v), ba.open_circuit_voltage_v),
-        "battery_loss_w": batt_loss,
-        "cell_power_w": p_cell,
-        "mode": mode,
-        "limited": limited,
-        "over_torque": over_torque,
-        "over_speed": over_speed,
-        "over_battery": over_battery,
-        "outside_map": outside & moving,
-    }
-
-
-def _column(x: Array | float, like: Array) -> Array:
-    """``x`` as a fresh float array of ``like``'s shape (a scalar is filled, an array copied)."""
-    if np.ndim(x) == 0:
-        return np.full(np.shape(like), float(x))
-    return np.broadcast_to(np.asarray(x, dtype=float), np.shape(like)).astype(float)
-
-
 _compiled: Any = None
 _packed: weakref.WeakKeyDictionary[Vehicle, Any] = weakref.WeakKeyDictionary()
 
@@ -270,11 +97,12 @@ def run_steps(
     payload_kg: float,
     auxiliary_w: float,
 ) -> tuple[dict[str, Array], Array, NDArray[np.bool_]]:
-    """:func:`step_kernel`'s columns for one vehicle and 1-D steps, by the compiled kernel.
+    """The backward model of 1-D steps ``v0 -> v1`` over ``dt`` for one vehicle.
 
-    What :func:`simulate` runs (:mod:`evsim.sim.kernel`: the same equations in
-    one pass, tested equal to :func:`step_kernel`). Returns the columns (views
-    of two blocks) and the blocks: float rows and flag rows.
+    Runs the compiled kernel (:func:`evsim.sim.kernel.kernel`, one pass per
+    step over the equations of :mod:`evsim.physics`). Returns the columns by
+    name (SI, unit-suffixed; views of two blocks: float rows and flag rows,
+    also returned), with ``mode`` and the limit flags.
     """
     compiled_kernels()
     packed = _packed.get(veh)
@@ -285,7 +113,7 @@ def run_steps(
         _plain(v0),
         _plain(v1),
         _plain(dt),
-        np.full(v0.shape, slope_pct) if np.ndim(slope_pct) == 0 else _plain(slope_pct),
+        np.full(v0.shape, float(slope_pct)) if np.ndim(slope_pct) == 0 else _plain(slope_pct),
         payload_kg,
         auxiliary_w,
     )
