@@ -443,75 +443,118 @@ def simulate(
     not repeat. Raises :class:`~evsim.errors.InputError` when a repeating input
     can never reach its stop (no net charge drawn per lap).
     """
-    ba = veh.battery
-    thresholds = [Threshold(s) for s in sorted(settings.soc_thresholds, reverse=True)]
-    pending_thr = [t for t in thresholds if t.soc < ba.initial_soc]
-    for t in thresholds:
-        if t.soc >= ba.initial_soc:
-            t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
-    events = EventLog()
-    acc = _Acc(settings.keep_series)
-    totals = dict.fromkeys(ENERGY_KINDS, 0.0)
-    st = _State(params=settings.params, soc=ba.initial_soc)
-    sched = sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
-    time_events = [e for e in sched if e.at in ("time", "lap")]
-    dist_events = sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value)
+    walk = _Walk.start(veh, trace, settings)
     stop_reason = "end of input"
-    flags = {
-        "limited_steps": 0,
-        "over_torque_steps": 0,
-        "over_speed_steps": 0,
-        "over_battery_steps": 0,
-        "outside_map_steps": 0,
-    }
-    lap_duration = trace.duration_s
-    if lap_duration <= 0:
-        raise InputError(
-            "input has no duration", key="input", value=trace.name, expected="at least two samples"
-        )
-    if (
-        settings.repeat
-        and not pending_thr
-        and math.isinf(settings.max_distance_m)
-        and math.isinf(settings.max_time_s)
-        and math.isinf(settings.max_laps)
-    ):
-        raise InputError(
-            "a repeating input needs a stop it can reach",
-            key="stop",
-            value=list(settings.soc_thresholds),
-            expected="a SOC threshold below the initial SOC, a distance, a time or a number of laps",
-        )
-    v_top = veh.top_speed_from_motor_mps
-    # each limit flag at the end of the last block (FLAG_COLUMNS[1:] order), carried over
-    prev_flags = np.zeros(len(_LIMIT_FLAGS), dtype=bool)
-    done = False
-    lap = 0
-
-    def finish(seg: _Segment, t_s: Array, v_s: Array, g_s: Array | None) -> tuple[bool, bool, str]:
-        """Cut ``seg`` at the first stop inside it and add it to the run: (threshold, other stop, reason)."""
-        seg, stop_now, reason = _apply_limits(veh, settings, st, seg, pending_thr, t_s, v_s, g_s)
-        crossed = _commit(
-            veh, settings, st, seg, acc, totals, events, pending_thr, flags, lap, prev_flags, v_top
-        )
-        if (
-            reason == "lowest SOC threshold" and not crossed
-        ):  # pragma: no cover - guarded by the tolerance
-            raise RuntimeError(f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it")
-        return crossed, stop_now, reason
-
     for lap, t_lap, v_lap, g_lap in _laps(trace, settings.repeat):
         if lap >= settings.max_laps:
             stop_reason = f"{settings.max_laps:g} laps"
             break
-        # time-based and lap events that fall inside this lap split it
-        t_start_lap = float(t_lap[0])
-        t_end_lap = float(t_lap[-1])
-        cuts: list[tuple[float, ScheduledEvent]] = []
-        for e in time_events:
-            te = e.value if e.at == "time" else (e.value - 1) * lap_duration
-            if t_start_lap <= te < t_end_lap and te >= st.t - 1e-12:
-                cuts.append((te, e))
+        walk.lap = lap
+        reason = walk.walk_lap(t_lap, v_lap, g_lap)
+        if progress is not None:
+            progress(walk.st.t)
+        if reason is not None:
+            stop_reason = reason
+            break
+        walk.check_reachable(lap)
+    return walk.result(stop_reason)
+
+
+#: A block of input samples: times [s], target speeds [m/s], grades [%] (or None).
+_Block = tuple[Array, Array, Array | None]
+
+
+@dataclass
+class _Walk:
+    """One run of :func:`simulate` in progress: its settings, state and what it has found so far."""
+
+    veh: Vehicle
+    settings: RunSettings
+    st: _State
+    thresholds: list[Threshold]
+    #: the thresholds not yet crossed, descending (the last one is the stop)
+    pending: list[Threshold]
+    time_events: list[ScheduledEvent]
+    #: distance events not yet applied, ascending
+    dist_events: list[ScheduledEvent]
+    has_events: bool
+    lap_duration: float
+    v_top: float
+    events: EventLog = field(default_factory=EventLog)
+    acc: _Acc = field(default_factory=lambda: _Acc(True))
+    totals: dict[str, float] = field(default_factory=lambda: dict.fromkeys(ENERGY_KINDS, 0.0))
+    flags: dict[str, int] = field(
+        default_factory=lambda: {
+            "limited_steps": 0,
+            "over_torque_steps": 0,
+            "over_speed_steps": 0,
+            "over_battery_steps": 0,
+            "outside_map_steps": 0,
+        }
+    )
+    #: each limit flag at the end of the last block (FLAG_COLUMNS[1:] order), carried over
+    prev_flags: NDArray[np.bool_] = field(
+        default_factory=lambda: np.zeros(len(_LIMIT_FLAGS), dtype=bool)
+    )
+    lap: int = 0
+
+    @classmethod
+    def start(cls, veh: Vehicle, trace: Trace, settings: RunSettings) -> _Walk:
+        """Set up the state of a run: thresholds, scheduled events; reject a stop it cannot reach.
+
+        Thresholds at or above the initial SOC are reached at the start.
+        """
+        ba = veh.battery
+        thresholds = [Threshold(s) for s in sorted(settings.soc_thresholds, reverse=True)]
+        pending = [t for t in thresholds if t.soc < ba.initial_soc]
+        for t in thresholds:
+            if t.soc >= ba.initial_soc:
+                t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
+        sched = sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
+        walk = cls(
+            veh=veh,
+            settings=settings,
+            st=_State(params=settings.params, soc=ba.initial_soc),
+            thresholds=thresholds,
+            pending=pending,
+            time_events=[e for e in sched if e.at in ("time", "lap")],
+            dist_events=sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value),
+            has_events=bool(sched),
+            lap_duration=trace.duration_s,
+            v_top=veh.top_speed_from_motor_mps,
+            acc=_Acc(settings.keep_series),
+        )
+        if walk.lap_duration <= 0:
+            raise InputError(
+                "input has no duration",
+                key="input",
+                value=trace.name,
+                expected="at least two samples",
+            )
+        if (
+            settings.repeat
+            and not pending
+            and math.isinf(settings.max_distance_m)
+            and math.isinf(settings.max_time_s)
+            and math.isinf(settings.max_laps)
+        ):
+            raise InputError(
+                "a repeating input needs a stop it can reach",
+                key="stop",
+                value=list(settings.soc_thresholds),
+                expected="a SOC threshold below the initial SOC, a distance, a time or a number of laps",
+            )
+        return walk
+
+    def walk_lap(self, t_lap: Array, v_lap: Array, g_lap: Array | None) -> str | None:
+        """Walk one lap block by block; the reason the run stops inside it, or None.
+
+        Time-based and lap events that fall inside the lap split it at their
+        instant; a block is at most ``block_steps`` steps and ends at the next
+        such event.
+        """
+        s, st = self.settings, self.st
+        cuts = self._time_cuts(float(t_lap[0]), float(t_lap[-1]))
         t_arr, v_arr, g_arr = _insert_samples(t_lap, v_lap, g_lap, [c[0] for c in cuts])
         idx0 = 0
         cut_iter = iter(sorted(cuts, key=lambda c: c[0]))
@@ -519,136 +562,163 @@ def simulate(
         while idx0 < len(t_arr) - 1:
             # apply the time events that are due at this sample
             while next_cut is not None and next_cut[0] <= t_arr[idx0] + 1e-9:
-                _apply(st, next_cut[1], events)
+                _apply(st, next_cut[1], self.events)
                 next_cut = next(cut_iter, None)
             idx1 = len(t_arr) - 1
             if next_cut is not None:
                 idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))
-            idx1 = min(idx1, idx0 + settings.block_steps)
-            seg = _run_segment(
-                veh,
-                settings,
-                st,
+            idx1 = min(idx1, idx0 + s.block_steps)
+            block = (
                 t_arr[idx0 : idx1 + 1],
                 v_arr[idx0 : idx1 + 1],
                 None if g_arr is None else g_arr[idx0 : idx1 + 1],
             )
-            # distance events inside the segment: cut at the exact instant, re-run the rest
-            if dist_events and seg.n:
-                d_end = float(seg.distance[-1])
-                e = dist_events[0]
-                if e.value <= d_end and e.value > st.d:
-                    tau_abs = _time_at_distance(seg, st.d, e.value)
-                    seg = _truncate_segment(
-                        veh,
-                        settings,
-                        st,
-                        seg,
-                        tau_abs,
-                        t_arr[idx0 : idx1 + 1],
-                        v_arr[idx0 : idx1 + 1],
-                        None if g_arr is None else g_arr[idx0 : idx1 + 1],
-                    )
-                    # a stop before the event (SOC threshold, distance, time) ends the run there
-                    stop_here, stop_now, reason = finish(
-                        seg,
-                        t_arr[idx0 : idx1 + 1],
-                        v_arr[idx0 : idx1 + 1],
-                        None if g_arr is None else g_arr[idx0 : idx1 + 1],
-                    )
-                    if stop_here or stop_now:
-                        done = True
-                        stop_reason = "lowest SOC threshold" if stop_here else reason
-                        break
-                    dist_events.pop(0)
-                    _apply(st, e, events)
+            seg = _run_segment(self.veh, s, st, *block)
+            if self.dist_events and seg.n:
+                e = self.dist_events[0]
+                if e.value <= float(seg.distance[-1]) and e.value > st.d:
+                    reason = self._split_at_distance_event(seg, block)
+                    if reason is not None:
+                        return reason
                     # resume from the cut: rebuild the remaining samples of this lap
-                    t_rest, v_rest, g_rest = _remaining(t_arr, v_arr, g_arr, st.t)
-                    t_arr, v_arr, g_arr = t_rest, v_rest, g_rest
+                    t_arr, v_arr, g_arr = _remaining(t_arr, v_arr, g_arr, st.t)
                     idx0 = 0
                     continue
             # stop conditions inside the segment
-            stop_thr, stop_now, reason = finish(
-                seg,
-                t_arr[idx0 : idx1 + 1],
-                v_arr[idx0 : idx1 + 1],
-                None if g_arr is None else g_arr[idx0 : idx1 + 1],
-            )
+            stop_thr, stop_now, reason = self._finish(seg, block)
             if stop_thr:
-                done, stop_reason = True, "lowest SOC threshold"
-                break
+                return "lowest SOC threshold"
             if stop_now:
-                done, stop_reason = True, reason
-                break
+                return reason
             idx0 = idx1
-            if st.steps > settings.max_steps:
+            if st.steps > s.max_steps:
                 raise InputError(
-                    f"stopped after {settings.max_steps} steps without reaching the stop condition",
+                    f"stopped after {s.max_steps} steps without reaching the stop condition",
                     key="stop",
                     expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
                 )
-        if progress is not None:
-            progress(st.t)
-        if done:
-            break
-        if settings.repeat and (lap == 0 or lap >= 1000) and (not sched or lap >= 1000):
-            # After a lap, each remaining stop is reachable only if the lap makes progress towards it;
-            # time and lap stops always are. (With scheduled events, which may change the load, the
-            # verdict waits 1000 laps.)
-            soc_ok = bool(pending_thr) and st.q > 0.0
-            dist_ok = math.isfinite(settings.max_distance_m) and st.d > 0.0
-            other_ok = math.isfinite(settings.max_time_s) or math.isfinite(settings.max_laps)
-            if not (soc_ok or dist_ok or other_ok):
-                wanted = []
-                if pending_thr:
-                    wanted.append(f"SOC {pending_thr[-1].soc:g} (the lap draws no net charge)")
-                if math.isfinite(settings.max_distance_m):
-                    wanted.append(
-                        f"{settings.max_distance_m / 1000:g} km (the lap covers no distance)"
-                    )
-                keys = (["stop.soc"] if pending_thr else []) + (
-                    ["stop.distance_km"] if math.isfinite(settings.max_distance_m) else []
-                )
-                raise InputError(
-                    "the stop can never be reached: " + " and ".join(wanted),
-                    key=keys[0] if len(keys) == 1 else "stop",
-                    value={
-                        "soc": [t.soc for t in thresholds],
-                        "distance_km": settings.max_distance_m / 1000,
-                    }
-                    if math.isfinite(settings.max_distance_m)
-                    else [t.soc for t in thresholds],
-                    expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
-                )
-    series = acc.result()
-    cell = st.e_cell
-    return RunResult(
-        vehicle=veh,
-        settings=settings,
-        series=series,
-        totals_j=totals,
-        cell_energy_j=cell,
-        terminal_energy_j=st.e_terminal,
-        recovered_j=st.e_recovered,
-        traction_j=st.e_traction,
-        distance_m=st.d,
-        duration_s=st.t,
-        charge_c=st.q,
-        final_soc=st.soc,
-        thresholds=thresholds,
-        event_log=events,
-        laps=st.t / lap_duration,
-        n_steps=st.steps,
-        stop_reason=stop_reason,
-        trace={
-            "max_speed_deficit_mps": st.max_deficit,
-            "distance_deficit_m": st.d_target - st.d,
-            "time_out_of_tolerance_s": st.t_out_tol,
-            "max_target_speed_mps": st.v_target_max,
-            "top_speed_mps": v_top,
-        },
-        flags=flags,
-    )
+        return None
+
+    def _time_cuts(
+        self, t_start_lap: float, t_end_lap: float
+    ) -> list[tuple[float, ScheduledEvent]]:
+        """The time-based and lap events due inside the lap ``[t_start_lap, t_end_lap)``, with their times [s]."""
+        cuts: list[tuple[float, ScheduledEvent]] = []
+        for e in self.time_events:
+            te = e.value if e.at == "time" else (e.value - 1) * self.lap_duration
+            if t_start_lap <= te < t_end_lap and te >= self.st.t - 1e-12:
+                cuts.append((te, e))
+        return cuts
+
+    def _split_at_distance_event(self, seg: _Segment, block: _Block) -> str | None:
+        """Cut the segment at the next distance event's exact instant, add it and apply the event.
+
+        A stop before the event (SOC threshold, distance, time) ends the run
+        there: its reason is returned (None when the run goes on).
+        """
+        st = self.st
+        e = self.dist_events[0]
+        tau_abs = _time_at_distance(seg, st.d, e.value)
+        seg = _truncate_segment(self.veh, self.settings, st, seg, tau_abs, *block)
+        stop_here, stop_now, reason = self._finish(seg, block)
+        if stop_here or stop_now:
+            return "lowest SOC threshold" if stop_here else reason
+        self.dist_events.pop(0)
+        _apply(st, e, self.events)
+        return None
+
+    def _finish(self, seg: _Segment, block: _Block) -> tuple[bool, bool, str]:
+        """Cut ``seg`` at the first stop inside it and add it to the run: (threshold, other stop, reason)."""
+        st = self.st
+        seg, stop_now, reason = _apply_limits(
+            self.veh, self.settings, st, seg, self.pending, *block
+        )
+        crossed = _commit(
+            self.veh,
+            self.settings,
+            st,
+            seg,
+            self.acc,
+            self.totals,
+            self.events,
+            self.pending,
+            self.flags,
+            self.lap,
+            self.prev_flags,
+            self.v_top,
+        )
+        if (
+            reason == "lowest SOC threshold" and not crossed
+        ):  # pragma: no cover - guarded by the tolerance
+            raise RuntimeError(f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it")
+        return crossed, stop_now, reason
+
+    def check_reachable(self, lap: int) -> None:
+        """After a lap, raise if the remaining stop can never be reached.
+
+        Each remaining stop is reachable only if the lap makes progress
+        towards it; time and lap stops always are. (With scheduled events,
+        which may change the load, the verdict waits 1000 laps.)
+        """
+        s, st, pending = self.settings, self.st, self.pending
+        if not (s.repeat and (lap == 0 or lap >= 1000) and (not self.has_events or lap >= 1000)):
+            return
+        soc_ok = bool(pending) and st.q > 0.0
+        dist_ok = math.isfinite(s.max_distance_m) and st.d > 0.0
+        other_ok = math.isfinite(s.max_time_s) or math.isfinite(s.max_laps)
+        if soc_ok or dist_ok or other_ok:
+            return
+        wanted = []
+        if pending:
+            wanted.append(f"SOC {pending[-1].soc:g} (the lap draws no net charge)")
+        if math.isfinite(s.max_distance_m):
+            wanted.append(f"{s.max_distance_m / 1000:g} km (the lap covers no distance)")
+        keys = (["stop.soc"] if pending else []) + (
+            ["stop.distance_km"] if math.isfinite(s.max_distance_m) else []
+        )
+        raise InputError(
+            "the stop can never be reached: " + " and ".join(wanted),
+            key=keys[0] if len(keys) == 1 else "stop",
+            value={
+                "soc": [t.soc for t in self.thresholds],
+                "distance_km": s.max_distance_m / 1000,
+            }
+            if math.isfinite(s.max_distance_m)
+            else [t.soc for t in self.thresholds],
+            expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
+        )
+
+    def result(self, stop_reason: str) -> RunResult:
+        """Assemble the run's result from its final state."""
+        st = self.st
+        series = self.acc.result()
+        return RunResult(
+            vehicle=self.veh,
+            settings=self.settings,
+            series=series,
+            totals_j=self.totals,
+            cell_energy_j=st.e_cell,
+            terminal_energy_j=st.e_terminal,
+            recovered_j=st.e_recovered,
+            traction_j=st.e_traction,
+            distance_m=st.d,
+            duration_s=st.t,
+            charge_c=st.q,
+            final_soc=st.soc,
+            thresholds=self.thresholds,
+            event_log=self.events,
+            laps=st.t / self.lap_duration,
+            n_steps=st.steps,
+            stop_reason=stop_reason,
+            trace={
+                "max_speed_deficit_mps": st.max_deficit,
+                "distance_deficit_m": st.d_target - st.d,
+                "time_out_of_tolerance_s": st.t_out_tol,
+                "max_target_speed_mps": st.v_target_max,
+                "top_speed_mps": self.v_top,
+            },
+            flags=self.flags,
+        )
 
 
 @dataclass
@@ -992,85 +1062,116 @@ def _time_at_charge(
     """Absolute time at which the drawn charge first reaches ``q_target`` inside ``seg``.
 
     Current is constant inside a step, so charge is linear there; a split step
-    has its own (slightly different) current, so the cut is solved for (below).
+    has its own (slightly different) current, so the cut is solved for:
+    :func:`_follow_cut_time` under ``follow``, :func:`_split_cut_time` otherwise.
     """
     cum = seg.charge
     j = int(np.flatnonzero(cum >= q_target - 1e-12)[0])
     q_before = st.q if j == 0 else float(cum[j - 1])
+    if s.trace_miss == "follow":
+        return _follow_cut_time(veh, st, seg, j, q_before, q_target, t, v_target)
+    return _split_cut_time(veh, st, seg, j, q_target - q_before)
+
+
+def _step_slope(st: _State, seg: _Segment, j: int) -> float:
+    """The slope of step ``j`` of ``seg`` [%] (the grade column's plus the set slope)."""
+    sl = _segment_slope(st, seg.grade)
+    return float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
+
+
+def _step_current_a(
+    veh: Vehicle, v0: float, v1: float, dt: float, slope: float, p: StepParams
+) -> float:
+    """The battery current of one step ``v0 -> v1`` over ``dt`` [A]."""
+    kk, *_ = run_steps(
+        veh,
+        np.array([v0]),
+        np.array([v1]),
+        np.array([dt]),
+        slope,
+        p.payload_kg,
+        p.auxiliary_w,
+    )
+    return float(kk["battery_current_a"][0])
+
+
+def _follow_cut_time(
+    veh: Vehicle,
+    st: _State,
+    seg: _Segment,
+    j: int,
+    q_before: float,
+    q_target: float,
+    t: Array,
+    v_target: Array,
+) -> float:
+    """The cut time inside step ``j`` under ``follow`` [s]: where the split step's charge reaches ``q_target``.
+
+    The split step's end speed comes from the follow logic, and the charge at
+    the cut is not linear in the cut time: find the root of the very cut
+    :func:`_apply_limits` commits (Illinois false position, bracketed by the
+    step's start and end, starting from the linear estimate).
+    """
+    cum = seg.charge
     t0 = float(seg.t0[j])
     dt = float(seg.t1[j] - seg.t0[j])
     current = float(seg.k["battery_current_a"][j])
     tau = min(max((q_target - q_before) / current, 0.0), dt) if current > 0 else dt
-    if s.trace_miss == "follow":
-        # the split step's end speed comes from the follow logic, and the charge at the cut
-        # is not linear in the cut time: find the root of the very cut _apply_limits commits
-        # (Illinois false position, bracketed by the step's start and end)
-        v_start = float(seg.v0[j])
-        sl = _segment_slope(st, seg.grade)
-        slope_j = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
-        p = st.params
+    v_start = float(seg.v0[j])
+    slope_j = _step_slope(st, seg, j)
+    p = st.params
 
-        def excess(x: float) -> float:
-            # the last step of _truncate_segment(t0 + x): what _follow does for one step
-            target = float(np.interp(t0 + x, t, v_target))
-            v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p)
-            kk, *_ = run_steps(
-                veh,
-                np.array([v_start]),
-                np.array([v_end]),
-                np.array([max(x, 1e-12)]),
-                slope_j,
-                p.payload_kg,
-                p.auxiliary_w,
-            )
-            return q_before + float(kk["battery_current_a"][0]) * x - q_target
+    def excess(x: float) -> float:
+        # the last step of _truncate_segment(t0 + x): what _follow does for one step
+        target = float(np.interp(t0 + x, t, v_target))
+        v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p)
+        current_x = _step_current_a(veh, v_start, v_end, max(x, 1e-12), slope_j, p)
+        return q_before + current_x * x - q_target
 
-        lo, hi = 0.0, dt
-        g_lo, g_hi = q_before - q_target, float(cum[j]) - q_target
-        tol = 1e-11 * veh.battery.capacity_c
-        side = 0
-        x = tau
-        for _ in range(100):
-            g = excess(x)
-            if abs(g) <= tol or hi - lo <= 1e-15 * max(1.0, dt):
-                break
-            if g < 0:
-                lo, g_lo = x, g
-                if side < 0:
-                    g_hi *= 0.5
-                side = -1
-            else:
-                hi, g_hi = x, g
-                if side > 0:
-                    g_lo *= 0.5
-                side = 1
-            x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
-        return t0 + x
-    # the sub-step [t0, t0 + tau] has its own current (its own mean speed): solve
-    # q(tau) = I(tau) tau = need by bisection. A fixed-point iteration tau = need / I(tau)
-    # does not converge where I grows with tau (from standstill I is proportional to tau
-    # and the iteration swaps between two values); the bracket's upper end is returned,
-    # so the cut step always reaches the threshold.
-    need = q_target - q_before
+    lo, hi = 0.0, dt
+    g_lo, g_hi = q_before - q_target, float(cum[j]) - q_target
+    tol = 1e-11 * veh.battery.capacity_c
+    side = 0
+    x = tau
+    for _ in range(100):
+        g = excess(x)
+        if abs(g) <= tol or hi - lo <= 1e-15 * max(1.0, dt):
+            break
+        if g < 0:
+            lo, g_lo = x, g
+            if side < 0:
+                g_hi *= 0.5
+            side = -1
+        else:
+            hi, g_hi = x, g
+            if side > 0:
+                g_lo *= 0.5
+            side = 1
+        x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
+    return t0 + x
+
+
+def _split_cut_time(veh: Vehicle, st: _State, seg: _Segment, j: int, need: float) -> float:
+    """The cut time inside step ``j`` under ``ignore`` [s]: where the sub-step has drawn ``need`` [C].
+
+    The sub-step ``[t0, t0 + tau]`` has its own current (its own mean speed):
+    solve ``q(tau) = I(tau) tau = need`` by bisection. A fixed-point iteration
+    ``tau = need / I(tau)`` does not converge where ``I`` grows with ``tau``
+    (from standstill ``I`` is proportional to ``tau`` and the iteration swaps
+    between two values); the bracket's upper end is returned, so the cut step
+    always reaches the threshold.
+    """
+    t0 = float(seg.t0[j])
     if need <= 0.0:
         return t0
+    dt = float(seg.t1[j] - seg.t0[j])
     v0 = float(seg.v0[j])
     v1 = float(seg.v1[j])
-    sl = _segment_slope(st, seg.grade)
-    slope = float(sl) if np.ndim(sl) == 0 else float(np.asarray(sl)[j])
+    slope = _step_slope(st, seg, j)
     p = st.params
 
     def charge(x: float) -> float:  # charge drawn over the sub-step [t0, t0 + x] [C]
-        kk, *_ = run_steps(
-            veh,
-            np.array([v0]),
-            np.array([v0 + (v1 - v0) * x / dt]),
-            np.array([max(x, 1e-12)]),
-            slope,
-            p.payload_kg,
-            p.auxiliary_w,
-        )
-        return float(kk["battery_current_a"][0]) * x
+        return _step_current_a(veh, v0, v0 + (v1 - v0) * x / dt, max(x, 1e-12), slope, p) * x
 
     lo, hi = 0.0, dt  # charge(lo) = 0 < need <= charge(hi): the whole step reaches it
     for _ in range(200):
@@ -1107,32 +1208,49 @@ def _commit(
     prev: NDArray[np.bool_],
     v_top: float,
 ) -> bool:
-    """Add a computed segment to the run: states, series, events. True when the last threshold was crossed."""
-    n = seg.n
-    if n == 0:
+    """Add a computed segment to the run: states, series, events. True when the last threshold was crossed.
+
+    Cumulative energies come from :func:`evsim.sim.kernel.accumulate` (the
+    segment's ``cum`` and ``sums``); the cell's from ``U_B0 * I``,
+    independently of the loss kinds (the balance test compares the two).
+    State events are located inside their steps, from the run's state at the
+    segment's start, before it is advanced.
+    """
+    if seg.n == 0:
         return False
     had_pending = bool(pending)
-    k = seg.k
-    cap = veh.battery.capacity_c
-    soc0 = veh.battery.initial_soc
-    dt = k["dt_s"]
-    # cumulative energies (evsim.sim.kernel.accumulate); the cell's from U_B0 * I, independently
-    # of the loss kinds (the balance test compares the two)
-    cum, sums = seg.cum, seg.sums.tolist()
+    sums = seg.sums.tolist()
     for row, kind in enumerate(ENERGY_KINDS):
         totals[kind] += sums[row]
-    e_term = cum[_compiled.CUM_TERMINAL]
-    e_cell = cum[_compiled.CUM_CELL]
-    q, soc, d, d_t = seg.charge, seg.soc, seg.distance, seg.target_distance
     deficit = seg.v_target1 - seg.v1
-    # --- state events, located inside their steps
+    _cross_thresholds(veh, st, seg, pending, events, lap)
+    _mode_and_limit_events(s, st, seg, events, flags, prev, v_top)
+    if s.trace_miss == "follow":
+        _track_trace_miss(s, st, seg, events, deficit)
+    st.v_target_max = max(st.v_target_max, float(seg.v_target1.max()))
+    if acc.keep:
+        acc.add(_series_columns(seg, lap, deficit))
+    _advance(st, seg)
+    return had_pending and not pending
 
-    def at(tt: float) -> tuple[float, float]:
-        t_all = np.concatenate([[float(seg.t0[0])], seg.t1])
-        d_all = np.concatenate([[st.d], d])
-        soc_all = np.concatenate([[st.soc], soc])
-        return float(np.interp(tt, t_all, d_all)), float(np.interp(tt, t_all, soc_all))
 
+def _cross_thresholds(
+    veh: Vehicle,
+    st: _State,
+    seg: _Segment,
+    pending: list[Threshold],
+    events: EventLog,
+    lap: int,
+) -> None:
+    """Record the SOC thresholds ``seg`` crosses (time, distance, lap) and remove them from ``pending``.
+
+    Current is constant inside a step, so the crossing time is linear in the
+    charge; the distance follows from the step's constant acceleration.
+    """
+    k, q, d = seg.k, seg.charge, seg.distance
+    dt = k["dt_s"]
+    cap = veh.battery.capacity_c
+    soc0 = veh.battery.initial_soc
     for thr in pending[:]:
         q_thr = (soc0 - thr.soc) * cap
         hit = np.flatnonzero(q >= q_thr - 1e-9 * cap)
@@ -1158,7 +1276,23 @@ def _commit(
                 )
             )
             pending.remove(thr)
-    # mode changes and limit stretches (evsim.sim.kernel.segment_events)
+
+
+def _mode_and_limit_events(
+    s: RunSettings,
+    st: _State,
+    seg: _Segment,
+    events: EventLog,
+    flags: dict[str, int],
+    prev: NDArray[np.bool_],
+    v_top: float,
+) -> None:
+    """Mode changes and limit stretches of ``seg`` (:func:`evsim.sim.kernel.segment_events`), and the flag counts.
+
+    ``prev`` holds each limit flag at the end of the last segment and is
+    carried over; so is the last mode (in ``st``).
+    """
+    k = seg.k
     values, codes, counts = _compiled.segment_events(
         seg.rows,
         seg.flags,
@@ -1171,8 +1305,8 @@ def _commit(
         float(seg.t0[0]),
         st.d,
         st.soc,
-        d,
-        soc,
+        seg.distance,
+        seg.soc,
         -1 if st.last_mode is None else st.last_mode,
         prev,
         v_top,
@@ -1186,59 +1320,81 @@ def _commit(
     if codes.size:
         ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
         events.add_coded(values, codes, ignored, v_top)
-    # follow policy: trace-miss stretches
-    if s.trace_miss == "follow":
-        miss = deficit > 1e-9
-        was = st.follow_deficit_open
-        m_all = np.concatenate([[was], miss])
-        for j in np.flatnonzero(~m_all[:-1] & m_all[1:]):
-            tt = float(seg.t0[j])
-            dd, ss = at(tt)
-            events.append(
-                Event(
-                    tt,
-                    dd,
-                    ss,
-                    "trace_miss",
-                    "WARN",
-                    f"falls behind the trace at {seg.v_target0[j] * 3.6:.1f} km/h",
-                )
+
+
+def _state_at(st: _State, seg: _Segment, tt: float) -> tuple[float, float]:
+    """The run's distance [m] and SOC at time ``tt`` inside ``seg`` (linear between step ends)."""
+    t_all = np.concatenate([[float(seg.t0[0])], seg.t1])
+    d_all = np.concatenate([[st.d], seg.distance])
+    soc_all = np.concatenate([[st.soc], seg.soc])
+    return float(np.interp(tt, t_all, d_all)), float(np.interp(tt, t_all, soc_all))
+
+
+def _track_trace_miss(
+    s: RunSettings, st: _State, seg: _Segment, events: EventLog, deficit: Array
+) -> None:
+    """The ``follow`` policy's trace-miss stretches: their events, the largest deficit, time out of tolerance."""
+    dt = seg.k["dt_s"]
+    miss = deficit > 1e-9
+    was = st.follow_deficit_open
+    m_all = np.concatenate([[was], miss])
+    for j in np.flatnonzero(~m_all[:-1] & m_all[1:]):
+        tt = float(seg.t0[j])
+        dd, ss = _state_at(st, seg, tt)
+        events.append(
+            Event(
+                tt,
+                dd,
+                ss,
+                "trace_miss",
+                "WARN",
+                f"falls behind the trace at {seg.v_target0[j] * 3.6:.1f} km/h",
             )
-        for j in np.flatnonzero(m_all[:-1] & ~m_all[1:]):
-            tt = float(seg.t1[j])
-            dd, ss = at(tt)
-            events.append(Event(tt, dd, ss, "trace_miss_end", "INFO", "back on the trace"))
-        st.follow_deficit_open = bool(miss[-1])
-        st.max_deficit = max(st.max_deficit, float(deficit.max()))
-        st.t_out_tol += float(dt[deficit > s.tolerance_mps].sum())
-    st.v_target_max = max(st.v_target_max, float(seg.v_target1.max()))
-    if acc.keep:
-        cols: dict[str, Array] = {
-            "time_s": seg.t1.copy(),
-            "lap": np.full(n, lap + 1, dtype=np.int32),
-            "speed_target_mps": seg.v_target1.copy(),
-            "speed_mps": seg.v1.copy(),
-            "speed_deficit_mps": deficit,
-            "distance_m": d,
-            "distance_target_m": d_t,
-        }
-        cols.update(k)  # the kernel's arrays are fresh: no copies needed
-        cols.update(
-            charge_drawn_c=q,
-            soc=soc,
-            energy_terminal_j=e_term,
-            energy_cell_j=e_cell,
-            energy_recovered_j=cum[_compiled.CUM_RECOVERED],
-            energy_traction_j=cum[_compiled.CUM_TRACTION],
         )
-        for row, kind in enumerate(ENERGY_KINDS):
-            cols[f"energy_{kind}_j"] = cum[row]
-        acc.add(cols)
+    for j in np.flatnonzero(m_all[:-1] & ~m_all[1:]):
+        tt = float(seg.t1[j])
+        dd, ss = _state_at(st, seg, tt)
+        events.append(Event(tt, dd, ss, "trace_miss_end", "INFO", "back on the trace"))
+    st.follow_deficit_open = bool(miss[-1])
+    st.max_deficit = max(st.max_deficit, float(deficit.max()))
+    st.t_out_tol += float(dt[deficit > s.tolerance_mps].sum())
+
+
+def _series_columns(seg: _Segment, lap: int, deficit: Array) -> dict[str, Array]:
+    """The rows ``seg`` adds to the run's series: targets, states at each step's end, the kernel's columns."""
+    n = seg.n
+    cum = seg.cum
+    cols: dict[str, Array] = {
+        "time_s": seg.t1.copy(),
+        "lap": np.full(n, lap + 1, dtype=np.int32),
+        "speed_target_mps": seg.v_target1.copy(),
+        "speed_mps": seg.v1.copy(),
+        "speed_deficit_mps": deficit,
+        "distance_m": seg.distance,
+        "distance_target_m": seg.target_distance,
+    }
+    cols.update(seg.k)  # the kernel's arrays are fresh: no copies needed
+    cols.update(
+        charge_drawn_c=seg.charge,
+        soc=seg.soc,
+        energy_terminal_j=cum[_compiled.CUM_TERMINAL],
+        energy_cell_j=cum[_compiled.CUM_CELL],
+        energy_recovered_j=cum[_compiled.CUM_RECOVERED],
+        energy_traction_j=cum[_compiled.CUM_TRACTION],
+    )
+    for row, kind in enumerate(ENERGY_KINDS):
+        cols[f"energy_{kind}_j"] = cum[row]
+    return cols
+
+
+def _advance(st: _State, seg: _Segment) -> None:
+    """Move the run's state to the end of ``seg``."""
+    cum = seg.cum
     st.t = float(seg.t1[-1])
-    st.d = float(d[-1])
-    st.d_target = float(d_t[-1])
-    st.q = float(q[-1])
-    st.soc = float(soc[-1])
+    st.d = float(seg.distance[-1])
+    st.d_target = float(seg.target_distance[-1])
+    st.q = float(seg.charge[-1])
+    st.soc = float(seg.soc[-1])
     last = cum[:, -1].tolist()
     for row, kind in enumerate(ENERGY_KINDS):
         st.cum[kind] = last[row]
@@ -1246,9 +1402,8 @@ def _commit(
     st.e_cell = last[_compiled.CUM_CELL]
     st.e_recovered = last[_compiled.CUM_RECOVERED]
     st.e_traction = last[_compiled.CUM_TRACTION]
-    st.steps += n
+    st.steps += seg.n
     st.v_actual = float(seg.v1[-1])
-    return had_pending and not pending
 
 
 _TRANSITIONS = [[f"{a} -> {b}" for b in MODE_NAMES] for a in MODE_NAMES]
