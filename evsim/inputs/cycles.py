@@ -12,6 +12,15 @@ User CSV format (see ``cycles/README.md``)::
     1,3.5
     ...
 
+A file that also has measured columns (``battery_voltage_v``, ``soc_pct``, ...;
+see :data:`evsim.inputs.trips.MEASURED_COLUMNS`) is a *logged trip*: its
+measured columns may have empty cells (missing samples), its ``elevation_m`` is
+a GPS elevation that is filtered into a grade
+(:func:`evsim.inputs.trips.grade_from_gps_elevation`), and the cycle keeps the
+measurements as ``Cycle.measured`` (:class:`evsim.inputs.trips.MeasuredLog`).
+The bundled logged trips are named ``<set>/<trip>``, e.g. ``tum_i3/TripA03``
+(``cycles/measured/<set>/trips/<trip>.csv``).
+
 Every problem raises :class:`evsim.errors.CycleError` with a one-line message
 that names the file, the row (the 1-based line number in the file) or column,
 the value found and what is valid.
@@ -37,6 +46,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from evsim.errors import CycleError, did_you_mean
+from evsim.inputs.trips import (
+    MEASURED_COLUMNS,
+    MeasuredLog,
+    find_gaps,
+    grade_from_gps_elevation,
+)
 from evsim.resources import data_dir
 
 if TYPE_CHECKING:
@@ -45,6 +60,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Cycle",
     "bundled_cycle_names",
+    "bundled_trip_names",
     "constant_speed",
     "cycle_table",
     "load_bundled",
@@ -69,11 +85,14 @@ _TIME = "time_s"
 _SPEED_COLUMNS = {"speed_kmh": _KMH_PER_MPS, "speed_mps": 1.0}
 _GRADE = "grade_pct"
 _ELEVATION = "elevation_m"
-_VALID_COLUMNS = (_TIME, *_SPEED_COLUMNS, _GRADE, _ELEVATION)
+_VALID_COLUMNS = (_TIME, *_SPEED_COLUMNS, _GRADE, _ELEVATION, *MEASURED_COLUMNS)
 _HEADER_HELP = (
     "a header row with time_s, exactly one of speed_kmh or speed_mps, "
-    "and optionally one of grade_pct or elevation_m"
+    "optionally one of grade_pct or elevation_m, and any measured columns of a logged trip"
 )
+# Bundled logged trips: cycles/measured/<set>/trips/<trip>.csv, named "<set>/<trip>".
+_MEASURED_DIR = "measured"
+_TRIP_NAME = re.compile(r"[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+")
 _GRADE_RANGE = f"a grade between -{_MAX_GRADE_PCT:g} and {_MAX_GRADE_PCT:g} %"
 _NEWLINE = re.compile(r"\r\n|\r|\n")
 
@@ -105,6 +124,9 @@ class Cycle:
         cycles.
     description : str
         First comment line of the file, if any.
+    measured : MeasuredLog or None
+        The measured signals of a logged trip, on the log's own time axis
+        (kept as read when the cycle is resampled); None for a plain cycle.
 
     Notes
     -----
@@ -119,6 +141,7 @@ class Cycle:
     source: str
     sha256: str
     description: str = ""
+    measured: MeasuredLog | None = None
 
     def __post_init__(self) -> None:
         time_s = _frozen_array(self.time_s)
@@ -240,24 +263,53 @@ def bundled_cycle_names() -> list[str]:
     return sorted(p.stem for p in data_dir("cycles").glob("*.csv") if p.is_file())
 
 
+def bundled_trip_names() -> list[str]:
+    """Names of the bundled logged trips, ``"<set>/<trip>"``: ``cycles/measured/<set>/trips/<trip>.csv``.
+
+    They are not among :func:`bundled_cycle_names` (``evsim cycles`` lists the
+    standard cycles); :func:`load_bundled` and scenarios accept them.
+    """
+    root = data_dir("cycles") / _MEASURED_DIR
+    if not root.is_dir():
+        return []
+    return sorted(
+        f"{p.parent.parent.name}/{p.stem}" for p in root.glob("*/trips/*.csv") if p.is_file()
+    )
+
+
 def load_bundled(name: str) -> Cycle:
-    """Load a bundled cycle by name.
+    """Load a bundled cycle or logged trip by name.
 
     Parameters
     ----------
     name : str
-        One of :func:`bundled_cycle_names`, e.g. ``"nedc"`` or ``"wltc_class3b"``.
+        One of :func:`bundled_cycle_names`, e.g. ``"nedc"`` or ``"wltc_class3b"``,
+        or of :func:`bundled_trip_names`, e.g. ``"tum_i3/TripA03"``.
 
     Returns
     -------
     Cycle
-        With ``source = "bundled:<name>"``.
+        With ``source = "bundled:<name>"``; a trip is named by its file stem
+        (``"TripA03"``).
 
     Raises
     ------
     CycleError
         If there is no bundled cycle of that name (with a "did you mean" hint).
     """
+    if "/" in name:
+        trips = bundled_trip_names()
+        if name not in trips:
+            hint = did_you_mean(name, trips)
+            raise CycleError(
+                f"unknown bundled trip{hint}",
+                key="cycle",
+                value=name,
+                expected=f"one of {', '.join(trips) or '(none bundled)'}, or a path to a CSV file",
+            )
+        group, trip = name.split("/")
+        path = data_dir("cycles") / _MEASURED_DIR / group / "trips" / f"{trip}.csv"
+        return _read(path, name=trip, source=f"bundled:{name}", max_bytes=_DEFAULT_MAX_BYTES)
     names = bundled_cycle_names()
     if name not in names:
         hint = did_you_mean(name.lower(), names)
@@ -277,8 +329,10 @@ def resolve_cycle(spec: str, *, base_dir: Path | None = None) -> Cycle:
     Parameters
     ----------
     spec : str
-        A bundled name (``"nedc"``), or a path: any string that contains ``/``
-        (or ``\\``) or ends in ``.csv``.
+        A bundled name (``"nedc"``), a bundled logged trip ``"<set>/<trip>"``
+        whose set is bundled (``"tum_i3/TripA03"``: no ``.csv``, one ``/``),
+        or a path: any other string that contains ``/`` (or ``\\``) or ends
+        in ``.csv``.
     base_dir : pathlib.Path, optional
         Folder that relative paths are resolved against (usually the folder of
         the scenario file); default the current directory.
@@ -295,6 +349,10 @@ def resolve_cycle(spec: str, *, base_dir: Path | None = None) -> Cycle:
             expected="a bundled cycle name or a path to a CSV file",
             has_value=True,
         )
+    if _TRIP_NAME.fullmatch(spec) and not spec.lower().endswith(".csv"):
+        group = spec.split("/")[0]
+        if (data_dir("cycles") / _MEASURED_DIR / group).is_dir():
+            return load_bundled(spec)
     if "/" in spec or "\\" in spec or spec.lower().endswith(".csv"):
         path = Path(spec).expanduser()
         if not path.is_absolute():
@@ -326,6 +384,16 @@ def read_cycle_csv(
     (``ds_i = 0``) must have no elevation change and gets grade 0; the last
     sample copies the grade before it.
 
+    A *logged trip* is a file that also has any of the measured columns of
+    :data:`evsim.inputs.trips.MEASURED_COLUMNS`. Its measured columns and its
+    ``elevation_m`` may have empty cells (missing samples, counted per column);
+    ``time_s``, the speed and ``grade_pct`` may not. Its ``elevation_m`` is a
+    GPS elevation, turned into a grade by
+    :func:`evsim.inputs.trips.grade_from_gps_elevation` (steps removed,
+    smoothed over distance) instead of the exact differences above. The
+    measurements are kept as ``Cycle.measured``, with the stretches without
+    samples longer than :data:`evsim.inputs.trips.MAX_GAP_S`.
+
     Parameters
     ----------
     path : str or os.PathLike
@@ -355,8 +423,17 @@ def _read(path: Path, *, name: str, source: str, max_bytes: int) -> Cycle:
     data = _read_bytes(path, max_bytes)
     text = _decode(path, data)
     header_line, columns, body, description = _split_header(path, text)
-    table, locate = _parse_rows(path, body, header_line, columns)
-    time_s, speed_mps, grade_pct = _check_table(path, table, columns, locate)
+    trip = any(c in MEASURED_COLUMNS for c in columns)
+    may_be_empty = (
+        {c for c in columns if c in MEASURED_COLUMNS or c == _ELEVATION} if trip else set()
+    )
+    table, empty, locate = _parse_rows(path, body, header_line, columns, may_be_empty)
+    time_s, speed_mps, grade_pct = _check_table(path, table, empty, columns, locate, trip)
+    measured = None
+    if trip:
+        measured = _measured_log(path, table, empty, columns, locate, time_s, speed_mps)
+        if measured.elevation is not None:
+            grade_pct = measured.elevation.grade_pct
     return Cycle(
         name=name,
         time_s=time_s,
@@ -365,6 +442,60 @@ def _read(path: Path, *, name: str, source: str, max_bytes: int) -> Cycle:
         source=source,
         sha256=hashlib.sha256(data).hexdigest(),
         description=description,
+        measured=measured,
+    )
+
+
+def _measured_log(
+    path: Path,
+    table: np.ndarray,
+    empty: np.ndarray | None,
+    columns: list[str],
+    locate: _Locate,
+    time_s: np.ndarray,
+    speed_mps: np.ndarray,
+) -> MeasuredLog:
+    """The measured columns of a logged trip, checked against their ranges; the GPS grade."""
+    kept: dict[str, np.ndarray] = {}
+    missing: dict[str, int] = {}
+    for c, col in enumerate(columns):
+        if col not in MEASURED_COLUMNS and col != _ELEVATION:
+            continue
+        values = table[:, c].copy()
+        if empty is not None:
+            values[empty[:, c]] = np.nan
+            missing[col] = int(empty[:, c].sum())
+        else:
+            missing[col] = 0
+        if col in MEASURED_COLUMNS:
+            unit, _, lo, hi = MEASURED_COLUMNS[col]
+            bad = np.flatnonzero((values < lo) | (values > hi))
+            if bad.size:
+                k = int(bad[0])
+                line_no, fields = locate(k)
+                expected = (
+                    f"a value >= {lo:g} {unit}"
+                    if math.isinf(hi)
+                    else f"a value between {lo:g} and {hi:g} {unit}"
+                )
+                raise CycleError(
+                    "value out of range",
+                    file=path,
+                    key=f"row {line_no}, column {col}",
+                    value=fields[c],
+                    expected=expected,
+                )
+        kept[col] = values
+    elevation = None
+    if _ELEVATION in kept:
+        elevation = grade_from_gps_elevation(time_s, speed_mps, kept[_ELEVATION])
+    return MeasuredLog(
+        time_s=time_s,
+        speed_mps=speed_mps,
+        columns=kept,
+        missing=missing,
+        gaps=find_gaps(time_s),
+        elevation=elevation,
     )
 
 
@@ -506,12 +637,14 @@ _Locate = Callable[[int], tuple[int, list[str]]]
 
 
 def _parse_rows(
-    path: Path, body: str, header_line: int, columns: list[str]
-) -> tuple[np.ndarray, _Locate]:
+    path: Path, body: str, header_line: int, columns: list[str], may_be_empty: set[str]
+) -> tuple[np.ndarray, np.ndarray | None, _Locate]:
     """Parse the data rows into an (n, ncols) float64 table.
 
-    Returns the table and ``locate(k) -> (line number, raw fields)`` of data
-    row ``k`` (0-based), used only to word error messages.
+    Returns the table, the mask of empty cells (None when there is none; an
+    empty cell is allowed only in the columns of ``may_be_empty`` and reads
+    as NaN) and ``locate(k) -> (line number, raw fields)`` of data row ``k``
+    (0-based), used only to word error messages.
     """
     ncols = len(columns)
 
@@ -522,9 +655,10 @@ def _parse_rows(
         raise IndexError(k)  # unreachable: k comes from the same rows
 
     table = _parse_fast(body, ncols)
+    empty = None
     if table is None:
-        table = _parse_slow(path, body, header_line, columns)
-    return table, locate
+        table, empty = _parse_slow(path, body, header_line, columns, may_be_empty)
+    return table, empty, locate
 
 
 def _parse_fast(body: str, ncols: int) -> np.ndarray | None:
@@ -599,10 +733,17 @@ def _scan_rows(
         )
 
 
-def _parse_slow(path: Path, body: str, header_line: int, columns: list[str]) -> np.ndarray:
+def _parse_slow(
+    path: Path, body: str, header_line: int, columns: list[str], may_be_empty: set[str]
+) -> tuple[np.ndarray, np.ndarray | None]:
     values = array("d")
+    empty: list[int] = []  # flat indices of the empty cells
     for line_no, fields in _scan_rows(path, body, header_line, len(columns)):
         for col, field in zip(columns, fields, strict=True):
+            if col in may_be_empty and not field.strip():
+                empty.append(len(values))
+                values.append(math.nan)
+                continue
             try:
                 if "_" in field:
                     raise ValueError(field)
@@ -615,13 +756,28 @@ def _parse_slow(path: Path, body: str, header_line: int, columns: list[str]) -> 
                     value=field,
                     expected="a decimal number",
                 ) from None
-    return np.frombuffer(values, dtype=np.float64).reshape(-1, len(columns)).copy()
+    table = np.frombuffer(values, dtype=np.float64).reshape(-1, len(columns)).copy()
+    if not empty:
+        return table, None
+    mask = np.zeros(table.size, dtype=bool)
+    mask[empty] = True
+    return table, mask.reshape(table.shape)
 
 
 def _check_table(
-    path: Path, table: np.ndarray, columns: list[str], locate: _Locate
+    path: Path,
+    table: np.ndarray,
+    empty: np.ndarray | None,
+    columns: list[str],
+    locate: _Locate,
+    trip: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Check the parsed values; return (time_s, speed_mps, grade_pct or None)."""
+    """Check the parsed values; return (time_s, speed_mps, grade_pct or None).
+
+    Empty cells (``empty``, allowed only where the parser allowed them) are
+    not values to check; a logged trip's elevation is left to
+    :func:`_measured_log` (its grade is the GPS filter's).
+    """
 
     def fail(k: int, col: str, message: str | None, expected: str) -> CycleError:
         line_no, fields = locate(k)
@@ -641,7 +797,10 @@ def _check_table(
             key="rows",
             expected="at least 2 data rows after the header",
         )
-    bad = np.flatnonzero(~np.isfinite(table))
+    finite = np.isfinite(table)
+    if empty is not None:
+        finite |= empty
+    bad = np.flatnonzero(~finite)
     if bad.size:
         k, c = divmod(int(bad[0]), table.shape[1])
         raise fail(k, columns[c], "not finite", "a finite number (nan and inf are not allowed)")
@@ -667,7 +826,7 @@ def _check_table(
         steep = np.flatnonzero(np.abs(grade_pct) > _MAX_GRADE_PCT)
         if steep.size:
             raise fail(int(steep[0]), _GRADE, "grade too steep", _GRADE_RANGE)
-    elif _ELEVATION in columns:
+    elif _ELEVATION in columns and not trip:
         grade_pct = _grade_from_elevation(path, time_s, speed_mps, table, columns, locate)
     return time_s, speed_mps, grade_pct
 
@@ -808,7 +967,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
     Returns
     -------
     Cycle
-        Same name, source, sha256 (they identify the input data) and description.
+        Same name, source, sha256 (they identify the input data), description
+        and measured log (on its own time axis, unchanged).
     """
     time_s = _uniform_grid(cycle.duration_s, _positive("dt_s", dt_s, "s"))
     speed_mps = np.maximum(np.interp(time_s, cycle.time_s, cycle.speed_mps), 0.0)
@@ -824,6 +984,7 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         source=cycle.source,
         sha256=cycle.sha256,
         description=cycle.description,
+        measured=cycle.measured,
     )
 
 
