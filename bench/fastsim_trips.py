@@ -8,9 +8,9 @@ the FASTSim venv (fastsim 3.1.0 pins polars < 2, see bench/FASTSIM.md)::
     bench/.venv-fastsim/bin/python bench/fastsim_trips.py --trips DIR --json rows.json
 
 For every ``<trip>.csv`` in ``--trips`` (default ``cycles/measured/tum_i3`` if it exists, else
-``../shared/data/tum_i3/trips``; the trip table ``trips.csv`` is looked for next to that folder,
-in it, or in the shared data folder) it builds a FASTSim cycle from ``time_s``, ``speed_kmh``
-and a grade taken from ``elevation_m``, runs FASTSim's BEV with the i3's published parameters
+``../shared/data/tum_i3/trips``; a dataset folder holding ``trips/`` is also accepted; the trip
+table ``trips.csv`` is looked for in that folder, next to it, or in the shared data folder) it
+builds a FASTSim cycle from ``time_s``, ``speed_kmh`` and a grade taken from ``elevation_m``, runs FASTSim's BEV with the i3's published parameters
 (``I3`` below, one source per value) and compares FASTSim's energy out of the pack terminals
 with ``energy_wh_measured`` (discharge positive).
 
@@ -121,12 +121,28 @@ def read_trip(path: Path) -> dict[str, np.ndarray]:
     missing = [n for n in need if n not in names]
     if missing:
         raise ValueError(f"{path}: missing column(s) {', '.join(missing)}; need {', '.join(need)}")
-    out = {}
-    for n in need:
-        col = np.array([float(r[n]) if r[n].strip() else np.nan for r in rows])
-        out[n] = col
-    if np.isnan(out["time_s"]).any() or np.any(np.diff(out["time_s"]) <= 0):
-        raise ValueError(f"{path}: time_s must be present and strictly increasing")
+    out = {n: np.full(len(rows), np.nan) for n in need}
+    for i, r in enumerate(rows):
+        for n in need:
+            cell = (r[n] or "").strip()
+            if not cell:
+                continue
+            try:
+                out[n][i] = float(cell)
+            except ValueError:
+                raise ValueError(
+                    f"{path}: row {i + 2}, column {n}: {cell!r} is not a number (or empty)"
+                ) from None
+    if len(rows) < 2:
+        raise ValueError(f"{path}: {len(rows)} data row(s); a trip needs at least 2")
+    t = out["time_s"]
+    bad = np.flatnonzero(np.isnan(t[1:]) | np.isnan(t[:-1]) | (np.diff(t) <= 0))
+    if np.isnan(t[0]) or bad.size:
+        i = 0 if np.isnan(t[0]) else int(bad[0]) + 1
+        raise ValueError(
+            f"{path}: row {i + 2}, column time_s: {t[i]!r}; time_s must be present in every "
+            "row and strictly increasing"
+        )
     return out
 
 
@@ -138,7 +154,8 @@ def fill_gaps(t: np.ndarray, x: np.ndarray, default: float = 0.0) -> np.ndarray:
     return np.interp(t, t[ok], x[ok])
 
 
-def read_trip_table(trips_dir: Path) -> dict[str, dict[str, str]]:
+def read_trip_table(trips_dir: Path) -> tuple[Path, dict[str, dict[str, str]]]:
+    """The first trips.csv found (in, next to, or the shared copy) and its rows by trip."""
     for cand in (
         trips_dir / "trips.csv",
         trips_dir.parent / "trips.csv",
@@ -146,8 +163,25 @@ def read_trip_table(trips_dir: Path) -> dict[str, dict[str, str]]:
     ):
         if cand.is_file():
             with cand.open(newline="") as fh:
-                return {r["trip"]: r for r in csv.DictReader(fh)}
+                reader = csv.DictReader(fh)
+                need = {"trip", "season", "energy_wh_measured"}
+                if not need <= set(reader.fieldnames or []):
+                    raise ValueError(f"{cand}: needs columns {', '.join(sorted(need))}")
+                return cand, {r["trip"]: r for r in reader}
     raise FileNotFoundError(f"no trips.csv in or next to {trips_dir}")
+
+
+def table_float(row: dict[str, str], key: str) -> float | None:
+    """A number from a trips.csv row (None if empty); a bad value names trip, column, value."""
+    cell = (row.get(key) or "").strip()
+    if not cell:
+        return None
+    try:
+        return float(cell)
+    except ValueError:
+        raise ValueError(
+            f"trips.csv: trip {row.get('trip')!r}, column {key}: {cell!r} is not a number"
+        ) from None
 
 
 def extra_load_kg(note: str) -> float:
@@ -268,12 +302,13 @@ def vehicle_dict(
 
 
 def soc_start_of(row: dict[str, str]) -> float:
-    """trips.csv soc_start as a fraction (only FASTSim's regen headroom depends on it)."""
-    try:
-        soc = float(row.get("soc_start") or "nan")
-    except ValueError:
-        soc = float("nan")
-    return min(max(soc, 0.05), 0.95) if np.isfinite(soc) else 0.8
+    """trips.csv soc_start as a fraction, 0.8 if empty.
+
+    Only FASTSim's regen headroom depends on it (the SOC window is 0-1 and the pack
+    efficiency is 1), so it is kept inside 0.05-0.95 to leave headroom both ways.
+    """
+    soc = table_float(row, "soc_start")
+    return 0.8 if soc is None else min(max(soc, 0.05), 0.95)
 
 
 def run_trip(path: Path, row: dict[str, str], args, curve) -> dict:
@@ -304,11 +339,9 @@ def run_trip(path: Path, row: dict[str, str], args, curve) -> dict:
     out = {
         "trip": path.stem,
         "season": row.get("season", ""),
-        "distance_km": float(row["distance_km"]) if row.get("distance_km") else None,
+        "distance_km": table_float(row, "distance_km"),
         "duration_s": float(t[-1]),
-        "energy_wh_measured": float(row["energy_wh_measured"])
-        if row.get("energy_wh_measured")
-        else None,
+        "energy_wh_measured": table_float(row, "energy_wh_measured"),
         "mass_kg": mass,
         "extra_load_kg": extra,
         "aux_w": aux_w,
@@ -412,6 +445,10 @@ def print_table(rows: list[dict], summ: dict) -> None:
         print(f"failed: {', '.join(summ['failed'])}")
 
 
+def trip_files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.glob("*.csv") if p.name != "trips.csv")
+
+
 def default_trips_dir() -> Path:
     local = ROOT / "cycles" / "measured" / "tum_i3"
     return local if local.is_dir() else ROOT.parent / "shared" / "data" / "tum_i3" / "trips"
@@ -434,7 +471,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     trips_dir = args.trips or default_trips_dir()
-    files = sorted(p for p in trips_dir.glob("*.csv") if p.name != "trips.csv")
+    files = trip_files(trips_dir)
+    if not files and (trips_dir / "trips").is_dir():  # the dataset folder itself was given
+        trips_dir = trips_dir / "trips"
+        files = trip_files(trips_dir)
     if not files:
         print(f"error: no trip CSVs in {trips_dir}", file=sys.stderr)
         return 2
@@ -445,23 +485,25 @@ def main(argv: list[str] | None = None) -> int:
         )
     warnings.simplefilter("ignore", DeprecationWarning)
     try:
-        table = read_trip_table(trips_dir)
+        table_path, table = read_trip_table(trips_dir)
         curve = em_curve()
         rows = []
         for path in files:
             if path.stem not in table:
-                raise ValueError(f"{path}: trip {path.stem!r} is not in trips.csv")
+                raise ValueError(f"{path}: trip {path.stem!r} is not in {table_path}")
             rows.append(run_trip(path, table[path.stem], args, curve))
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summ = summary(rows)
     print_table(rows, summ)
+    print(f"trips: {trips_dir}   table: {table_path}")
     if args.json:
         report = {
             "fastsim_version": fastsim.__version__,
             "rust_backtrace": os.environ.get("RUST_BACKTRACE"),
             "trips_dir": str(trips_dir),
+            "trips_table": str(table_path),
             "options": {
                 "extra_load": args.extra_load,
                 "no_summer_heating": args.no_summer_heating,
