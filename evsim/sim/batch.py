@@ -521,96 +521,137 @@ def _col(x: Any, n: int) -> Array:
 
 def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
     """Summaries of one chunk of variants (see the module docstring)."""
-    veh, s = task.vehicle, task.settings
-    nv = task.slope_pct.size
-    t = task.time_s - task.time_s[0]
-    dur = float(task.time_s[-1] - task.time_s[0])
-    t0, t1 = t[:-1], t[1:]
-    dt = t1 - t0
-    v0s, v1s = task.speed_mps[:-1], task.speed_mps[1:]
-    grade = None if task.grade_pct is None else task.grade_pct[:-1]
-    m = dt.size
-    # the compiled kernel (evsim.sim.kernel: numba is imported where a batch runs, not with evsim)
-    # with one row of parameters per variant
-    compiled = compiled_kernels()
-    packed = compiled.Packed(veh, nv)
-    maps = (packed.speed_grid, packed.torque_grid, packed.table, packed.regen_table)
-    sl_v, pay_v, aux_v = (_plain(x) for x in (task.slope_pct, task.payload_kg, task.auxiliary_w))
-    no_grade = np.zeros(0)
-    compiled_block_steps = max(1, min(task.chunk_cells, KERNEL_BLOCK_STEPS))
+    ch = _ChunkLap(task)
+    out: dict[str, NDArray[Any]] = {}
+    for i_thr, thr in enumerate(ch.thresholds):
+        label = threshold_label(thr)
+        is_lowest = ch.lowest is not None and i_thr == ch.thresholds.index(ch.lowest)
+        dist, tim, lapn = ch.threshold_range(thr, is_lowest)
+        out[f"range_{label}_m"] = dist
+        out[f"time_{label}_s"] = tim
+        out[f"lap_{label}"] = lapn
+    # the stop: the lowest threshold (its step split at the crossing, as the engine does)
+    nv = ch.nv
+    totals = {key: np.full(nv, np.nan) for key in (*_SUM_KEYS, *FLAG_KINDS)}
+    stop = {
+        "distance_m": np.full(nv, np.nan),
+        "duration_s": np.full(nv, np.nan),
+        "charge_c": np.full(nv, np.nan),
+        "n_steps": np.full(nv, -1, dtype=np.int64),
+    }
+    reason = np.full(nv, "lowest SOC threshold", dtype=object)
+    if ch.lowest is None:
+        reason[:] = "no threshold below the initial SOC"
+    else:
+        reason = ch.stop_at_lowest(ch.lowest, out, totals, stop, reason)
+    return ch.summaries(out, totals, stop, reason)
+
+
+class _ChunkLap:
+    """One lap of a chunk's variants, evaluated once, and the run solved lap-free from it.
+
+    Building it is pass 1: the lap's totals, each step's charge, and the
+    running sums every :data:`CHECKPOINT_STEPS` steps; the partial lap before
+    each stop's step (pass 2, :meth:`partial_sums`) then takes at most
+    :data:`CHECKPOINT_STEPS` steps from the checkpoint before it.
+    """
+
+    def __init__(self, task: _Task) -> None:
+        veh, s = task.vehicle, task.settings
+        self.settings = s
+        self.nv = nv = task.slope_pct.size
+        t = task.time_s - task.time_s[0]
+        self.dur = float(task.time_s[-1] - task.time_s[0])
+        self.t0, self.t1 = t[:-1], t[1:]
+        self.dt = self.t1 - self.t0
+        self.v0s, self.v1s = task.speed_mps[:-1], task.speed_mps[1:]
+        self.grade = None if task.grade_pct is None else task.grade_pct[:-1]
+        self.m = m = self.dt.size
+        # the compiled kernel (evsim.sim.kernel: numba is imported where a batch runs, not with
+        # evsim) with one row of parameters per variant
+        self.compiled = compiled = compiled_kernels()
+        self.packed = packed = compiled.Packed(veh, nv)
+        self.maps = (packed.speed_grid, packed.torque_grid, packed.table, packed.regen_table)
+        self.sl_v, self.pay_v, self.aux_v = (
+            _plain(x) for x in (task.slope_pct, task.payload_kg, task.auxiliary_w)
+        )
+        self.no_grade = np.zeros(0)
+        self.block_steps = max(1, min(task.chunk_cells, KERNEL_BLOCK_STEPS))
+        # pass 1
+        zeros = np.zeros((compiled.N_CELL, nv))
+        dq, lap_tot, self.checkpoints = self.lap_sums(
+            np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True
+        )
+        self.lap = dict(zip(_CELL_KEYS, lap_tot, strict=True))
+        self.cumq = np.cumsum(dq, axis=1)
+        del dq
+        self.cumd = np.cumsum(0.5 * (self.v0s + self.v1s) * self.dt)
+        self.q_lap = self.cumq[:, -1]
+        self.q_max = self.cumq.max(axis=1)
+        self.d_lap = float(self.cumd[-1])
+
+        self.cap = _col(veh.battery.capacity_c, nv)
+        self.soc0 = _col(veh.battery.initial_soc, nv)
+        self.tol = 1e-9 * self.cap
+        self.thresholds = sorted(s.soc_thresholds, reverse=True)
+        pending = [x for x in self.thresholds if np.any(x < self.soc0)]
+        self.lowest = pending[-1] if pending else None
+        lowest = self.lowest
+        self.q_stop = (self.soc0 - lowest) * self.cap if lowest is not None else np.full(nv, np.inf)
+        j_low = self.laps_needed(self.q_stop) if lowest is not None else np.full(nv, -1.0)
+        j_cap = int(np.max(j_low, initial=0)) + 2
+        self.exact_folds = j_cap <= 20_000
+        self.rows = np.arange(nv)
 
     def lap_sums(
-        start: NDArray[np.int64], upto: NDArray[np.int64], init: Array, first: bool
+        self, start: NDArray[np.int64], upto: NDArray[np.int64], init: Array, first: bool
     ) -> tuple[Array, Array, Array]:
         """evsim.sim.kernel.lap_sums over this chunk's variants (steps start..upto-1)."""
-        return compiled.lap_sums(
-            packed.params,
-            *maps,
-            _plain(v0s),
-            _plain(v1s),
-            _plain(dt),
-            no_grade if grade is None else _plain(grade),
+        grade = self.grade
+        return self.compiled.lap_sums(
+            self.packed.params,
+            *self.maps,
+            _plain(self.v0s),
+            _plain(self.v1s),
+            _plain(self.dt),
+            self.no_grade if grade is None else _plain(grade),
             grade is not None,
-            sl_v,
-            pay_v,
-            aux_v,
+            self.sl_v,
+            self.pay_v,
+            self.aux_v,
             np.require(start, dtype=np.int64, requirements=["C", "W"]),
             np.require(upto, dtype=np.int64, requirements=["C", "W"]),
             init,
             first,
             CHECKPOINT_STEPS if first else 0,
-            compiled_block_steps,
+            self.block_steps,
         )
 
-    # pass 1: the lap's totals, each step's charge, and the running sums every
-    # CHECKPOINT_STEPS steps; the partial lap before each stop's step (pass 2) then takes at
-    # most CHECKPOINT_STEPS steps from the checkpoint before it
-    zeros = np.zeros((compiled.N_CELL, nv))
-    dq, lap_tot, checkpoints = lap_sums(
-        np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True
-    )
-    lap = dict(zip(_CELL_KEYS, lap_tot, strict=True))
-
-    def partial_sums(kk: NDArray[np.intp]) -> dict[str, Array]:
+    def partial_sums(self, kk: NDArray[np.intp]) -> dict[str, Array]:
         """Sums over the steps before ``kk[r]`` of each variant."""
         c = kk // CHECKPOINT_STEPS
-        init = np.ascontiguousarray(checkpoints[:, np.arange(nv), c])
-        _, tot, _ = lap_sums(c * CHECKPOINT_STEPS, kk, init, False)
+        init = np.ascontiguousarray(self.checkpoints[:, np.arange(self.nv), c])
+        _, tot, _ = self.lap_sums(c * CHECKPOINT_STEPS, kk, init, False)
         return dict(zip(_CELL_KEYS, tot, strict=True))
 
-    cumq = np.cumsum(dq, axis=1)
-    del dq
-    cumd = np.cumsum(0.5 * (v0s + v1s) * dt)
-    q_lap = cumq[:, -1]
-    q_max = cumq.max(axis=1)
-    d_lap = float(cumd[-1])
+    def laps_needed(self, q_thr: Array) -> Array:
+        """Whole laps before the one in which the charge reaches ``q_thr`` (-1: never), estimated.
 
-    cap = _col(veh.battery.capacity_c, nv)
-    soc0 = _col(veh.battery.initial_soc, nv)
-    tol = 1e-9 * cap
-    thresholds = sorted(s.soc_thresholds, reverse=True)
-    pending = [x for x in thresholds if np.any(x < soc0)]
-    lowest = pending[-1] if pending else None
-
-    # laps before the crossing: the engine's own sequential sums (cumsum of repeats)
-    def laps_needed(q_thr: Array) -> Array:
+        ``j = ceil((Q_thr - q_max) / Q_lap)``, 0 where the first lap reaches it.
+        """
+        tol, q_max, q_lap = self.tol, self.q_max, self.q_lap
         with np.errstate(divide="ignore", invalid="ignore"):
             est = np.ceil((q_thr - tol - q_max) / q_lap)
         est = np.where(q_max >= q_thr - tol, 0.0, est)
         ok = (q_lap > 0) | (q_max >= q_thr - tol)
-        if not s.repeat:
+        if not self.settings.repeat:
             ok &= q_max >= q_thr - tol
         return np.where(ok, np.maximum(est, 0.0), -1.0)
 
-    q_stop = (soc0 - lowest) * cap if lowest is not None else np.full(nv, np.inf)
-    j_low = laps_needed(q_stop) if lowest is not None else np.full(nv, -1.0)
-    j_cap = int(np.max(j_low, initial=0)) + 2
-    exact_folds = j_cap <= 20_000
-
-    def fold(x: Array, j: Array) -> Array:
+    def fold(self, x: Array, j: Array) -> Array:
         """``x`` added ``j`` times to 0.0, sequentially (as the engine accumulates laps)."""
         ji = np.clip(j, 0, None).astype(np.int64)
-        if not exact_folds:
+        if not self.exact_folds:
             return ji * x
         jm = int(ji.max(initial=0))
         if jm == 0:
@@ -620,102 +661,127 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         reps = np.concatenate([np.zeros((ji.size, 1)), reps], axis=1)
         return reps[np.arange(ji.size), ji]
 
-    def first_lap(q_thr: Array) -> Array:
-        j = laps_needed(q_thr)
+    def first_lap(self, q_thr: Array) -> Array:
+        """Whole laps before the crossing of ``q_thr``, checked against the engine's own sequential sums."""
+        tol, q_max, q_lap = self.tol, self.q_max, self.q_lap
+        j = self.laps_needed(q_thr)
         # the estimate is one off at most where the sequential sums round differently
         for _ in range(2):
             ok = j >= 0
             lo = np.where(ok & (j > 0), j - 1, j)
-            earlier = ok & (j > 0) & (fold(q_lap, lo) + q_max >= q_thr - tol)
+            earlier = ok & (j > 0) & (self.fold(q_lap, lo) + q_max >= q_thr - tol)
             j = np.where(earlier, lo, j)
-            later = ok & (fold(q_lap, j) + q_max < q_thr - tol)
+            later = ok & (self.fold(q_lap, j) + q_max < q_thr - tol)
             j = np.where(later, j + 1, j)
         return j
 
-    rows = np.arange(nv)
-    out: dict[str, NDArray[Any]] = {}
-
-    def step_of(q_prev: Array, q_thr: Array, band: Array | float) -> Array:
-        hit = (q_prev[:, None] + cumq) >= (q_thr - band)[:, None]
+    def step_of(self, q_prev: Array, q_thr: Array, band: Array | float) -> Array:
+        """The first step of the lap at whose end ``q_prev + q_k`` reaches ``q_thr - band``."""
+        hit = (q_prev[:, None] + self.cumq) >= (q_thr - band)[:, None]
         return np.argmax(hit, axis=1)
 
-    def kernel_at(idx: Array, v0: Array, v1: Array, dtt: Array) -> dict[str, Array]:
+    def kernel_at(self, idx: Array, v0: Array, v1: Array, dtt: Array) -> dict[str, Array]:
         """One step per variant (step ``idx[r]`` of variant r), as step_kernel's (nv, 1) columns."""
-        slope = sl_v if grade is None else grade[idx] + sl_v
+        compiled = self.compiled
+        slope = self.sl_v if self.grade is None else self.grade[idx] + self.sl_v
         rows, fl = compiled.variant_steps(
-            packed.params,
-            *maps,
+            self.packed.params,
+            *self.maps,
             *(_plain(x) for x in (v0, v1, dtt, slope)),
-            pay_v,
-            aux_v,
+            self.pay_v,
+            self.aux_v,
         )
         k = {name: row[:, None] for name, row in zip(compiled.FLOAT_COLUMNS, rows, strict=True)}
         k.update((name, row[:, None]) for name, row in zip(compiled.FLAG_COLUMNS, fl, strict=True))
         return k
 
-    for i_thr, thr in enumerate(thresholds):
-        label = threshold_label(thr)
-        is_lowest = lowest is not None and i_thr == thresholds.index(lowest)
+    def threshold_range(self, thr: float, is_lowest: bool) -> tuple[Array, Array, Array]:
+        """Distance [m], time [s] and lap (1-based) at which each variant reaches SOC ``thr``.
+
+        Thresholds at or above the initial SOC are reached at the start; the
+        lowest is located by :meth:`stop_at_lowest` (its step is split).
+        Inside the step charge is linear in time (constant current).
+        """
+        nv, soc0, dt, v0s, v1s = self.nv, self.soc0, self.dt, self.v0s, self.v1s
         dist = np.full(nv, np.nan)
         tim = np.full(nv, np.nan)
         lapn = np.full(nv, -1, dtype=np.int64)
         at_start = thr >= soc0
         dist[at_start], tim[at_start], lapn[at_start] = 0.0, 0.0, 0
         if not is_lowest and not at_start.all():
-            q_thr = (soc0 - thr) * cap
-            j = first_lap(q_thr)
+            q_thr = (soc0 - thr) * self.cap
+            j = self.first_lap(q_thr)
             ok = (j >= 0) & ~at_start
-            qp = fold(q_lap, j)
-            kk = step_of(qp, q_thr, tol)
-            qb = np.where(kk > 0, qp + cumq[rows, np.maximum(kk - 1, 0)], qp)
-            cur = kernel_at(kk, v0s[kk], v1s[kk], dt[kk])["battery_current_a"][:, 0]
+            qp = self.fold(self.q_lap, j)
+            kk = self.step_of(qp, q_thr, self.tol)
+            qb = np.where(kk > 0, qp + self.cumq[self.rows, np.maximum(kk - 1, 0)], qp)
+            cur = self.kernel_at(kk, v0s[kk], v1s[kk], dt[kk])["battery_current_a"][:, 0]
             dtk = dt[kk]
             with np.errstate(divide="ignore", invalid="ignore"):
                 tau = np.where(cur > 0, np.clip((q_thr - qb) / cur, 0.0, dtk), dtk)
-            t0k = t0[kk] + j * dur
-            dp = fold(np.full(nv, d_lap), j)
-            db = np.where(kk > 0, dp + cumd[np.maximum(kk - 1, 0)], dp)
+            t0k = self.t0[kk] + j * self.dur
+            dp = self.fold(np.full(nv, self.d_lap), j)
+            db = np.where(kk > 0, dp + self.cumd[np.maximum(kk - 1, 0)], dp)
             acc = (v1s[kk] - v0s[kk]) / dtk
             dd = db + v0s[kk] * tau + 0.5 * acc * tau * tau
             dist = np.where(ok, dd, dist)
             tim = np.where(ok, t0k + tau, tim)
             lapn = np.where(ok, j + 1, lapn)
-        out[f"range_{label}_m"] = dist
-        out[f"time_{label}_s"] = tim
-        out[f"lap_{label}"] = lapn
+        return dist, tim, lapn
 
-    # the stop: the lowest threshold (its step split at the crossing, as the engine does)
-    totals = {key: np.full(nv, np.nan) for key in (*_SUM_KEYS, *FLAG_KINDS)}
-    stop = {
-        "distance_m": np.full(nv, np.nan),
-        "duration_s": np.full(nv, np.nan),
-        "charge_c": np.full(nv, np.nan),
-        "n_steps": np.full(nv, -1, dtype=np.int64),
-    }
-    reason = np.full(nv, "lowest SOC threshold", dtype=object)
-    if lowest is None:
-        reason[:] = "no threshold below the initial SOC"
-    else:
-        label = threshold_label(lowest)
-        j = first_lap(q_stop)
-        ok = (j >= 0) & (lowest < soc0)
+    def stop_at_lowest(
+        self,
+        lowest: float,
+        out: dict[str, NDArray[Any]],
+        totals: dict[str, Array],
+        stop: dict[str, Array],
+        reason: NDArray[Any],
+    ) -> NDArray[Any]:
+        """The run's stop at the lowest threshold: fills ``out``, ``totals``, ``stop``; returns the stop reasons.
+
+        Variants that never reach it stop at the end of a single pass, or
+        never (a repeating input that draws no net charge per lap).
+        """
+        s = self.settings
+        ok, jj, qp, kk, qb, tau = self._stop_crossing(lowest)
+        self._split_stop(threshold_label(lowest), ok, jj, qp, kk, qb, tau, out, totals, stop)
+        reason = np.where(
+            ok,
+            reason,
+            "no net charge drawn per lap: the threshold is never reached"
+            if s.repeat
+            else "end of input",
+        )
+        if not s.repeat:
+            self._end_of_input(~ok, totals, stop)
+        return reason
+
+    def _stop_crossing(self, lowest: float) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """Where the lowest threshold is crossed: (reached, laps before, charge of those laps, step, charge before the step, time into the step).
+
+        The time into the step is the engine's fixed point ``tau = (Q_thr -
+        q_before) / I(tau)`` (the split step at its own mean speed), run to
+        convergence (its first iterations are the engine's).
+        """
+        q_stop = self.q_stop
+        j = self.first_lap(q_stop)
+        ok = (j >= 0) & (lowest < self.soc0)
         jj = np.where(ok, j, 0)
-        qp = fold(q_lap, jj)
-        kk = step_of(qp, q_stop, 1e-12)
-        none = ~((qp[:, None] + cumq) >= (q_stop - 1e-12)[:, None]).any(axis=1)
-        kk = np.where(none, step_of(qp, q_stop, tol), kk)
-        qb = np.where(kk > 0, qp + cumq[rows, np.maximum(kk - 1, 0)], qp)
-        v0k, v1k, dtk = v0s[kk], v1s[kk], dt[kk]
-        cur = kernel_at(kk, v0k, v1k, dtk)["battery_current_a"][:, 0]
+        qp = self.fold(self.q_lap, jj)
+        kk = self.step_of(qp, q_stop, 1e-12)
+        none = ~((qp[:, None] + self.cumq) >= (q_stop - 1e-12)[:, None]).any(axis=1)
+        kk = np.where(none, self.step_of(qp, q_stop, self.tol), kk)
+        qb = np.where(kk > 0, qp + self.cumq[self.rows, np.maximum(kk - 1, 0)], qp)
+        v0k, v1k, dtk = self.v0s[kk], self.v1s[kk], self.dt[kk]
+        cur = self.kernel_at(kk, v0k, v1k, dtk)["battery_current_a"][:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
             tau = np.where(cur > 0, np.clip((q_stop - qb) / cur, 0.0, dtk), dtk)
         active = ok.copy()
-        # the engine's fixed point, run to convergence (its first iterations are the engine's)
         for _ in range(_SPLIT_ITERATIONS):
             if not active.any():
                 break
             vtau = v0k + (v1k - v0k) * tau / dtk
-            i_sub = kernel_at(kk, v0k, vtau, np.maximum(tau, 1e-12))["battery_current_a"][:, 0]
+            i_sub = self.kernel_at(kk, v0k, vtau, np.maximum(tau, 1e-12))["battery_current_a"][:, 0]
             stop_now = active & (i_sub <= 0)
             active &= ~stop_now
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -723,8 +789,30 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
             conv = active & (np.abs(new - tau) < 1e-13 * np.maximum(1.0, dtk))
             tau = np.where(active, new, tau)
             active &= ~conv
-        t0k = t0[kk] + jj * dur
-        t1k = t1[kk] + jj * dur
+        return ok, jj, qp, kk, qb, tau
+
+    def _split_stop(
+        self,
+        label: str,
+        ok: Array,
+        jj: Array,
+        qp: Array,
+        kk: Array,
+        qb: Array,
+        tau: Array,
+        out: dict[str, NDArray[Any]],
+        totals: dict[str, Array],
+        stop: dict[str, Array],
+    ) -> None:
+        """Split the stop's step at the crossing and sum the run up to it: ``jj`` laps, the partial lap, the split step.
+
+        A cut within 1e-9 s of the step's end takes the whole step; one at its
+        start (past the first step) takes none of it.
+        """
+        nv, m, dur, q_stop, lap = self.nv, self.m, self.dur, self.q_stop, self.lap
+        v0k, v1k, dtk = self.v0s[kk], self.v1s[kk], self.dt[kk]
+        t0k = self.t0[kk] + jj * dur
+        t1k = self.t1[kk] + jj * dur
         t_cut = t0k + tau
         at_end = np.abs(t_cut - t1k) <= 1e-9
         at_begin = (np.abs(t_cut - t0k) <= 1e-9) & (kk > 0) & ~at_end
@@ -733,26 +821,26 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         v_cut = np.where(at_end, v1k, slope_v * (t_cut - t0k) + v0k)
         t_end = np.where(at_end, t1k, t_cut)
         dt_sub = np.where(at_end, dtk, t_end - t0k)
-        ksub = kernel_at(kk, v0k, v_cut, np.where(at_begin, dtk, dt_sub))
+        ksub = self.kernel_at(kk, v0k, v_cut, np.where(at_begin, dtk, dt_sub))
         sub = {key: np.asarray(v)[:, 0] for key, v in _step_sums(ksub).items()}
         i2 = ksub["battery_current_a"][:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
             tau2 = np.where(i2 > 0, np.clip((q_stop - qb) / i2, 0.0, dt_sub), dt_sub)
             acc = (v_cut - v0k) / dt_sub
-        dp = fold(np.full(nv, d_lap), jj)
-        cd_before = np.where(kk > 0, cumd[np.maximum(kk - 1, 0)], 0.0)
+        dp = self.fold(np.full(nv, self.d_lap), jj)
+        cd_before = np.where(kk > 0, self.cumd[np.maximum(kk - 1, 0)], 0.0)
         db = np.where(kk > 0, dp + cd_before, dp)
         dd = db + v0k * tau2 + 0.5 * acc * tau2 * tau2
         d_sub = 0.5 * (v0k + v_cut) * dt_sub
         # partial lap: the steps before the split one
-        partial = partial_sums(np.where(ok, kk, 0))
+        partial = self.partial_sums(np.where(ok, kk, 0))
         include_sub = ~at_begin
         for key in (*_SUM_KEYS, *FLAG_KINDS):
-            full = fold(lap[key], jj) if key in _SUM_KEYS else jj * lap[key]
+            full = self.fold(lap[key], jj) if key in _SUM_KEYS else jj * lap[key]
             part = partial[key] + np.where(include_sub, sub[key], 0.0)
             totals[key] = np.where(ok, full + part, np.nan)
         dist_stop = dp + np.where(include_sub, cd_before + d_sub, cd_before)
-        cq_before = np.where(kk > 0, cumq[rows, np.maximum(kk - 1, 0)], 0.0)
+        cq_before = np.where(kk > 0, self.cumq[self.rows, np.maximum(kk - 1, 0)], 0.0)
         charge = qp + np.where(include_sub, cq_before + i2 * dt_sub, cq_before)
         stop["distance_m"] = np.where(ok, dist_stop, np.nan)
         stop["duration_s"] = np.where(ok, np.where(at_begin, t0k, t_end), np.nan)
@@ -762,34 +850,40 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         out[f"range_{label}_m"] = np.where(ok, rng, out.get(f"range_{label}_m", np.nan))
         out[f"time_{label}_s"] = np.where(ok, np.where(at_begin, t0k, t0k + tau2), np.nan)
         out[f"lap_{label}"] = np.where(ok, jj + 1, -1)
-        reason = np.where(
-            ok,
-            reason,
-            "no net charge drawn per lap: the threshold is never reached"
-            if s.repeat
-            else "end of input",
-        )
-        if not s.repeat:
-            # a single pass that does not reach the threshold stops at the end of the input
-            endp = ~ok
-            for key in (*_SUM_KEYS, *FLAG_KINDS):
-                totals[key] = np.where(endp, lap[key], totals[key])
-            stop["distance_m"] = np.where(endp, d_lap, stop["distance_m"])
-            stop["duration_s"] = np.where(endp, dur, stop["duration_s"])
-            stop["charge_c"] = np.where(endp, q_lap, stop["charge_c"])
-            stop["n_steps"] = np.where(endp, m, stop["n_steps"])
-    for key in _SUM_KEYS:
-        out[f"e_{key}_j"] = totals[key]
-    for f in FLAG_KINDS:
-        out[f"{f}_steps"] = np.where(np.isnan(totals[f]), -1, totals[f]).astype(np.int64)
-    out.update(stop)
-    out["stop_reason"] = reason.astype(str)
-    out["soc0"] = soc0
-    out["capacity_c"] = cap
-    out["lap_duration_s"] = np.full(nv, dur)
-    out["lap_charge_c"] = q_lap
-    out["cells"] = np.full(nv, m, dtype=np.int64)
-    return out
+
+    def _end_of_input(
+        self, endp: NDArray[np.bool_], totals: dict[str, Array], stop: dict[str, Array]
+    ) -> None:
+        """A single pass that does not reach the threshold stops at the end of the input: one lap's totals."""
+        lap = self.lap
+        for key in (*_SUM_KEYS, *FLAG_KINDS):
+            totals[key] = np.where(endp, lap[key], totals[key])
+        stop["distance_m"] = np.where(endp, self.d_lap, stop["distance_m"])
+        stop["duration_s"] = np.where(endp, self.dur, stop["duration_s"])
+        stop["charge_c"] = np.where(endp, self.q_lap, stop["charge_c"])
+        stop["n_steps"] = np.where(endp, self.m, stop["n_steps"])
+
+    def summaries(
+        self,
+        out: dict[str, NDArray[Any]],
+        totals: dict[str, Array],
+        stop: dict[str, Array],
+        reason: NDArray[Any],
+    ) -> dict[str, NDArray[Any]]:
+        """The chunk's summary columns (the batch's raw form, SI), completing ``out``."""
+        nv = self.nv
+        for key in _SUM_KEYS:
+            out[f"e_{key}_j"] = totals[key]
+        for f in FLAG_KINDS:
+            out[f"{f}_steps"] = np.where(np.isnan(totals[f]), -1, totals[f]).astype(np.int64)
+        out.update(stop)
+        out["stop_reason"] = reason.astype(str)
+        out["soc0"] = self.soc0
+        out["capacity_c"] = self.cap
+        out["lap_duration_s"] = np.full(nv, self.dur)
+        out["lap_charge_c"] = self.q_lap
+        out["cells"] = np.full(nv, self.m, dtype=np.int64)
+        return out
 
 
 # --------------------------------------------------------------------------- fallback
