@@ -10,21 +10,33 @@ the FASTSim venv (fastsim 3.1.0 pins polars < 2, see bench/FASTSIM.md)::
 For every ``<trip>.csv`` in ``--trips`` (default ``cycles/measured/tum_i3`` if it exists, else
 ``../shared/data/tum_i3/trips``; a dataset folder holding ``trips/`` is also accepted; the trip
 table ``trips.csv`` is looked for in that folder, next to it, or in the shared data folder) it
-builds a FASTSim cycle from ``time_s``, ``speed_kmh`` and a grade taken from ``elevation_m``, runs FASTSim's BEV with the i3's published parameters
-(``I3`` below, one source per value) and compares FASTSim's energy out of the pack terminals
-with ``energy_wh_measured`` (discharge positive).
+builds a FASTSim cycle from ``time_s``, ``speed_kmh`` and a grade taken from ``elevation_m``,
+runs FASTSim's BEV with the i3's published parameters (``I3`` below, one source per value)
+and compares FASTSim's energy out of the pack terminals with ``energy_wh_measured``
+(discharge positive).
 
-Grade from GPS elevation (noisy, with 1 m steps and jumps), over distance, not time:
+Grade from GPS elevation (noisy, with 1 m steps and level jumps), over distance, not time.
+``--grade evsim`` (default) gives FASTSim the very grade evsim simulates the trip with:
+``evsim.inputs.trips.grade_from_gps_elevation`` (step removal, median 100 m, mean 200 m on a
+5 m grid; its docstring has the details), loaded from its file alone because this venv has
+FASTSim's dependencies, not evsim's; that module needs only numpy.  ``--grade own`` is this
+script's simpler filter, for when that module is not at hand:
 
-1. distance s_i = cumulative trapezoid of the speed [m]; the elevation samples that share a
-   distance (standstill) are averaged;
-2. the elevation is interpolated linearly onto a grid of 10 m in s;
-3. a running median over 11 grid points (100 m) removes steps and spikes shorter than ~50 m;
-4. a centred moving average over 15 grid points (150 m) smooths what is left (both filters
+1. distance s_i = cumulative trapezoid of the speed [m];
+2. a GPS level step, an increment |dz| > 2 m + 0.3 ds between consecutive samples (steeper
+   than any road), is removed by shifting every later sample;
+3. the elevation samples that share a distance (standstill) are averaged, and the profile is
+   interpolated linearly onto a 10 m grid in s;
+4. a running median over 11 grid points (100 m) removes spikes shorter than ~50 m;
+5. a centred moving average over 15 grid points (150 m) smooths what is left (both filters
    pad the ends with the end value);
-5. the road slope sin(theta) = dz/ds is the central difference of the smoothed profile, taken
-   at each step's mid distance, and is given to FASTSim as its grade tan(theta) (FASTSim
-   treats ``grade`` as rise over run: it uses atan(grade)).
+6. the slope dz/ds of the smoothed profile (central differences), at each step's mid
+   distance, is the grade.
+
+Either way the grade is dz/ds, given to FASTSim as is; FASTSim, like evsim, takes the angle
+as atan(grade), so both see the same road.  evsim holds a sample's grade over the interval
+that starts at it, FASTSim uses ``grade[i]`` for the step that ends at sample i, so the
+evsim grade is shifted by one sample.
 
 Auxiliary load: FASTSim 3.1.0 has only a constant ``pwr_aux_base_watts`` (its other auxiliary
 loads come from its own cabin/HVAC thermal models, which are not given measured power), so
@@ -47,6 +59,7 @@ for _k in ("RUST_BACKTRACE", "RUST_LIB_BACKTRACE"):
 
 import argparse  # noqa: E402
 import csv  # noqa: E402
+import importlib.util  # noqa: E402
 import json  # noqa: E402
 import re  # noqa: E402
 import statistics  # noqa: E402
@@ -104,8 +117,10 @@ EM_CURVE_RESOURCE = "2022_Renault_Zoe_ZE50_R135.yaml"
 RES_EFFICIENCY = 1.0
 RES_POWER_MAX_W = 1e6  # not published; large, so that only the motor limits power
 
-# grade filter (module docstring)
+# --grade own (module docstring)
 GRID_M = 10.0
+STEP_M = 2.0  # a level step is |dz| > STEP_M + STEP_GRADE * ds
+STEP_GRADE = 0.3
 MEDIAN_POINTS = 11  # 100 m
 MEAN_POINTS = 15  # 150 m
 
@@ -197,26 +212,65 @@ def _running(x: np.ndarray, n: int, fn) -> np.ndarray:
     return fn(np.lib.stride_tricks.sliding_window_view(xp, n), axis=1)
 
 
-def grade_from_elevation(t: np.ndarray, v_mps: np.ndarray, z_m: np.ndarray) -> dict:
-    """FASTSim grade per sample (tan theta) from GPS elevation; see the module docstring.
+def grade_own(t: np.ndarray, v_mps: np.ndarray, z_m: np.ndarray) -> dict:
+    """``--grade own``: grade dz/ds per interval i -> i+1 (module docstring, steps 1-6).
 
-    Returns the grade array (value i applies to the step ending at sample i; 0 at sample 0),
-    the smoothed elevation at each sample and the distances.
+    ``z_m`` must have no gaps.  Returns the grade per sample (the interval that starts at the
+    sample; the last copies the one before), the smoothed elevation and the removed steps.
     """
     dt = np.diff(t)
-    s = np.concatenate(([0.0], np.cumsum(0.5 * (v_mps[1:] + v_mps[:-1]) * dt)))
+    ds = 0.5 * (v_mps[1:] + v_mps[:-1]) * dt
+    s = np.concatenate(([0.0], np.cumsum(ds)))
+    dz = np.diff(z_m)
+    is_step = np.abs(dz) > STEP_M + STEP_GRADE * ds
+    z = z_m - np.concatenate(([0.0], np.cumsum(np.where(is_step, dz, 0.0))))
     s_u, inv = np.unique(s, return_inverse=True)
-    z_u = np.bincount(inv, weights=z_m) / np.bincount(inv)
+    z_u = np.bincount(inv, weights=z) / np.bincount(inv)
     grid = np.arange(0.0, s_u[-1] + GRID_M, GRID_M)
     z_grid = np.interp(grid, s_u, z_u)
-    z_med = _running(z_grid, MEDIAN_POINTS, np.median)
-    z_smooth = _running(z_med, MEAN_POINTS, np.mean)
+    z_smooth = _running(_running(z_grid, MEDIAN_POINTS, np.median), MEAN_POINTS, np.mean)
     slope_grid = np.gradient(z_smooth, GRID_M) if len(grid) > 1 else np.zeros_like(grid)
-    s_mid = 0.5 * (s[1:] + s[:-1])
-    sin_th = np.clip(np.interp(s_mid, grid, slope_grid), -0.5, 0.5)
-    tan_th = sin_th / np.sqrt(1.0 - sin_th**2)
-    grade = np.concatenate(([0.0], tan_th))
-    return {"grade": grade, "z_smooth": np.interp(s, grid, z_smooth), "dist_m": s}
+    slope = np.interp(0.5 * (s[1:] + s[:-1]), grid, slope_grid)
+    return {
+        "grade": np.append(slope, slope[-1]),
+        "elevation_m": np.interp(s, grid, z_smooth),
+        "steps": [int(i) for i in np.flatnonzero(is_step)],
+    }
+
+
+def load_evsim_grade():
+    """evsim's ``grade_from_gps_elevation``, from ``evsim/inputs/trips.py`` alone.
+
+    The FASTSim venv cannot import the evsim package (other dependencies), but that module
+    needs only numpy; it is executed on its own under a private name.
+    """
+    path = ROOT / "evsim" / "inputs" / "trips.py"
+    name = "_evsim_trips_for_fastsim_bench"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None or not path.is_file():
+        raise ValueError(f"{path}: not found; use --grade own")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # its dataclasses look their module up
+    try:
+        spec.loader.exec_module(mod)
+        fn = mod.grade_from_gps_elevation
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"{path}: cannot be loaded on its own ({exc}); use --grade own") from None
+
+    def grade(t: np.ndarray, v_mps: np.ndarray, z_m: np.ndarray) -> dict:
+        g = fn(t, v_mps, z_m)
+        return {
+            "grade": np.asarray(g.grade_pct) / 100.0,
+            "elevation_m": np.asarray(g.elevation_m),
+            "steps": list(g.steps),
+        }
+
+    return grade
+
+
+def fastsim_grade(grade_start: np.ndarray) -> np.ndarray:
+    """Grade per sample for the interval that starts there -> FASTSim's, for the one that ends."""
+    return np.concatenate(([grade_start[0]], grade_start[:-1]))
 
 
 # --- FASTSim vehicle and cycle -----------------------------------------------------------------
@@ -311,11 +365,12 @@ def soc_start_of(row: dict[str, str]) -> float:
     return 0.8 if soc is None else min(max(soc, 0.05), 0.95)
 
 
-def run_trip(path: Path, row: dict[str, str], args, curve) -> dict:
+def run_trip(path: Path, row: dict[str, str], args, curve, grade_fn) -> dict:
     d = read_trip(path)
     t = d["time_s"] - d["time_s"][0]
     v = np.maximum(fill_gaps(t, d["speed_kmh"]) / 3.6, 0.0)
-    z = fill_gaps(t, d["elevation_m"])
+    # evsim's filter takes the gaps (NaN) itself; the own one wants them filled in time
+    z = d["elevation_m"] if args.grade == "evsim" else fill_gaps(t, d["elevation_m"])
     aux_meas = fill_gaps(t, d["heating_power_w"]) + fill_gaps(t, d["aircon_power_w"])
     if args.no_summer_heating and row.get("season") == "summer":
         aux_meas = fill_gaps(t, d["aircon_power_w"])
@@ -325,14 +380,15 @@ def run_trip(path: Path, row: dict[str, str], args, curve) -> dict:
     aux_w = I3["aux_base_w"] + aux_mean_w
     extra = extra_load_kg(row.get("note", "")) if args.extra_load == "notes" else 0.0
     mass = I3["mass_kg"] + extra
-    g = grade_from_elevation(t, v, z)
+    g = grade_fn(t, v, z)
+    z_f = g["elevation_m"]
 
     cyc = fastsim.Cycle.from_dict(
         {
             "time_seconds": t.tolist(),
             "speed_meters_per_second": v.tolist(),
-            "grade": g["grade"].tolist(),
-            "init_elev_meters": float(g["z_smooth"][0]),
+            "grade": fastsim_grade(g["grade"]).tolist(),
+            "init_elev_meters": float(z_f[0]),
         }
     )
     veh = fastsim.Vehicle.from_dict(vehicle_dict(mass, aux_w, soc_start_of(row), curve))
@@ -346,7 +402,8 @@ def run_trip(path: Path, row: dict[str, str], args, curve) -> dict:
         "extra_load_kg": extra,
         "aux_w": aux_w,
         "aux_measured_mean_w": aux_mean_w,
-        "elevation_gain_smoothed_m": float(g["z_smooth"][-1] - g["z_smooth"][0]),
+        "elevation_change_filtered_m": float(z_f[-1] - z_f[0]),
+        "gps_steps_removed": len(g["steps"]),
         "note": row.get("note", ""),
     }
     sd = fastsim.SimDrive(veh, cyc)
@@ -424,7 +481,7 @@ def print_table(rows: list[dict], summ: dict) -> None:
     for r in rows:
         lead = (
             f"{r['trip']:<8}{r['season']:<8}{r['distance_km'] or float('nan'):>7.2f}"
-            f"{r['aux_w']:>7.0f}{r['extra_load_kg']:>5.0f}{r['elevation_gain_smoothed_m']:>6.0f}"
+            f"{r['aux_w']:>7.0f}{r['extra_load_kg']:>5.0f}{r['elevation_change_filtered_m']:>6.0f}"
             f"{r['energy_wh_measured'] or float('nan'):>9.0f}"
         )
         if "error" in r:
@@ -469,6 +526,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="leave heating_power_w out of the summer trips' aux (the README distrusts it)",
     )
+    ap.add_argument(
+        "--grade",
+        choices=("evsim", "own"),
+        default="evsim",
+        help="GPS grade filter: evsim's own (the same road evsim sees) or this script's",
+    )
     args = ap.parse_args(argv)
     trips_dir = args.trips or default_trips_dir()
     files = trip_files(trips_dir)
@@ -487,17 +550,18 @@ def main(argv: list[str] | None = None) -> int:
     try:
         table_path, table = read_trip_table(trips_dir)
         curve = em_curve()
+        grade_fn = load_evsim_grade() if args.grade == "evsim" else grade_own
         rows = []
         for path in files:
             if path.stem not in table:
                 raise ValueError(f"{path}: trip {path.stem!r} is not in {table_path}")
-            rows.append(run_trip(path, table[path.stem], args, curve))
+            rows.append(run_trip(path, table[path.stem], args, curve, grade_fn))
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summ = summary(rows)
     print_table(rows, summ)
-    print(f"trips: {trips_dir}   table: {table_path}")
+    print(f"trips: {trips_dir}   table: {table_path}   grade filter: {args.grade}")
     if args.json:
         report = {
             "fastsim_version": fastsim.__version__,
@@ -507,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
             "options": {
                 "extra_load": args.extra_load,
                 "no_summer_heating": args.no_summer_heating,
+                "grade": args.grade,
             },
             "config": {
                 "i3": I3,
@@ -514,10 +579,14 @@ def main(argv: list[str] | None = None) -> int:
                 "traction": TRACTION,
                 "em_curve": {"source": EM_CURVE_RESOURCE, "grid": curve[0], "values": curve[1]},
                 "res_efficiency": RES_EFFICIENCY,
-                "grade_filter": {
+                "grade_filter": "evsim.inputs.trips.grade_from_gps_elevation"
+                if args.grade == "evsim"
+                else {
                     "grid_m": GRID_M,
                     "median_points": MEDIAN_POINTS,
                     "mean_points": MEAN_POINTS,
+                    "step_m": STEP_M,
+                    "step_grade": STEP_GRADE,
                 },
                 "aux": "constant per trip: aux_base_w + time mean of heating + aircon",
             },
