@@ -1141,42 +1141,20 @@ def run_batch(
     t_start = time.perf_counter()
     vs = variant_set(variants, vehicle, bounds)
     n = vs.n
-    m_steps = max(trace.time_s.size - 1, 1)
-    if workers is None:
-        # small batches: starting processes costs more than it saves
-        nw = default_workers() if n * m_steps >= SMALL_BATCH_CELLS else 1
-    else:
-        nw = max(1, int(workers))
-    if scheduler is None:
-        env = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip()
-        scheduler = env or None
+    m = max(trace.time_s.size - 1, 1)
+    nw, scheduler = _workers_and_scheduler(n * m, workers, scheduler)
     sl, pay, aux = _loads(vs, settings)
     why = needs_simulate(settings)
-    m = max(trace.time_s.size - 1, 1)
     prog = Progress(n, label, enabled=progress if progress is not None else None)
     if progress is None and n * m < 5_000_000:
         prog.enabled = False
-    tasks: list[Any] = []
-    sizes: list[int] = []
-    order: list[NDArray[np.intp]] = []
+    fn: Callable[[Any], dict[str, NDArray[Any]]]
     if why is not None:
         say(
             f"  {label}: {why} is beyond the batch: {n} variant(s) run one by one with evsim.sim.engine.simulate"
         )
-        per = max(1, min(64, math.ceil(n / max(nw * 4, 1))))
-        for a in range(0, n, per):
-            idx = np.arange(a, min(a + per, n))
-            tasks.append(
-                _SimTask(
-                    tuple(vs.vehicle(int(i)) for i in idx),
-                    tuple(vs.settings(int(i), settings) for i in idx),
-                    trace,
-                )
-            )
-            sizes.append(idx.size)
-            order.append(idx)
-        fn: Callable[[Any], dict[str, NDArray[Any]]] = _eval_simulate
-        engine = "simulate"
+        tasks, sizes, order = _simulate_tasks(vs, trace, settings, nw)
+        fn, engine = _eval_simulate, "simulate"
     else:
         groups = _groups(vs)
         if len(groups) > 1:
@@ -1184,37 +1162,11 @@ def run_batch(
                 f"  {label}: {len(groups)} groups of variants (the kernel takes "
                 f"{', '.join(p for p in scalar_only_parameters() if p in vs.columns)} only as scalars)"
             )
-        nv_chunk = max(1, chunk_cells // m)
-        for idx_g in groups:
-            for a in range(0, idx_g.size, nv_chunk):
-                idx = idx_g[a : a + nv_chunk]
-                tasks.append(
-                    _Task(
-                        _stack(vs, idx),
-                        np.asarray(trace.time_s, dtype=float),
-                        np.asarray(trace.speed_mps, dtype=float),
-                        None if trace.grade_pct is None else np.asarray(trace.grade_pct, float),
-                        settings,
-                        sl[idx],
-                        pay[idx],
-                        aux[idx],
-                        chunk_cells,
-                    )
-                )
-                sizes.append(idx.size)
-                order.append(idx)
-        fn = _eval_chunk
-        engine = "batch"
+        tasks, sizes, order = _chunk_tasks(vs, groups, trace, settings, (sl, pay, aux), chunk_cells)
+        fn, engine = _eval_chunk, "batch"
     parts = _run_tasks(fn, tasks, sizes, workers=nw, scheduler=scheduler, progress=prog)
     prog.close()
-    raw: dict[str, NDArray[Any]] = {}
-    if parts:
-        keys = list(parts[0])
-        perm = np.concatenate(order)
-        inv = np.empty_like(perm)
-        inv[perm] = np.arange(perm.size)
-        for key in keys:
-            raw[key] = np.concatenate([p[key] for p in parts])[inv]
+    raw = _in_input_order(parts, order)
     df = _frame(vs, raw, settings, engine)
     if stats is not None:
         el = time.perf_counter() - t_start
@@ -1229,6 +1181,105 @@ def run_batch(
             scheduler=None if scheduler is None else str(scheduler),
         )
     return df
+
+
+def _workers_and_scheduler(cells: int, workers: int | None, scheduler: Any) -> tuple[int, Any]:
+    """Local processes to run on, and the Dask scheduler (``EVSIM_DASK_SCHEDULER`` by default).
+
+    Small batches (under :data:`SMALL_BATCH_CELLS` kernel cells) run in this
+    process unless ``workers`` says otherwise: starting processes costs more
+    than it saves.
+    """
+    if workers is None:
+        nw = default_workers() if cells >= SMALL_BATCH_CELLS else 1
+    else:
+        nw = max(1, int(workers))
+    if scheduler is None:
+        env = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip()
+        scheduler = env or None
+    return nw, scheduler
+
+
+_Tasks = tuple[list[Any], list[int], list[NDArray[np.intp]]]
+
+
+def _simulate_tasks(vs: VariantSet, trace: Trace, settings: RunSettings, nw: int) -> _Tasks:
+    """The fallback's tasks (variants run by :func:`evsim.sim.engine.simulate`): tasks, their sizes, their variants.
+
+    At most 64 variants a task, about four tasks per worker.
+    """
+    n = vs.n
+    tasks: list[Any] = []
+    sizes: list[int] = []
+    order: list[NDArray[np.intp]] = []
+    per = max(1, min(64, math.ceil(n / max(nw * 4, 1))))
+    for a in range(0, n, per):
+        idx = np.arange(a, min(a + per, n))
+        tasks.append(
+            _SimTask(
+                tuple(vs.vehicle(int(i)) for i in idx),
+                tuple(vs.settings(int(i), settings) for i in idx),
+                trace,
+            )
+        )
+        sizes.append(idx.size)
+        order.append(idx)
+    return tasks, sizes, order
+
+
+def _chunk_tasks(
+    vs: VariantSet,
+    groups: list[NDArray[np.intp]],
+    trace: Trace,
+    settings: RunSettings,
+    loads: tuple[Array, Array, Array],
+    chunk_cells: int,
+) -> _Tasks:
+    """The batch's chunks, group by group: tasks, their sizes, their variants.
+
+    A chunk holds at most ``chunk_cells // steps`` variants (at least one):
+    its boundaries depend on ``chunk_cells`` only, never on the workers.
+    """
+    sl, pay, aux = loads
+    m = max(trace.time_s.size - 1, 1)
+    tasks: list[Any] = []
+    sizes: list[int] = []
+    order: list[NDArray[np.intp]] = []
+    nv_chunk = max(1, chunk_cells // m)
+    for idx_g in groups:
+        for a in range(0, idx_g.size, nv_chunk):
+            idx = idx_g[a : a + nv_chunk]
+            tasks.append(
+                _Task(
+                    _stack(vs, idx),
+                    np.asarray(trace.time_s, dtype=float),
+                    np.asarray(trace.speed_mps, dtype=float),
+                    None if trace.grade_pct is None else np.asarray(trace.grade_pct, float),
+                    settings,
+                    sl[idx],
+                    pay[idx],
+                    aux[idx],
+                    chunk_cells,
+                )
+            )
+            sizes.append(idx.size)
+            order.append(idx)
+    return tasks, sizes, order
+
+
+def _in_input_order(
+    parts: list[dict[str, NDArray[Any]]], order: list[NDArray[np.intp]]
+) -> dict[str, NDArray[Any]]:
+    """The tasks' columns joined and put back in the variants' input order."""
+    raw: dict[str, NDArray[Any]] = {}
+    if parts:
+        keys = list(parts[0])
+        perm = np.concatenate(order)
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        for key in keys:
+            raw[key] = np.concatenate([p[key] for p in parts])[inv]
+    return raw
 
 
 def _groups(vs: VariantSet) -> list[NDArray[np.intp]]:
