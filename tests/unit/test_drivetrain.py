@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from evsim.physics import drivetrain as drv
+from evsim.physics.equation import elementwise
 
 HAND = 1e-12
 EXACT = 1e-3
@@ -77,13 +78,13 @@ def test_shaft_power_speed_torque_at_50_kmh():
 def test_shaft_functions_on_arrays():
     v = np.array([0.0, 5.0, V50, 22.5])
     f = np.array([0.0, 150.0, F_S, 400.0])
-    np.testing.assert_allclose(drv.shaft_power_w(f, v), f * v, rtol=HAND)
-    n = drv.shaft_speed_rpm(v, D_WHEEL)
+    np.testing.assert_allclose(elementwise(drv.shaft_power_w, f, v), f * v, rtol=HAND)
+    n = elementwise(drv.shaft_speed_rpm, v, D_WHEEL)
     np.testing.assert_allclose(n, 60.0 * v / (math.pi * D_WHEEL), rtol=HAND)
-    np.testing.assert_allclose(drv.shaft_torque_nm(f, R_WHEEL), f * R_WHEEL, rtol=HAND)
-    np.testing.assert_allclose(drv.motor_speed_rpm(n, I_GEAR), n * I_GEAR, rtol=HAND)
+    np.testing.assert_allclose(elementwise(drv.shaft_torque_nm, f, R_WHEEL), f * R_WHEEL, rtol=HAND)
+    np.testing.assert_allclose(elementwise(drv.motor_speed_rpm, n, I_GEAR), n * I_GEAR, rtol=HAND)
     # variants x time: two gear ratios
-    nm = drv.motor_speed_rpm(n, np.array([[8.59], [10.5]]))
+    nm = elementwise(drv.motor_speed_rpm, n, np.array([[8.59], [10.5]]))
     assert nm.shape == (2, 4)
     np.testing.assert_allclose(nm[1], nm[0] * 10.5 / 8.59, rtol=HAND)
 
@@ -100,7 +101,7 @@ def test_motor_torque_motoring_at_50_kmh():
 
 def test_gearbox_both_directions_torque():
     m_s = np.array([62.21, 0.0, -62.21])
-    m_m = drv.motor_torque_nm(m_s, I_GEAR, ETA_G)
+    m_m = elementwise(drv.motor_torque_nm, m_s, I_GEAR, ETA_G)
     # motoring: the motor supplies more than the wheel needs; recuperation: it gets less back
     np.testing.assert_allclose(
         m_m, [62.21 / (ETA_G * I_GEAR), 0.0, -62.21 * ETA_G / I_GEAR], rtol=HAND
@@ -110,7 +111,7 @@ def test_gearbox_both_directions_torque():
 
 def test_gearbox_both_directions_power_and_loss():
     p_s = np.array([3158.0, 0.0, -5000.0])
-    p_m = drv.motor_mech_power_w(p_s, ETA_G)
+    p_m = elementwise(drv.motor_mech_power_w, p_s, ETA_G)
     np.testing.assert_allclose(p_m, [3158.0 / ETA_G, 0.0, -5000.0 * ETA_G], rtol=HAND)
     loss = p_m - p_s  # gearbox loss, >= 0 whichever way the power flows
     assert np.all(loss >= 0.0)
@@ -133,13 +134,34 @@ def test_motor_power_eq_11_at_50_kmh_and_consistency_with_gearbox_power():
 def test_rotational_power_equals_gearbox_power_in_both_directions():
     v = np.array([5.0, 13.0, 20.0, 20.0, 8.0])
     f = np.array([300.0, 227.0, 500.0, -900.0, -200.0])
-    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, D_WHEEL), I_GEAR)
-    m_m = drv.motor_torque_nm(drv.shaft_torque_nm(f, R_WHEEL), I_GEAR, ETA_G)
+    n_m = elementwise(drv.motor_speed_rpm, elementwise(drv.shaft_speed_rpm, v, D_WHEEL), I_GEAR)
+    m_s = elementwise(drv.shaft_torque_nm, f, R_WHEEL)
+    m_m = elementwise(drv.motor_torque_nm, m_s, I_GEAR, ETA_G)
     np.testing.assert_allclose(
-        drv.rotational_power_w(n_m, m_m),
-        drv.motor_mech_power_w(drv.shaft_power_w(f, v), ETA_G),
+        elementwise(drv.rotational_power_w, n_m, m_m),
+        elementwise(drv.motor_mech_power_w, elementwise(drv.shaft_power_w, f, v), ETA_G),
         rtol=1e-12,
     )
+
+
+def test_angular_speed_torque_from_power_and_wheel_power_from_motor():
+    # the paper's 4164 rpm motor speed at 50 km/h: omega = pi n / 30 = 436.05 rad/s
+    omega = float(drv.angular_speed_radps(4164.0))
+    assert omega == pytest.approx(4164.0 * math.pi / 30.0, rel=HAND)
+    assert omega == pytest.approx(436.05, rel=EXACT)
+    # 3222 W at that speed is the paper's 7.39 N m motor torque (eq. 11 solved for M)
+    assert float(drv.torque_from_power_nm(3222.0, omega)) == pytest.approx(7.39, rel=EXACT)
+    assert float(drv.torque_from_power_nm(-3222.0, omega)) == pytest.approx(
+        -3222.0 / omega, rel=HAND
+    )
+    # at standstill no torque is needed, whatever the power (no division by zero)
+    np.testing.assert_array_equal(
+        elementwise(drv.torque_from_power_nm, np.array([3222.0, -3222.0, 0.0]), 0.0), 0.0
+    )
+    # recuperation: the wheel gives P_m / eta_g, the inverse of motor_mech_power_w
+    p_m = float(drv.motor_mech_power_w(-5000.0, ETA_G))
+    assert float(drv.wheel_power_from_motor_w(p_m, ETA_G)) == pytest.approx(-5000.0, rel=HAND)
+    assert float(drv.wheel_power_from_motor_w(-4900.0, ETA_G)) == pytest.approx(-5000.0, rel=HAND)
 
 
 # --------------------------------------------------------------------------- eqs. (15)-(17)
@@ -161,11 +183,13 @@ def test_wheel_torque_force_and_acceleration_check():
 def test_wheel_torque_and_acceleration_on_arrays():
     t = np.array([0.0, 26.5, 53.0])
     np.testing.assert_allclose(
-        drv.wheel_torque_from_motor_nm(t, I_GEAR, ETA_G), t * I_GEAR * ETA_G, rtol=HAND
+        elementwise(drv.wheel_torque_from_motor_nm, t, I_GEAR, ETA_G),
+        t * I_GEAR * ETA_G,
+        rtol=HAND,
     )
     masses = np.array([1000.0, 1140.0])
     np.testing.assert_allclose(
-        drv.acceleration_from_wheel_force_mps2(1630.7, masses, 1.1),
+        elementwise(drv.acceleration_from_wheel_force_mps2, 1630.7, masses, 1.1),
         1630.7 / (1.1 * masses),
         rtol=HAND,
     )

@@ -16,6 +16,7 @@ from evsim.errors import InputError, MapError
 from evsim.inputs.motor_maps import read_map_csv, write_map_csv
 from evsim.model.components import EfficiencyMap, LossModel, Motor
 from evsim.physics import motor as mot
+from evsim.physics.equation import elementwise
 
 HAND = 1e-12
 X = np.array([0.0, 1.0, 3.0, 6.0])  # deliberately uneven grid
@@ -26,15 +27,42 @@ XX, YY = np.meshgrid(X, Y, indexing="ij")
 # --------------------------------------------------------------------------- bilinear lookup
 
 
+def lookup(x, y, table, xq, yq, uniform=(False, False)):  # type: ignore[no-untyped-def]
+    """``map_efficiency`` on the grid (X, Y) at every point of ``xq`` x ``yq`` (broadcast)."""
+    su, tu = uniform
+    return elementwise(
+        lambda a, b: mot.map_efficiency(x, y, table, su, tu, a, b), xq, yq, outputs=2
+    )
+
+
+def test_axis_position_finds_the_cell_and_the_fraction():
+    assert not mot.is_uniform(X)
+    # X = 0, 1, 3, 6: 2.5 lies in cell 1 (1..3), half way
+    assert mot.axis_position(X, False, 2.5) == (1, 0.75, False)
+    assert mot.axis_position(X, False, 3.0) == (2, 0.0, False)  # a node starts its cell
+    assert mot.axis_position(X, False, 6.0) == (2, 1.0, False)  # the top edge is inside
+    # outside: clamped to the edge, fraction 0 or 1, flagged; never extrapolated
+    assert mot.axis_position(X, False, -1.0) == (0, 0.0, True)
+    assert mot.axis_position(X, False, 10.0) == (2, 1.0, True)
+    # a uniform axis finds the same cell by arithmetic (the fraction to rounding, 1e-14)
+    u = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
+    assert mot.is_uniform(u)
+    for x in (-0.3, 0.0, 0.2, 0.5, 1.26, 2.0, 2.4):
+        i_fast, f_fast, out_fast = mot.axis_position(u, True, x)
+        i_search, f_search, out_search = mot.axis_position(u, False, x)
+        assert (i_fast, out_fast) == (i_search, out_search)
+        assert f_fast == pytest.approx(f_search, abs=1e-14)
+
+
 def test_bilinear_is_exact_on_a_plane_scalar_and_array():
     plane = 2.0 + 0.5 * XX - 0.3 * YY
     rng = np.random.default_rng(7)
     xq = rng.uniform(0.0, 6.0, 200)
     yq = rng.uniform(0.0, 5.0, 200)
-    got, outside = mot.bilinear(X, Y, plane, xq, yq)
+    got, outside = lookup(X, Y, plane, xq, yq)
     np.testing.assert_allclose(got, 2.0 + 0.5 * xq - 0.3 * yq, rtol=HAND, atol=1e-13)
     assert not outside.any()
-    val, out1 = mot.bilinear(X, Y, plane, 2.5, 4.0)
+    val, out1 = mot.map_efficiency(X, Y, plane, False, False, 2.5, 4.0)
     assert float(val) == pytest.approx(2.0 + 1.25 - 1.2, rel=HAND)
     assert not bool(out1)
 
@@ -43,22 +71,25 @@ def test_bilinear_is_exact_on_a_bilinear_function_and_broadcasts():
     f = 1.0 + XX + YY + XX * YY  # bilinear in each cell: reproduced exactly
     xq = np.array([[0.5], [2.0], [5.9]])  # (3, 1) x (4,) -> (3, 4)
     yq = np.array([0.0, 1.0, 3.3, 5.0])
-    got, outside = mot.bilinear(X, Y, f, xq, yq)
+    got, outside = lookup(X, Y, f, xq, yq)
     assert got.shape == (3, 4)
     assert outside.shape == (3, 4)
     np.testing.assert_allclose(got, 1.0 + xq + yq + xq * yq, rtol=HAND)
     # grid nodes return the table value itself
-    node, _ = mot.bilinear(X, Y, f, X[2], Y[1])
+    node, _ = mot.map_efficiency(X, Y, f, False, False, X[2], Y[1])
     assert float(node) == f[2, 1]
 
 
 def test_bilinear_outside_the_grid_clamps_to_the_edge_and_flags():
-    plane = 2.0 + 0.5 * XX - 0.3 * YY
-    xq = np.array([-1.0, 10.0, 3.0, 3.0, 6.0, 0.0, 10.0])
-    yq = np.array([1.0, 1.0, -2.0, 9.0, 5.0, 0.0, 9.0])
-    got, outside = mot.bilinear(X, Y, plane, xq, yq)
+    # the lookup reads |n| and |T|, so to reach below the grid's lower edges
+    # this test shifts the grid to start at 1 (speed) and 1 (torque)
+    xs, ys = X + 1.0, Y + 1.0
+    plane = 2.0 + 0.5 * (XX + 1.0) - 0.3 * (YY + 1.0)
+    xq = np.array([0.5, 10.0, 3.0, 3.0, 7.0, 1.0, 10.0])
+    yq = np.array([2.0, 2.0, 0.0, 9.0, 6.0, 1.0, 9.0])
+    got, outside = lookup(xs, ys, plane, xq, yq)
     # documented behaviour: the value at the nearest edge point, never an extrapolation
-    xc, yc = np.clip(xq, 0.0, 6.0), np.clip(yq, 0.0, 5.0)
+    xc, yc = np.clip(xq, 1.0, 7.0), np.clip(yq, 1.0, 6.0)
     np.testing.assert_allclose(got, 2.0 + 0.5 * xc - 0.3 * yc, rtol=HAND)
     # points on the edge itself are inside
     np.testing.assert_array_equal(outside, [True, True, True, True, False, False, True])
@@ -66,8 +97,12 @@ def test_bilinear_outside_the_grid_clamps_to_the_edge_and_flags():
 
 def test_map_efficiency_reads_the_magnitudes():
     eta = 0.7 + 0.01 * XX + 0.02 * YY
-    a, _ = mot.map_efficiency(X, Y, eta, np.array([2.0, -2.0, 2.0]), np.array([3.0, 3.0, -3.0]))
+    a, _ = lookup(X, Y, eta, np.array([2.0, -2.0, 2.0]), np.array([3.0, 3.0, -3.0]))
     assert a[0] == a[1] == a[2]
+    # -10 rpm reads the map at 10 rpm: beyond the top edge, so clamped and flagged
+    e, out = mot.map_efficiency(X, Y, eta, False, False, -10.0, 1.0)
+    assert e == pytest.approx(0.7 + 0.06 + 0.02, rel=HAND)
+    assert out
 
 
 # --------------------------------------------------------------------------- envelope
@@ -80,7 +115,7 @@ N_BASE = 30.0 * P_MAX / (math.pi * T0)  # 3426.0 rpm
 def test_envelope_constant_torque_then_constant_power_then_zero():
     assert math.isclose(N_BASE, 3426.0, abs_tol=0.5)
     n = np.array([0.0, 1000.0, N_BASE, 5000.0, N_MAX, N_MAX + 1.0, 9000.0])
-    t = mot.max_torque_nm(n, T0, P_MAX, N_MAX)
+    t = elementwise(mot.max_torque_nm, n, T0, P_MAX, N_MAX)
     omega = n * math.pi / 30.0
     expected = [53.0, 53.0, 53.0, P_MAX / omega[3], P_MAX / omega[4], 0.0, 0.0]
     np.testing.assert_allclose(t, expected, rtol=1e-12)
@@ -103,9 +138,14 @@ def test_motor_component_envelope_and_base_speed(e2o):
 
 
 def test_electrical_power_both_directions():
-    p = mot.electrical_power_w(np.array([3222.0, 0.0, -4000.0]), np.array([0.854, 0.9, 0.8]))
+    p = elementwise(
+        mot.electrical_power_w, np.array([3222.0, 0.0, -4000.0]), np.array([0.854, 0.9, 0.8])
+    )
     np.testing.assert_allclose(p, [3222.0 / 0.854, 0.0, -4000.0 * 0.8], rtol=HAND)
     assert float(mot.electrical_power_w(1000.0, 0.5)) == pytest.approx(2000.0, rel=HAND)
+    # an efficiency of 0 (a map point left at 0) prices motoring as lossless, recuperation as 0
+    assert float(mot.electrical_power_w(1000.0, 0.0)) == 1000.0
+    assert float(mot.electrical_power_w(-1000.0, 0.0)) == 0.0
 
 
 # --------------------------------------------------------------------------- loss model
@@ -117,6 +157,17 @@ COEF = {
     "constant_w": 100.0,
     "base_speed_rpm": 3000.0,
 }
+#: the same coefficients in the order of induction_drive_loss_w's parameters
+COEF_ARGS = tuple(
+    COEF[k]
+    for k in (
+        "copper_w_per_nm2",
+        "iron_w_per_radps",
+        "windage_w_per_radps3",
+        "constant_w",
+        "base_speed_rpm",
+    )
+)
 
 
 def hand_loss(t: float, n: float) -> float:
@@ -127,13 +178,13 @@ def hand_loss(t: float, n: float) -> float:
 
 def test_loss_model_below_and_above_base_speed():
     # below base speed: 400 + 104.72 + 9.19 + 100 = 613.9 W; above (field weakening x2): 1062.2 W
-    assert float(mot.induction_drive_loss_w(20.0, 2000.0, **COEF)) == pytest.approx(
+    assert float(mot.induction_drive_loss_w(20.0, 2000.0, *COEF_ARGS)) == pytest.approx(
         hand_loss(20.0, 2000.0), rel=HAND
     )
     assert hand_loss(20.0, 2000.0) == pytest.approx(613.91, abs=0.01)
     t = np.array([0.0, 20.0, 10.0, -10.0])
     n = np.array([0.0, 2000.0, 6000.0, -6000.0])
-    got = mot.induction_drive_loss_w(t, n, **COEF)
+    got = elementwise(mot.induction_drive_loss_w, t, n, *COEF_ARGS)
     np.testing.assert_allclose(got, [hand_loss(abs(a), abs(b)) for a, b in zip(t, n, strict=True)])
     assert got[0] == 100.0  # only the constant at rest
     assert got[2] == got[3]
@@ -142,8 +193,8 @@ def test_loss_model_below_and_above_base_speed():
 def test_efficiency_from_loss():
     t = np.array([20.0, 0.0, 10.0])
     n = np.array([2000.0, 2000.0, 0.0])
-    loss = mot.induction_drive_loss_w(t, n, **COEF)
-    eta = mot.efficiency_from_loss(t, n, loss)
+    loss = elementwise(mot.induction_drive_loss_w, t, n, *COEF_ARGS)
+    eta = elementwise(mot.efficiency_from_loss, t, n, loss)
     p = 20.0 * 2000.0 * math.pi / 30.0  # 4188.8 W
     assert eta[0] == pytest.approx(p / (p + hand_loss(20.0, 2000.0)), rel=HAND)
     assert eta[1] == 0.0
@@ -259,7 +310,7 @@ def test_uniform_axes_are_found_once_and_give_the_searched_result(e2o):
     assert m.uniform == (True, True)
     n = np.array([0.0, 1234.5, 6000.0, 9000.0])
     t = np.array([0.0, 7.4, 52.9, 60.0])
-    fast = mot.bilinear(m.speed_rpm, m.torque_nm, m.efficiency, n, t, m.uniform)
-    searched = mot.bilinear(m.speed_rpm, m.torque_nm, m.efficiency, n, t, (False, False))
+    fast = lookup(m.speed_rpm, m.torque_nm, m.efficiency, n, t, m.uniform)
+    searched = lookup(m.speed_rpm, m.torque_nm, m.efficiency, n, t, (False, False))
     np.testing.assert_allclose(fast[0], searched[0], rtol=1e-14)
     np.testing.assert_array_equal(fast[1], searched[1])
