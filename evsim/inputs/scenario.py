@@ -22,6 +22,9 @@ from evsim.inputs.study_spec import STUDY_SPEC, check_studies
 from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
 from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams
 
+#: The vehicle parameter a run's ``initial_soc`` sets (and a logged trip's first SOC sample).
+INITIAL_SOC = "battery.initial_soc"
+
 EVENT_SET_KEYS = {
     "slope_pct": "road.slope_pct",
     "payload_kg": "loads.payload_kg",
@@ -157,9 +160,21 @@ RUN_SPEC = Table(
     fields={
         "id": Str(doc="Identifier (letters, digits, _ and -)"),
         "name": Str(doc="Display name", default=None),
-        "cycle": Str(doc="A bundled cycle name (evsim cycles) or a CSV path", default=None),
+        "cycle": Str(
+            doc="A bundled cycle name (evsim cycles), a bundled logged trip "
+            "(tum_i3/TripA03) or a CSV path (a logged trip if it has measured columns)",
+            default=None,
+        ),
         "constant": Table(doc=CONSTANT_SPEC.doc, fields=CONSTANT_SPEC.fields, default=None),
         "repeat": Bool(doc="Repeat the input until the stop", default=True),
+        "initial_soc": Num(
+            doc="SOC at the start of this run (fraction); default: a logged trip's first "
+            "soc_pct sample, else the vehicle's battery.initial_soc",
+            default=None,
+            minimum=0.0,
+            maximum=1.0,
+            exclusive_minimum=True,
+        ),
         "stop": Table(doc=STOP_SPEC.doc, fields=STOP_SPEC.fields, default=None),
         "trace_miss": Str(
             doc="ignore (the paper's backward model) or follow",
@@ -286,7 +301,9 @@ def scenario_spec() -> Table:
                 doc="Where and what to write",
                 fields={
                     "dir": Str(doc="Output folder (default reports/<name>)", default=None),
-                    "artefacts": List(item=Str(choices=ARTEFACTS), default=list(ARTEFACTS)),
+                    "artefacts": List(
+                        item=Str(choices=ARTEFACTS), min_items=1, default=list(ARTEFACTS)
+                    ),
                 },
             ),
         },
@@ -474,6 +491,17 @@ def load_scenario(path: str | Path) -> Scenario:
             aux = data["loads"]["auxiliary_w"]
         over = flatten(r["overrides"] or {})
         _check_overrides(over, f, f"{key}.overrides")
+        if r["initial_soc"] is not None:
+            if INITIAL_SOC in over:
+                raise ScenarioError(
+                    f"initial_soc and overrides.{INITIAL_SOC} both set",
+                    file=f,
+                    key=f"{key}.initial_soc",
+                    value=r["initial_soc"],
+                    expected=f"one of them (initial_soc is the same as overrides.{INITIAL_SOC})",
+                )
+            # the run's own vehicle parameter: variations and the vehicle cache see it as one
+            over[INITIAL_SOC] = r["initial_soc"]
         events = []
         for j, e in enumerate(r["events"] or []):
             ek = f"{key}.events[{j}]"
@@ -625,4 +653,12 @@ def with_parameter(run: RunSpec, path: str, value: float) -> RunSpec:
     return replace(run, overrides={**run.overrides, path: value})
 
 
-__all__ = ["REQUIRED", "RunSpec", "Scenario", "load_scenario", "scenario_spec", "with_parameter"]
+__all__ = [
+    "INITIAL_SOC",
+    "REQUIRED",
+    "RunSpec",
+    "Scenario",
+    "load_scenario",
+    "scenario_spec",
+    "with_parameter",
+]

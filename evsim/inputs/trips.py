@@ -42,6 +42,7 @@ __all__ = [
     "Gap",
     "GpsGrade",
     "MeasuredLog",
+    "elevation_summary",
     "find_gaps",
     "grade_from_gps_elevation",
     "measured_totals",
@@ -391,4 +392,26 @@ def measured_totals(log: MeasuredLog, end_s: float | None = None) -> dict[str, f
         "soc_end": soc_end,
         "distance_km": None if distance is None else distance / 1000.0,
         "duration_s": end,
+    }
+
+
+def elevation_summary(log: MeasuredLog) -> dict[str, float | int] | None:
+    """Climb and descent of the raw and the filtered elevation [m], steps removed, clipped intervals.
+
+    The climb is the sum of the rises between consecutive (valid) samples,
+    the descent the sum of the falls. None for a log without elevation.
+    """
+    if log.elevation is None or "elevation_m" not in log.columns:
+        return None
+    raw = log.columns["elevation_m"]
+    raw = raw[np.isfinite(raw)]
+    filtered = log.elevation.elevation_m
+    d_raw, d_f = np.diff(raw), np.diff(filtered[np.isfinite(filtered)])
+    return {
+        "climb_raw_m": float(d_raw[d_raw > 0].sum()),
+        "descent_raw_m": float(-d_raw[d_raw < 0].sum()),
+        "climb_filtered_m": float(d_f[d_f > 0].sum()),
+        "descent_filtered_m": float(-d_f[d_f < 0].sum()),
+        "steps_removed": len(log.elevation.steps),
+        "clipped_intervals": log.elevation.clipped,
     }

@@ -1,5 +1,11 @@
 """What a scenario's runs give: each run's outcome, the scenario's result, ``results.json``.
 
+A run whose input is a logged trip (``Cycle.measured``) also gets its
+measured references: ``measured`` (the log's pack energy, charge, SOC and
+distance), ``simulated`` (the same quantities of the run) and
+``deviation_pct`` (simulated against measured), and the log's gaps as
+``data_gap`` events. Runs of other inputs have none of these keys.
+
 Plain data and its serialisation. The runner (:mod:`evsim.runs.runner`) and the
 pipeline (:mod:`evsim.pipeline`) fill it; studies, claims and every output read it.
 """
@@ -9,10 +15,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from evsim import __version__
 from evsim.analysis.check import check_json
 from evsim.inputs.cycles import Cycle
 from evsim.inputs.scenario import RunSpec, Scenario
+from evsim.inputs.trips import MAX_GAP_S, MeasuredLog, elevation_summary, measured_totals
 from evsim.jsonutil import jsonable
 from evsim.model.components import Vehicle
 from evsim.sim.engine import ENERGY_KINDS, RunResult
@@ -26,6 +35,9 @@ class RunOutcome:
     result: RunResult
     variant_of: str | None = None
     label: str = ""
+    #: Where the initial SOC of a logged trip came from: "log" (its first
+    #: soc_pct sample), "scenario", or None (no logged SOC: the vehicle's).
+    initial_soc_from: str | None = None
 
     @property
     def id(self) -> str:
@@ -40,7 +52,7 @@ class RunOutcome:
         if ref_range:
             dev = {k: (pct_change(rng.get(k), v)) for k, v in ref_range.items()}
         km = r.distance_m / 1000.0
-        return {
+        out = {
             "id": self.spec.id,
             "name": self.spec.name,
             "input": {
@@ -100,6 +112,61 @@ class RunOutcome:
             "note": self.spec.note,
             "events": [e.to_dict() for e in r.events],
         }
+        if self.cycle.measured is not None:
+            out.update(self._against_log(self.cycle.measured, out["events"]))
+        return out
+
+    def _against_log(self, log: MeasuredLog, events: list[dict[str, Any]]) -> dict[str, Any]:
+        """``measured``, ``simulated`` and ``deviation_pct`` of a logged trip; gaps as events.
+
+        The measurements are taken over the simulated time, ``[0, duration]``
+        (the whole log for a run that ends with its input). A run that
+        repeated the log has no like-for-like reference: its deviations are
+        None.
+        """
+        r = self.result
+        one_pass = r.duration_s <= log.duration_s * (1.0 + 1e-12)
+        meas = measured_totals(log, r.duration_s if one_pass else None)
+        meas["missing_samples"] = dict(log.missing)
+        meas["gaps"] = len(log.gaps)
+        meas["gap_limit_s"] = MAX_GAP_S
+        meas["elevation"] = elevation_summary(log)
+        sim = {
+            "energy_wh": r.terminal_energy_j / 3600.0,
+            "charge_ah": r.charge_c / 3600.0,
+            "soc_start": self.vehicle.battery.initial_soc,
+            "soc_start_from": self.initial_soc_from,
+            "soc_end": r.final_soc,
+            "distance_km": r.distance_m / 1000.0,
+            "duration_s": r.duration_s,
+        }
+        keys = ("energy_wh", "charge_ah", "soc_end", "distance_km")
+        dev = {k: pct_change(sim[k], meas[k]) if one_pass else None for k in keys}
+        series = r.series or {}
+        for g in log.gaps:
+            if g.time_s > r.duration_s:
+                continue
+            soc = None
+            if "soc" in series and len(series["soc"]):
+                t = np.concatenate(([0.0], series["time_s"]))
+                y = np.concatenate(([self.vehicle.battery.initial_soc], series["soc"]))
+                soc = float(np.interp(g.time_s, t, y))
+            inside = log.time_s <= g.time_s
+            dist_m = float(np.trapezoid(log.speed_mps[inside], log.time_s[inside]))
+            events.append(
+                {
+                    "time_s": g.time_s,
+                    "distance_km": dist_m / 1000.0,
+                    "soc": soc,
+                    "kind": "data_gap",
+                    "level": "WARNING",
+                    "message": f"no samples for {g.duration_s:g} s from t = {g.time_s:g} s "
+                    f"(longer than {MAX_GAP_S:g} s): input and measurements are linear across it",
+                    "duration_s": g.duration_s,
+                }
+            )
+        events.sort(key=lambda e: e["time_s"])
+        return {"measured": meas, "simulated": sim, "deviation_pct": dev}
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """Running a scenario's runs: vehicles and inputs resolved, the engine run, Table III rows.
 
 :func:`preflight` reads every file a scenario names before anything runs;
-:func:`run_one` simulates one run; :func:`run_variations` the paper's
+:func:`run_one` simulates one run (a logged trip starts at its first SOC
+sample unless the scenario sets the initial SOC); :func:`run_variations` the paper's
 one-parameter-at-a-time rows. :func:`evsim.pipeline.run_scenario` puts them together
 with the analyses, claims and studies.
 """
@@ -14,10 +15,10 @@ from dataclasses import replace
 from typing import Any
 
 from evsim.analysis.performance import max_gradeability_pct
-from evsim.errors import InputError, ScenarioError
+from evsim.errors import CycleError, InputError, ScenarioError
 from evsim.inputs.cycles import Cycle, constant_speed, resample, resolve_cycle
 from evsim.inputs.parameters import all_parameter_paths
-from evsim.inputs.scenario import RunSpec, Scenario, with_parameter
+from evsim.inputs.scenario import INITIAL_SOC, RunSpec, Scenario, with_parameter
 from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.runs.results import RunOutcome, pct_change
@@ -73,6 +74,34 @@ def make_input(sc: Scenario, spec: RunSpec) -> Cycle:
     return cyc
 
 
+def initial_soc_overrides(
+    sc: Scenario, spec: RunSpec, cyc: Cycle
+) -> tuple[dict[str, Any], str | None]:
+    """The run's vehicle overrides with a logged trip's initial SOC; and where the SOC comes from.
+
+    A logged trip with a ``soc_pct`` column starts at its first valid sample,
+    unless the scenario sets ``battery.initial_soc`` (a run's ``initial_soc``,
+    or the parameter in the run's or the vehicle's overrides). Returns the
+    overrides to build the vehicle with and ``"scenario"``, ``"log"`` or None
+    (no logged SOC: the vehicle's own value, as for any cycle).
+    """
+    if INITIAL_SOC in spec.overrides or INITIAL_SOC in sc.vehicle_overrides:
+        return spec.overrides, "scenario"
+    first = cyc.measured.first_valid("soc_pct") if cyc.measured is not None else None
+    if first is None:
+        return spec.overrides, None
+    t0, soc_pct = first
+    if soc_pct <= 0.0:
+        raise CycleError(
+            f"the log's first SOC sample (t = {t0:g} s) is 0 %, which cannot start a run",
+            file=cyc.source,
+            key="column soc_pct",
+            value=soc_pct,
+            expected=f"a SOC > 0 %, or initial_soc set in {_where(sc, spec)}",
+        )
+    return {**spec.overrides, INITIAL_SOC: soc_pct / 100.0}, "log"
+
+
 def preflight(sc: Scenario) -> _VehicleCache:
     """Read every vehicle, map and input file the scenario names, before anything runs.
 
@@ -82,7 +111,8 @@ def preflight(sc: Scenario) -> _VehicleCache:
     cache.get({})
     for r in sc.runs:
         cache.get(r.overrides)
-        make_input(sc, r)
+        cyc = make_input(sc, r)
+        cache.get(initial_soc_overrides(sc, r, cyc)[0])
     return cache
 
 
@@ -92,8 +122,9 @@ def run_one(
     vehicles: _VehicleCache,
     progress: Callable[[float], None] | None = None,
 ) -> RunOutcome:
-    veh = vehicles.get(spec.overrides)
     cyc = make_input(sc, spec)
+    overrides, soc_from = initial_soc_overrides(sc, spec, cyc)
+    veh = vehicles.get(overrides)
     trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name)
     aux = veh.auxiliary_w if spec.auxiliary_w is None else spec.auxiliary_w
     if spec.trace_miss == "follow" and spec.slope_pct > 0:
@@ -113,7 +144,7 @@ def run_one(
         if isinstance(e, InputError):
             raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
-    return RunOutcome(spec, veh, cyc, res)
+    return RunOutcome(spec, veh, cyc, res, initial_soc_from=soc_from)
 
 
 def run_variations(
