@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 from evsim.constants import RPM_TO_RADPS  # noqa: E402
 from evsim.inputs.motor_maps import read_map_csv, write_map_csv  # noqa: E402
 from evsim.model.components import LossModel  # noqa: E402
+from evsim.physics.equation import elementwise  # noqa: E402
 from evsim.physics.motor import max_torque_nm  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "motor_maps"
@@ -63,7 +64,7 @@ def scaled_ac59():
     n = np.linspace(300.0, SPEED_MAX_RPM, 40)
     t = np.linspace(2.0, TORQUE_MAX_NM, 40)
     N, T = np.meshgrid(n, t, indexing="ij")
-    inside = max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM) >= T
+    inside = elementwise(max_torque_nm, N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM) >= T
     eta, _ = src.lookup(N / s_n, T / s_t)
     p_mech = T * N * RPM_TO_RADPS
     loss = p_mech * (1 / eta - 1)

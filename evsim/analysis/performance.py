@@ -20,46 +20,54 @@ from evsim.model.components import Vehicle
 from evsim.physics import battery as bat
 from evsim.physics import drivetrain as drv
 from evsim.physics import road_load as rl
+from evsim.physics.equation import elementwise
 
 
 def tractive_force_max_n(
     veh: Vehicle, speed_mps: np.ndarray | float, auxiliary_w: float = 0.0
 ) -> np.ndarray:
     """Largest wheel force the drive delivers at ``speed_mps`` [N] (0 past the motor's speed limit)."""
-    v = np.asarray(speed_mps, dtype=float)
-    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), veh.gearbox.ratio)
-    t_max = veh.motor.max_torque_nm(n_m)
+    return elementwise(lambda v: _tractive_force_max(veh, v, auxiliary_w), speed_mps)
+
+
+def _tractive_force_max(veh: Vehicle, v: float, auxiliary_w: float) -> float:
+    gb, ba = veh.gearbox, veh.battery
+    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), gb.ratio)
+    t_max = float(veh.motor.max_torque_nm(n_m))
     # battery limit: electrical input at most U^2/(4R) - aux, through the motor's efficiency there
-    ba = veh.battery
     if ba.resistance_ohm > 0:
-        p_el_max = (
-            float(bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm))
-            - auxiliary_w
-        )
-        eta, _ = veh.motor.efficiency(n_m, t_max)
-        omega = n_m * math.pi / 30.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_batt = np.where(omega > 0, p_el_max * eta / np.where(omega > 0, omega, 1.0), np.inf)
-        t_max = np.minimum(t_max, t_batt)
-    return (
-        drv.wheel_torque_from_motor_nm(t_max, veh.gearbox.ratio, veh.gearbox.efficiency)
-        / veh.tyres.radius_m
-    )
+        p_el_max = bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm)
+        p_el_max -= auxiliary_w
+        eta = float(veh.motor.efficiency(n_m, t_max)[0])
+        omega = drv.angular_speed_radps(n_m)
+        t_batt = p_el_max * eta / omega if omega > 0 else math.inf
+        t_max = min(t_max, t_batt)
+    return drv.wheel_torque_from_motor_nm(t_max, gb.ratio, gb.efficiency) / veh.tyres.radius_m
+
+
+def _surplus(veh: Vehicle, v: float, slope_pct: float) -> float:
+    """Tractive force left over the road load at steady speed ``v`` on ``slope_pct`` [N]."""
+    return _tractive_force_max(veh, v, 0.0) - _resistance(veh, v, slope_pct)
 
 
 def resistance_n(veh: Vehicle, speed_mps: np.ndarray | float, slope_pct: float) -> np.ndarray:
     """Road load at steady speed: drag + rolling + bearing + grade [N]."""
-    v = np.asarray(speed_mps, dtype=float)
+    return elementwise(lambda v: _resistance(veh, v, slope_pct), speed_mps)
+
+
+def _resistance(veh: Vehicle, v: float, slope_pct: float) -> float:
     ch, ty, env = veh.chassis, veh.tyres, veh.environment
-    vv = np.maximum(v, 1e-9)  # just moving: the resistive forces act
+    vv = max(v, 1e-9)  # just moving: the resistive forces act
+    m, g = ch.mass_kg, env.gravity_mps2
+    cos_theta, sin_theta = rl.slope_angle(slope_pct)
     f_r = rl.rolling_coefficient(vv, ty.f_r0, ty.f_r1, ty.f_r4)
     return (
         rl.aero_drag_n(
             vv, env.air_density_kgpm3, ch.frontal_area_m2, ch.drag_coefficient, env.wind_mps
         )
-        + rl.rolling_resistance_n(vv, ch.mass_kg, env.gravity_mps2, f_r, slope_pct)
-        + rl.bearing_friction_n(vv, ch.mass_kg, env.gravity_mps2, ty.k_b)
-        + rl.grade_force_n(ch.mass_kg, env.gravity_mps2, slope_pct)
+        + rl.rolling_resistance_n(vv, m, g, f_r, cos_theta)
+        + rl.bearing_friction_n(vv, m, g, ty.k_b)
+        + rl.grade_force_n(m, g, sin_theta)
     )
 
 
@@ -77,7 +85,7 @@ def acceleration_time_s(
     while v < target:
 
         def acc(x: float) -> float:
-            return float(tractive_force_max_n(veh, x) - resistance_n(veh, x, slope_pct)) / m_eff
+            return _surplus(veh, x, slope_pct) / m_eff
 
         a1 = acc(v)
         a2 = acc(v + 0.5 * dt_s * a1)
@@ -105,7 +113,7 @@ def top_speed_kmh(veh: Vehicle, slope_pct: float = 0.0) -> tuple[float, str]:
     lo, hi = vs[ok[-1]], vs[min(ok[-1] + 1, vs.size - 1)]
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if float(tractive_force_max_n(veh, mid) - resistance_n(veh, mid, slope_pct)) >= 0:
+        if _surplus(veh, mid, slope_pct) >= 0:
             lo = mid
         else:
             hi = mid
@@ -116,11 +124,11 @@ def max_gradeability_pct(veh: Vehicle, speed_kmh: float = 1.0) -> float:
     """Steepest slope the vehicle can hold a crawl speed on [%] (bisection on the slope)."""
     v = speed_kmh / 3.6
     lo, hi = 0.0, 200.0
-    if float(tractive_force_max_n(veh, v) - resistance_n(veh, v, 0.0)) < 0:
+    if _surplus(veh, v, 0.0) < 0:
         return 0.0
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        if float(tractive_force_max_n(veh, v) - resistance_n(veh, v, mid)) >= 0:
+        if _surplus(veh, v, mid) >= 0:
             lo = mid
         else:
             hi = mid

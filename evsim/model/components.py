@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from evsim.constants import AH_TO_C, KMH_TO_MPS, RPM_TO_RADPS
 from evsim.physics import motor as motor_physics
+from evsim.physics.equation import elementwise
 
 Array = NDArray[np.float64]
 
@@ -71,14 +72,24 @@ class EfficiencyMap:
     def lookup(
         self, speed_rpm: ArrayLike, torque_nm: ArrayLike, regen: bool = False
     ) -> tuple[Array, NDArray[np.bool_]]:
+        """(efficiency, outside-grid mask) at each (speed, torque): :func:`~evsim.physics.motor.map_efficiency`."""
         table = (
             self.regen_efficiency
             if (regen and self.regen_efficiency is not None)
             else self.efficiency
         )
-        return motor_physics.map_efficiency(
-            self.speed_rpm, self.torque_nm, table, speed_rpm, torque_nm, self.uniform
+        grids = (
+            np.ascontiguousarray(self.speed_rpm, dtype=float),
+            np.ascontiguousarray(self.torque_nm, dtype=float),
         )
+        tab = np.ascontiguousarray(table, dtype=float)
+        su, tu = self.uniform
+
+        def at(n: float, t: float) -> tuple[float, bool]:
+            return motor_physics.map_efficiency(grids[0], grids[1], tab, su, tu, n, t)
+
+        eta, outside = elementwise(at, speed_rpm, torque_nm, outputs=2)
+        return eta.astype(float), outside.astype(bool)
 
     @functools.cached_property
     def uniform(self) -> tuple[bool, bool]:
@@ -97,19 +108,26 @@ class LossModel:
     base_speed_rpm: float
 
     def loss_w(self, torque_nm: ArrayLike, speed_rpm: ArrayLike) -> Array:
-        return motor_physics.induction_drive_loss_w(
-            torque_nm,
-            speed_rpm,
-            copper_w_per_nm2=self.copper_w_per_nm2,
-            iron_w_per_radps=self.iron_w_per_radps,
-            windage_w_per_radps3=self.windage_w_per_radps3,
-            constant_w=self.constant_w,
-            base_speed_rpm=self.base_speed_rpm,
-        )
+        """Loss [W] at each (torque, speed): :func:`~evsim.physics.motor.induction_drive_loss_w`."""
+        return elementwise(self._loss, torque_nm, speed_rpm)
 
     def efficiency(self, torque_nm: ArrayLike, speed_rpm: ArrayLike) -> Array:
-        return motor_physics.efficiency_from_loss(
-            torque_nm, speed_rpm, self.loss_w(torque_nm, speed_rpm)
+        """Motoring efficiency at each (torque, speed): :func:`~evsim.physics.motor.efficiency_from_loss`."""
+        return elementwise(
+            lambda t, n: motor_physics.efficiency_from_loss(t, n, self._loss(t, n)),
+            torque_nm,
+            speed_rpm,
+        )
+
+    def _loss(self, t: float, n: float) -> float:
+        return motor_physics.induction_drive_loss_w(
+            t,
+            n,
+            self.copper_w_per_nm2,
+            self.iron_w_per_radps,
+            self.windage_w_per_radps3,
+            self.constant_w,
+            self.base_speed_rpm,
         )
 
     def to_map(self, speed_max_rpm: float, torque_max_nm: float, source: str = "") -> EfficiencyMap:
@@ -137,8 +155,12 @@ class Motor:
         return self.power_max_w / (self.torque_max_nm * RPM_TO_RADPS)
 
     def max_torque_nm(self, speed_rpm: ArrayLike) -> Array:
-        return motor_physics.max_torque_nm(
-            speed_rpm, self.torque_max_nm, self.power_max_w, self.speed_max_rpm
+        """The torque envelope at each speed: :func:`~evsim.physics.motor.max_torque_nm`."""
+        return elementwise(
+            lambda n: motor_physics.max_torque_nm(
+                n, self.torque_max_nm, self.power_max_w, self.speed_max_rpm
+            ),
+            speed_rpm,
         )
 
     def efficiency(

@@ -1,6 +1,6 @@
 """Wheel, shaft and gearbox: Bhatt (2016) eqs. (5)-(11), (14)-(16).
 
-Power flows in both directions. Motoring (shaft power > 0): the gearbox
+Scalar equations in SI units (:mod:`evsim.physics.equation`). Power flows in both directions. Motoring (shaft power > 0): the gearbox
 loses on the way to the wheel, so the motor supplies more than the shaft
 needs. Recuperation (shaft power < 0): the gearbox loses on the way back, so
 the motor receives less than the wheel gives.
@@ -11,12 +11,8 @@ from __future__ import annotations
 import math
 import re
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from evsim.constants import INCH_M
-
-Array = NDArray[np.float64]
+from evsim.physics.equation import equation
 
 _TYRE = re.compile(r"^\s*(\d{3})\s*/\s*(\d{2,3})\s*Z?R\s*(\d{2}(?:\.\d)?)\s*$", re.IGNORECASE)
 
@@ -38,6 +34,7 @@ def parse_tyre_size(size: str) -> tuple[float, float, float]:
     return float(m.group(1)), float(m.group(2)), float(m.group(3))
 
 
+@equation
 def tyre_diameter_m(width_mm: float, aspect_pct: float, rim_in: float) -> float:
     r"""Unloaded wheel diameter from an ISO tyre size (paper's Fig. 2).
 
@@ -57,32 +54,41 @@ def tyre_diameter_m(width_mm: float, aspect_pct: float, rim_in: float) -> float:
     return rim_in * INCH_M + 2.0 * width_mm * aspect_pct / 100.0 / 1000.0
 
 
-def shaft_power_w(force_n: ArrayLike, speed_mps: ArrayLike) -> Array:
+@equation
+def shaft_power_w(force_n: float, speed_mps: float) -> float:
     r"""Shaft (wheel) power, eq. (6): :math:`P_S = F_S v` [W]."""
-    return np.asarray(force_n, dtype=float) * speed_mps
+    return force_n * speed_mps
 
 
-def shaft_speed_rpm(speed_mps: ArrayLike, wheel_diameter_m: ArrayLike) -> Array:
+@equation
+def shaft_speed_rpm(speed_mps: float, wheel_diameter_m: float) -> float:
     r"""Wheel/shaft speed, eq. (7): :math:`n_s = 60 v / (\pi D_{wheel})` [rpm].
 
     Parameters: speed [m/s], wheel diameter [m].
     """
-    return 60.0 * np.asarray(speed_mps, dtype=float) / (math.pi * np.asarray(wheel_diameter_m))
+    return 60.0 * speed_mps / (math.pi * wheel_diameter_m)
 
 
-def shaft_torque_nm(force_n: ArrayLike, wheel_radius_m: ArrayLike) -> Array:
+@equation
+def shaft_torque_nm(force_n: float, wheel_radius_m: float) -> float:
     r"""Shaft torque, eq. (8): :math:`M_S = F_S r` [N m]."""
-    return np.asarray(force_n, dtype=float) * wheel_radius_m
+    return force_n * wheel_radius_m
 
 
-def motor_speed_rpm(shaft_speed: ArrayLike, gear_ratio: ArrayLike) -> Array:
+@equation
+def motor_speed_rpm(shaft_speed: float, gear_ratio: float) -> float:
     r"""Motor speed, eq. (10): :math:`n_m = n_s i` [rpm]."""
-    return np.asarray(shaft_speed, dtype=float) * gear_ratio
+    return shaft_speed * gear_ratio
 
 
-def motor_torque_nm(
-    shaft_torque: ArrayLike, gear_ratio: ArrayLike, gearbox_efficiency: ArrayLike
-) -> Array:
+@equation
+def angular_speed_radps(speed_rpm: float) -> float:
+    r"""Angular speed of a shaft: :math:`\omega = \pi n / 30` [rad/s] from n [rpm]."""
+    return speed_rpm * (math.pi / 30.0)
+
+
+@equation
+def motor_torque_nm(shaft_torque: float, gear_ratio: float, gearbox_efficiency: float) -> float:
     r"""Motor torque through the gearbox, eq. (9), in both directions.
 
     .. math::
@@ -100,42 +106,61 @@ def motor_torque_nm(
     Motor torque [N m]. Source: Bhatt (2016) eq. (9); the recuperation branch
     follows the paper's Section III (losses on the way back).
     """
-    m = np.asarray(shaft_torque, dtype=float)
-    return np.where(
-        m >= 0.0,
-        m / (np.asarray(gearbox_efficiency) * gear_ratio),
-        m * gearbox_efficiency / gear_ratio,
-    )
+    if shaft_torque >= 0.0:
+        return shaft_torque / (gearbox_efficiency * gear_ratio)
+    return shaft_torque * gearbox_efficiency / gear_ratio
 
 
-def motor_mech_power_w(shaft_power: ArrayLike, gearbox_efficiency: ArrayLike) -> Array:
+@equation
+def motor_mech_power_w(shaft_power: float, gearbox_efficiency: float) -> float:
     r"""Mechanical power at the motor shaft from the wheel power, in both directions.
 
     .. math:: P_m = P_S/\eta_g\ (P_S \ge 0),\qquad P_m = P_S \eta_g\ (P_S < 0)
 
-    Equals :math:`\pi n_m M_m / 30`, eq. (11), by construction [W].
+    Equals :math:`\pi n_m M_m / 30`, eq. (11), by construction [W]. The gearbox
+    loses in the direction of the flow: eqs. (9)-(11) with the paper's Section III.
     """
-    p = np.asarray(shaft_power, dtype=float)
-    return np.where(p >= 0.0, p / gearbox_efficiency, p * gearbox_efficiency)
+    if shaft_power >= 0.0:
+        return shaft_power / gearbox_efficiency
+    return shaft_power * gearbox_efficiency
 
 
-def rotational_power_w(speed_rpm: ArrayLike, torque_nm: ArrayLike) -> Array:
+@equation
+def wheel_power_from_motor_w(motor_power: float, gearbox_efficiency: float) -> float:
+    r"""Wheel power a recuperating motor absorbs: :math:`P_S = P_m / \eta_g` for :math:`P_m < 0` [W].
+
+    The inverse of :func:`motor_mech_power_w` in recuperation: what the driveline
+    takes from the wheel when the motor receives ``motor_power``.
+    """
+    return motor_power / gearbox_efficiency
+
+
+@equation
+def torque_from_power_nm(power_w: float, omega_radps: float) -> float:
+    r"""Torque of a shaft power: :math:`M = P / \omega` [N m]; 0 at standstill (no torque is needed)."""
+    return power_w / omega_radps if omega_radps > 0 else 0.0
+
+
+@equation
+def rotational_power_w(speed_rpm: float, torque_nm: float) -> float:
     r"""Power of a rotating shaft, eq. (11): :math:`P = \pi n M / 30` [W]."""
-    return math.pi * np.asarray(speed_rpm, dtype=float) * np.asarray(torque_nm) / 30.0
+    return math.pi * speed_rpm * torque_nm / 30.0
 
 
+@equation
 def wheel_torque_from_motor_nm(
-    motor_torque: ArrayLike, gear_ratio: ArrayLike, gearbox_efficiency: ArrayLike
-) -> Array:
+    motor_torque: float, gear_ratio: float, gearbox_efficiency: float
+) -> float:
     r"""Wheel torque delivered by a motor torque, eq. (15 context): :math:`M_{wheel} = i M_m \eta_g` [N m]."""
-    return np.asarray(gear_ratio) * np.asarray(motor_torque, dtype=float) * gearbox_efficiency
+    return gear_ratio * motor_torque * gearbox_efficiency
 
 
+@equation
 def acceleration_from_wheel_force_mps2(
-    wheel_force_n: ArrayLike, mass_kg: ArrayLike, rotating_mass_factor: ArrayLike
-) -> Array:
+    wheel_force_n: float, mass_kg: float, rotating_mass_factor: float
+) -> float:
     r"""Acceleration the wheel force gives, eq. (16): :math:`a = F_{wheel}/(m \lambda)` [m/s^2].
 
     The paper's check neglects the road load at the start (v = 0).
     """
-    return np.asarray(wheel_force_n, dtype=float) / (np.asarray(mass_kg) * rotating_mass_factor)
+    return wheel_force_n / (mass_kg * rotating_mass_factor)

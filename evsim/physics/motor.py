@@ -7,19 +7,23 @@ same map): ``P_elec = P_mech * eta(|T|, n)``, both negative.
 
 A map is a rectangular grid over speed [rpm] and torque [N m], looked up by
 bilinear interpolation. Outside the grid the lookup clamps to the nearest edge
-value and reports which points were outside, so the engine can flag them; it
+value and reports that the point was outside, so the engine can flag it; it
 never extrapolates (an extrapolated efficiency can exceed 1 or fall below 0).
+
+Scalar equations in SI units (:mod:`evsim.physics.equation`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from evsim.constants import RPM_TO_RADPS
+from evsim.physics.equation import equation
 
 Array = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 def is_uniform(grid: Array) -> bool:
@@ -28,108 +32,90 @@ def is_uniform(grid: Array) -> bool:
     return bool(np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0))
 
 
-def _axis_position(
-    grid: Array, x: Array, uniform: bool | None = None
-) -> tuple[NDArray[np.intp], Array, BoolArray]:
-    """Cell index, fractional position inside the cell and outside-mask along one axis."""
+@equation
+def axis_position(grid: Array, uniform: bool, x: float) -> tuple[int, float, bool]:
+    """Cell index, fractional position inside the cell and outside flag of ``x`` along an axis.
+
+    ``grid`` is strictly increasing (length >= 2); ``x`` outside it is clamped
+    to the edge (fraction 0 or 1) and flagged. A ``uniform`` axis finds its cell
+    by arithmetic, any other by binary search.
+    """
     n = grid.size
-    lo_edge, hi_edge = grid[0], grid[-1]
-    outside = (x < lo_edge) | (x > hi_edge)
-    xc = np.clip(x, lo_edge, hi_edge)
-    step = (hi_edge - lo_edge) / (n - 1)
-    if is_uniform(grid) if uniform is None else uniform:
-        # uniform axis: the cell follows from arithmetic (no search)
+    lo_edge = grid[0]
+    hi_edge = grid[n - 1]
+    outside = x < lo_edge or x > hi_edge
+    xc = min(max(x, lo_edge), hi_edge)
+    if uniform:
+        step = (hi_edge - lo_edge) / (n - 1)
         pos = (xc - lo_edge) / step
-        idx = np.minimum(pos.astype(np.intp), n - 2)
+        idx = min(int(pos), n - 2)
         return idx, pos - idx, outside
     idx = np.searchsorted(grid, xc, side="right") - 1
-    idx = np.clip(idx, 0, n - 2)
+    idx = min(max(idx, 0), n - 2)
     lo = grid[idx]
-    frac = (xc - lo) / (grid[idx + 1] - lo)
-    return idx, frac, outside
+    return idx, (xc - lo) / (grid[idx + 1] - lo), outside
 
 
-def bilinear(
-    x_grid: Array,
-    y_grid: Array,
-    values: Array,
-    x: ArrayLike,
-    y: ArrayLike,
-    uniform: tuple[bool, bool] | None = None,
-) -> tuple[Array, BoolArray]:
-    r"""Bilinear interpolation on a rectangular grid, clamped at the edges.
-
-    Parameters
-    ----------
-    x_grid : strictly increasing axis of length nx (>= 2)
-    y_grid : strictly increasing axis of length ny (>= 2)
-    values : table of shape (nx, ny)
-    x, y : query points, broadcast together (any shape)
-    uniform : whether each axis is evenly spaced (:func:`is_uniform`), if known
-
-    Returns
-    -------
-    (interpolated values, mask of points outside the grid on either axis)
-    """
-    xa = np.asarray(x, dtype=float)
-    ya = np.asarray(y, dtype=float)
-    xa, ya = np.broadcast_arrays(xa, ya)
-    ux, uy = (None, None) if uniform is None else uniform
-    ix, fx, ox = _axis_position(x_grid, xa, ux)
-    iy, fy, oy = _axis_position(y_grid, ya, uy)
-    v00 = values[ix, iy]
-    v10 = values[ix + 1, iy]
-    v01 = values[ix, iy + 1]
-    v11 = values[ix + 1, iy + 1]
-    out = (v00 * (1 - fx) + v10 * fx) * (1 - fy) + (v01 * (1 - fx) + v11 * fx) * fy
-    return out, ox | oy
-
-
+@equation
 def map_efficiency(
     speed_grid_rpm: Array,
     torque_grid_nm: Array,
     efficiency: Array,
-    speed_rpm: ArrayLike,
-    torque_nm: ArrayLike,
-    uniform: tuple[bool, bool] | None = None,
-) -> tuple[Array, BoolArray]:
-    """Motor-inverter efficiency at (|T|, |n|) from a map; see :func:`bilinear`.
+    speed_uniform: bool,
+    torque_uniform: bool,
+    speed_rpm: float,
+    torque_nm: float,
+) -> tuple[float, bool]:
+    r"""Motor-inverter efficiency at (|n|, |T|) from a map, bilinear, clamped at the edges.
 
-    The map covers the motoring quadrant; recuperation reads it at |T| (the
-    paper's choice: the same map in both directions).
+    .. math:: \eta = (1-f_y)\left[(1-f_x)\eta_{00} + f_x \eta_{10}\right]
+                   + f_y \left[(1-f_x)\eta_{01} + f_x \eta_{11}\right]
 
-    Returns (efficiency [-], outside-grid mask).
+    Parameters
+    ----------
+    speed_grid_rpm, torque_grid_nm : the map's axes (strictly increasing) [rpm], [N m]
+    efficiency : table of shape (speeds, torques) [-]
+    speed_uniform, torque_uniform : whether each axis is evenly spaced (:func:`is_uniform`)
+    speed_rpm, torque_nm : the operating point (magnitudes are used: recuperation
+        reads the map at |T|, the paper's choice)
+
+    Returns
+    -------
+    (efficiency [-], whether the point lay outside the grid on either axis)
     """
-    return bilinear(
-        speed_grid_rpm,
-        torque_grid_nm,
-        efficiency,
-        np.abs(speed_rpm),
-        np.abs(torque_nm),
-        uniform,
-    )
+    ix, fx, ox = axis_position(speed_grid_rpm, speed_uniform, abs(speed_rpm))
+    iy, fy, oy = axis_position(torque_grid_nm, torque_uniform, abs(torque_nm))
+    tab = efficiency
+    eta = (tab[ix, iy] * (1 - fx) + tab[ix + 1, iy] * fx) * (1 - fy) + (
+        tab[ix, iy + 1] * (1 - fx) + tab[ix + 1, iy + 1] * fx
+    ) * fy
+    return eta, ox or oy
 
 
-def electrical_power_w(mech_power_w: ArrayLike, efficiency: ArrayLike) -> Array:
+@equation
+def electrical_power_w(mech_power_w: float, efficiency: float) -> float:
     r"""Inverter DC power for a shaft power, in both directions.
 
     .. math:: P_{el} = P_m/\eta\ (P_m \ge 0),\qquad P_{el} = P_m \eta\ (P_m < 0)
 
+    An efficiency of 0 prices motoring power as if the drive were lossless
+    (the kernel's convention for a point a map leaves at 0; flagged upstream).
     Source: Bhatt (2016) eq. (12) (motoring) and Section III (recuperation).
     """
-    p = np.asarray(mech_power_w, dtype=float)
-    eta = np.asarray(efficiency, dtype=float)
-    return np.where(p >= 0.0, p / np.where(eta > 0, eta, 1.0), p * eta)
+    if mech_power_w >= 0.0:
+        return mech_power_w / (efficiency if efficiency > 0 else 1.0)
+    return mech_power_w * efficiency
 
 
+@equation
 def max_torque_nm(
-    speed_rpm: ArrayLike, torque_max_nm: ArrayLike, power_max_w: ArrayLike, speed_max_rpm: ArrayLike
-) -> Array:
+    speed_rpm: float, torque_max_nm: float, power_max_w: float, speed_max_rpm: float
+) -> float:
     r"""Torque envelope of a drive with a constant-torque and a constant-power region.
 
     .. math::
-        T_{max}(n) = \min\left(T_0, \frac{P_{max}}{\omega}\right)\ (n \le n_{max}),
-        \qquad 0\ (n > n_{max})
+        T_{max}(n) = \min\left(T_0, \frac{P_{max}}{\omega}\right)\ (|n| \le n_{max}),
+        \qquad 0\ (|n| > n_{max})
 
     Parameters
     ----------
@@ -143,26 +129,24 @@ def max_torque_nm(
     Largest shaft torque available [N m]. The base speed is
     :math:`n_b = 30 P_{max} / (\pi T_0)`.
     """
-    n = np.abs(np.asarray(speed_rpm, dtype=float))
-    omega = n * RPM_TO_RADPS
-    with np.errstate(divide="ignore"):
-        t_power = np.where(
-            omega > 0, np.asarray(power_max_w) / np.where(omega > 0, omega, 1.0), np.inf
-        )
-    t = np.minimum(torque_max_nm, t_power)
-    return np.where(n <= speed_max_rpm, t, 0.0)
+    n_abs = abs(speed_rpm)
+    om_abs = n_abs * RPM_TO_RADPS
+    t_env = min(torque_max_nm, power_max_w / om_abs if om_abs > 0 else math.inf)
+    if not n_abs <= speed_max_rpm:
+        t_env = 0.0
+    return t_env
 
 
+@equation
 def induction_drive_loss_w(
-    torque_nm: ArrayLike,
-    speed_rpm: ArrayLike,
-    *,
+    torque_nm: float,
+    speed_rpm: float,
     copper_w_per_nm2: float,
     iron_w_per_radps: float,
     windage_w_per_radps3: float,
     constant_w: float,
     base_speed_rpm: float,
-) -> Array:
+) -> float:
     r"""Loss power of an induction motor + inverter, a physical loss model.
 
     .. math::
@@ -198,20 +182,23 @@ def induction_drive_loss_w(
     Technology Explained*, 2nd ed., Wiley 2012, section 7.4 (eq. 7.13), with
     field weakening added for the induction machine.
     """
-    t = np.abs(np.asarray(torque_nm, dtype=float))
-    omega = np.abs(np.asarray(speed_rpm, dtype=float)) * RPM_TO_RADPS
-    omega_b = base_speed_rpm * RPM_TO_RADPS
-    weakening = np.maximum(1.0, omega / omega_b)
+    t_abs = abs(torque_nm)
+    om = abs(speed_rpm) * RPM_TO_RADPS
+    weakening = max(1.0, om / (base_speed_rpm * RPM_TO_RADPS))
     return (
-        copper_w_per_nm2 * (t * weakening) ** 2
-        + iron_w_per_radps * omega
-        + windage_w_per_radps3 * omega**3
+        copper_w_per_nm2 * (t_abs * weakening) ** 2
+        + iron_w_per_radps * om
+        + windage_w_per_radps3 * om**3.0
         + constant_w
     )
 
 
-def efficiency_from_loss(torque_nm: ArrayLike, speed_rpm: ArrayLike, loss_w: ArrayLike) -> Array:
-    r"""Motoring efficiency :math:`\eta = P_m / (P_m + P_{loss})`, with :math:`P_m = T\omega` [-]."""
-    p = np.abs(np.asarray(torque_nm, dtype=float)) * np.abs(np.asarray(speed_rpm)) * RPM_TO_RADPS
-    total = p + np.asarray(loss_w)
-    return np.where(total > 0, p / np.where(total > 0, total, 1.0), 0.0)
+@equation
+def efficiency_from_loss(torque_nm: float, speed_rpm: float, loss_w: float) -> float:
+    r"""Motoring efficiency :math:`\eta = P_m / (P_m + P_{loss})`, with :math:`P_m = |T\omega|` [-].
+
+    0 where no power flows at all (no torque and no loss).
+    """
+    pm = abs(torque_nm) * abs(speed_rpm) * RPM_TO_RADPS
+    total = pm + loss_w
+    return pm / total if total > 0 else 0.0

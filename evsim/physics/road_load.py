@@ -1,31 +1,31 @@
 """Road-load forces at the wheel: Bhatt (2016) eqs. (1)-(4), grade and inertia.
 
-All functions take and return numpy arrays (or scalars) in SI units and
-broadcast over any shape, so one call serves a time series, a batch of
-variants ``(n_variants, n_steps)`` or a single operating point.
+Scalar equations in SI units (:mod:`evsim.physics.equation`): the compiled
+step kernel calls them per step, and :func:`~evsim.physics.equation.elementwise`
+applies them to arrays.
 
-Resistive forces oppose motion: they are zero at standstill (a vehicle at
-rest needs no tractive force; the brakes hold it) and carry the sign of the
-speed otherwise.
+Resistive forces oppose motion: they carry the sign of the speed and are zero
+at standstill (a vehicle at rest needs no tractive force; the brakes hold it).
+The kernel applies that rule to the drag and the grade force, whose equations
+alone would give a force at rest (head wind, slope).
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+import math
 
 from evsim.constants import ROLLING_REFERENCE_SPEED_MPS
+from evsim.physics.equation import equation
 
-Array = NDArray[np.float64]
 
-
+@equation
 def aero_drag_n(
-    speed_mps: ArrayLike,
-    air_density_kgpm3: ArrayLike,
-    frontal_area_m2: ArrayLike,
-    drag_coefficient: ArrayLike,
-    wind_mps: ArrayLike = 0.0,
-) -> Array:
+    speed_mps: float,
+    air_density_kgpm3: float,
+    frontal_area_m2: float,
+    drag_coefficient: float,
+    wind_mps: float,
+) -> float:
     r"""Aerodynamic drag, eq. (1).
 
     .. math:: F_L = \tfrac12 \rho A c_w (v + v_w) |v + v_w|
@@ -44,56 +44,54 @@ def aero_drag_n(
 
     Source: Bhatt (2016) eq. (1); the wind term is evsim's extension (zero in the paper).
     """
-    v_air = np.asarray(speed_mps, dtype=float) + wind_mps
-    return (
-        0.5
-        * np.asarray(air_density_kgpm3)
-        * frontal_area_m2
-        * drag_coefficient
-        * v_air
-        * np.abs(v_air)
-    )
+    v_air = speed_mps + wind_mps
+    return 0.5 * air_density_kgpm3 * frontal_area_m2 * drag_coefficient * v_air * abs(v_air)
 
 
-def rolling_coefficient(
-    speed_mps: ArrayLike,
-    f_r0: ArrayLike,
-    f_r1: ArrayLike,
-    f_r4: ArrayLike,
-    reference_speed_mps: float = ROLLING_REFERENCE_SPEED_MPS,
-) -> Array:
+@equation
+def rolling_coefficient(speed_mps: float, f_r0: float, f_r1: float, f_r4: float) -> float:
     r"""Speed-dependent rolling-resistance coefficient, eq. (3) (Mitschke).
 
-    .. math:: f_r = f_{R0} + f_{R1} \frac{v}{v_{ref}} + f_{R4} \left(\frac{v}{v_{ref}}\right)^4
+    .. math:: f_r = f_{R0} + f_{R1} \frac{|v|}{v_{ref}} + f_{R4} \left(\frac{|v|}{v_{ref}}\right)^4
 
     Parameters
     ----------
     speed_mps : speed [m/s] (its magnitude is used)
     f_r0, f_r1, f_r4 : polynomial coefficients [-]
-    reference_speed_mps : v_ref, 100 km/h = 27.78 m/s in the paper [m/s]
 
     Returns
     -------
-    f_r [-]. Source: Bhatt (2016) eq. (3), after Mitschke & Wallentowitz.
+    f_r [-], with v_ref = 100 km/h (the paper prints 27.78 m/s).
+    Source: Bhatt (2016) eq. (3), after Mitschke & Wallentowitz.
     """
-    x = np.abs(np.asarray(speed_mps, dtype=float)) / reference_speed_mps
-    return f_r0 + f_r1 * x + f_r4 * x**4
+    x = abs(speed_mps) / ROLLING_REFERENCE_SPEED_MPS
+    x2 = x * x
+    return f_r0 + f_r1 * x + f_r4 * (x2 * x2)
 
 
-def _motion_sign(speed_mps: ArrayLike) -> Array:
-    return np.sign(np.asarray(speed_mps, dtype=float))
+@equation
+def motion_sign(speed_mps: float) -> float:
+    """+1 moving forward, -1 backward, 0 at standstill: the direction resistive forces oppose."""
+    return 1.0 if speed_mps > 0.0 else (-1.0 if speed_mps < 0.0 else 0.0)
 
 
+@equation
+def slope_angle(slope_pct: float) -> tuple[float, float]:
+    r"""(cos, sin) of the road angle of a slope in percent: :math:`\theta = \arctan(\alpha/100)`.
+
+    alpha = 100 * rise/run [%], negative downhill (the paper's Table III gives 2 %).
+    """
+    theta = math.atan(slope_pct / 100.0)
+    return math.cos(theta), math.sin(theta)
+
+
+@equation
 def rolling_resistance_n(
-    speed_mps: ArrayLike,
-    mass_kg: ArrayLike,
-    gravity_mps2: ArrayLike,
-    coefficient: ArrayLike,
-    slope_pct: ArrayLike = 0.0,
-) -> Array:
+    speed_mps: float, mass_kg: float, gravity_mps2: float, coefficient: float, cos_theta: float
+) -> float:
     r"""Rolling resistance, eq. (2), on the normal force of a slope.
 
-    .. math:: F_R = m g f_r \cos(\arctan(\alpha/100))\,\mathrm{sign}(v)
+    .. math:: F_R = m g f_r \cos\theta\,\mathrm{sign}(v)
 
     Parameters
     ----------
@@ -101,20 +99,18 @@ def rolling_resistance_n(
     mass_kg : vehicle mass m [kg]
     gravity_mps2 : g [m/s^2]
     coefficient : rolling coefficient f_r [-], e.g. from :func:`rolling_coefficient`
-    slope_pct : road slope alpha [%] (the paper's Table I: 0 %)
+    cos_theta : cosine of the road angle (:func:`slope_angle`; 1 on the flat)
 
     Returns
     -------
     Force [N]. Source: Bhatt (2016) eq. (2); the cosine (normal force on a
     slope) is evsim's, 0.9998 at 2 %.
     """
-    cos_theta = np.cos(np.arctan(np.asarray(slope_pct, dtype=float) / 100.0))
-    return np.asarray(mass_kg) * gravity_mps2 * coefficient * cos_theta * _motion_sign(speed_mps)
+    return mass_kg * gravity_mps2 * coefficient * cos_theta * motion_sign(speed_mps)
 
 
-def bearing_friction_n(
-    speed_mps: ArrayLike, mass_kg: ArrayLike, gravity_mps2: ArrayLike, k_b: ArrayLike
-) -> Array:
+@equation
+def bearing_friction_n(speed_mps: float, mass_kg: float, gravity_mps2: float, k_b: float) -> float:
     r"""Bearing and mechanical friction, eq. (4).
 
     .. math:: F_B = m g k_B\,\mathrm{sign}(v)
@@ -130,32 +126,33 @@ def bearing_friction_n(
     -------
     Force [N]. Source: Bhatt (2016) eq. (4).
     """
-    return np.asarray(mass_kg) * gravity_mps2 * k_b * _motion_sign(speed_mps)
+    return mass_kg * gravity_mps2 * k_b * motion_sign(speed_mps)
 
 
-def grade_force_n(mass_kg: ArrayLike, gravity_mps2: ArrayLike, slope_pct: ArrayLike) -> Array:
-    r"""Climbing force on a slope given in percent.
+@equation
+def grade_force_n(mass_kg: float, gravity_mps2: float, sin_theta: float) -> float:
+    r"""Climbing force on a slope.
 
-    .. math:: F_S = m g \sin(\arctan(\alpha/100))
+    .. math:: F_S = m g \sin\theta
 
     Parameters
     ----------
     mass_kg : m [kg]
     gravity_mps2 : g [m/s^2]
-    slope_pct : alpha = 100 * rise/run [%]; negative downhill
+    sin_theta : sine of the road angle (:func:`slope_angle`), negative downhill
 
     Returns
     -------
     Force [N], positive uphill. Source: textbook statics (Bhatt 2016 uses a
     slope input in percent, Table III).
     """
-    theta = np.arctan(np.asarray(slope_pct, dtype=float) / 100.0)
-    return np.asarray(mass_kg) * gravity_mps2 * np.sin(theta)
+    return mass_kg * gravity_mps2 * sin_theta
 
 
+@equation
 def inertia_force_n(
-    mass_kg: ArrayLike, acceleration_mps2: ArrayLike, rotating_mass_factor: ArrayLike = 1.0
-) -> Array:
+    mass_kg: float, acceleration_mps2: float, rotating_mass_factor: float
+) -> float:
     r"""Force to accelerate the vehicle, with rotating masses.
 
     .. math:: F_a = \lambda m a
@@ -164,11 +161,11 @@ def inertia_force_n(
     ----------
     mass_kg : m [kg]
     acceleration_mps2 : a [m/s^2], negative when decelerating
-    rotating_mass_factor : lambda [-] (1.1 in the paper's acceleration check)
+    rotating_mass_factor : lambda [-] (1.1 in the paper's acceleration check; 1 leaves it out)
 
     Returns
     -------
     Force [N]. Source: Bhatt (2016) eq. (16) uses lambda; whether its Simulink
     model does is not stated (PAPER.md).
     """
-    return np.asarray(rotating_mass_factor) * mass_kg * np.asarray(acceleration_mps2, dtype=float)
+    return rotating_mass_factor * mass_kg * acceleration_mps2

@@ -1,26 +1,23 @@
 """The step kernel of one vehicle, compiled (numba): what :func:`evsim.simulate` runs.
 
-:func:`evsim.sim.engine.step_kernel` is the reference: vectorised numpy over any
-shape, with vehicle parameters that may themselves be arrays (the batch engine
-stacks variants that way). For one run of one vehicle that form pays numpy's
-call overhead about 150 times per block, several times the arithmetic itself
-on a drive cycle of a thousand steps. :func:`kernel` evaluates the very same
-equations (:mod:`evsim.physics`, eq. numbers there) in one compiled pass per
-step, and :func:`accumulate` forms the run's cumulative states in a second,
-so a drive cycle costs tens of microseconds instead of hundreds.
-
-The two kernels are kept equal by tests (``tests/unit/test_compiled.py``:
-every column over random vehicles, maps, loss models, regen limits, battery
-resistances, slopes and loads, within 1e-12 relative); the order of floating
-point operations follows the reference so that most columns agree bit for bit.
+:func:`kernel` composes the equations of :mod:`evsim.physics` (each written
+once there, with its equation number, units and source, and compiled by
+:func:`evsim.physics.equation.equation`) into the backward model of a step, in
+one compiled pass per step; :func:`accumulate` forms the run's cumulative
+states in a second; :func:`segment_events` locates the state events; and the
+batch engine's :func:`lap_sums` and :func:`variant_steps` run :func:`kernel`
+for many variants. A drive cycle of a thousand steps costs tens of
+microseconds. No other code evaluates the model: what tests compare it with
+are hand calculations, the paper's values, closed forms and invariants.
 
 numba compiles these functions when this module is first imported and caches
 the machine code next to it (``__pycache__``; numba's user cache where that
-is not writable): the first import after an install or an edit takes about
-5 s, later processes about 0.7 s (numba's own start-up, most of it). Array
-copies are written as loops: numba's slice assignment compiles a formatted
-error message, which cost seconds of compilation. ``NUMBA_DISABLE_JIT=1``
-runs the same functions as plain Python (slowly), for debugging.
+is not writable): the first import after an install or an edit takes a few
+seconds, later processes well under a second (numba's own start-up, most of
+it). Array copies are written as loops: numba's slice assignment compiles a
+formatted error message, which cost seconds of compilation.
+``NUMBA_DISABLE_JIT=1`` runs the same functions as plain Python (slowly), for
+debugging.
 """
 
 from __future__ import annotations
@@ -31,8 +28,12 @@ import numpy as np
 from numba import njit, types
 from numpy.typing import NDArray
 
-from evsim.constants import ROLLING_REFERENCE_SPEED_MPS, RPM_TO_RADPS
 from evsim.model.components import Vehicle
+from evsim.physics import battery as bat
+from evsim.physics import braking as brk
+from evsim.physics import drivetrain as drv
+from evsim.physics import motor as mot
+from evsim.physics import road_load as rl
 
 Array = NDArray[np.float64]
 
@@ -278,25 +279,6 @@ _I8 = types.int8[::1]
 _I64 = types.int64[::1]
 
 
-@njit(cache=True)
-def _axis(grid: Array, uniform: bool, x: float) -> tuple[int, float, bool]:
-    """Cell, fraction and outside flag along one map axis (evsim.physics.motor._axis_position)."""
-    n = grid.size
-    lo_edge = grid[0]
-    hi_edge = grid[n - 1]
-    outside = x < lo_edge or x > hi_edge
-    xc = min(max(x, lo_edge), hi_edge)
-    if uniform:
-        step = (hi_edge - lo_edge) / (n - 1)
-        pos = (xc - lo_edge) / step
-        idx = min(int(pos), n - 2)
-        return idx, pos - idx, outside
-    idx = np.searchsorted(grid, xc, side="right") - 1
-    idx = min(max(idx, 0), n - 2)
-    lo = grid[idx]
-    return idx, (xc - lo) / (grid[idx + 1] - lo), outside
-
-
 @njit(
     types.Tuple((_F2, _B2, _I8))(
         _F1, _F1, _F1, _F2, _F2, _F1, _F1, _F1, _F1, types.float64, types.float64
@@ -318,10 +300,27 @@ def kernel(
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """Backward model of steps ``v0 -> v1`` over ``dt`` [m/s, s] on ``slope`` [%], one pass.
 
-    The equations, their order and their edge cases are those of
-    :func:`evsim.sim.engine.step_kernel` (which cites :mod:`evsim.physics` for
-    each); see there. Scalars of the reference's broadcast (payload, auxiliary
-    load) are scalars here; ``slope`` has one value per step.
+    Each step is evaluated at its mean speed ``v = (v0 + v1)/2`` with the constant
+    acceleration ``(v1 - v0)/dt`` (see :mod:`evsim.sim.engine`), by the equations
+    of :mod:`evsim.physics`, in the direction of the power flow:
+
+    1. road load at the wheel, eqs. (1)-(4), grade and inertia
+       (:mod:`~evsim.physics.road_load`); drag and grade force are zero at
+       standstill, where the brakes hold the car;
+    2. wheel power, eq. (6); when braking, the share offered to the motor and
+       its recuperation limits (:mod:`~evsim.physics.braking`), the rest
+       friction-braked;
+    3. gearbox, eqs. (7)-(11), losing in the direction of the flow
+       (:mod:`~evsim.physics.drivetrain`);
+    4. motor torque envelope, efficiency (map, loss model or constant) and DC
+       power, eq. (12) (:mod:`~evsim.physics.motor`);
+    5. battery: auxiliary load plus drive, clipped at the pack's limit
+       U0^2/(4R) (the rest booked as unmet and flagged), current by eq. (13)
+       (:mod:`~evsim.physics.battery`).
+
+    Returns the rows of :data:`FLOAT_COLUMNS` and :data:`FLAG_COLUMNS` and the
+    drive mode of each step. Scalars (payload, auxiliary load) hold for every
+    step; ``slope`` has one value per step.
     """
     n = v0.size
     out = np.empty((N_FLOAT, n))
@@ -339,96 +338,68 @@ def kernel(
     u0, r_batt = p[29], p[30]
     has_regen_map, speed_uniform, torque_uniform = p[31] > 0, p[32] > 0, p[33] > 0
     radius = diameter / 2.0
-    p_limit = u0 * u0 / (4.0 * r_batt) if r_batt > 0 else math.inf
-    rpm_per_mps = math.pi * diameter
+    p_limit = bat.max_discharge_power_w(u0, r_batt)
     slope_prev = math.nan
     cos_theta = sin_theta = 0.0
     for i in range(n):
         s = slope[i]
         if s != slope_prev:  # slopes are mostly constant: the trigonometry once per value
-            theta = math.atan(s / 100.0)
-            cos_theta, sin_theta = math.cos(theta), math.sin(theta)
+            cos_theta, sin_theta = rl.slope_angle(s)
             slope_prev = s
         a0, a1, h = v0[i], v1[i], dt[i]
         v = 0.5 * (a0 + a1)
         acc = (a1 - a0) / h
         moving = v > 0.0
-        sign = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-        # road load, eq. (1)-(4), and the inertia force
-        v_air = v + wind
-        f_aero = 0.5 * rho * area * cw * v_air * abs(v_air) if moving else 0.0
-        x = abs(v) / ROLLING_REFERENCE_SPEED_MPS
-        x2 = x * x
-        f_r = f_r0 + f_r1 * x + f_r4 * (x2 * x2)
-        f_roll = mass * g * f_r * cos_theta * sign
-        f_bear = mass * g * k_b * sign
-        f_grade = mass * g * sin_theta if moving else 0.0
-        f_inert = lam * mass * acc
+        # 1. road load
+        f_aero = rl.aero_drag_n(v, rho, area, cw, wind) if moving else 0.0
+        f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
+        f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
+        f_bear = rl.bearing_friction_n(v, mass, g, k_b)
+        f_grade = rl.grade_force_n(mass, g, sin_theta) if moving else 0.0
+        f_inert = rl.inertia_force_n(mass, acc, lam)
         f_total = f_aero + f_roll + f_bear + f_grade + f_inert
-        p_wheel = f_total * v
-        # braking: the share offered to the motor (faded at low speed), the rest friction-braked
+        p_wheel = drv.shaft_power_w(f_total, v)
+        # 2. braking: the share offered to the motor, the rest friction-braked
         braking = p_wheel < 0.0
         p_drive = p_wheel
         if braking:
-            share = regen_fraction
-            if fade_kmh > 0:
-                share = share * min(max(v / (fade_kmh / 3.6), 0.0), 1.0)
-            p_drive = p_wheel * share
-        n_shaft = 60.0 * v / rpm_per_mps
-        n_motor = n_shaft * ratio
-        omega = n_motor * (math.pi / 30.0)
-        # gearbox losses in the direction of the flow, eq. (9)-(11)
-        p_motor = p_drive / eta_gb if p_drive >= 0.0 else p_drive * eta_gb
-        # torque envelope: T0 up to base speed, P/omega above, none past n_max
+            p_drive = p_wheel * brk.recuperation_share(regen_fraction, fade_kmh, v)
+        # 3. gearbox, in the direction of the flow
+        n_shaft = drv.shaft_speed_rpm(v, diameter)
+        n_motor = drv.motor_speed_rpm(n_shaft, ratio)
+        omega = drv.angular_speed_radps(n_motor)
+        p_motor = drv.motor_mech_power_w(p_drive, eta_gb)
+        # 4. motor: envelope, recuperation limits, torque, efficiency, DC power
         n_abs = abs(n_motor)
-        om_abs = n_abs * RPM_TO_RADPS
-        t_env = min(t_max, p_max / om_abs if om_abs > 0 else math.inf)
-        if not n_abs <= n_max:
-            t_env = 0.0
+        t_env = mot.max_torque_nm(n_motor, t_max, p_max, n_max)
         if braking:
-            cap_t = min(regen_t, t_env) if regen_env > 0 else regen_t
-            cap_p = regen_p
-            if math.isfinite(cap_t):
-                cap_p = min(cap_p, cap_t * omega)
-            p_motor = max(p_motor, -cap_p)
-        t_motor = p_motor / omega if omega > 0 else 0.0
+            cap = brk.recuperation_power_cap_w(regen_p, regen_t, t_env, regen_env, omega)
+            p_motor = max(p_motor, -cap)
+        t_motor = drv.torque_from_power_nm(p_motor, omega)
         if braking:
-            p_drive = p_motor / eta_gb
+            p_drive = drv.wheel_power_from_motor_w(p_motor, eta_gb)
         p_brake = p_drive - p_wheel if braking else 0.0
         gb_loss = p_motor - p_drive
-        # motor + inverter efficiency at (|n|, |T|)
         outside = False
-        if eff_model == 0:
+        if eff_model == EFF_CONSTANT:
             eta = eta_const
-        elif eff_model == 1:
-            ix, fx, ox = _axis(speed_grid, speed_uniform, n_abs)
-            iy, fy, oy = _axis(torque_grid, torque_uniform, abs(t_motor))
+        elif eff_model == EFF_MAP:
             tab = regen_table if (has_regen_map and p_motor < 0.0) else table
-            eta = (tab[ix, iy] * (1 - fx) + tab[ix + 1, iy] * fx) * (1 - fy) + (
-                tab[ix, iy + 1] * (1 - fx) + tab[ix + 1, iy + 1] * fx
-            ) * fy
-            outside = ox or oy
+            eta, outside = mot.map_efficiency(
+                speed_grid, torque_grid, tab, speed_uniform, torque_uniform, n_abs, t_motor
+            )
         else:
-            t_abs = abs(t_motor)
-            om = n_abs * RPM_TO_RADPS
-            weakening = max(1.0, om / (n_base * RPM_TO_RADPS))
-            loss = k_cu * (t_abs * weakening) ** 2 + k_fe * om + k_w * om**3.0 + p_0
-            pm = t_abs * n_abs * RPM_TO_RADPS
-            total = pm + loss
-            eta = pm / total if total > 0 else 0.0
-        # eq. (12): DC power of the drive, both directions
-        if moving:
-            p_elec = p_motor / (eta if eta > 0 else 1.0) if p_motor >= 0.0 else p_motor * eta
-        else:
-            p_elec = 0.0
-        # battery: eq. (13) at the pack's power limit U0^2/(4R)
+            loss = mot.induction_drive_loss_w(t_motor, n_abs, k_cu, k_fe, k_w, p_0, n_base)
+            eta = mot.efficiency_from_loss(t_motor, n_abs, loss)
+        p_elec = mot.electrical_power_w(p_motor, eta) if moving else 0.0
+        # 5. battery
         demand = auxiliary_w + p_elec
         over_battery = demand > p_limit
         p_batt = min(demand, p_limit)
-        disc = max(u0 * u0 - 4.0 * r_batt * p_batt, 0.0)
-        current = 2.0 * p_batt / (u0 + math.sqrt(disc))
+        current = bat.battery_current_a(p_batt, u0, r_batt)
+        # limits and mode
         over_torque = t_motor > t_env * (1 + 1e-12) and p_motor > 0
-        n_peak = 60.0 * max(a0, a1) / rpm_per_mps * ratio
+        n_peak = drv.motor_speed_rpm(drv.shaft_speed_rpm(max(a0, a1), diameter), ratio)
         over_speed = n_peak > n_max * (1 + 1e-12)
         limited = over_torque or over_speed or over_battery
         if not moving:
@@ -455,7 +426,7 @@ def kernel(
         out[_FINERT, i] = f_inert
         out[_FTOT, i] = f_total
         out[_NSHAFT, i] = n_shaft
-        out[_TSHAFT, i] = f_total * radius
+        out[_TSHAFT, i] = drv.shaft_torque_nm(f_total, radius)
         out[_PSHAFT, i] = p_wheel
         out[_PBRAKE, i] = p_brake
         out[_GBLOSS, i] = gb_loss
@@ -470,10 +441,10 @@ def kernel(
         out[_PBATT, i] = p_batt
         out[_UNMET, i] = demand - p_batt
         out[_CUR, i] = current
-        out[_VOLT, i] = u0 - r_batt * current
+        out[_VOLT, i] = bat.terminal_voltage_v(u0, r_batt, current)
         out[_OCV, i] = u0
-        out[_BLOSS, i] = r_batt * current * current
-        out[_PCELL, i] = u0 * current
+        out[_BLOSS, i] = bat.resistive_loss_w(r_batt, current)
+        out[_PCELL, i] = bat.cell_power_w(u0, current)
         flags[0, i] = limited
         flags[1, i] = over_torque
         flags[2, i] = over_speed

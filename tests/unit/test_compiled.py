@@ -1,12 +1,14 @@
-"""The compiled kernel (evsim.sim.kernel) against the reference numpy kernel (engine.step_kernel).
+"""The step kernel (evsim.sim.kernel), the only implementation of the model, checked against it.
 
-simulate runs the compiled one, the batch engine and the analytic check the
-reference: they must be the same model. Every column is compared over random
-vehicles covering every branch (efficiency map, uniform or not, with and
-without a recuperation map; loss model; constant efficiency; regen blend,
-fade, torque, power and envelope caps; battery resistance up to the power
-limit; slopes, payload, auxiliary load; standstill, accelerating, braking and
-over-speed steps).
+Every column of the kernel is checked, over random vehicles covering every
+branch (efficiency map, uniform or not, with and without a recuperation map;
+loss model; constant efficiency; regen share, fade, torque, power and envelope
+limits; battery resistance up to the power limit; slopes, payload, auxiliary
+load; standstill, accelerating, braking and over-speed steps), against the
+model's definitions evaluated here: force sums, P = F v, the gearbox in the
+direction of the flow, recuperation within its limits, eq. (13) as the quadratic
+it solves, the map by scipy's own interpolation. Hand calculations at the
+paper's points are in test_engine.py and test_check.py.
 """
 
 from __future__ import annotations
@@ -16,14 +18,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.interpolate import RegularGridInterpolator
 
 from evsim.model.components import EfficiencyMap, LossModel, Regen, Vehicle
-from evsim.sim.engine import run_steps, step_kernel
+from evsim.sim.engine import run_steps
 
-#: Relative tolerance between the kernels. The arithmetic follows the same order, so nearly
-#: every value is bit-identical; libm and numpy's own transcendental functions (atan, cos,
-#: sin, pow) may differ in the last bit.
-RTOL = 1e-12
+#: Relative tolerance of each relation: a few roundings of float64 apart (the kernel and
+#: numpy may order operations differently, and libm's atan, cos, sin differ from numpy's in
+#: the last bit).
+RTOL = 1e-10
 
 
 def _steps(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,8 +44,12 @@ def _vehicle(base: Vehicle, rng: np.random.Generator, case: int) -> Vehicle:
     elif kind == 1:  # a non-uniform grid, with a recuperation map
         m = mo.efficiency_map
         assert m is not None
-        keep_n = np.unique(np.r_[0, rng.choice(m.speed_rpm.size, 20, replace=False), -1])
-        keep_t = np.unique(np.r_[0, rng.choice(m.torque_nm.size, 15, replace=False), -1])
+        keep_n = np.unique(
+            np.r_[0, rng.choice(m.speed_rpm.size, 20, replace=False), m.speed_rpm.size - 1]
+        )
+        keep_t = np.unique(
+            np.r_[0, rng.choice(m.torque_nm.size, 15, replace=False), m.torque_nm.size - 1]
+        )
         table = m.efficiency[np.ix_(keep_n, keep_t)]
         motor = replace(
             mo,
@@ -93,28 +100,160 @@ def _vehicle(base: Vehicle, rng: np.random.Generator, case: int) -> Vehicle:
     )
 
 
-def _compare(veh, v0, v1, dt, slope, payload, aux) -> None:
-    ref = step_kernel(veh, v0, v1, dt, slope, payload, aux)
-    got, rows, _ = run_steps(veh, v0, v1, dt, slope, payload, aux)
-    assert list(got) == list(ref), "same columns in the same order"
-    for name, r in ref.items():
-        g = got[name]
-        assert g.shape == r.shape, name
-        if r.dtype.kind in "bi":
-            assert np.array_equal(g, r), name
-        else:
-            np.testing.assert_allclose(g, r, rtol=RTOL, atol=1e-9, err_msg=name)
+def _check_step_model(veh, v0, v1, dt, slope, payload, aux) -> None:
+    """Every column of the kernel against the model's definitions, evaluated here in numpy.
+
+    Not a second copy of the kernel: each relation is checked on the kernel's own
+    columns (the force sum, P = F v, the gearbox in the direction of the flow, the
+    recuperation limits, eq. (13) as the quadratic it solves, ...), and the map
+    against scipy's independent interpolation.
+    """
+    k, rows, _ = run_steps(veh, v0, v1, dt, slope, payload, aux)
     assert rows.shape[1] == v0.size
+    ch, ty, gb, mo, ba, rg, env = (
+        veh.chassis,
+        veh.tyres,
+        veh.gearbox,
+        veh.motor,
+        veh.battery,
+        veh.regen,
+        veh.environment,
+    )
+    close = lambda a, b, what: np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-9, err_msg=what)  # noqa: E731
+    s = np.broadcast_to(np.asarray(slope, dtype=float), v0.shape)
+    m = ch.mass_kg + payload
+    v, a = 0.5 * (v0 + v1), (v1 - v0) / dt
+    moving = v > 0
+    close(k["speed_mean_mps"], v, "v")
+    close(k["acceleration_mps2"], a, "a")
+    close(k["mass_kg"], m, "m")
+    theta = np.arctan(s / 100.0)
+    # road load, eqs. (1)-(4), grade, inertia
+    v_air = v + env.wind_mps
+    aero = 0.5 * env.air_density_kgpm3 * ch.frontal_area_m2 * ch.drag_coefficient * v_air**2
+    close(k["force_aero_n"], np.where(moving, aero * np.sign(v_air), 0.0), "aero")
+    x = v / (100 / 3.6)
+    close(k["rolling_coefficient"], ty.f_r0 + ty.f_r1 * x + ty.f_r4 * x**4, "f_r")
+    g = env.gravity_mps2
+    close(
+        k["force_rolling_n"], m * g * k["rolling_coefficient"] * np.cos(theta) * np.sign(v), "F_R"
+    )
+    close(k["force_bearing_n"], m * g * ty.k_b * np.sign(v), "F_B")
+    close(k["force_grade_n"], np.where(moving, m * g * np.sin(theta), 0.0), "grade")
+    lam = ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0
+    close(k["force_inertia_n"], lam * m * a, "inertia")
+    f = sum(k[c] for c in ("force_aero_n", "force_rolling_n", "force_bearing_n", "force_grade_n"))
+    close(k["force_shaft_n"], f + k["force_inertia_n"], "force sum")
+    p_wheel = k["force_shaft_n"] * v
+    close(k["shaft_power_w"], p_wheel, "P_S = F v")
+    close(k["shaft_torque_nm"], k["force_shaft_n"] * ty.diameter_m / 2, "M_S = F r")
+    close(k["shaft_speed_rpm"], 60 * v / (np.pi * ty.diameter_m), "n_s")
+    n_m = k["shaft_speed_rpm"] * gb.ratio
+    close(k["motor_speed_rpm"], n_m, "n_m")
+    omega = n_m * np.pi / 30
+    # the torque envelope: T0, then P/omega, none past n_max
+    with np.errstate(divide="ignore"):
+        env_t = np.where(
+            n_m <= mo.speed_max_rpm, np.minimum(mo.torque_max_nm, mo.power_max_w / omega), 0.0
+        )
+    close(k["motor_torque_max_nm"], env_t, "envelope")
+    # power flow: the motor's power is the wheel's plus the friction brakes' plus the gearbox's loss
+    p_m, p_brake, gb_loss = k["motor_mech_power_w"], k["brake_power_w"], k["gearbox_loss_w"]
+    close(p_m, p_wheel + p_brake + gb_loss, "P_m = P_S + P_brake + loss_gb")
+    braking = p_wheel < 0
+    assert np.all(p_brake[~braking] == 0), "friction brakes only when braking"
+    assert np.all(p_brake >= -1e-9), "friction brakes dissipate"
+    p_drive = p_m - gb_loss  # what the gearbox passes at the wheel
+    eta_g = gb.efficiency
+    close(
+        gb_loss,
+        np.where(p_drive >= 0, p_drive * (1 / eta_g - 1), -p_drive * (1 - eta_g)),
+        "gearbox",
+    )
+    # recuperation: at most the offered share, within the power and torque limits
+    share = np.full(v.shape, rg.fraction)
+    if rg.fade_speed_kmh > 0:
+        share = share * np.clip(v / (rg.fade_speed_kmh / 3.6), 0, 1)
+    recup = -np.minimum(p_m, 0.0)
+    assert np.all(recup[braking] <= share[braking] * -p_wheel[braking] * eta_g * (1 + 1e-12) + 1e-9)
+    assert np.all(recup <= rg.max_power_w * (1 + 1e-12) + 1e-9)
+    t_cap = (
+        np.minimum(rg.max_torque_nm, env_t)
+        if rg.limit_to_envelope
+        else np.full(v.shape, rg.max_torque_nm)
+    )
+    with np.errstate(invalid="ignore"):
+        lim = np.where(np.isfinite(t_cap), t_cap * omega, np.inf)
+    assert np.all(recup <= lim * (1 + 1e-12) + 1e-9), "recuperation torque limit"
+    uncapped = braking & (recup < np.minimum(rg.max_power_w, lim) * (1 - 1e-9))
+    close(recup[uncapped], (share * -p_wheel * eta_g)[uncapped], "recuperation takes its share")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        close(k["motor_torque_nm"], np.where(omega > 0, p_m / omega, 0.0), "M_m = P_m / omega")
+    # efficiency, independently: constant, scipy's bilinear interpolation of the map, loss model
+    eta = k["motor_efficiency"]
+    t_abs, n_abs = np.abs(k["motor_torque_nm"]), np.abs(n_m)
+    if mo.constant_efficiency is not None:
+        ref = np.full(v.shape, mo.constant_efficiency)
+    elif mo.efficiency_map is not None:
+        mp = mo.efficiency_map
+        pts = np.c_[
+            np.clip(n_abs, mp.speed_rpm[0], mp.speed_rpm[-1]),
+            np.clip(t_abs, mp.torque_nm[0], mp.torque_nm[-1]),
+        ]
+        regen_tab = mp.regen_efficiency if mp.regen_efficiency is not None else mp.efficiency
+        ref = np.where(
+            p_m < 0,
+            RegularGridInterpolator((mp.speed_rpm, mp.torque_nm), regen_tab)(pts),
+            RegularGridInterpolator((mp.speed_rpm, mp.torque_nm), mp.efficiency)(pts),
+        )
+        outside = (n_abs > mp.speed_rpm[-1]) | (t_abs > mp.torque_nm[-1])
+        assert np.array_equal(k["outside_map"], outside & moving), "outside the map"
+    else:
+        lm = mo.loss_model
+        w = n_abs * np.pi / 30
+        loss = lm.copper_w_per_nm2 * (t_abs * np.maximum(1, n_abs / lm.base_speed_rpm)) ** 2
+        loss = loss + lm.iron_w_per_radps * w + lm.windage_w_per_radps3 * w**3 + lm.constant_w
+        ref = t_abs * w / (t_abs * w + loss)
+    close(eta, np.where(moving, ref, 0.0), "efficiency")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_el = np.where(p_m >= 0, p_m / np.where(eta > 0, eta, 1.0), p_m * eta)
+    close(k["motor_elec_power_w"], np.where(moving, p_el, 0.0), "eq. (12)")
+    close(k["motor_loss_w"], k["motor_elec_power_w"] - p_m, "motor loss")
+    # battery: eq. (13) as the quadratic it solves, at most the pack's limit U0^2/(4R)
+    u0, r = ba.open_circuit_voltage_v, ba.resistance_ohm
+    demand = aux + k["motor_elec_power_w"]
+    p_max = u0 * u0 / (4 * r) if r > 0 else np.inf
+    close(k["battery_power_w"], np.minimum(demand, p_max), "P_B")
+    close(k["battery_unmet_w"], demand - k["battery_power_w"], "unmet")
+    assert np.array_equal(k["over_battery"], demand > p_max)
+    i = k["battery_current_a"]
+    close(u0 * i - r * i * i, k["battery_power_w"], "U0 I - R I^2 = P_B")
+    if r > 0:
+        assert np.all(i <= u0 / (2 * r) * (1 + 1e-12)), "the smaller root"
+    close(k["battery_voltage_v"], u0 - r * i, "U = U0 - R I")
+    close(k["battery_loss_w"], r * i * i, "R I^2")
+    close(k["cell_power_w"], u0 * i, "U0 I")
+    # flags and modes
+    over_t = (k["motor_torque_nm"] > env_t * (1 + 1e-12)) & (p_m > 0)
+    assert np.array_equal(k["over_torque"], over_t)
+    peak = 60 * np.maximum(v0, v1) / (np.pi * ty.diameter_m) * gb.ratio
+    assert np.array_equal(k["over_speed"], peak > mo.speed_max_rpm * (1 + 1e-12))
+    assert np.array_equal(k["limited"], k["over_torque"] | k["over_speed"] | k["over_battery"])
+    want = np.where(
+        ~moving, 0, np.where(k["limited"], 4, np.where(~braking, 1, np.where(p_m < 0, 2, 3)))
+    )
+    assert np.array_equal(k["mode"], want)
 
 
 @pytest.mark.parametrize("case", range(40))
-def test_compiled_kernel_equals_the_reference(e2o, case):
+def test_the_kernel_is_the_model(e2o, case):
     rng = np.random.default_rng(1000 + case)
     veh = _vehicle(e2o, rng, case)
     v0, v1, dt = _steps(rng, 400)
     slope = rng.choice([0.0, 3.0, -4.0, 12.0], v0.size)  # per step, as a grade column
-    _compare(veh, v0, v1, dt, slope, float(rng.uniform(0, 300)), float(rng.uniform(0, 3000)))
-    _compare(veh, v0, v1, dt, float(rng.uniform(-8, 8)), 0.0, 0.0)  # a constant slope
+    aux = float(rng.uniform(0, 3000))
+    _check_step_model(veh, v0, v1, dt, slope, float(rng.uniform(0, 300)), aux)
+    _check_step_model(veh, v0, v1, dt, float(rng.uniform(-8, 8)), 0.0, 0.0)  # a constant slope
 
 
 def test_every_branch_is_exercised(e2o):
@@ -134,20 +273,14 @@ def test_every_branch_is_exercised(e2o):
     assert modes == {0, 1, 2, 3, 4}
 
 
-def test_paper_vehicle_on_a_cycle_agrees_to_rounding(e2o):
-    """On the e2o and NEDC the kernels differ by rounding only (the v^4 of f_R4 is
-    x*x*x*x compiled, numpy's vectorised pow in the reference): most columns are
-    bit-identical, the rest within RTOL."""
+def test_the_paper_vehicle_on_a_cycle_is_the_model(e2o):
     from evsim.inputs.cycles import load_bundled
 
     c = load_bundled("nedc")
     v = c.speed_mps
-    v0, v1, dt = v[:-1].copy(), v[1:].copy(), np.diff(c.time_s)
-    _compare(e2o, v0, v1, dt, 0.0, 0.0, e2o.auxiliary_w)
-    ref = step_kernel(e2o, v0, v1, dt, 0.0, 0.0, e2o.auxiliary_w)
-    got, *_ = run_steps(e2o, v0, v1, dt, 0.0, 0.0, e2o.auxiliary_w)
-    same = np.mean([np.array_equal(got[name], r) for name, r in ref.items()])
-    assert same > 0.5
+    _check_step_model(
+        e2o, v[:-1].copy(), v[1:].copy(), np.diff(c.time_s), 0.0, 0.0, e2o.auxiliary_w
+    )
 
 
 def test_inputs_of_any_layout_are_taken(e2o):

@@ -286,7 +286,7 @@ def test_heavy_libraries_only_in_outputs(path):
 
 def test_the_rules_see_real_imports():
     # guard against a parser that finds nothing (every rule would pass vacuously)
-    eng = {i.module for i in evsim_imports(PKG / "sim" / "engine.py")}
-    assert {"evsim.model.components", "evsim.physics.battery"} <= eng
+    kernel = {i.module for i in evsim_imports(PKG / "sim" / "kernel.py")}
+    assert {"evsim.model.components", "evsim.physics.road_load", "evsim.physics.battery"} <= kernel
     tables = evsim_imports(PKG / "output" / "tables.py", include_type_checking=True)
     assert any(i.module == "evsim.runs.results" and i.type_checking for i in tables)

@@ -1,0 +1,54 @@
+"""How an equation of :mod:`evsim.physics` is compiled, and how arrays use it.
+
+Every equation is written once, as a scalar function of floats in SI units,
+and decorated with :func:`equation`: numba compiles it (machine code cached
+beside the module), the compiled step kernel (:mod:`evsim.sim.kernel`) calls it
+inside its loop, where LLVM inlines it, and Python calls the very same
+function (the analytic check, the performance figures, the tests). With
+``NUMBA_DISABLE_JIT=1`` it stays plain Python: the same code, slowly, for
+debugging.
+
+Where arrays are wanted, :func:`elementwise` applies an equation to each
+element of its broadcast arguments. Nothing in evsim writes an equation a
+second time in numpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+from numba import njit
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def equation(fn: F) -> F:
+    """Compile ``fn``, a scalar equation, with numba (cached); see the module docstring."""
+    return njit(cache=True)(fn)  # type: ignore[no-any-return]
+
+
+def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
+    """``eq`` applied to every element of ``args`` broadcast together (numpy rules).
+
+    Returns a float array of the broadcast shape, or a tuple of ``outputs``
+    arrays for an equation that returns a tuple (floats, booleans as they come).
+    Scalars in give 0-d arrays out. Cost: about a microsecond per element, for
+    the figures, tables and checks that want arrays; runs use the kernel.
+    """
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in args))
+    shape = arrays[0].shape if arrays else ()
+    flat = [a.ravel() for a in arrays]
+    n = flat[0].size if flat else 1
+    if outputs == 1:
+        out = np.empty(n)
+        for i in range(n):
+            out[i] = eq(*(float(a[i]) for a in flat))
+        return out.reshape(shape)
+    cols: list[list[Any]] = [[] for _ in range(outputs)]
+    for i in range(n):
+        values = eq(*(float(a[i]) for a in flat))
+        for c, v in zip(cols, values, strict=True):
+            c.append(v)
+    return tuple(np.asarray(c).reshape(shape) for c in cols)
