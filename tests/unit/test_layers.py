@@ -290,3 +290,15 @@ def test_the_rules_see_real_imports():
     assert {"evsim.model.components", "evsim.physics.road_load", "evsim.physics.battery"} <= kernel
     tables = evsim_imports(PKG / "output" / "tables.py", include_type_checking=True)
     assert any(i.module == "evsim.runs.results" and i.type_checking for i in tables)
+
+
+def test_the_import_graph_in_docs_is_current():
+    """docs/architecture.md draws the graph the code has (tools/import_graph.py --check)."""
+    import subprocess
+    import sys
+
+    tool = PKG.parent / "tools" / "import_graph.py"
+    out = subprocess.run(
+        [sys.executable, str(tool), "--check"], capture_output=True, text=True, check=False
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
