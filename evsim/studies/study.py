@@ -38,7 +38,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -227,10 +227,9 @@ class SweepStudy:
         return cols, roles, labels
 
     def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
-
+        """Evaluate the study on each of its base runs (one batch a run) and derive its results."""
         params = self.spec["parameters"]
         paths = [p["path"] for p in params]
-        h = float(self.spec["elasticity_step_pct"]) / 100.0
         workers, scheduler, chunk = _execution(self.spec)
         main_cols, main_roles, main_labels = self.main_variants()
         n_main = len(main_roles)
@@ -241,99 +240,17 @@ class SweepStudy:
             o = sr.outcome(rid)
             trace, settings = _trace_settings(sc, o)
             base = {p: base_value(o, p) for p in paths}
-            # extra variants: base, central differences, low/high
-            cols = {p: list(main_cols[p]) for p in paths}
-            roles = list(main_roles)
-            labels = list(main_labels)
-            varied = (
-                [""] * n_main
-                if self.kind != "oat"
-                else [lab.split(" = ")[0] for lab in main_labels]
-            )
-            sides = [""] * n_main
-
-            def add(
-                values: dict[str, Any],
-                role: str,
-                label: str,
-                what: str,
-                side: str,
-                cols: dict[str, list[Any]] = cols,
-                rows: tuple[list[str], ...] = (roles, labels, varied, sides),
-            ) -> None:
-                for p in paths:
-                    cols[p].append(values.get(p))
-                for lst, val in zip(rows, (role, label, what, side), strict=True):
-                    lst.append(val)
-
-            add({}, "base", "base", "", "")
-            steps_used: dict[str, tuple[float, float]] = {}
-            for p in params:
-                path = p["path"]
-                x0 = base[path]
-                if path in BOOL_PATHS or x0 is None:
-                    continue
-                x0 = float(x0)
-                if x0 != 0.0 and math.isfinite(x0):
-                    lo_x, hi_x = x0 * (1 - h), x0 * (1 + h)
-                else:
-                    lo_v, hi_v = low_high(p, self.kind)
-                    span = abs(float(hi_v) - float(lo_v)) or 1.0
-                    lo_x, hi_x = x0 - h * span, x0 + h * span
-                lo_x, hi_x = _inside(path, lo_x, hi_x, x0)
-                steps_used[path] = (lo_x, hi_x)
-                add({path: lo_x}, "elasticity", f"{path} = {_show(lo_x)}", path, "-")
-                add({path: hi_x}, "elasticity", f"{path} = {_show(hi_x)}", path, "+")
-            for p in params:
-                lo_v, hi_v = low_high(p, self.kind)
-                add({p["path"]: lo_v}, "tornado", f"{p['path']} = {_show(lo_v)}", p["path"], "low")
-                add({p["path"]: hi_v}, "tornado", f"{p['path']} = {_show(hi_v)}", p["path"], "high")
-            table: dict[str, np.ndarray] = {}
-            for p in paths:
-                b = base[p]
-                arr = [b if v is None else v for v in cols[p]]
-                table[p] = np.asarray(arr, dtype=bool if p in BOOL_PATHS else float)
-            if "auxiliary.power_w" in paths and o.spec.auxiliary_w is not None:
-                table["loads.auxiliary_w"] = np.full(len(roles), float(o.spec.auxiliary_w))
-                self.notes.append(
-                    f"run {rid} sets loads.auxiliary_w = {o.spec.auxiliary_w:g} W, which overrides auxiliary.power_w"
-                )
+            rows = _VariantRows.of_main(paths, main_cols, main_roles, main_labels, self.kind)
+            steps_used = self._add_derived_variants(rows, base)
+            table = self._variant_table(rid, o, rows, base)
             stats: dict[str, Any] = {}
-            try:
-                df = run_batch(
-                    table,
-                    trace,
-                    settings,
-                    vehicle=o.vehicle,
-                    workers=workers,
-                    scheduler=scheduler,
-                    chunk_cells=chunk,
-                    log=log,
-                    label=f"study {self.name} run {rid}",
-                    stats=stats,
-                    bounds=all_parameter_paths(),
-                )
-            except ScenarioError:
-                raise
-            except Exception as e:
-                if isinstance(e, InputError):
-                    raise ScenarioError(
-                        f"study {self.name!r}, run {rid!r}: {e}", file=sc.file
-                    ) from None
-                raise
+            df = self._evaluate(
+                sc, rid, o, table, trace, settings, (workers, scheduler, chunk), log, stats
+            )
             cells += stats["cells"]
             steps += stats["steps"]
             seconds += stats["seconds"]
-            df = df.with_columns(
-                pl.lit(self.name).alias("study"),
-                pl.lit(rid).alias("run"),
-                pl.Series("role", roles),
-                pl.Series("label", labels),
-                pl.Series("varied", varied),
-                pl.Series("side", sides),
-            )
-            front = ["study", "run", "variant", "role", "label", "varied", "side"]
-            df = df.select([*front, *[c for c in df.columns if c not in front]])
+            df = rows.label_frame(df, self.name, rid)
             frames.append(df)
             self._derive(rid, df, base, params, steps_used)
             self._record(sc, o, df, n_main, main_cols, paths, log)
@@ -349,6 +266,99 @@ class SweepStudy:
             "scheduler": scheduler,
         }
 
+    def _add_derived_variants(
+        self, rows: _VariantRows, base: dict[str, Any]
+    ) -> dict[str, tuple[float, float]]:
+        """Add the base, the central-difference pair of each numeric parameter and each one's low and high.
+
+        The elasticity step is ``elasticity_step_pct`` of the base value, or of
+        the parameter's span where the base is 0 or not finite; it is kept
+        inside the parameter's bounds. Returns the steps by path.
+        """
+        params = self.spec["parameters"]
+        h = float(self.spec["elasticity_step_pct"]) / 100.0
+        rows.add({}, "base", "base", "", "")
+        steps_used: dict[str, tuple[float, float]] = {}
+        for p in params:
+            path = p["path"]
+            x0 = base[path]
+            if path in BOOL_PATHS or x0 is None:
+                continue
+            x0 = float(x0)
+            if x0 != 0.0 and math.isfinite(x0):
+                lo_x, hi_x = x0 * (1 - h), x0 * (1 + h)
+            else:
+                lo_v, hi_v = low_high(p, self.kind)
+                span = abs(float(hi_v) - float(lo_v)) or 1.0
+                lo_x, hi_x = x0 - h * span, x0 + h * span
+            lo_x, hi_x = _inside(path, lo_x, hi_x, x0)
+            steps_used[path] = (lo_x, hi_x)
+            rows.add({path: lo_x}, "elasticity", f"{path} = {_show(lo_x)}", path, "-")
+            rows.add({path: hi_x}, "elasticity", f"{path} = {_show(hi_x)}", path, "+")
+        for p in params:
+            lo_v, hi_v = low_high(p, self.kind)
+            rows.add({p["path"]: lo_v}, "tornado", f"{p['path']} = {_show(lo_v)}", p["path"], "low")
+            rows.add(
+                {p["path"]: hi_v}, "tornado", f"{p['path']} = {_show(hi_v)}", p["path"], "high"
+            )
+        return steps_used
+
+    def _variant_table(
+        self, rid: str, o: RunOutcome, rows: _VariantRows, base: dict[str, Any]
+    ) -> dict[str, np.ndarray]:
+        """The batch's parameter table: every variant's values, the run's where a variant leaves one unset.
+
+        A run's own ``loads.auxiliary_w`` overrides ``auxiliary.power_w`` (noted).
+        """
+        table: dict[str, np.ndarray] = {}
+        for p in rows.paths:
+            b = base[p]
+            arr = [b if v is None else v for v in rows.cols[p]]
+            table[p] = np.asarray(arr, dtype=bool if p in BOOL_PATHS else float)
+        if "auxiliary.power_w" in rows.paths and o.spec.auxiliary_w is not None:
+            table["loads.auxiliary_w"] = np.full(len(rows.roles), float(o.spec.auxiliary_w))
+            self.notes.append(
+                f"run {rid} sets loads.auxiliary_w = {o.spec.auxiliary_w:g} W, which overrides auxiliary.power_w"
+            )
+        return table
+
+    def _evaluate(
+        self,
+        sc: Scenario,
+        rid: str,
+        o: RunOutcome,
+        table: dict[str, np.ndarray],
+        trace: Trace,
+        settings: Any,
+        execution: tuple[int | None, str | None, int],
+        log: Callable[[str], None],
+        stats: dict[str, Any],
+    ) -> pl.DataFrame:
+        """Run the table as one batch; bad input becomes a scenario error naming the study and run."""
+        workers, scheduler, chunk = execution
+        try:
+            return run_batch(
+                table,
+                trace,
+                settings,
+                vehicle=o.vehicle,
+                workers=workers,
+                scheduler=scheduler,
+                chunk_cells=chunk,
+                log=log,
+                label=f"study {self.name} run {rid}",
+                stats=stats,
+                bounds=all_parameter_paths(),
+            )
+        except ScenarioError:
+            raise
+        except Exception as e:
+            if isinstance(e, InputError):
+                raise ScenarioError(
+                    f"study {self.name!r}, run {rid!r}: {e}", file=sc.file
+                ) from None
+            raise
+
     # -- results
     def _derive(
         self,
@@ -358,6 +368,7 @@ class SweepStudy:
         params: list[dict[str, Any]],
         steps_used: dict[str, tuple[float, float]],
     ) -> None:
+        """Elasticities, tornado bars and (grid, random) statistics of one run's variants."""
         labels = [
             c[len("range_") : -len("_km")]
             for c in df.columns
@@ -367,54 +378,31 @@ class SweepStudy:
         for p in params:
             path = p["path"]
             if path in steps_used:
-                lo_x, hi_x = steps_used[path]
-                rm = df.filter(
-                    (pl.col("role") == "elasticity")
-                    & (pl.col("varied") == path)
-                    & (pl.col("side") == "-")
-                ).row(0, named=True)
-                rp = df.filter(
-                    (pl.col("role") == "elasticity")
-                    & (pl.col("varied") == path)
-                    & (pl.col("side") == "+")
-                ).row(0, named=True)
-                x0 = float(base[path])
-                row: dict[str, Any] = {
-                    "run": rid,
-                    "parameter": path,
-                    "base_value": x0,
-                    "step_low": lo_x,
-                    "step_high": hi_x,
-                }
-                for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
-                    r0, a, c = b[q], rm[q], rp[q]
-                    key = (
-                        q.replace("_km", "").replace("range_", "range_")
-                        if q.startswith("range")
-                        else q
-                    )
-                    if None in (r0, a, c) or r0 == 0:
-                        row[f"elasticity_{key}"] = None
-                        row[f"sensitivity_{q}_per_unit"] = None
-                        continue
-                    sens = (c - a) / (hi_x - lo_x)
-                    row[f"sensitivity_{q}_per_unit"] = sens
-                    row[f"elasticity_{key}"] = sens * x0 / r0 if x0 != 0 else None
-                self.elasticities.append(row)
+                self.elasticities.append(
+                    _elasticity_row(rid, df, b, path, float(base[path]), steps_used[path], labels)
+                )
+        self.tornado.extend(self._tornado_bars(rid, df, b, params, labels))
+        if self.kind in ("grid", "random"):
+            self.statistics.extend(_sample_statistics(rid, df, params, labels))
+
+    def _tornado_bars(
+        self,
+        rid: str,
+        df: pl.DataFrame,
+        b: dict[str, Any],
+        params: list[dict[str, Any]],
+        labels: list[str],
+    ) -> list[dict[str, Any]]:
+        """Each parameter's range at its low and high value, ranked by swing (largest first).
+
+        At the study's ``threshold``, or the first one the runs report.
+        """
         thr = self.spec["threshold"]
         col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
         bars = []
         for p in params:
-            lo = df.filter(
-                (pl.col("role") == "tornado")
-                & (pl.col("varied") == p["path"])
-                & (pl.col("side") == "low")
-            ).row(0, named=True)
-            hi = df.filter(
-                (pl.col("role") == "tornado")
-                & (pl.col("varied") == p["path"])
-                & (pl.col("side") == "high")
-            ).row(0, named=True)
+            lo = _variant_row(df, "tornado", p["path"], "low")
+            hi = _variant_row(df, "tornado", p["path"], "high")
             rl, rh = lo[col], hi[col]
             swing = None if None in (rl, rh) else rh - rl
             bars.append(
@@ -433,36 +421,7 @@ class SweepStudy:
         bars.sort(key=lambda r: -abs(r["swing_km"] or 0.0))
         for k, r in enumerate(bars, start=1):
             r["rank"] = k
-        self.tornado.extend(bars)
-        if self.kind in ("grid", "random"):
-            own = df.filter(pl.col("role").is_in(["grid", "sample"]))
-            for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
-                s = own[q].drop_nulls().to_numpy()
-                if s.size == 0:
-                    continue
-                stat = {
-                    "run": rid,
-                    "quantity": q,
-                    "n": int(s.size),
-                    "mean": float(s.mean()),
-                    "std": float(s.std(ddof=1)) if s.size > 1 else 0.0,
-                    "min": float(s.min()),
-                    "p5": float(np.percentile(s, 5)),
-                    "p50": float(np.percentile(s, 50)),
-                    "p95": float(np.percentile(s, 95)),
-                    "max": float(s.max()),
-                }
-                rho = {}
-                for p in params:
-                    if p["path"] in BOOL_PATHS:
-                        continue
-                    x = own[p["path"]].to_numpy().astype(float)
-                    y = own[q].to_numpy().astype(float)
-                    ok = np.isfinite(y)
-                    if ok.sum() > 2 and np.ptp(x[ok]) > 0:
-                        rho[p["path"]] = _spearman(x[ok], y[ok])
-                stat["spearman"] = rho
-                self.statistics.append(stat)
+        return bars
 
     def _record(
         self,
@@ -628,6 +587,147 @@ class SweepStudy:
             )
         for n in self.notes:
             print(f"  note: {n}")
+
+
+@dataclass
+class _VariantRows:
+    """A run's variants being built: parameter columns (None = the run's value), and each one's role, label, varied parameter and side."""
+
+    paths: list[str]
+    cols: dict[str, list[Any]]
+    roles: list[str]
+    labels: list[str]
+    varied: list[str]
+    sides: list[str]
+
+    @classmethod
+    def of_main(
+        cls,
+        paths: list[str],
+        main_cols: dict[str, list[Any]],
+        main_roles: list[str],
+        main_labels: list[str],
+        kind: str,
+    ) -> _VariantRows:
+        """The study's own variants (an oat variant names the parameter it varies)."""
+        n_main = len(main_roles)
+        return cls(
+            paths=paths,
+            cols={p: list(main_cols[p]) for p in paths},
+            roles=list(main_roles),
+            labels=list(main_labels),
+            varied=[""] * n_main if kind != "oat" else [lab.split(" = ")[0] for lab in main_labels],
+            sides=[""] * n_main,
+        )
+
+    def add(self, values: dict[str, Any], role: str, label: str, what: str, side: str) -> None:
+        """Add a variant that sets ``values`` (the other parameters at the run's values)."""
+        for p in self.paths:
+            self.cols[p].append(values.get(p))
+        for lst, val in zip(
+            (self.roles, self.labels, self.varied, self.sides),
+            (role, label, what, side),
+            strict=True,
+        ):
+            lst.append(val)
+
+    def label_frame(self, df: pl.DataFrame, study: str, rid: str) -> pl.DataFrame:
+        """The batch's rows with the study, run, role, label, varied and side columns in front."""
+        df = df.with_columns(
+            pl.lit(study).alias("study"),
+            pl.lit(rid).alias("run"),
+            pl.Series("role", self.roles),
+            pl.Series("label", self.labels),
+            pl.Series("varied", self.varied),
+            pl.Series("side", self.sides),
+        )
+        front = ["study", "run", "variant", "role", "label", "varied", "side"]
+        return df.select([*front, *[c for c in df.columns if c not in front]])
+
+
+def _variant_row(df: pl.DataFrame, role: str, varied: str, side: str) -> dict[str, Any]:
+    """The first variant of ``role`` that varies ``varied`` on ``side``, by column."""
+    return df.filter(
+        (pl.col("role") == role) & (pl.col("varied") == varied) & (pl.col("side") == side)
+    ).row(0, named=True)
+
+
+def _elasticity_row(
+    rid: str,
+    df: pl.DataFrame,
+    b: dict[str, Any],
+    path: str,
+    x0: float,
+    step: tuple[float, float],
+    labels: list[str],
+) -> dict[str, Any]:
+    """A parameter's sensitivities and elasticities from its central difference.
+
+    ``sensitivity = (r(x_hi) - r(x_lo)) / (x_hi - x_lo)`` [unit of r per unit
+    of x]; ``elasticity = sensitivity x0 / r(x0)`` (% change of r per % change
+    of x), None where r is missing or zero, or x0 is 0.
+    """
+    lo_x, hi_x = step
+    rm = _variant_row(df, "elasticity", path, "-")
+    rp = _variant_row(df, "elasticity", path, "+")
+    row: dict[str, Any] = {
+        "run": rid,
+        "parameter": path,
+        "base_value": x0,
+        "step_low": lo_x,
+        "step_high": hi_x,
+    }
+    for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
+        r0, a, c = b[q], rm[q], rp[q]
+        key = q.replace("_km", "").replace("range_", "range_") if q.startswith("range") else q
+        if None in (r0, a, c) or r0 == 0:
+            row[f"elasticity_{key}"] = None
+            row[f"sensitivity_{q}_per_unit"] = None
+            continue
+        sens = (c - a) / (hi_x - lo_x)
+        row[f"sensitivity_{q}_per_unit"] = sens
+        row[f"elasticity_{key}"] = sens * x0 / r0 if x0 != 0 else None
+    return row
+
+
+def _sample_statistics(
+    rid: str, df: pl.DataFrame, params: list[dict[str, Any]], labels: list[str]
+) -> list[dict[str, Any]]:
+    """Distribution of each range and the consumption over a grid's or sample's own variants.
+
+    Mean, standard deviation (ddof 1), extremes, 5/50/95 percentiles, and the
+    Spearman rank correlation with each numeric parameter that varies.
+    """
+    out = []
+    own = df.filter(pl.col("role").is_in(["grid", "sample"]))
+    for q in [*(f"range_{lab}_km" for lab in labels), "energy_wh_per_km"]:
+        s = own[q].drop_nulls().to_numpy()
+        if s.size == 0:
+            continue
+        stat = {
+            "run": rid,
+            "quantity": q,
+            "n": int(s.size),
+            "mean": float(s.mean()),
+            "std": float(s.std(ddof=1)) if s.size > 1 else 0.0,
+            "min": float(s.min()),
+            "p5": float(np.percentile(s, 5)),
+            "p50": float(np.percentile(s, 50)),
+            "p95": float(np.percentile(s, 95)),
+            "max": float(s.max()),
+        }
+        rho = {}
+        for p in params:
+            if p["path"] in BOOL_PATHS:
+                continue
+            x = own[p["path"]].to_numpy().astype(float)
+            y = own[q].to_numpy().astype(float)
+            ok = np.isfinite(y)
+            if ok.sum() > 2 and np.ptp(x[ok]) > 0:
+                rho[p["path"]] = _spearman(x[ok], y[ok])
+        stat["spearman"] = rho
+        out.append(stat)
+    return out
 
 
 def _inside(path: str, lo_x: float, hi_x: float, x0: float) -> tuple[float, float]:
