@@ -156,10 +156,10 @@ def grade_from_gps_elevation(
        grades change over hundreds of metres (vertical curves of main roads
        have lengths of that order), so 200 m keeps real climbs while a grade
        from the 0.1 m resolution of the log is no longer dominated by
-       rounding. On the 20 development trips it keeps the total climb within
-       0.5 m of the raw log's (the raw profile is already monotone between
-       fixes) and brings the largest grade from up to 7920 % to at most
-       4.6 %. Both windows are mirrored at the ends (odd reflection), which
+       rounding. On the 20 development trips it keeps the total climb and
+       descent within 0.5 m of the raw log's (the raw profile is already
+       monotone between fixes; TripB02 apart, whose 27.6 m step goes) and
+       brings the largest grade from up to 7920 % to at most 4.6 %. Both windows are mirrored at the ends (odd reflection), which
        keeps a linear trend exact there, so the trip's net elevation change
        is kept.
     7. The grade of each moving interval is ``100 (H(s_(i+1)) - H(s_i)) /
@@ -409,9 +409,9 @@ def elevation_summary(log: MeasuredLog) -> dict[str, float | int] | None:
     d_raw, d_f = np.diff(raw), np.diff(filtered[np.isfinite(filtered)])
     return {
         "climb_raw_m": float(d_raw[d_raw > 0].sum()),
-        "descent_raw_m": float(-d_raw[d_raw < 0].sum()),
+        "descent_raw_m": float(-d_raw[d_raw < 0].sum()) + 0.0,
         "climb_filtered_m": float(d_f[d_f > 0].sum()),
-        "descent_filtered_m": float(-d_f[d_f < 0].sum()),
+        "descent_filtered_m": float(-d_f[d_f < 0].sum()) + 0.0,
         "steps_removed": len(log.elevation.steps),
         "clipped_intervals": log.elevation.clipped,
     }
