@@ -791,147 +791,26 @@ class CalibrationStudy:
         self._vehicle_args: dict[str, Any] = {}
 
     def run(self, sc: Scenario, sr: ScenarioResult, log: Callable[[str], None]) -> None:
-
+        """Gather the targets and their cases, fit the free parameters, keep what the vehicle file needs."""
         runs = list(self.spec["runs"])
         first = sr.outcome(runs[0])
-        free = []
-        for p in self.spec["parameters"]:
-            x0 = p["initial"] if p["initial"] is not None else base_value(first, p["path"])
-            if x0 is None:
-                raise ScenarioError(
-                    f"study {self.name!r}: the vehicle has no {p['path']}",
-                    file=sc.file,
-                    key=f"studies.{self.name}.parameters",
-                    value=p["path"],
-                    expected="a parameter the base vehicle has (a loss model for motor.loss_model.*)",
-                )
-            free.append(
-                FreeParameter(
-                    p["path"],
-                    float(p["low"]),
-                    float(p["high"]),
-                    float(np.clip(x0, p["low"], p["high"])),
-                )
-            )
+        free = self._free_parameters(sc, first)
         self.free = free
-        cases: dict[str, Any] = {}
-        targets: list[Any] = []
-
-        def case_for(rid: str, setv: dict[str, Any]) -> str:
-            o = sr.outcome(rid)
-            key = (
-                rid
-                if not setv
-                else f"{rid}@" + ",".join(f"{k}={_show(v)}" for k, v in setv.items())
-            )
-            if key not in cases:
-                trace, settings = _trace_settings(sc, o)
-                cases[key] = Case(key, o.vehicle, trace, settings, fixed=dict(setv), label=key)
-            return key
-
+        cases = _Cases(sc, sr)
         want = set(self.spec["targets_from"] or [])
+        targets: list[Any] = []
         if "references" in want:
-            for rid in runs:
-                o = sr.outcome(rid)
-                ref = o.spec.reference or {}
-                src = ref.get("source") or ""
-                for lab, val in (ref.get("range_km") or {}).items():
-                    targets.append(
-                        Target(
-                            case_for(rid, {}), "range_km", float(val), lab, label=rid, source=src
-                        )
-                    )
-                if ref.get("energy_wh_per_km") is not None:
-                    targets.append(
-                        Target(
-                            case_for(rid, {}),
-                            "energy_wh_per_km",
-                            float(ref["energy_wh_per_km"]),
-                            label=rid,
-                            source=src,
-                        )
-                    )
+            targets += _reference_targets(sr, runs, cases)
         if "variations" in want:
-            for var in sc.variations:
-                for rid in var["runs"]:
-                    if rid not in runs:
-                        continue
-                    after = (var["reference_after_km"] or {}).get(rid)
-                    if after is not None:
-                        key = case_for(rid, {var["parameter"]: var["to"]})
-                        targets.append(
-                            Target(
-                                key, "range_km", float(after), "80", label=key, source=var["source"]
-                            )
-                        )
-                    before = (var["reference_before_km"] or {}).get(rid)
-                    if before is not None and var["from"] is not None:
-                        o = sr.outcome(rid)
-                        b0 = base_value(o, var["parameter"])
-                        if b0 is None or not math.isclose(
-                            float(var["from"]), float(b0), rel_tol=1e-12, abs_tol=1e-12
-                        ):
-                            key = case_for(rid, {var["parameter"]: var["from"]})
-                            targets.append(
-                                Target(
-                                    key,
-                                    "range_km",
-                                    float(before),
-                                    "80",
-                                    label=key,
-                                    source=var["source"],
-                                )
-                            )
-        for t in self.spec["targets"] or []:
-            key = case_for(t["run"], dict(t["set"] or {}))
-            for lab, val in (t["range_km"] or {}).items():
-                targets.append(
-                    Target(
-                        key,
-                        "range_km",
-                        float(val),
-                        lab,
-                        weight=t["weight"],
-                        label=t["label"] or key,
-                        source=t["source"],
-                    )
-                )
-            if t["energy_wh_per_km"] is not None:
-                targets.append(
-                    Target(
-                        key,
-                        "energy_wh_per_km",
-                        float(t["energy_wh_per_km"]),
-                        weight=t["weight"],
-                        label=t["label"] or key,
-                        source=t["source"],
-                    )
-                )
-        if not targets:
-            raise ScenarioError(
-                f"study {self.name!r}: no targets",
-                file=sc.file,
-                key="targets",
-                expected="references on the runs, variations with references, or targets = [...]",
-            )
-        # a target whose set changes a free parameter would be ill-posed
-        freep = {p.path for p in free}
-        for c in cases.values():
-            clash = freep & set(c.fixed)
-            if clash:
-                raise ScenarioError(
-                    f"study {self.name!r}: case {c.key} sets a fitted parameter",
-                    file=sc.file,
-                    key="targets",
-                    value=sorted(clash),
-                    expected="targets that do not set free parameters",
-                )
+            targets += _variation_targets(sc, sr, runs, cases)
+        targets += _explicit_targets(self.spec["targets"] or [], cases)
+        self._check_targets(sc, targets, free, cases)
         self.targets = targets
         workers, scheduler, _ = _execution(self.spec)
         t0 = time.perf_counter()
         try:
             self.result = calibrate(
-                list(cases.values()),
+                list(cases.cases.values()),
                 free,
                 targets,
                 residual=self.spec["residual"],
@@ -952,6 +831,52 @@ class CalibrationStudy:
             "scenario": f"{Path(sc.file).parent.name}/{Path(sc.file).name}",
             "base_name": first.vehicle.name,
         }
+
+    def _free_parameters(self, sc: Scenario, first: RunOutcome) -> list[FreeParameter]:
+        """The parameters to fit, each started at its ``initial`` (or the first run's value) clipped to its bounds."""
+        free = []
+        for p in self.spec["parameters"]:
+            x0 = p["initial"] if p["initial"] is not None else base_value(first, p["path"])
+            if x0 is None:
+                raise ScenarioError(
+                    f"study {self.name!r}: the vehicle has no {p['path']}",
+                    file=sc.file,
+                    key=f"studies.{self.name}.parameters",
+                    value=p["path"],
+                    expected="a parameter the base vehicle has (a loss model for motor.loss_model.*)",
+                )
+            free.append(
+                FreeParameter(
+                    p["path"],
+                    float(p["low"]),
+                    float(p["high"]),
+                    float(np.clip(x0, p["low"], p["high"])),
+                )
+            )
+        return free
+
+    def _check_targets(
+        self, sc: Scenario, targets: list[Any], free: list[FreeParameter], cases: _Cases
+    ) -> None:
+        """Reject a study with no targets, or a case that sets a fitted parameter (ill-posed)."""
+        if not targets:
+            raise ScenarioError(
+                f"study {self.name!r}: no targets",
+                file=sc.file,
+                key="targets",
+                expected="references on the runs, variations with references, or targets = [...]",
+            )
+        freep = {p.path for p in free}
+        for c in cases.cases.values():
+            clash = freep & set(c.fixed)
+            if clash:
+                raise ScenarioError(
+                    f"study {self.name!r}: case {c.key} sets a fitted parameter",
+                    file=sc.file,
+                    key="targets",
+                    value=sorted(clash),
+                    expected="targets that do not set free parameters",
+                )
 
     # -- the calibrated vehicle
     def vehicle_text(self, out_dir: Path | None = None) -> str:
@@ -1049,6 +974,114 @@ class CalibrationStudy:
         for line in describe_identifiability(ident):
             print(f"  {line}")
         print(f"  calibrated vehicle: studies/{self.name}_vehicle.toml")
+
+
+class _Cases:
+    """A calibration's cases by key: a base run, with the parameters a target sets (``nedc@road.slope_pct=2``)."""
+
+    def __init__(self, sc: Scenario, sr: ScenarioResult) -> None:
+        self.sc = sc
+        self.sr = sr
+        self.cases: dict[str, Case] = {}
+
+    def key(self, rid: str, setv: dict[str, Any]) -> str:
+        """The key of run ``rid`` with ``setv`` set, its case added on first use."""
+        o = self.sr.outcome(rid)
+        key = rid if not setv else f"{rid}@" + ",".join(f"{k}={_show(v)}" for k, v in setv.items())
+        if key not in self.cases:
+            trace, settings = _trace_settings(self.sc, o)
+            self.cases[key] = Case(key, o.vehicle, trace, settings, fixed=dict(setv), label=key)
+        return key
+
+
+def _reference_targets(sr: ScenarioResult, runs: list[str], cases: _Cases) -> list[Target]:
+    """Targets from the runs' own references: their ranges and consumption."""
+    targets = []
+    for rid in runs:
+        o = sr.outcome(rid)
+        ref = o.spec.reference or {}
+        src = ref.get("source") or ""
+        for lab, val in (ref.get("range_km") or {}).items():
+            targets.append(
+                Target(cases.key(rid, {}), "range_km", float(val), lab, label=rid, source=src)
+            )
+        if ref.get("energy_wh_per_km") is not None:
+            targets.append(
+                Target(
+                    cases.key(rid, {}),
+                    "energy_wh_per_km",
+                    float(ref["energy_wh_per_km"]),
+                    label=rid,
+                    source=src,
+                )
+            )
+    return targets
+
+
+def _variation_targets(
+    sc: Scenario, sr: ScenarioResult, runs: list[str], cases: _Cases
+) -> list[Target]:
+    """Targets from the scenario's variations with references: the 80 % range after the change.
+
+    And the 80 % range before it, where the variation's ``from`` is not the
+    run's own value (otherwise the range before is the base run's own).
+    """
+    targets = []
+    for var in sc.variations:
+        for rid in var["runs"]:
+            if rid not in runs:
+                continue
+            after = (var["reference_after_km"] or {}).get(rid)
+            if after is not None:
+                key = cases.key(rid, {var["parameter"]: var["to"]})
+                targets.append(
+                    Target(key, "range_km", float(after), "80", label=key, source=var["source"])
+                )
+            before = (var["reference_before_km"] or {}).get(rid)
+            if before is not None and var["from"] is not None:
+                o = sr.outcome(rid)
+                b0 = base_value(o, var["parameter"])
+                if b0 is None or not math.isclose(
+                    float(var["from"]), float(b0), rel_tol=1e-12, abs_tol=1e-12
+                ):
+                    key = cases.key(rid, {var["parameter"]: var["from"]})
+                    targets.append(
+                        Target(
+                            key, "range_km", float(before), "80", label=key, source=var["source"]
+                        )
+                    )
+    return targets
+
+
+def _explicit_targets(specs: list[dict[str, Any]], cases: _Cases) -> list[Target]:
+    """The study's own ``targets = [...]``: ranges and consumption of a run with parameters set."""
+    targets = []
+    for t in specs:
+        key = cases.key(t["run"], dict(t["set"] or {}))
+        for lab, val in (t["range_km"] or {}).items():
+            targets.append(
+                Target(
+                    key,
+                    "range_km",
+                    float(val),
+                    lab,
+                    weight=t["weight"],
+                    label=t["label"] or key,
+                    source=t["source"],
+                )
+            )
+        if t["energy_wh_per_km"] is not None:
+            targets.append(
+                Target(
+                    key,
+                    "energy_wh_per_km",
+                    float(t["energy_wh_per_km"]),
+                    weight=t["weight"],
+                    label=t["label"] or key,
+                    source=t["source"],
+                )
+            )
+    return targets
 
 
 def _targets_phrase(targets: list[Any]) -> str:
