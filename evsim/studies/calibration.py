@@ -290,90 +290,25 @@ def calibrate(
     Returns a :class:`CalibrationResult`: fitted values, each target's
     residual before and after, the cost, and the identifiability analysis.
     """
-    from scipy.optimize import least_squares
-
-    if not free:
-        raise InputError("nothing to fit", key="parameters", expected="at least one free parameter")
-    if not targets:
-        raise InputError("nothing to fit to", key="targets", expected="at least one target")
-    if residual not in ("relative", "absolute"):
-        raise InputError(
-            "unknown residual kind", key="residual", value=residual, expected="relative or absolute"
-        )
+    _check_problem(free, targets, residual)
     ev = Evaluator(cases, free, targets, workers=workers, scheduler=scheduler, log=log)
-    lo = np.array([p.low for p in free])
-    hi = np.array([p.high for p in free])
-    width = hi - lo
-    x0 = np.array([p.initial for p in free])
-    # the solver works in u = (x - lo)/width in [0, 1]: columns of one scale
-    u0 = (x0 - lo) / width
-    cache: dict[bytes, Array] = {}
-    # forward-difference step in u; the model is smooth to round-off (1e-13) at this scale
-    h = 1e-6
-
-    def model_at(us: Array) -> Array:
-        xs = lo + np.atleast_2d(us) * width
-        return ev.values(xs)
-
-    def fun(u: Array) -> Array:
-        key = np.asarray(u, dtype=float).tobytes()
-        if key not in cache:
-            cache[key] = residual_vector(model_at(u)[0], targets, residual)
-        return cache[key]
-
-    def jac(u: Array) -> Array:
-        u = np.asarray(u, dtype=float)
-        steps = np.where(u + h <= 1.0, h, -h)
-        pts = np.vstack([u, u + np.diag(steps)])
-        res = np.array([residual_vector(row, targets, residual) for row in model_at(pts)])
-        cache[u.tobytes()] = res[0]
-        return ((res[1:] - res[0]) / steps[:, None]).T
-
-    r0 = fun(u0)
+    pb = _ScaledProblem(ev, free, targets, residual)
+    u0 = pb.to_unit(np.array([p.initial for p in free]))
+    r0 = pb.fun(u0)
     cost0 = 0.5 * float(r0 @ r0)
     say = log or (lambda s: None)
     say(
         f"  calibration: {len(free)} free parameter(s), {len(targets)} target(s), start cost {cost0:.4g}"
     )
-    sol = least_squares(
-        fun,
-        u0,
-        jac=jac,
-        bounds=(np.zeros_like(u0), np.ones_like(u0)),
-        method="trf",
-        x_scale=1.0,
-        ftol=1e-10,
-        xtol=xtol,
-        gtol=1e-10,
-        max_nfev=max_evaluations,
-    )
-    u = np.clip(sol.x, 0.0, 1.0)
-    x = lo + u * width
-    # snap values that the solver left a hair inside a bound
-    x = np.where(u < 1e-9, lo, np.where(u > 1 - 1e-9, hi, x))
-    r_fin = fun((x - lo) / width)
-    m_fin = model_at((x - lo) / width)[0]
-    m_ini = model_at(u0)[0]
-    j_u = jac((x - lo) / width)
+    sol = pb.solve(u0, xtol, max_evaluations)
+    x = pb.fitted_values(sol.x)
+    u_fin = pb.to_unit(x)
+    r_fin = pb.fun(u_fin)
+    m_fin = pb.model_at(u_fin)[0]
+    m_ini = pb.model_at(u0)[0]
+    j_u = pb.jac(u_fin)
     ident = identifiability(j_u, x, free, r_fin)
-    rows = []
-    for i, t in enumerate(targets):
-        rows.append(
-            {
-                "target": t.name,
-                "case": t.case,
-                "quantity": t.quantity,
-                "threshold": t.threshold,
-                "reference": t.value,
-                "initial": float(m_ini[i]),
-                "fitted": float(m_fin[i]),
-                "residual_initial_pct": float((m_ini[i] / t.value - 1.0) * 100.0),
-                "residual_pct": float((m_fin[i] / t.value - 1.0) * 100.0),
-                "weight": t.weight,
-                "source": t.source,
-            }
-        )
-    res_df = pl.DataFrame(rows)
+    res_df = _residual_table(targets, m_ini, m_fin)
     cost = 0.5 * float(r_fin @ r_fin)
     say(
         f"  calibration: cost {cost0:.4g} -> {cost:.4g} after {sol.nfev} evaluations "
@@ -392,6 +327,117 @@ def calibrate(
         jacobian=j_u,
         residual_kind=residual,
     )
+
+
+def _check_problem(free: Sequence[FreeParameter], targets: Sequence[Target], residual: str) -> None:
+    """Reject a fit with nothing to fit, nothing to fit to, or an unknown residual kind."""
+    if not free:
+        raise InputError("nothing to fit", key="parameters", expected="at least one free parameter")
+    if not targets:
+        raise InputError("nothing to fit to", key="targets", expected="at least one target")
+    if residual not in ("relative", "absolute"):
+        raise InputError(
+            "unknown residual kind", key="residual", value=residual, expected="relative or absolute"
+        )
+
+
+class _ScaledProblem:
+    """The least-squares problem in ``u = (x - lo)/width`` in [0, 1]: columns of one scale.
+
+    Residuals are cached by point, so the solver's calls of the residuals at
+    a point whose Jacobian it has asked for cost nothing.
+    """
+
+    #: forward-difference step in u; the model is smooth to round-off (1e-13) at this scale
+    h = 1e-6
+
+    def __init__(
+        self, ev: Evaluator, free: Sequence[FreeParameter], targets: Sequence[Target], residual: str
+    ) -> None:
+        self.ev = ev
+        self.targets = targets
+        self.residual = residual
+        self.lo = np.array([p.low for p in free])
+        self.hi = np.array([p.high for p in free])
+        self.width = self.hi - self.lo
+        self.cache: dict[bytes, Array] = {}
+
+    def to_unit(self, x: Array) -> Array:
+        """Parameter values [their units] as ``u`` in [0, 1]."""
+        return (x - self.lo) / self.width
+
+    def model_at(self, us: Array) -> Array:
+        """Model values of every target at each row of ``us``."""
+        xs = self.lo + np.atleast_2d(us) * self.width
+        return self.ev.values(xs)
+
+    def fun(self, u: Array) -> Array:
+        """The weighted residuals at ``u`` (cached)."""
+        key = np.asarray(u, dtype=float).tobytes()
+        if key not in self.cache:
+            self.cache[key] = residual_vector(self.model_at(u)[0], self.targets, self.residual)
+        return self.cache[key]
+
+    def jac(self, u: Array) -> Array:
+        """Forward-difference Jacobian of the residuals in ``u`` (stepping back at the upper bound).
+
+        All points, ``u`` and one per free parameter, are one evaluation.
+        """
+        h = self.h
+        u = np.asarray(u, dtype=float)
+        steps = np.where(u + h <= 1.0, h, -h)
+        pts = np.vstack([u, u + np.diag(steps)])
+        res = np.array(
+            [residual_vector(row, self.targets, self.residual) for row in self.model_at(pts)]
+        )
+        self.cache[u.tobytes()] = res[0]
+        return ((res[1:] - res[0]) / steps[:, None]).T
+
+    def solve(self, u0: Array, xtol: float, max_evaluations: int) -> Any:
+        """:func:`scipy.optimize.least_squares` from ``u0`` (trust-region reflective, bounds [0, 1])."""
+        from scipy.optimize import least_squares
+
+        return least_squares(
+            self.fun,
+            u0,
+            jac=self.jac,
+            bounds=(np.zeros_like(u0), np.ones_like(u0)),
+            method="trf",
+            x_scale=1.0,
+            ftol=1e-10,
+            xtol=xtol,
+            gtol=1e-10,
+            max_nfev=max_evaluations,
+        )
+
+    def fitted_values(self, u_sol: Array) -> Array:
+        """The solution's parameter values; values the solver left a hair inside a bound snap to it."""
+        lo, hi, width = self.lo, self.hi, self.width
+        u = np.clip(u_sol, 0.0, 1.0)
+        x = lo + u * width
+        return np.where(u < 1e-9, lo, np.where(u > 1 - 1e-9, hi, x))
+
+
+def _residual_table(targets: Sequence[Target], m_ini: Array, m_fin: Array) -> pl.DataFrame:
+    """Each target's reference, model values at the start and the fit, and relative residuals [%]."""
+    rows = []
+    for i, t in enumerate(targets):
+        rows.append(
+            {
+                "target": t.name,
+                "case": t.case,
+                "quantity": t.quantity,
+                "threshold": t.threshold,
+                "reference": t.value,
+                "initial": float(m_ini[i]),
+                "fitted": float(m_fin[i]),
+                "residual_initial_pct": float((m_ini[i] / t.value - 1.0) * 100.0),
+                "residual_pct": float((m_fin[i] / t.value - 1.0) * 100.0),
+                "weight": t.weight,
+                "source": t.source,
+            }
+        )
+    return pl.DataFrame(rows)
 
 
 def identifiability(
