@@ -1,8 +1,10 @@
 """Command line: the only place that prints and exits.
 
-Exit statuses: 0 success; 2 bad input or usage (one line, no traceback);
-1 an internal fault (one line; ``EVSIM_DEBUG=1`` shows the traceback);
-130 interrupted (Ctrl-C).
+Exit statuses: 0 success; 2 bad input or usage, or outputs that cannot be
+written (one line, no traceback); 1 an internal fault (one line;
+``EVSIM_DEBUG=1`` shows the traceback); 130 interrupted (Ctrl-C), 143
+terminated (SIGTERM), 129 hung up (SIGHUP). Text from input files (a title, an
+id) is printed with its control characters escaped.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -19,6 +22,7 @@ from typing import Any
 
 from evsim import __version__
 from evsim.errors import EvsimError, InputError, did_you_mean
+from evsim.output.artefacts import Signalled, untouched_message
 from evsim.resources import data_dir
 
 SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
@@ -35,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Electric-vehicle energy and range simulator. "
         "'evsim SCENARIO.toml' runs a scenario and writes results.json, Parquet time series, "
         "a Rerun recording and HTML/PDF reports.",
-        epilog="Exit statuses: 0 success, 2 bad input or usage, 1 internal fault, 130 interrupted. "
+        epilog="Exit statuses: 0 success, 2 bad input or usage, 1 internal fault, "
+        "130 interrupted, 143 terminated, 129 hung up. "
         "Default scenario: scenarios/paper_e2o.toml (the paper reproduction).",
     )
     p.add_argument("--version", action="version", version=f"evsim {__version__}")
@@ -71,7 +76,7 @@ def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument("scenario", type=Path, help="scenario TOML file")
     r.add_argument(
         "--out",
-        type=Path,
+        type=_out_arg,
         default=None,
         help="output folder (default: the scenario's, else reports/<name>)",
     )
@@ -92,21 +97,45 @@ def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C (exit 143)."""
+def _out_arg(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            "got an empty path; expected an output folder (use --out . for this folder)"
+        )
+    return Path(text)
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise Terminated("terminated; earlier outputs are untouched")
+def _on_signal(signum: int, frame: Any) -> None:
+    """SIGTERM and SIGHUP end a run like Ctrl-C (exit 143 and 129)."""
+    raise Signalled(signum, untouched_message(signum))
+
+
+_CONTROL = re.compile(r"[\x00-\x09\x0b-\x1f\x7f-\x9f]")
+_CONTROL_OR_NEWLINE = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def _printable(text: str, *, one_line: bool = False) -> str:
+    """``text`` with control characters (an escape sequence in a title) shown, not obeyed."""
+    pattern = _CONTROL_OR_NEWLINE if one_line else _CONTROL
+    return pattern.sub(lambda m: repr(m.group())[1:-1], text)
+
+
+def _echo(line: str = "", file: Any = None) -> None:
+    """Print a line of the summary or progress (newlines kept, other controls escaped)."""
+    print(_printable(line), file=file)
+
+
+def _fail(line: str) -> None:
+    """Print the one stderr line of a failed or interrupted run."""
+    print(_printable(line, one_line=True), file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     import signal
 
-    with contextlib.suppress(
-        ValueError
-    ):  # not the main thread (e.g. called from a test runner thread)
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError):  # not the main thread (e.g. a test runner thread)
+            signal.signal(s, _on_signal)
     args_in = list(sys.argv[1:] if argv is None else argv)
     # 'evsim [options] SCENARIO' means 'evsim run [options] SCENARIO'
     first = next((a for a in args_in if not a.startswith("-")), None)
@@ -122,26 +151,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             _parser().print_help()
             return 0
         return int(_dispatch(args) or 0)
-    except Terminated as e:
-        print(f"evsim: {e}", file=sys.stderr)
-        return 143
     except KeyboardInterrupt as e:
-        print(f"evsim: {str(e) or 'interrupted; earlier outputs are untouched'}", file=sys.stderr)
-        return 130
+        _fail(f"evsim: {str(e) or 'interrupted; earlier outputs are untouched'}")
+        return e.exit_status if isinstance(e, Signalled) else 130
     except InputError as e:
-        print(f"evsim: error: {e}", file=sys.stderr)
+        _fail(f"evsim: error: {e}")
         return 2
     except EvsimError as e:
-        print(f"evsim: error: {e}", file=sys.stderr)
+        _fail(f"evsim: error: {e}")
         return e.exit_status
     except BrokenPipeError:
         return 0
     except Exception as e:  # an internal fault: say so in one line
         if os.environ.get("EVSIM_DEBUG"):
             raise
-        print(
-            f"evsim: internal error: {type(e).__name__}: {e} (set EVSIM_DEBUG=1 for the traceback)",
-            file=sys.stderr,
+        _fail(
+            f"evsim: internal error: {type(e).__name__}: {e} (set EVSIM_DEBUG=1 for the traceback)"
         )
         return 1
 
@@ -308,12 +333,54 @@ def _scenario_path(arg: Path) -> Path:
     )
 
 
-def _out_dir(args: argparse.Namespace, sc: Any) -> Path:
+def _out_dir(args: argparse.Namespace, sc: Any, scenario_file: Path) -> Path:
+    """The output folder: --out, else the scenario's outputs.dir, else reports/<name>."""
     if args.out is not None:
         return args.out
-    if sc.out_dir:
+    if sc.out_dir is not None:
+        if not sc.out_dir.strip():
+            raise InputError(
+                "empty output folder",
+                file=scenario_file,
+                key="outputs.dir",
+                value=sc.out_dir,
+                expected="a folder path (or no outputs.dir: reports/<name>)",
+            )
         return Path(sc.out_dir)
+    if sc.name in (".", ".."):  # reports/.. is the current folder, not a report folder
+        raise InputError(
+            "a name that is not a folder name",
+            file=scenario_file,
+            key="scenario.name",
+            value=sc.name,
+            expected="a name with a letter or digit (the output folder is reports/<name>)",
+        )
     return Path("reports") / sc.name
+
+
+def _check_environment(args: argparse.Namespace) -> None:
+    """The settings a run reads from the environment and the command line, checked up front."""
+    if args.workers is not None:
+        os.environ["EVSIM_WORKERS"] = str(args.workers)  # the command line wins
+    workers = os.environ.get("EVSIM_WORKERS", "").strip()
+    if workers and not (workers.isdigit() and int(workers) >= 1):
+        raise InputError(
+            "bad number of worker processes",
+            key="EVSIM_WORKERS (environment variable)",
+            value=workers,
+            expected="an integer >= 1, or unset (all cores)",
+        )
+    if args.scheduler:
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise InputError(
+                "Dask distributed is not installed",
+                key="--scheduler",
+                value=args.scheduler,
+                expected="pip install 'evsim[dask]', or no --scheduler (local processes)",
+            ) from None
+        os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -326,9 +393,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
     interactive = sys.stderr.isatty() and not args.quiet
-    say = (lambda s: print(s, file=sys.stderr)) if interactive else (lambda s: None)
-    sc = load_scenario(_scenario_path(args.scenario))
-    out = _out_dir(args, sc)
+    say = (lambda s: _echo(s, sys.stderr)) if interactive else (lambda s: None)
+    scenario_file = _scenario_path(args.scenario)
+    sc = load_scenario(scenario_file)
+    out = _out_dir(args, sc, scenario_file)
     check_output_dir(out)
     if args.workers is not None and args.workers < 1:
         raise InputError(
@@ -337,22 +405,32 @@ def cmd_run(args: argparse.Namespace) -> int:
             value=args.workers,
             expected="an integer >= 1",
         )
-    os.environ.setdefault("EVSIM_WORKERS", str(args.workers or ""))
-    if args.scheduler:
-        os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
+    _check_environment(args)
     # lazy: a command imports only what it runs (start-up time)
     from evsim.runs.runner import preflight
 
     preflight(sc)  # every file read before the first line is printed
     _warm_up_polars()
-    say(f"evsim {__version__}: {sc.title} ({args.scenario})")
-    command = (
-        "evsim " + " ".join(sys.argv[1:])
-        if sys.argv and sys.argv[0].endswith("evsim")
-        else f"evsim {args.scenario}"
-    )
-    sr = run_scenario(sc, log=say, command=command)
-    t_sim = time.perf_counter() - t_start
+    # the output folder is locked from here on: a second run on it fails at once
+    with Staging(out) as stage:
+        say(f"evsim {__version__}: {sc.title} ({args.scenario})")
+        command = (
+            "evsim " + " ".join(sys.argv[1:])
+            if sys.argv and sys.argv[0].endswith("evsim")
+            else f"evsim {args.scenario}"
+        )
+        sr = run_scenario(sc, log=say, command=command)
+        t_sim = time.perf_counter() - t_start
+        timings = _write_outputs(args, sc, sr, stage, results_document)
+        written = stage.commit()
+    _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
+    return 0
+
+
+def _write_outputs(
+    args: argparse.Namespace, sc: Any, sr: Any, stage: Any, results_document: Any
+) -> dict[str, float]:
+    """Write every requested artefact to the staging folder; return the time of each kind."""
     want = set(sc.artefacts)
     if args.no_rrd:
         want.discard("rrd")
@@ -361,51 +439,51 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.no_html:
         want.discard("html")
     timings: dict[str, float] = {}
-    with Staging(out) as stage:
-        if "results" in want:
+    if "results" in want:
+        with stage.writing("results.json"):
             stage.write_json("results.json", results_document(sr))
-        if "parquet" in want:
-            t = time.perf_counter()
-            # lazy: a command imports only what it runs (start-up time)
-            from evsim.output.tables import series_frame, write_parquet
+    if "parquet" in want:
+        t = time.perf_counter()
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.output.tables import series_frame, write_parquet
 
+        with stage.writing("the time series (Parquet)"):
             for o in [*sr.runs, *sr.variation_runs]:
                 if o.result.series is not None:
                     write_parquet(series_frame(o), stage.path(f"timeseries/{_safe(o.id)}.parquet"))
             for st in sr.studies:
                 st.write(stage)
-            timings["parquet"] = time.perf_counter() - t
-        with contextlib.ExitStack() as recording:
-            if "rrd" in want:
-                t = time.perf_counter()
-                # lazy: a command imports only what it runs (start-up time)
-                from evsim.output.recording import load_rerun, open_recording
+        timings["parquet"] = time.perf_counter() - t
+    with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
+        if "rrd" in want:
+            t = time.perf_counter()
+            # lazy: a command imports only what it runs (start-up time)
+            from evsim.output.recording import load_rerun, open_recording
 
-                load_rerun()  # 0.5 s of imports, timed apart from writing
+            load_rerun()  # 0.5 s of imports, timed apart from writing
 
-                timings["rerun import"] = time.perf_counter() - t
-                t = time.perf_counter()
-                # Rerun compresses and writes in its own thread: the report is made meanwhile,
-                # and the recording is finalised when this block ends
-                recording.enter_context(open_recording(sr, stage.path("recording.rrd")))
-                timings["recording"] = time.perf_counter() - t
-            if "html" in want or "pdf" in want:
-                t = time.perf_counter()
-                # lazy: a command imports only what it runs (start-up time)
-                from evsim.output.report import render_report
+            timings["rerun import"] = time.perf_counter() - t
+            t = time.perf_counter()
+            # Rerun compresses and writes in its own thread: the report is made meanwhile,
+            # and the recording is finalised when this block ends
+            recording.enter_context(open_recording(sr, stage.path("recording.rrd")))
+            timings["recording"] = time.perf_counter() - t
+        if "html" in want or "pdf" in want:
+            t = time.perf_counter()
+            # lazy: a command imports only what it runs (start-up time)
+            from evsim.output.report import render_report
 
+            with stage.writing("the report"):
                 render_report(
                     sr,
                     stage.path("report.html") if "html" in want else None,
                     stage.path("report.pdf") if "pdf" in want else None,
                 )
-                timings["report"] = time.perf_counter() - t
-            t = time.perf_counter()
-        if "rrd" in want:
-            timings["recording flush"] = time.perf_counter() - t
-        written = stage.commit()
-    _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
-    return 0
+            timings["report"] = time.perf_counter() - t
+        t = time.perf_counter()
+    if "rrd" in want:
+        timings["recording flush"] = time.perf_counter() - t
+    return timings
 
 
 def _warm_up_polars() -> None:
@@ -433,8 +511,8 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 def _print_summary(
     sr: Any, out: Path, written: list[Path], t_sim: float, timings: dict[str, float], t_total: float
 ) -> None:
-    print(f"\n{sr.scenario.title}")
-    print(
+    _echo(f"\n{sr.scenario.title}")
+    _echo(
         f"{'run':<12}{'input':<34}{'range 80 %':>11}{'paper':>9}{'dev %':>8}{'range 100 %':>12}{'paper':>9}{'dev %':>8}{'Wh/km':>8}"
     )
     for o in sr.runs:
@@ -442,40 +520,40 @@ def _print_summary(
         rk = s["range_km"]
         ref = s["reference_range_km"] or {}
         dev = s["range_deviation_pct"] or {}
-        print(
+        _echo(
             f"{o.id:<12}{s['input']['description'][:33]:<34}{_fmt(rk.get('80')):>11}{_fmt(ref.get('80')):>9}{_fmt(dev.get('80'), '+.1f'):>8}"
             f"{_fmt(rk.get('100')):>12}{_fmt(ref.get('100')):>9}{_fmt(dev.get('100'), '+.1f'):>8}{s['energy_wh_per_km']:>8.1f}"
         )
         over = s["flags"].get("over_torque_steps", 0)
         if over:
             ignore = s["trace_miss_policy"] == "ignore"
-            print(
+            _echo(
                 f"{'':<12}! {over} of {s['steps']} steps demand more torque than the motor has "
                 f"(slope {s['slope_pct']:g} %); policy '{s['trace_miss_policy']}'"
                 + (": computed anyway, as the paper's backward model does" if ignore else "")
             )
         if not s["trace"]["reachable"]:
-            print(
+            _echo(
                 f"{'':<12}! the vehicle cannot reach this input's {s['trace']['max_target_speed_kmh']:.0f} km/h "
                 f"(top speed {s['trace']['top_speed_kmh']:.1f} km/h); policy '{s['trace_miss_policy']}'"
             )
     if sr.variations:
-        print(
+        _echo(
             f"\n{'parameter':<24}{'run':<8}{'from':>8}{'to':>8}{'before':>9}{'after':>9}{'paper':>9}{'change %':>9}{'paper %':>9}"
         )
         for v in sr.variations:
-            print(
+            _echo(
                 f"{v['parameter']:<24}{v['run']:<8}{v['from']:>8.4g}{v['to']:>8.4g}{_fmt(v['range_before_km']):>9}"
                 f"{_fmt(v['range_after_km']):>9}{_fmt(v['reference_after_km']):>9}{_fmt(v['change_pct'], '+.1f'):>9}"
                 f"{_fmt(v['reference_change_pct'], '+.1f'):>9}"
             )
     if sr.claims:
-        print("\nclaims of the paper:")
+        _echo("\nclaims of the paper:")
         for c in sr.claims:
-            print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evsim']}")
+            _echo(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evsim']}")
     for st in sr.studies:
         st.print_summary()
-    print(
+    _echo(
         f"\nwrote {len(written)} file(s) to {out}/ in {t_total:.2f} s (simulation {t_sim:.2f} s"
         + "".join(f", {k} {v:.2f} s" for k, v in timings.items())
         + ")"

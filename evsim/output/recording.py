@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -346,19 +347,25 @@ def write_recording(sr: ScenarioResult, path: Path | str) -> None:
 def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
     """Send the scenario's recording to ``path``; the file is finalised when the block ends.
 
-    Rerun's encoder thread compresses and writes what was sent in the
-    background: other work done inside the block (the report) overlaps with
-    it, and leaving the block waits for it (``disconnect`` flushes and writes
-    the footer), whether the block succeeds or raises.
+    Rerun's encoder thread compresses what was sent in the background, into
+    memory: other work done inside the block (the report) overlaps with it.
+    Leaving the block flushes the encoder, ends the stream (its footer: the
+    file verifies) and writes the bytes to ``path`` in this thread. Rerun's own
+    file sink is not used: on a full disk it logs to stderr and its flush (and
+    the interpreter's exit) waits forever; here a failed write raises its
+    ``OSError`` (ENOSPC, EIO, ...) at once. The stream is read in one piece, as
+    reading it in parts gives a file whose checksums fail.
     """
     import rerun as rr
 
     outcomes = [*sr.runs, *sr.variation_runs]
     keys = run_keys(outcomes)
+    target = Path(path)
+    _create(target)  # a file that cannot be created fails here, before any work
     # one application id per scenario: the viewer keeps a blueprint per application id
     rec = rr.RecordingStream(f"evsim_{sr.scenario.name}")
     rec.set_log_time_enabled(False)
-    rec.save(str(path))
+    stream = rec.binary_stream()  # in memory: Rerun never touches the disk
     try:
         rec.send_recording_name(sr.scenario.title or sr.scenario.name)
         _send_properties(rec, sr, outcomes, keys)
@@ -367,8 +374,26 @@ def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
         # active as well as default: opening the file shows this layout, not a stale one
         rec.send_blueprint(blueprint(sr), make_active=True, make_default=True)
         yield
-    finally:
-        rec.disconnect()  # flushes and writes the footer: the file verifies
+    except BaseException:
+        rec.disconnect()
+        stream.read(flush=True)  # unread bytes would make Rerun log a warning when dropped
+        raise
+    rec.flush()
+    rec.disconnect()  # ends the stream in memory (the footer); cannot block on the disk
+    _write_rrd(target, stream.read(flush=True) or b"")
+
+
+def _create(path: Path) -> None:
+    with path.open("wb"):
+        pass
+
+
+def _write_rrd(path: Path, data: bytes) -> None:
+    """Write the recording's bytes and sync them; a full disk raises OSError here."""
+    with path.open("wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def _send_properties(

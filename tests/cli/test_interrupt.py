@@ -101,6 +101,11 @@ def staging_left(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if p.name.startswith(STAGING)]
 
 
+def staged(root: Path, name: str) -> bool:
+    """Whether artefact ``name`` is written in full to a staging folder of ``root/out``."""
+    return any((p / "new" / name).is_file() for p in (root / "out").glob(STAGING + "*"))
+
+
 @pytest.fixture
 def previous(tmp_path: Path) -> Path:
     """A working folder with the outputs of an earlier run in ``out/``."""
@@ -202,7 +207,7 @@ def test_ctrl_c_while_outputs_are_written_leaves_no_partial_files(previous: Path
     )
 
     def writing() -> bool:  # results.json is staged; the big Parquet file is being written
-        return any((p / "results.json").is_file() for p in previous.glob(STAGING + "*"))
+        return staged(previous, "results.json")
 
     _, err = _interrupt_when(proc, writing)
     _assert_interrupted(proc.returncode, err)
@@ -222,7 +227,7 @@ def test_sigterm_is_handled_like_ctrl_c(previous: Path) -> None:
     )
 
     def writing() -> bool:
-        return any((p / "results.json").is_file() for p in previous.glob(STAGING + "*"))
+        return staged(previous, "results.json")
 
     _, err = _interrupt_when(proc, writing, sig=signal.SIGTERM)
     _assert_interrupted(
@@ -299,7 +304,8 @@ def test_ctrl_c_during_the_moves_is_held_until_the_outputs_are_complete(
     code = _run_in_process(previous, monkeypatch)
     err = capsys.readouterr().err
     assert code == 130, err
-    artefacts_moved = [m for m in moved if not m.endswith(".evsim-manifest.json")]
+    bookkeeping = (artefacts.MANIFEST, artefacts.JOURNAL)
+    artefacts_moved = [m for m in moved if STAGING not in m and not m.endswith(bookkeeping)]
     assert len(artefacts_moved) == 3  # results.json and both Parquet files: all of them moved
     assert "written in full" in err.splitlines()[-1], err
     after = tree(previous)
