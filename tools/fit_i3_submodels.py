@@ -288,17 +288,42 @@ def rint_section(trips: list[Trip]) -> dict:
 
 # ---------------------------------------------------------------- recuperation limit
 
-RECUP_T_KNOTS = np.arange(4.0, 13.0)  # integer battery temperatures where the data is cold
+RECUP_T_KNOTS = np.arange(4.0, 17.0)  # integer battery temperatures fitted for the cold ramp [°C]
 RECUP_SOC_BINS = [(0.70, 0.75), (0.75, 0.80), (0.80, 0.85), (0.85, 0.90)]
-RECUP_WARM_C = 12.0  # at and above this the temperature ceiling is not seen in the data
+RECUP_TOL_W = (
+    500.0  # a sample may exceed the fitted ceiling by this much (1 Hz mean power noise) [W]
+)
+RECUP_WARM_C = 12.0  # SOC ceiling taken from samples at and above this battery temperature [°C]
 
 
-def recup_envelope(trips: list[Trip]) -> tuple[np.ndarray, list[float]]:
-    """Envelope of the charge power (max of -P) per integer battery temperature and per SOC bin (warm).
+def fit_recup_ramp(temp_c: np.ndarray, max_w: np.ndarray, cap_w: float = RECUP_WARM_W):
+    """(T0, T1) of the lowest ramp P = cap clip((T - T0)/(T1 - T0), 0, 1) above every maximum.
 
-    Temperature envelope: cumulative max over T <= each knot (a ceiling cannot
-    fall as the pack warms), capped at the warm value. SOC envelope: max in each
-    SOC bin for trips warmer than RECUP_WARM_C, then made non-increasing in soc.
+    A 2-parameter, physically shaped ceiling (BMS charge limits rise with cell
+    temperature). The per-degree maxima are lower bounds of the true limit
+    (a driver need not brake hard at every temperature), so the ramp is the
+    smallest one (least summed ceiling over the data's degrees) that no
+    observed sample exceeds (tolerance RECUP_TOL_W). Grid search in 0.05 K steps.
+    """
+    t0 = np.arange(-5.0, 12.0, 0.05)[:, None, None]
+    t1 = np.arange(0.0, 20.0, 0.05)[None, :, None]
+    span = np.where(t1 > t0, t1 - t0, np.nan)
+    pred = cap_w * np.clip((temp_c[None, None, :] - t0) / span, 0.0, 1.0)
+    feasible = np.all(pred >= np.minimum(max_w, cap_w) - RECUP_TOL_W, axis=2) & np.isfinite(
+        span[..., 0]
+    )
+    cost = np.where(feasible, np.nansum(pred, axis=2), np.inf)
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return float(t0[i, 0, 0]), float(t1[0, j, 0])
+
+
+def recup_envelope(trips: list[Trip]) -> tuple[np.ndarray, tuple[float, float], list[float]]:
+    """Charge-power ceilings seen in the data: per integer battery temperature, the ramp, per SOC bin.
+
+    Temperature: the largest charge power (-P) at each integer battery
+    temperature, and the ramp fitted to those maxima. SOC: the largest charge
+    power in each SOC bin on samples at or above RECUP_WARM_C (so the cold
+    ceiling does not mask it), made non-increasing in soc and capped.
     """
     chg = np.concatenate([-t.p for t in trips])
     tb = np.concatenate([t.tb for t in trips])
@@ -307,21 +332,28 @@ def recup_envelope(trips: list[Trip]) -> tuple[np.ndarray, list[float]]:
     for tk in RECUP_T_KNOTS:
         m = np.round(tb) == tk
         by_t.append(float(max(chg[m].max(), 0.0)) if m.any() else np.nan)
-    env_t = np.fmin(np.maximum.accumulate(np.nan_to_num(by_t)), RECUP_WARM_W)
+    by_t = np.array(by_t)
+    ok = np.isfinite(by_t)
+    ramp = fit_recup_ramp(RECUP_T_KNOTS[ok], by_t[ok])
     warm = tb >= RECUP_WARM_C
     by_s = []
     for lo, hi in RECUP_SOC_BINS:
         m = warm & (soc >= lo) & (soc < hi)
         by_s.append(float(chg[m].max()) if m.any() else RECUP_WARM_W)
     env_s = np.minimum.accumulate(np.fmin(by_s, RECUP_WARM_W))
-    return env_t, env_s.tolist()
+    return by_t, ramp, env_s.tolist()
 
 
-def recup_table(env_t: np.ndarray, env_s: list[float]) -> dict:
-    temps = [-10.0, 0.0, *RECUP_T_KNOTS.tolist(), 40.0]
-    p_t = [0.0, 0.0, *env_t.tolist(), RECUP_WARM_W]  # below 4 °C: not measured, 0 assumed
+def recup_table(by_t: np.ndarray, ramp: tuple[float, float], env_s: list[float]) -> dict:
+    """Tabulate min(temperature ramp, SOC ceiling) on soc x temperature knots."""
+    t0, t1 = ramp
     socs = [0.0] + [0.5 * (lo + hi) for lo, hi in RECUP_SOC_BINS] + [1.0]
     p_s = [RECUP_WARM_W, *env_s, 0.0]  # full pack accepts no charge (assumed, not measured)
+    # knots where the ramp meets each SOC ceiling, so min() is exact under linear interpolation
+    cross = [t0 + (t1 - t0) * ps / RECUP_WARM_W for ps in p_s if 0.0 < ps < RECUP_WARM_W]
+    temps = sorted({-10.0, round(t0, 2), round(t1, 2), 40.0, *(round(c, 2) for c in cross)})
+    tt = np.array(temps)
+    p_t = RECUP_WARM_W * np.clip((tt - t0) / (t1 - t0), 0.0, 1.0)  # below 4 °C not measured
     grid = [[float(min(ps, pt)) for pt in p_t] for ps in p_s]
     return {"soc": socs, "temperature_c": temps, "max_charge_power_w": grid}
 
@@ -338,18 +370,28 @@ def recup_limit_w(table: dict, soc: np.ndarray, temp_c: np.ndarray) -> np.ndarra
 
 def recup_section(trips: list[Trip]) -> dict:
     use = [t for t in trips if np.isfinite(t.soc).mean() > 0.5]
-    env_t, env_s = recup_envelope(use)
-    table = recup_table(env_t, env_s)
+    by_t, ramp, env_s = recup_envelope(use)
+    table = recup_table(by_t, ramp, env_s)
     cv = []
+    ramps = []
     for t in use:
-        tab = recup_table(*recup_envelope([x for x in use if x is not t]))
+        env = recup_envelope([x for x in use if x is not t])
+        tab = recup_table(*env)
+        ramps.append(env[1])
         m = np.isfinite(t.soc)
         lim = recup_limit_w(tab, t.soc[m], t.tb[m])
         chg = np.maximum(-t.p[m], 0.0)
         excess_wh = float(np.maximum(chg - lim, 0.0).sum() / 3600.0)
         regen_wh = float(chg.sum() / 3600.0)
         cv.append((t.name, float(np.mean(chg > lim + 1.0)), excess_wh, regen_wh))
-    return {"env_t": env_t, "env_s": env_s, "table": table, "cv": cv}
+    return {
+        "by_t": by_t,
+        "ramp": ramp,
+        "env_s": env_s,
+        "table": table,
+        "cv": cv,
+        "ramps": np.array(ramps),
+    }
 
 
 # ---------------------------------------------------------------- auxiliary base load
@@ -517,9 +559,19 @@ def report(trips: list[Trip]) -> dict:
     rc = recup_section(trips)
     out["recup"] = rc
     print("\n== 3. Recuperation limit (envelope of charge power)")
-    print(f"  by battery temperature {RECUP_T_KNOTS.tolist()} °C: {fmt_list(rc['env_t'] / 1e3)} kW")
+    print(
+        f"  max charge power by battery temperature {RECUP_T_KNOTS.tolist()} °C: {fmt_list(rc['by_t'] / 1e3)} kW"
+    )
+    print(
+        f"  lowest ramp above them: 0 kW at T0 = {rc['ramp'][0]:.2f} °C rising to {RECUP_WARM_W / 1e3:.0f} kW "
+        f"at T1 = {rc['ramp'][1]:.2f} °C"
+    )
     print(
         f"  warm (>= {RECUP_WARM_C} °C) by soc bins {RECUP_SOC_BINS}: {fmt_list(np.array(rc['env_s']) / 1e3)} kW"
+    )
+    rr = rc["ramps"]
+    print(
+        f"  LOO folds: T0 {rr[:, 0].min():.2f}-{rr[:, 0].max():.2f} °C, T1 {rr[:, 1].min():.2f}-{rr[:, 1].max():.2f} °C"
     )
     print(
         "  LOO: trip, fraction of samples above limit, energy above limit [Wh], regen energy [Wh]"
@@ -641,10 +693,10 @@ def toml_fragment(out: dict) -> str:
         "",
         "[battery.recuperation_limit]  # largest charge power the BMS allows: envelope of -battery_power_mean_w",
         f"soc = {_row(recup['soc'], 3)}  # warm-trip SOC bins 0.70-0.90 measured; 0 and 1.0 assumed",
-        f"temperature_c = {_row(recup['temperature_c'], 1)}  # 4-12 °C measured (winter trips); <4 °C and 40 °C assumed",
+        f"temperature_c = {_row(recup['temperature_c'], 2)}  # ramp 0 at T0 to 50 kW at T1, the lowest above every sample (4-28 °C data); below 4 °C not measured",
         "max_charge_power_w = [",
         *[f"    {_row(row, 1)}," for row in recup["max_charge_power_w"]],
-        f"]  # min(temperature ceiling, SOC ceiling); warm, mid-SOC 50 kW = published i3 value (not identified); "
+        f"]  # min(temperature ramp, SOC ceiling); warm, mid-SOC 50 kW = published i3 value (data max 51.2 kW; not identified as a limit); "
         f"CV: {ex:.0f} Wh of {rg:.0f} Wh held-out regen above the limit ({100 * ex / rg:.2f} %)",
         "",
         "[auxiliary]",
