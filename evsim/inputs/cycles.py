@@ -351,7 +351,7 @@ def resolve_cycle(spec: str, *, base_dir: Path | None = None) -> Cycle:
         )
     if _TRIP_NAME.fullmatch(spec) and not spec.lower().endswith(".csv"):
         group = spec.split("/")[0]
-        if (data_dir("cycles") / _MEASURED_DIR / group).is_dir():
+        if group in {name.split("/")[0] for name in bundled_trip_names()}:
             return load_bundled(spec)
     if "/" in spec or "\\" in spec or spec.lower().endswith(".csv"):
         path = Path(spec).expanduser()

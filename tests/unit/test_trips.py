@@ -492,3 +492,13 @@ def test_a_zero_first_soc_cannot_start_a_run(tmp_path: Path) -> None:
     assert "empty_pack.csv" in msg
     assert "column soc_pct" in msg
     assert "initial_soc" in msg
+
+
+def test_a_relative_path_is_not_taken_for_a_bundled_trip(tmp_path: Path) -> None:
+    # "<folder>/<file>" without .csv stays a path unless <folder> is a bundled set
+    (tmp_path / "logs").mkdir()
+    _write(tmp_path / "logs", "time_s,speed_kmh\n0,0\n1,3.6\n", "mine")
+    cyc = resolve_cycle("logs/mine", base_dir=tmp_path)
+    assert cyc.source == str(tmp_path / "logs" / "mine")
+    with pytest.raises(CycleError, match="no such file"):
+        resolve_cycle("../TripA03", base_dir=tmp_path)
