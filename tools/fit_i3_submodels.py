@@ -505,7 +505,7 @@ def capacity_section(trips: list[Trip]) -> dict:
         rows.append((t.name, ah / (t.soc[k0] - t.soc[k1]), SOC_BAD.get(t.name, "")))
     good = [r[1] for r in rows if r[0] not in SOC_BAD and np.isfinite(r[1])]
     cap = float(np.median(good))
-    cv = [abs(v - float(np.median([g for g in good if g is not v]))) / v for v in good]
+    cv = [abs(v - float(np.median(good[:k] + good[k + 1 :]))) / v for k, v in enumerate(good)]
     soc = np.concatenate([t.soc for t in trips])
     disp = np.concatenate([t.soc_disp for t in trips])
     m = np.isfinite(soc) & np.isfinite(disp)
