@@ -644,6 +644,36 @@ CASES = [
         # found when the outputs are moved into place, after the run
         args=(*OK, "--out", "prev", *NO_EXTRAS),
     ),
+    run(
+        "out_empty",
+        "argument --out",
+        "got an empty path",
+        "expected an output folder",
+        args=(*OK, "--out", "", *NO_EXTRAS),
+    ),
+    run(
+        "outputs_dir_empty",
+        "scenarios/outputs_dir_empty.toml",
+        "outputs.dir",
+        "got ''",
+        "a folder path",
+        args=("scenarios/outputs_dir_empty.toml", *NO_EXTRAS),
+    ),
+    run(
+        "name_dotdot",
+        "scenarios/name_dotdot.toml",
+        "scenario.name",
+        "got '..'",
+        "reports/<name>",
+        args=("scenarios/name_dotdot.toml", *NO_EXTRAS),
+    ),
+    run(
+        "artefacts_empty",
+        "scenarios/artefacts_empty.toml",
+        "outputs.artefacts",
+        "got []",
+        "at least 1 item",
+    ),
     as_user(
         "out_parent_unwritable",
         "locked",

@@ -1,7 +1,8 @@
 """The command line: exit statuses, where text goes, and the commands besides running.
 
 Exit statuses (docs/exit-status.md): 0 success, 2 bad input or usage, 1 an
-internal fault, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). Errors are
+internal fault, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung up
+(SIGHUP). Errors are
 one line on stderr, progress goes to stderr, the summary to stdout.
 """
 
@@ -192,7 +193,7 @@ def test_ctrl_c_is_exit_130_with_one_line(
 
 def test_every_exit_status_is_documented() -> None:
     doc = (REPO / "docs" / "exit-status.md").read_text("utf-8")
-    for status in ("| 0 |", "| 1 |", "| 2 |", "| 130 |", "| 143 |"):
+    for status in ("| 0 |", "| 1 |", "| 2 |", "| 130 |", "| 143 |", "| 129 |"):
         assert status in doc
     assert "0 success" in cli.__doc__  # the module docstring states them too
 
@@ -217,3 +218,58 @@ def test_no_writable_cache_for_the_compiled_kernel_is_one_clear_line(tmp_path: P
     assert "writable" in lines[0]
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def _ok_run(*extra: str) -> int:
+    return cli.main(
+        [str(CORPUS / "scenarios" / "ok.toml"), "--out", "out", "-q", *NO_EXTRAS, *extra]
+    )
+
+
+def test_a_bad_evsim_workers_variable_is_one_line_naming_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("EVSIM_WORKERS", "abc")
+    assert _ok_run() == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "evsim: error: EVSIM_WORKERS (environment variable): bad number of worker processes; "
+        "got 'abc'; expected an integer >= 1, or unset (all cores)"
+    ]
+    assert not (tmp_path / "out").exists()
+    monkeypatch.setenv("EVSIM_WORKERS", "0")
+    assert _ok_run() == 2
+    capsys.readouterr()
+    assert _ok_run("--workers", "1") == 0  # the command line wins over the variable
+    assert os.environ["EVSIM_WORKERS"] == "1"
+
+
+def test_a_scheduler_without_dask_is_the_friendly_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails: not installed
+    monkeypatch.delenv("EVSIM_DASK_SCHEDULER", raising=False)
+    assert _ok_run("--scheduler", "tcp://host:8786") == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "evsim: error: --scheduler: Dask distributed is not installed; got 'tcp://host:8786'; "
+        "expected pip install 'evsim[dask]', or no --scheduler (local processes)"
+    ]
+    assert "EVSIM_DASK_SCHEDULER" not in os.environ
+
+
+def test_control_characters_of_a_title_are_escaped_on_the_terminal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = (CORPUS / "scenarios" / "ok.toml").read_text("utf-8")
+    title = 'title = "red\\u001b[31m alarm\\u0007\\u009b2J"'
+    scenario = text.replace('name = "ok"', 'name = "ok"\n' + title)
+    scenario = scenario.replace('"../', f'"{CORPUS}/scenarios/../')
+    (tmp_path / "t.toml").write_text(scenario, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["t.toml", "--out", "out", "-q", *NO_EXTRAS]) == 0
+    out = capsys.readouterr().out
+    assert "red\\x1b[31m alarm\\x07\\x9b2J" in out.splitlines()[1]
+    assert not any(c in out for c in "\x1b\x07\x9b")
+    assert cli._printable("a\nb\tc") == "a\nb\\tc"
+    assert cli._printable("a\nb", one_line=True) == "a\\nb"
