@@ -642,12 +642,98 @@ def report(trips: list[Trip]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--toml", type=Path, help="write the vehicle-file fragment here")
+    ap.add_argument("--plots", type=Path, help="write PNG figures of the fits into this folder")
     args = ap.parse_args(argv)
-    out = report(load_trips())
+    trips = load_trips()
+    out = report(trips)
     if args.toml:
         args.toml.write_text(toml_fragment(out), encoding="utf-8")
         print(f"\nwrote {args.toml}")
+    if args.plots:
+        for path in plot_fits(trips, out, args.plots):
+            print(f"wrote {path}")
     return 0
+
+
+def plot_fits(trips: list[Trip], out: dict, folder: Path) -> list[Path]:
+    """Three figures: OCV table over steady samples, recuperation ceiling, HVAC trip means."""
+    import matplotlib  # plotting only here (lazy: the fits need no matplotlib)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    r, rc, h = out["rint"], out["recup"], out["hvac"]
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for t in trips:
+        if t.name in SOC_BAD:
+            continue
+        s = t.steady
+        u0 = t.u[s] + r["r_ref"] * arrhenius(t.tb[s], r["e"]) * t.i[s]  # U + R I: OCV estimate
+        ax.plot(t.soc[s], u0, ".", ms=1.5, alpha=0.4, color="C0" if t.season == "summer" else "C1")
+    ax.plot(r["ocv_table"]["soc"], r["ocv_table"]["ocv_v"], "k-o", ms=3, label="ocv_table")
+    ax.axvspan(0.0, 0.3, color="0.9", label="extension (not measured)")
+    ax.axvspan(0.9, 1.0, color="0.9")
+    ax.set(
+        xlabel="BMS soc [-]",
+        ylabel="U + R(T) I [V]",
+        title="OCV: steady samples (blue summer, orange winter)",
+    )
+    ax.legend(loc="lower right")
+    paths.append(folder / "i3_ocv.png")
+
+    fig2, ax2 = plt.subplots(figsize=(6.4, 4.0))
+    chg = np.concatenate([-t.p for t in trips])
+    tb = np.concatenate([t.tb for t in trips]) + 0.3 * (np.arange(len(chg)) % 7 - 3) / 3.0  # jitter
+    ax2.plot(tb, chg / 1e3, ".", ms=1.0, alpha=0.3, color="C0")
+    tt = np.linspace(-2.0, 30.0, 200)
+    t0, t1 = rc["ramp"]
+    ax2.plot(
+        tt,
+        RECUP_WARM_W / 1e3 * np.clip((tt - t0) / (t1 - t0), 0, 1),
+        "k-",
+        label="temperature ramp",
+    )
+    ax2.plot(RECUP_T_KNOTS, rc["by_t"] / 1e3, "rs", ms=4, label="max per degree")
+    ax2.set(xlabel="battery temperature [°C] (jittered)", ylabel="charge power [kW]", ylim=(0, 55))
+    ax2.legend(loc="lower right")
+    paths.append(folder / "i3_recuperation.png")
+
+    fig3, ax3 = plt.subplots(figsize=(6.4, 4.0))
+    p = (
+        h["heating_w_per_k"],
+        h["heating_threshold_c"],
+        h["cooling_w_per_k"],
+        h["cooling_threshold_c"],
+    )
+    ta = np.linspace(-5.0, 32.0, 200)
+    model = ramp_w(ta, p[0], p[1], h["heating_max_w"], True) + ramp_w(
+        ta, p[2], p[3], h["cooling_max_w"], False
+    )
+    ax3.plot(ta, model / 1e3, "k-", label="hvac_model")
+    for t in trips:
+        style = "o" if t.heater_trusted else "x"
+        ax3.plot(
+            t.ta.mean(),
+            (t.heat + t.ac).mean() / 1e3,
+            style,
+            color="C1" if t.season == "winter" else "C0",
+        )
+    ax3.set(
+        xlabel="ambient temperature (trip mean) [°C]",
+        ylabel="heater + aircon, trip mean [kW]",
+        title="o trusted, x untrusted summer heater (not fitted)",
+    )
+    ax3.legend()
+    paths.append(folder / "i3_hvac.png")
+
+    for f, path in zip((fig, fig2, fig3), paths, strict=True):
+        f.tight_layout()
+        f.savefig(path, dpi=110, metadata={"Software": None})
+        plt.close(f)
+    return paths
 
 
 def _row(x, nd: int) -> str:
@@ -700,7 +786,7 @@ def toml_fragment(out: dict) -> str:
         f"CV: {ex:.0f} Wh of {rg:.0f} Wh held-out regen above the limit ({100 * ex / rg:.2f} %)",
         "",
         "[auxiliary]",
-        f"power_w = {a['base']:.1f}  # median over {len(a['rows'])} trips of standstill (>= 5 s) pack power - heater - aircon; "
+        f"power_w = {a['base']:.1f}  # median over {len(a['rows'])} trips (>= 30 s standstill, trusted heater) of the median standstill pack power - heater - aircon; "
         f"LOO error of a trip's standstill power: median |err| {np.median(np.abs(aux_err)):.0f} W, RMS {rms(aux_err):.0f} W",
         "",
         "[auxiliary.hvac_model]  # P = min(hmax, hk max(0, Th - T_amb)) + min(cmax, ck max(0, T_amb - Tc))",
