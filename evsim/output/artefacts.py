@@ -179,6 +179,7 @@ class Staging:
         self._stat: os.stat_result | None = None  # ``out`` before this run touched it
         self._sides: list[Path] = []  # staging folders on other file systems
         self._committed = False
+        self._at: Path | None = None  # the artefact being moved
 
     # ----------------------------------------------------------------- lock, recover, stage
 
@@ -313,7 +314,7 @@ class Staging:
                 _write_journal(self.out, self.dir, plan)
                 self._switch(plan)
             except OSError as e:
-                where = e.filename or self.out
+                where = self._at or self.out  # the artefact, not its staged copy
                 try:
                     _roll_back(self.out, plan)
                     (self.out / JOURNAL).unlink(missing_ok=True)
@@ -392,12 +393,15 @@ class Staging:
         for i, m in enumerate(plan.moves):
             if pause is not None and pause[0] == i:
                 _pause(pause[1])
+            self._at = out / m.dst
             if m.backup is not None:
                 _move(out / m.dst, out / m.backup)
             _move(out / m.src, out / m.dst)
         for m in plan.stale:
             assert m.backup is not None
+            self._at = out / m.dst
             _move(out / m.dst, out / m.backup)
+        self._at = None
         _fsync_dir(out)
 
     # ----------------------------------------------------------------- leave

@@ -267,11 +267,8 @@ def test_polars_reporting_a_full_disk_is_an_output_error(
 
 # --------------------------------------------------------------------------- faults at each rename
 
-# each rename of each artefact; the four errors take turns, so each meets parks and places
-MOVES = [
-    (rel, phase, ERRNOS[i % len(ERRNOS)])
-    for i, (rel, phase) in enumerate((r, p) for r in ARTEFACTS for p in ("park", "place"))
-]
+# each rename of each artefact (parking the previous file, placing the new one), each error
+MOVES = [(rel, phase, code) for rel in ARTEFACTS for phase in ("park", "place") for code in ERRNOS]
 
 
 def _fail_move(
@@ -314,7 +311,7 @@ def test_a_failed_rename_rolls_every_move_back(
     err = capsys.readouterr().err
     assert seen == [rel], "the fault was never injected"
     assert_failed_cleanly(status, err, previous, before, os.strerror(code))
-    assert "cannot move the outputs into place" in err
+    assert err.startswith(f"evsim: error: {Path('out') / rel}: cannot move the outputs into place")
     assert "the previous outputs are restored" in err
 
 
