@@ -339,14 +339,14 @@ class Staging:
         assert self.dir is not None
         out = self.out
         plan = _Plan(staging=[self.dir.name])
-        home = os.stat(self.dir).st_dev
+        home = _device(self.dir)
         sides: dict[Path, Path] = {}  # destination folder -> staging folder on its file system
 
         def workdir(folder: Path) -> Path:
             existing = folder
             while not existing.exists():
                 existing = existing.parent
-            if os.stat(existing).st_dev == home:
+            if _device(existing) == home:
                 return self.dir  # type: ignore[return-value]
             if existing not in sides:
                 side = existing / self.dir.name  # type: ignore[union-attr]
@@ -488,6 +488,11 @@ def _write_journal(out: Path, stage: Path, plan: _Plan) -> None:
     _fsync(tmp)
     _move(tmp, out / JOURNAL)
     _fsync_dir(out)
+
+
+def _device(path: Path) -> int:
+    """The file system ``path`` lies on (renames work only within one)."""
+    return os.stat(path).st_dev
 
 
 def _move(src: Path, dst: Path) -> None:

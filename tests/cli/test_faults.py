@@ -447,18 +447,52 @@ def test_an_output_folder_that_is_a_mount_point_or_a_link_to_one_is_written(
     assert leftovers(tmp_path) == []
 
 
-def test_a_timeseries_folder_on_another_file_system_is_replaced_whole(
-    previous: Path, monkeypatch: pytest.MonkeyPatch, tmpfs: Any
-) -> None:
-    """out/timeseries is a mount: its files are staged on it, so every rename stays on one disk."""
-    use_fakes(monkeypatch)
+@pytest.fixture(params=["simulated", "tmpfs"])
+def timeseries_elsewhere(request: pytest.FixtureRequest, previous: Path) -> Path:
+    """``previous`` whose ``out/timeseries`` lies on another file system.
+
+    "tmpfs" mounts one there (root only); "simulated" makes evsim see another
+    device id for it (``artefacts._device``), which runs everywhere and takes
+    the same path through the code, minus the kernel's EXDEV.
+    """
     ts = previous / "out" / "timeseries"
+    if request.param == "tmpfs":
+        saved = {p.name: p.read_bytes() for p in ts.iterdir()}
+        request.getfixturevalue("tmpfs")(ts)
+        for name, data in saved.items():
+            (ts / name).write_bytes(data)
+        assert os.stat(ts).st_dev != os.stat(previous / "out").st_dev
+    else:
+        real = artefacts._device
+        mp = request.getfixturevalue("monkeypatch")
+
+        def device(path: Path) -> int:
+            inside = Path(os.path.abspath(path)) == ts or ts in Path(os.path.abspath(path)).parents
+            return real(path) + 1 if inside else real(path)
+
+        mp.setattr(artefacts, "_device", device)
+    return ts
+
+
+def test_a_timeseries_folder_on_another_file_system_is_replaced_whole(
+    previous: Path, monkeypatch: pytest.MonkeyPatch, timeseries_elsewhere: Path
+) -> None:
+    """out/timeseries on another disk: its files are staged there, so each rename stays on one."""
+    use_fakes(monkeypatch)
+    ts = timeseries_elsewhere
     saved = {p.name: p.read_bytes() for p in ts.iterdir()}
-    tmpfs(ts)
-    for name, data in saved.items():
-        (ts / name).write_bytes(data)
-    assert os.stat(ts).st_dev != os.stat(previous / "out").st_dev
+    real_copy, copied = shutil.copyfile, []
+
+    def copyfile(src: Any, dst: Any) -> Any:
+        copied.append(Path(dst))
+        return real_copy(src, dst)
+
+    monkeypatch.setattr(artefacts.shutil, "copyfile", copyfile)
     assert run(previous, monkeypatch) == 0
+    assert sorted(Path(os.path.abspath(p)).parents[2] for p in copied) == [
+        ts,
+        ts,
+    ]  # ts/<stage>/new/
     for name, data in saved.items():
         assert (ts / name).read_bytes() != data  # the new run's
     assert leftovers(previous) == []
