@@ -15,17 +15,24 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from evsim.errors import ScenarioError, did_you_mean
 from evsim.inputs.motor_maps import read_map_csv
-from evsim.inputs.spec import Bool, Num, Str, Table, flatten
+from evsim.inputs.spec import Bool, List, Num, Str, Table, flatten
 from evsim.model.components import (
     Battery,
     Chassis,
+    Coastdown,
     Environment,
     Gearbox,
+    HvacModel,
     LossModel,
     Motor,
     Regen,
+    Table1D,
+    Table2D,
     Tyres,
     Vehicle,
 )
@@ -35,6 +42,25 @@ from evsim.resources import data_dir
 INF = math.inf
 _pos = {"minimum": 0.0, "exclusive_minimum": True}
 _eff = {"minimum": 0.0, "maximum": 1.0, "exclusive_minimum": True}
+_soc_axis = List(
+    item=Num(doc="SOC (fraction)", minimum=0.0, maximum=1.0),
+    min_items=2,
+    doc="SOC points [-], strictly increasing",
+)
+_temp_axis = List(
+    item=Num(unit="°C", doc="Pack temperature", minimum=-60.0, maximum=100.0),
+    min_items=2,
+    doc="Pack temperatures [°C], strictly increasing",
+)
+
+
+def _grid(unit: str, doc: str, **bounds: Any) -> List:
+    return List(
+        item=List(item=Num(unit=unit, **bounds), min_items=2),
+        min_items=2,
+        doc=f"{doc}: one row per SOC point, one value per temperature",
+    )
+
 
 VEHICLE_SPEC = Table(
     doc="An evsim vehicle file",
@@ -62,6 +88,16 @@ VEHICLE_SPEC = Table(
                 "acceleration_0_60_s": Num(
                     unit="s", doc="Maker's 0-60 km/h time (reported)", default=None, **_pos
                 ),
+                "coastdown": Table(
+                    doc="Road load F = A + B v + C v^2 from a coast-down test (SI units); "
+                    "replaces drag, rolling and bearing resistance (eqs. 1-4)",
+                    default=None,
+                    fields={
+                        "a_n": Num(unit="N", doc="A", minimum=0.0, maximum=1e5),
+                        "b_n_per_mps": Num(unit="N/(m/s)", doc="B", minimum=0.0, maximum=1e4),
+                        "c_n_per_mps2": Num(unit="N/(m/s)^2", doc="C", minimum=0.0, maximum=1e3),
+                    },
+                ),
             },
         ),
         "environment": Table(
@@ -77,6 +113,13 @@ VEHICLE_SPEC = Table(
                     default=0.0,
                     minimum=-50.0,
                     maximum=50.0,
+                ),
+                "ambient_temperature_c": Num(
+                    unit="°C",
+                    doc="Ambient temperature where no input gives it over time (HVAC model)",
+                    default=20.0,
+                    minimum=-60.0,
+                    maximum=60.0,
                 ),
             },
         ),
@@ -143,7 +186,7 @@ VEHICLE_SPEC = Table(
             },
         ),
         "battery": Table(
-            doc="Rint battery pack, constant U_B0 and R_Bi",
+            doc="Rint battery pack: U_B0 and R_Bi constant, or tables over SOC and temperature",
             fields={
                 "open_circuit_voltage_v": Num(unit="V", doc="No-load voltage U_B0", **_pos),
                 "resistance_ohm": Num(
@@ -157,14 +200,75 @@ VEHICLE_SPEC = Table(
                     maximum=1.0,
                     exclusive_minimum=True,
                 ),
+                "soc_max": Num(
+                    doc="Upper SOC limit: at or above it the pack takes no charge "
+                    "(recuperation goes to the friction brakes, flagged full_pack)",
+                    default=1.0,
+                    minimum=0.0,
+                    maximum=1.0,
+                    exclusive_minimum=True,
+                ),
+                "temperature_c": Num(
+                    unit="°C",
+                    doc="Pack temperature where no input gives it over time",
+                    default=25.0,
+                    minimum=-60.0,
+                    maximum=100.0,
+                ),
+                "ocv_table": Table(
+                    doc="Open-circuit voltage over SOC (replaces open_circuit_voltage_v): "
+                    "piecewise linear, clamped",
+                    default=None,
+                    fields={
+                        "soc": _soc_axis,
+                        "ocv_v": List(item=Num(unit="V", **_pos), min_items=2, doc="U_B0 [V]"),
+                        "source": Str(default=""),
+                    },
+                ),
+                "resistance_table": Table(
+                    doc="Internal resistance over SOC and pack temperature (replaces "
+                    "resistance_ohm): bilinear, clamped",
+                    default=None,
+                    fields={
+                        "soc": _soc_axis,
+                        "temperature_c": _temp_axis,
+                        "resistance_ohm": _grid("ohm", "R_Bi [ohm]", minimum=0.0, maximum=100.0),
+                        "source": Str(default=""),
+                    },
+                ),
+                "charge_limit": Table(
+                    doc="Largest charging power at the terminals over SOC and pack temperature "
+                    "(the battery management's recuperation limit): bilinear, clamped",
+                    default=None,
+                    fields={
+                        "soc": _soc_axis,
+                        "temperature_c": _temp_axis,
+                        "max_charge_power_w": _grid("W", "P_ch,max [W]", minimum=0.0, maximum=1e7),
+                        "source": Str(default=""),
+                    },
+                ),
             },
         ),
         "auxiliary": Table(
-            doc="Constant auxiliary consumption",
+            doc="Auxiliary consumption: a base load, and optionally an HVAC model",
             fields={
                 "power_w": Num(
                     unit="W", doc="Auxiliary power P_aux", default=0.0, minimum=0.0, maximum=1e6
-                )
+                ),
+                "hvac_model": Table(
+                    doc="HVAC power from the ambient temperature (evsim.physics.hvac), used by "
+                    "runs with hvac = 'model'",
+                    default=None,
+                    fields={
+                        "heating_threshold_c": Num(unit="°C", minimum=-60.0, maximum=60.0),
+                        "heating_w_per_k": Num(unit="W/K", minimum=0.0, maximum=1e4),
+                        "heating_max_w": Num(unit="W", minimum=0.0, maximum=1e5),
+                        "cooling_threshold_c": Num(unit="°C", minimum=-60.0, maximum=60.0),
+                        "cooling_w_per_k": Num(unit="W/K", minimum=0.0, maximum=1e4),
+                        "cooling_max_w": Num(unit="W", minimum=0.0, maximum=1e5),
+                        "source": Str(default=""),
+                    },
+                ),
             },
         ),
         "regen": Table(
@@ -351,6 +455,65 @@ def apply_overrides(
     return out
 
 
+def _increasing(x: list[float], file: str, key: str) -> NDArray[np.float64]:
+    a = np.asarray(x, dtype=float)
+    bad = np.flatnonzero(np.diff(a) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ScenarioError(
+            "axis not strictly increasing",
+            file=file,
+            key=f"{key}[{i}]",
+            value=float(a[i]),
+            expected=f"a value > {a[i - 1]:g} (the one before it)",
+        )
+    return a
+
+
+def _table_1d(d: dict[str, Any] | None, xk: str, yk: str, file: str, key: str) -> Table1D | None:
+    if d is None:
+        return None
+    x = _increasing(d[xk], file, f"{key}.{xk}")
+    y = np.asarray(d[yk], dtype=float)
+    if y.size != x.size:
+        raise ScenarioError(
+            f"{y.size} values for {x.size} {xk} points",
+            file=file,
+            key=f"{key}.{yk}",
+            expected=f"one value per point of {key}.{xk} ({x.size})",
+        )
+    return Table1D(x, y, d.get("source") or "")
+
+
+def _table_2d(d: dict[str, Any] | None, zk: str, file: str, key: str) -> Table2D | None:
+    if d is None:
+        return None
+    x = _increasing(d["soc"], file, f"{key}.soc")
+    y = _increasing(d["temperature_c"], file, f"{key}.temperature_c")
+    rows = d[zk]
+    if len(rows) != x.size or any(len(r) != y.size for r in rows):
+        raise ScenarioError(
+            f"table of {len(rows)} rows x {[len(r) for r in rows]} values",
+            file=file,
+            key=f"{key}.{zk}",
+            expected=f"{x.size} rows (one per SOC point) of {y.size} values (one per temperature)",
+        )
+    return Table2D(x, y, np.asarray(rows, dtype=float), d.get("source") or "")
+
+
+def _hvac(d: dict[str, Any] | None) -> HvacModel | None:
+    if d is None:
+        return None
+    return HvacModel(
+        d["heating_threshold_c"],
+        d["heating_w_per_k"],
+        d["heating_max_w"],
+        d["cooling_threshold_c"],
+        d["cooling_w_per_k"],
+        d["cooling_max_w"],
+    )
+
+
 def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle:
     """Turn validated vehicle data into components; cross-field checks happen here."""
 
@@ -424,7 +587,19 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         gearbox=Gearbox(dr["gear_ratio"], dr["gearbox_efficiency"]),
         motor=motor,
         battery=Battery(
-            ba["open_circuit_voltage_v"], ba["resistance_ohm"], ba["capacity_ah"], ba["initial_soc"]
+            ba["open_circuit_voltage_v"],
+            ba["resistance_ohm"],
+            ba["capacity_ah"],
+            ba["initial_soc"],
+            ocv_table=_table_1d(ba["ocv_table"], "soc", "ocv_v", file, "battery.ocv_table"),
+            resistance_table=_table_2d(
+                ba["resistance_table"], "resistance_ohm", file, "battery.resistance_table"
+            ),
+            charge_limit=_table_2d(
+                ba["charge_limit"], "max_charge_power_w", file, "battery.charge_limit"
+            ),
+            soc_max=ba["soc_max"],
+            temperature_c=ba["temperature_c"],
         ),
         auxiliary_w=aux["power_w"],
         regen=Regen(
@@ -434,7 +609,18 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             rg["fade_speed_kmh"],
             rg["limit_to_envelope"],
         ),
-        environment=Environment(env["gravity_mps2"], env["air_density_kgpm3"], env["wind_mps"]),
+        environment=Environment(
+            env["gravity_mps2"],
+            env["air_density_kgpm3"],
+            env["wind_mps"],
+            env["ambient_temperature_c"],
+        ),
+        hvac_model=_hvac(aux["hvac_model"]),
+        coastdown=None
+        if v["coastdown"] is None
+        else Coastdown(
+            v["coastdown"]["a_n"], v["coastdown"]["b_n_per_mps"], v["coastdown"]["c_n_per_mps2"]
+        ),
         top_speed_kmh=v["top_speed_kmh"],
         acceleration_0_60_s=v["acceleration_0_60_s"],
         sources=dict(data.get("sources") or {}),

@@ -186,12 +186,46 @@ class Motor:
         raise ValueError("motor has neither a map, a loss model nor a constant efficiency")
 
 
+@dataclass(frozen=True, eq=False)
+class Table1D:
+    """A characteristic ``y(x)``: strictly increasing ``x``, piecewise linear, clamped at the ends."""
+
+    x: Array
+    y: Array
+    source: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class Table2D:
+    """A characteristic ``z(x, y)`` of shape ``(len(x), len(y))``: bilinear, clamped at the edges."""
+
+    x: Array
+    y: Array
+    z: Array
+    source: str = ""
+
+
 @dataclass(frozen=True)
 class Battery:
+    """The pack: an Rint source (:mod:`evsim.physics.battery`).
+
+    ``open_circuit_voltage_v`` and ``resistance_ohm`` hold unless a table replaces
+    them: ``ocv_table`` (U_B0 over SOC), ``resistance_table`` (R_Bi over SOC and
+    pack temperature [°C]). ``charge_limit`` is the battery management's largest
+    charging power [W] over SOC and temperature; at or above ``soc_max`` the pack
+    takes no charge. ``temperature_c`` is the pack temperature when no input gives
+    it over time. The defaults (no tables, ``soc_max`` 1) are the paper's pack.
+    """
+
     open_circuit_voltage_v: float
     resistance_ohm: float
     capacity_ah: float
     initial_soc: float = 1.0
+    ocv_table: Table1D | None = None
+    resistance_table: Table2D | None = None
+    charge_limit: Table2D | None = None
+    soc_max: float = 1.0
+    temperature_c: float = 25.0
 
     @property
     def capacity_c(self) -> float:
@@ -226,6 +260,32 @@ class Environment:
     gravity_mps2: float = 9.81
     air_density_kgpm3: float = 1.2
     wind_mps: float = 0.0
+    #: Ambient temperature when no input gives it over time [°C] (the HVAC model reads it).
+    ambient_temperature_c: float = 20.0
+
+
+@dataclass(frozen=True)
+class HvacModel:
+    """Coefficients of :func:`evsim.physics.hvac.hvac_power_w` (HVAC power from the ambient)."""
+
+    heating_threshold_c: float
+    heating_w_per_k: float
+    heating_max_w: float
+    cooling_threshold_c: float
+    cooling_w_per_k: float
+    cooling_max_w: float
+
+
+@dataclass(frozen=True)
+class Coastdown:
+    """Road load F = A + B v + C v^2 from a coast-down test (:func:`evsim.physics.road_load.coastdown_force_n`).
+
+    Replaces drag, rolling and bearing resistance (eqs. 1-4) when a vehicle gives it.
+    """
+
+    a_n: float
+    b_n_per_mps: float
+    c_n_per_mps2: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -239,6 +299,10 @@ class Vehicle:
     auxiliary_w: float
     regen: Regen = field(default_factory=Regen)
     environment: Environment = field(default_factory=Environment)
+    #: HVAC power modelled from the ambient temperature (None: no HVAC load modelled).
+    hvac_model: HvacModel | None = None
+    #: Coast-down road load, replacing eqs. (1)-(4) (None: the paper's road load).
+    coastdown: Coastdown | None = None
     #: Maker's stated top speed (for the report; the engine uses the motor's speed limit).
     top_speed_kmh: float | None = None
     #: Maker's 0-60 km/h time [s], for the performance check.

@@ -1,7 +1,9 @@
 """Battery pack as an internal-resistance (Rint) source: Bhatt (2016) eq. (13).
 
-The pack is an ideal source ``U_B0`` behind a resistance ``R_Bi``, both constant
-during a run (the paper's choice). Power ``P_B`` at the terminals fixes the
+The pack is an ideal source ``U_B0`` behind a resistance ``R_Bi``: constant
+during a run (the paper's choice), or tables over the state of charge and the
+pack temperature (:func:`open_circuit_voltage_v`, :func:`internal_resistance_ohm`),
+evaluated at each step's start. Charging is limited by :func:`charge_power_limit_w`. Power ``P_B`` at the terminals fixes the
 current by ``P_B = U_B0 I - R_Bi I^2``; the smaller root is the physical one:
 
 .. math:: I_B = \frac{U_{B0}}{2R} - \\sqrt{\\left(\frac{U_{B0}}{2R}\right)^2 - \frac{P_B}{R}}
@@ -18,7 +20,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
 from evsim.physics.equation import equation
+from evsim.physics.tables import lookup_1d, lookup_2d
+
+Array = NDArray[np.float64]
 
 
 @equation
@@ -81,3 +89,80 @@ def resistive_loss_w(resistance_ohm: float, current_a: float) -> float:
 def soc_from_charge(charge_drawn_c: float, capacity_c: float, initial_soc: float) -> float:
     r"""State of charge by coulomb counting: :math:`SOC = SOC_0 - Q/Q_N` [-] (Section II, eq. 14)."""
     return initial_soc - charge_drawn_c / capacity_c
+
+
+@equation
+def charge_power_limit_w(
+    soc: float,
+    soc_max: float,
+    has_table: bool,
+    soc_grid: Array,
+    temperature_grid_c: Array,
+    max_charge_power_w: Array,
+    temperature_c: float,
+) -> float:
+    r"""Largest power the pack may take in at its terminals [W] (a magnitude, >= 0).
+
+    .. math:: P_{ch,max} = 0\ (SOC \ge SOC_{max}),\qquad
+              P_{ch,max} = P_{table}(SOC, \vartheta_B)\ \text{(bilinear, clamped), else}\ \infty
+
+    A full pack takes no charge: at or above ``soc_max`` recuperation stops and
+    the friction brakes take the braking power (flagged ``full_pack``). Below it,
+    the battery management's charge limit over SOC and pack temperature (cold
+    cells may not be charged fast: lithium plating) caps recuperation, when the
+    vehicle has such a table.
+
+    Parameters
+    ----------
+    soc : state of charge at the step's start [-]
+    soc_max : upper SOC limit [-] (1 by default)
+    has_table : whether the next three arguments hold a table
+    soc_grid, temperature_grid_c, max_charge_power_w : the table, shape (soc, temperature) [W]
+    temperature_c : pack temperature [°C]
+
+    Source: the limit's existence and shape, M. Steinstraeter, T. Heinrich, M. Lienkamp,
+    "Effect of Low Temperature on Electric Vehicle Range", WEVJ 12(3):115, 2021.
+    """
+    if soc >= soc_max:
+        return 0.0
+    if not has_table:
+        return math.inf
+    return max(lookup_2d(soc_grid, temperature_grid_c, max_charge_power_w, soc, temperature_c), 0.0)
+
+
+@equation
+def open_circuit_voltage_v(
+    constant_v: float, has_table: bool, soc_grid: Array, ocv_v: Array, soc: float
+) -> float:
+    r"""Open-circuit voltage U_B0 [V]: constant (the paper), or a table over SOC.
+
+    .. math:: U_{B0} = U_{OCV}(SOC)\ \text{(piecewise linear, clamped)}
+
+    With a table the pack's energy per ampere-hour falls as it discharges (the
+    BMW i3's pack rests at about 390 V full and 350 V at a third).
+    """
+    if not has_table:
+        return constant_v
+    return lookup_1d(soc_grid, ocv_v, soc)
+
+
+@equation
+def internal_resistance_ohm(
+    constant_ohm: float,
+    has_table: bool,
+    soc_grid: Array,
+    temperature_grid_c: Array,
+    resistance: Array,
+    soc: float,
+    temperature_c: float,
+) -> float:
+    r"""Internal resistance R_Bi [ohm]: constant (the paper), or a table over SOC and temperature.
+
+    .. math:: R_{Bi} = R(SOC, \vartheta_B)\ \text{(bilinear, clamped)}
+
+    Cold cells conduct ions more slowly: the resistance roughly doubles from 25 °C
+    to 5 °C (Arrhenius), which lowers the terminal voltage under load.
+    """
+    if not has_table:
+        return constant_ohm
+    return lookup_2d(soc_grid, temperature_grid_c, resistance, soc, temperature_c)

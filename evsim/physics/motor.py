@@ -22,38 +22,25 @@ from numpy.typing import NDArray
 
 from evsim.constants import RPM_TO_RADPS
 from evsim.physics.equation import equation
+from evsim.physics.tables import axis_position
 
 Array = NDArray[np.float64]
+
+__all__ = [
+    "axis_position",
+    "efficiency_from_loss",
+    "electrical_power_w",
+    "induction_drive_loss_w",
+    "is_uniform",
+    "map_efficiency",
+    "max_torque_nm",
+]
 
 
 def is_uniform(grid: Array) -> bool:
     """Whether an axis is evenly spaced (to 1e-12): its cells then follow from arithmetic."""
     step = (grid[-1] - grid[0]) / (grid.size - 1)
     return bool(np.allclose(np.diff(grid), step, rtol=1e-12, atol=0.0))
-
-
-@equation
-def axis_position(grid: Array, uniform: bool, x: float) -> tuple[int, float, bool]:
-    """Cell index, fractional position inside the cell and outside flag of ``x`` along an axis.
-
-    ``grid`` is strictly increasing (length >= 2); ``x`` outside it is clamped
-    to the edge (fraction 0 or 1) and flagged. A ``uniform`` axis finds its cell
-    by arithmetic, any other by binary search.
-    """
-    n = grid.size
-    lo_edge = grid[0]
-    hi_edge = grid[n - 1]
-    outside = x < lo_edge or x > hi_edge
-    xc = min(max(x, lo_edge), hi_edge)
-    if uniform:
-        step = (hi_edge - lo_edge) / (n - 1)
-        pos = (xc - lo_edge) / step
-        idx = min(int(pos), n - 2)
-        return idx, pos - idx, outside
-    idx = np.searchsorted(grid, xc, side="right") - 1
-    idx = min(max(idx, 0), n - 2)
-    lo = grid[idx]
-    return idx, (xc - lo) / (grid[idx + 1] - lo), outside
 
 
 @equation

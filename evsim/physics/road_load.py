@@ -150,9 +150,7 @@ def grade_force_n(mass_kg: float, gravity_mps2: float, sin_theta: float) -> floa
 
 
 @equation
-def inertia_force_n(
-    mass_kg: float, acceleration_mps2: float, rotating_mass_factor: float
-) -> float:
+def inertia_force_n(mass_kg: float, acceleration_mps2: float, rotating_mass_factor: float) -> float:
     r"""Force to accelerate the vehicle, with rotating masses.
 
     .. math:: F_a = \lambda m a
@@ -169,3 +167,29 @@ def inertia_force_n(
     model does is not stated (PAPER.md).
     """
     return rotating_mass_factor * mass_kg * acceleration_mps2
+
+
+@equation
+def coastdown_force_n(
+    speed_mps: float,
+    a_n: float,
+    b_n_per_mps: float,
+    c_n_per_mps2: float,
+    wind_mps: float,
+    cos_theta: float,
+) -> tuple[float, float]:
+    r"""Road load from coast-down coefficients: (rolling-like part, drag-like part) [N].
+
+    .. math:: F = \left(A + B|v|\right)\cos\theta\,\mathrm{sign}(v) + C (v + v_w)|v + v_w|
+
+    A coast-down test (SAE J2263, UN R154 annex 4) fits the decelerating force
+    of the vehicle on a flat road as :math:`A + B v + C v^2`: it lumps rolling
+    resistance, bearing and driveline drag (A, B) and aerodynamic drag (C). It
+    replaces eqs. (1)-(4) when a vehicle gives it. The A + B v part is booked as
+    rolling (on the normal force of a slope), C v^2 as drag (against the air).
+    Coefficients in SI: A [N], B [N/(m/s)], C [N/(m/s)^2] (EPA publishes target
+    coefficients in lbf, lbf/mph and lbf/mph^2: 1 lbf = 4.44822 N, 1 mph = 0.44704 m/s).
+    """
+    v_air = speed_mps + wind_mps
+    rolling = (a_n + b_n_per_mps * abs(speed_mps)) * cos_theta * motion_sign(speed_mps)
+    return rolling, c_n_per_mps2 * v_air * abs(v_air)

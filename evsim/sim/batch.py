@@ -110,6 +110,10 @@ PATH_FIELDS: dict[str, tuple[str | None, str]] = {
     "environment.gravity_mps2": ("environment", "gravity_mps2"),
     "environment.air_density_kgpm3": ("environment", "air_density_kgpm3"),
     "environment.wind_mps": ("environment", "wind_mps"),
+    "environment.ambient_temperature_c": ("environment", "ambient_temperature_c"),
+    "vehicle.coastdown.a_n": ("coastdown", "a_n"),
+    "vehicle.coastdown.b_n_per_mps": ("coastdown", "b_n_per_mps"),
+    "vehicle.coastdown.c_n_per_mps2": ("coastdown", "c_n_per_mps2"),
     "tyres.diameter_m": ("tyres", "diameter_m"),
     "tyres.rolling_f0": ("tyres", "f_r0"),
     "tyres.rolling_f1": ("tyres", "f_r1"),
@@ -130,7 +134,15 @@ PATH_FIELDS: dict[str, tuple[str | None, str]] = {
     "battery.resistance_ohm": ("battery", "resistance_ohm"),
     "battery.capacity_ah": ("battery", "capacity_ah"),
     "battery.initial_soc": ("battery", "initial_soc"),
+    "battery.soc_max": ("battery", "soc_max"),
+    "battery.temperature_c": ("battery", "temperature_c"),
     "auxiliary.power_w": (None, "auxiliary_w"),
+    "auxiliary.hvac_model.heating_threshold_c": ("hvac_model", "heating_threshold_c"),
+    "auxiliary.hvac_model.heating_w_per_k": ("hvac_model", "heating_w_per_k"),
+    "auxiliary.hvac_model.heating_max_w": ("hvac_model", "heating_max_w"),
+    "auxiliary.hvac_model.cooling_threshold_c": ("hvac_model", "cooling_threshold_c"),
+    "auxiliary.hvac_model.cooling_w_per_k": ("hvac_model", "cooling_w_per_k"),
+    "auxiliary.hvac_model.cooling_max_w": ("hvac_model", "cooling_max_w"),
     "regen.fraction": ("regen", "fraction"),
     "regen.max_torque_nm": ("regen", "max_torque_nm"),
     "regen.max_power_w": ("regen", "max_power_w"),
@@ -147,7 +159,16 @@ _PROBED = ("regen.fade_speed_kmh", "battery.resistance_ohm", "motor.constant_eff
 _REPORT_ONLY = ("vehicle.top_speed_kmh", "vehicle.acceleration_0_60_s")
 #: Iterations of the split-step fixed point (the engine stops at 4; see the report to the lead).
 _SPLIT_ITERATIONS = 60
-FLAG_KINDS = ("limited", "over_torque", "over_speed", "over_battery", "outside_map")
+#: the kernel's flags (evsim.sim.kernel.FLAG_COLUMNS), in its order
+FLAG_KINDS = (
+    "limited",
+    "over_torque",
+    "over_speed",
+    "over_battery",
+    "outside_map",
+    "full_pack",
+    "charge_limited",
+)
 
 
 # --------------------------------------------------------------------------- variants
@@ -611,6 +632,8 @@ class _ChunkLap:
         return self.compiled.lap_sums(
             self.packed.params,
             *self.maps,
+            self.packed.tables1,
+            self.packed.tables2,
             _plain(self.v0s),
             _plain(self.v1s),
             _plain(self.dt),
@@ -622,6 +645,9 @@ class _ChunkLap:
             np.require(start, dtype=np.int64, requirements=["C", "W"]),
             np.require(upto, dtype=np.int64, requirements=["C", "W"]),
             init,
+            # the first pass runs from the start; later passes sum inside a run, where a pack
+            # is below full (variants whose first lap met a full pack are re-run by simulate)
+            np.zeros(len(start)) if first else np.full(len(start), np.inf),
             first,
             CHECKPOINT_STEPS if first else 0,
             self.block_steps,
@@ -684,12 +710,17 @@ class _ChunkLap:
         """One step per variant (step ``idx[r]`` of variant r), as step_kernel's (nv, 1) columns."""
         compiled = self.compiled
         slope = self.sl_v if self.grade is None else self.grade[idx] + self.sl_v
+        # steps inside a run, past its start: the pack is below full there (q0 > 0 stands for
+        # that; no other state enters, as state-dependent batteries take the per-variant path)
         rows, fl = compiled.variant_steps(
             self.packed.params,
             *self.maps,
+            self.packed.tables1,
+            self.packed.tables2,
             *(_plain(x) for x in (v0, v1, dtt, slope)),
             self.pay_v,
             self.aux_v,
+            np.full(self.pay_v.size, np.inf),
         )
         k = {name: row[:, None] for name, row in zip(compiled.FLOAT_COLUMNS, rows, strict=True)}
         k.update((name, row[:, None]) for name, row in zip(compiled.FLAG_COLUMNS, fl, strict=True))
@@ -1144,7 +1175,7 @@ def run_batch(
     m = max(trace.time_s.size - 1, 1)
     nw, scheduler = _workers_and_scheduler(n * m, workers, scheduler)
     sl, pay, aux = _loads(vs, settings)
-    why = needs_simulate(settings)
+    why = needs_simulate(settings) or _state_dependent(vs.base, trace)
     prog = Progress(n, label, enabled=progress if progress is not None else None)
     if progress is None and n * m < 5_000_000:
         prog.enabled = False
@@ -1167,6 +1198,8 @@ def run_batch(
     parts = _run_tasks(fn, tasks, sizes, workers=nw, scheduler=scheduler, progress=prog)
     prog.close()
     raw = _in_input_order(parts, order)
+    if engine == "batch":
+        _full_pack_at_start(vs, trace, settings, raw, say, label)
     df = _frame(vs, raw, settings, engine)
     if stats is not None:
         el = time.perf_counter() - t_start
@@ -1181,6 +1214,66 @@ def run_batch(
             scheduler=None if scheduler is None else str(scheduler),
         )
     return df
+
+
+def _full_pack_at_start(
+    vs: VariantSet,
+    trace: Trace,
+    settings: RunSettings,
+    raw: dict[str, NDArray[Any]],
+    say: Callable[[str], None],
+    label: str,
+) -> None:
+    """Re-run with :func:`evsim.sim.engine.simulate` the variants whose first lap met a full pack.
+
+    The batch evaluates one lap, from the run's start, and stands it for every
+    lap. A pack that starts at its upper SOC limit refuses the first lap's
+    early recuperation (flagged ``full_pack``) but not later laps', so only for
+    such variants does a lap differ from the next: they are run step by step,
+    and their rows replaced in ``raw``.
+    """
+    steps = raw.get("full_pack_steps")
+    if steps is None:
+        return
+    idx = np.flatnonzero(np.asarray(steps) > 0)
+    if idx.size == 0:
+        return
+    say(
+        f"  {label}: {idx.size} variant(s) start with a full pack that refuses recuperation "
+        "on the first lap only: run one by one with evsim.sim.engine.simulate"
+    )
+    task = _SimTask(
+        tuple(vs.vehicle(int(i)) for i in idx),
+        tuple(vs.settings(int(i), settings) for i in idx),
+        trace,
+    )
+    fixed = _eval_simulate(task)
+    for key, col in fixed.items():
+        if key in raw:
+            dst = raw[key]
+            if dst.dtype != col.dtype and dst.dtype.kind != "O":
+                raw[key] = dst = dst.astype(np.result_type(dst, col))
+            dst[idx] = col
+
+
+def _state_dependent(veh: Vehicle, trace: Trace) -> str | None:
+    """Why a vehicle or input makes every lap differ (the batch's lap solution then does not hold).
+
+    A pack whose voltage, resistance or charge limit depends on its SOC or
+    temperature, an upper SOC limit, an HVAC model, or per-sample inputs
+    (measured loads, temperatures) change a lap's charge with the state: such
+    variants are run one by one by :func:`evsim.sim.engine.simulate`, step by step.
+    """
+    ba = veh.battery
+    if ba.ocv_table is not None or ba.resistance_table is not None:
+        return "a battery whose voltage or resistance depends on its state"
+    if ba.charge_limit is not None or ba.soc_max < 1.0:
+        return "a battery charge limit"
+    if veh.hvac_model is not None:
+        return "an HVAC model"
+    if trace.channels is not None:
+        return "measured per-sample loads or temperatures"
+    return None
 
 
 def _workers_and_scheduler(cells: int, workers: int | None, scheduler: Any) -> tuple[int, Any]:

@@ -96,13 +96,22 @@ def run_steps(
     slope_pct: Array | float,
     payload_kg: float,
     auxiliary_w: float,
+    *,
+    ext: Array | None = None,
+    q0: float = 0.0,
+    independent: bool = False,
 ) -> tuple[dict[str, Array], Array, NDArray[np.bool_]]:
     """The backward model of 1-D steps ``v0 -> v1`` over ``dt`` for one vehicle.
 
     Runs the compiled kernel (:func:`evsim.sim.kernel.kernel`, one pass per
     step over the equations of :mod:`evsim.physics`). Returns the columns by
     name (SI, unit-suffixed; views of two blocks: float rows and flag rows,
-    also returned), with ``mode`` and the limit flags.
+    also returned), with ``mode`` and the limit flags. ``ext`` holds per-step
+    inputs (rows: extra auxiliary power [W], pack and ambient temperature [°C];
+    :data:`evsim.sim.kernel.NO_EXT` or None for the vehicle's defaults); ``q0``
+    is the charge drawn before the first step [C], which sets the SOC a
+    state-dependent pack starts from; ``independent`` evaluates every step from
+    ``q0`` (alternatives for one step rather than a sequence).
     """
     compiled_kernels()
     packed = _packed.get(veh)
@@ -116,6 +125,9 @@ def run_steps(
         np.full(v0.shape, float(slope_pct)) if np.ndim(slope_pct) == 0 else _plain(slope_pct),
         payload_kg,
         auxiliary_w,
+        _compiled.NO_EXT if ext is None else ext,
+        q0,
+        independent,
     )
     k = dict(zip(_compiled.FLOAT_COLUMNS, f, strict=True))
     k["mode"] = mode
@@ -273,8 +285,9 @@ def _decode(values: Array, codes: NDArray[np.int64], ignored: str, v_top: float)
         if code == 0:
             out.append(Event(t, d, soc, "mode", "DEBUG", _TRANSITIONS[int(x)][int(y)]))
             continue
-        name, level, text, back = _LIMIT_FLAGS[(code - 1) % 4]
-        if code >= 5:
+        n_limits = len(_LIMIT_FLAGS)
+        name, level, text, back = _LIMIT_FLAGS[(code - 1) % n_limits]
+        if code > n_limits:
             out.append(Event(t, d, soc, name + "_end", "INFO", back))
             continue
         if name == "over_speed":
@@ -349,12 +362,19 @@ class RunResult:
 
 @dataclass(frozen=True)
 class Trace:
-    """A speed input: sample times [s] and speeds [m/s]; optional per-sample grade [%]."""
+    """A speed input: sample times [s] and speeds [m/s]; optional per-sample grade [%].
+
+    ``channels``, when given, holds per-sample inputs of shape ``(samples, 3)``:
+    extra auxiliary power (measured HVAC) [W], pack temperature [°C] and ambient
+    temperature [°C], each held over the interval that starts at its sample
+    (as the grade).
+    """
 
     time_s: Array
     speed_mps: Array
     grade_pct: Array | None = None
     name: str = ""
+    channels: Array | None = None
 
     @property
     def duration_s(self) -> float:
@@ -378,10 +398,33 @@ def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array
                 value=trace.name,
                 expected="samples at least a microsecond apart",
             )
-        yield lap, t, trace.speed_mps, trace.grade_pct
+        yield lap, t, trace.speed_mps, _sample_inputs(trace)
         lap += 1
         if not repeat:
             return
+
+
+def _sample_inputs(trace: Trace) -> Array | None:
+    """The per-sample inputs the walk carries: the grade (1-D), or with channels an array
+    ``(samples, 1 + 3)`` of grade (0 where none) and the channels (see :class:`Trace`)."""
+    if trace.channels is None:
+        return trace.grade_pct
+    grade = np.zeros(trace.time_s.size) if trace.grade_pct is None else trace.grade_pct
+    return np.column_stack([grade, trace.channels])
+
+
+def _ext(grade: Array | None) -> Array | None:
+    """The kernel's per-step inputs of a segment's samples (None: the vehicle's defaults)."""
+    if grade is None or grade.ndim == 1:
+        return None
+    return np.ascontiguousarray(grade[:-1, 1:].T)
+
+
+def _ext_step(ext: Array | None, j: int) -> Array | None:
+    """Step ``j``'s column of per-step inputs, as a one-step ``ext``."""
+    if ext is None:
+        return None
+    return np.ascontiguousarray(ext[:, j : j + 1])
 
 
 # --------------------------------------------------------------------------- simulate
@@ -490,6 +533,8 @@ class _Walk:
             "over_speed_steps": 0,
             "over_battery_steps": 0,
             "outside_map_steps": 0,
+            "full_pack_steps": 0,
+            "charge_limited_steps": 0,
         }
     )
     #: each limit flag at the end of the last block (FLAG_COLUMNS[1:] order), carried over
@@ -811,6 +856,8 @@ def _remaining(
 def _segment_slope(st: _State, grade: Array | None) -> Array | float:
     if grade is None:
         return st.params.slope_pct
+    if grade.ndim == 2:  # grade and channels (_sample_inputs)
+        return grade[:-1, 0] + st.params.slope_pct
     return grade[:-1] + st.params.slope_pct
 
 
@@ -826,9 +873,12 @@ def _run_segment(
     if s.trace_miss == "follow" and st.v_actual is not None and v0.size:
         v0[0] = st.v_actual
     v1 = vt1.copy()
-    k, rows, flags = run_steps(veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w)
+    ext = _ext(grade)
+    k, rows, flags = run_steps(
+        veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w, ext=ext, q0=st.q
+    )
     if s.trace_miss == "follow":
-        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k)  # fixes rows in place
+        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k, ext)  # fixes rows in place
     offsets = np.array(
         [
             *st.cum.values(),
@@ -862,6 +912,7 @@ def _follow(
     v1: Array,
     slope: Array | float,
     k: dict[str, Array],
+    ext: Array | None,
 ) -> tuple[dict[str, Array], Array, Array]:
     """Fix the steps the vehicle cannot follow: it does what its envelope allows and catches up when it can.
 
@@ -885,7 +936,9 @@ def _follow(
         v_start = v0[i]
         while i < n:
             target = vt1[i]
-            cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p)
+            ext_i = _ext_step(ext, i)
+            q_i = st.q + float(np.dot(k["battery_current_a"][:i], dt[:i]))
+            cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p, ext_i, q_i)
             if v_start <= 0.0 < target and cand <= 0.0:
                 # the runner rejects a constant slope beyond the gradeability up front; this
                 # catches the rest (a cycle's grade column, a slope set by an event)
@@ -905,6 +958,8 @@ def _follow(
                 slope_arr[i],
                 p.payload_kg,
                 p.auxiliary_w,
+                ext=ext_i,
+                q0=q_i,
             )
             for key in k:
                 k[key][i] = row[key][0]
@@ -928,11 +983,22 @@ def _follow(
 
 
 def _best_reachable(
-    veh: Vehicle, v_start: float, target: float, dt: float, slope: float, p: StepParams
+    veh: Vehicle,
+    v_start: float,
+    target: float,
+    dt: float,
+    slope: float,
+    p: StepParams,
+    ext: Array | None = None,
+    q0: float = 0.0,
 ) -> float:
-    """Largest end speed <= target that the envelope, speed limit and battery allow (bisection)."""
+    """Largest end speed <= target that the envelope, speed limit and battery allow (bisection).
+
+    ``ext`` and ``q0`` are the step's per-step inputs and the charge drawn before it.
+    """
 
     def feasible(x: Array) -> NDArray[np.bool_]:
+        e = None if ext is None else np.repeat(ext, x.size, axis=1)
         kk, *_ = run_steps(
             veh,
             np.full(x.shape, v_start),
@@ -941,6 +1007,9 @@ def _best_reachable(
             slope,
             p.payload_kg,
             p.auxiliary_w,
+            ext=e,
+            q0=q0,
+            independent=True,
         )
         return _feasible(kk)
 
@@ -1080,9 +1149,16 @@ def _step_slope(st: _State, seg: _Segment, j: int) -> float:
 
 
 def _step_current_a(
-    veh: Vehicle, v0: float, v1: float, dt: float, slope: float, p: StepParams
+    veh: Vehicle,
+    v0: float,
+    v1: float,
+    dt: float,
+    slope: float,
+    p: StepParams,
+    ext: Array | None = None,
+    q0: float = 0.0,
 ) -> float:
-    """The battery current of one step ``v0 -> v1`` over ``dt`` [A]."""
+    """The battery current of one step ``v0 -> v1`` over ``dt`` [A] (``q0`` drawn before it)."""
     kk, *_ = run_steps(
         veh,
         np.array([v0]),
@@ -1091,6 +1167,8 @@ def _step_current_a(
         slope,
         p.payload_kg,
         p.auxiliary_w,
+        ext=ext,
+        q0=q0,
     )
     return float(kk["battery_current_a"][0])
 
@@ -1119,13 +1197,14 @@ def _follow_cut_time(
     tau = min(max((q_target - q_before) / current, 0.0), dt) if current > 0 else dt
     v_start = float(seg.v0[j])
     slope_j = _step_slope(st, seg, j)
+    ext_j = _ext_step(_ext(seg.grade), j)
     p = st.params
 
     def excess(x: float) -> float:
         # the last step of _truncate_segment(t0 + x): what _follow does for one step
         target = float(np.interp(t0 + x, t, v_target))
-        v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p)
-        current_x = _step_current_a(veh, v_start, v_end, max(x, 1e-12), slope_j, p)
+        v_end = _best_reachable(veh, v_start, target, max(x, 1e-12), slope_j, p, ext_j, q_before)
+        current_x = _step_current_a(veh, v_start, v_end, max(x, 1e-12), slope_j, p, ext_j, q_before)
         return q_before + current_x * x - q_target
 
     lo, hi = 0.0, dt
@@ -1168,10 +1247,13 @@ def _split_cut_time(veh: Vehicle, st: _State, seg: _Segment, j: int, need: float
     v0 = float(seg.v0[j])
     v1 = float(seg.v1[j])
     slope = _step_slope(st, seg, j)
+    ext_j = _ext_step(_ext(seg.grade), j)
+    q_before = st.q if j == 0 else float(seg.charge[j - 1])
     p = st.params
 
     def charge(x: float) -> float:  # charge drawn over the sub-step [t0, t0 + x] [C]
-        return _step_current_a(veh, v0, v0 + (v1 - v0) * x / dt, max(x, 1e-12), slope, p) * x
+        v_x = v0 + (v1 - v0) * x / dt
+        return _step_current_a(veh, v0, v_x, max(x, 1e-12), slope, p, ext_j, q_before) * x
 
     lo, hi = 0.0, dt  # charge(lo) = 0 < need <= charge(hi): the whole step reaches it
     for _ in range(200):
@@ -1427,5 +1509,17 @@ _LIMIT_FLAGS = (
         "WARN",
         "operating point outside the motor map (edge value used)",
         "operating point back inside the map",
+    ),
+    (
+        "full_pack",
+        "WARN",
+        "pack full (SOC at its upper limit): recuperation curtailed, the friction brakes take it",
+        "pack below its upper SOC limit again",
+    ),
+    (
+        "charge_limited",
+        "WARN",
+        "battery charge limit reached: recuperation curtailed, the friction brakes take it",
+        "charging back within the battery's limit",
     ),
 )

@@ -23,6 +23,7 @@ debugging.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, types
@@ -32,6 +33,7 @@ from evsim.model.components import Vehicle
 from evsim.physics import battery as bat
 from evsim.physics import braking as brk
 from evsim.physics import drivetrain as drv
+from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
 
@@ -71,8 +73,21 @@ FLOAT_COLUMNS = (
     "battery_ocv_v",
     "battery_loss_w",
     "cell_power_w",
+    "battery_resistance_ohm",
+    "battery_temperature_c",
+    "ambient_temperature_c",
+    "hvac_w",
+    "recuperation_curtailed_w",
 )
-FLAG_COLUMNS = ("limited", "over_torque", "over_speed", "over_battery", "outside_map")
+FLAG_COLUMNS = (
+    "limited",
+    "over_torque",
+    "over_speed",
+    "over_battery",
+    "outside_map",
+    "full_pack",
+    "charge_limited",
+)
 N_FLOAT, N_FLAG = len(FLOAT_COLUMNS), len(FLAG_COLUMNS)
 (
     _DT,
@@ -107,7 +122,16 @@ N_FLOAT, N_FLAG = len(FLOAT_COLUMNS), len(FLAG_COLUMNS)
     _OCV,
     _BLOSS,
     _PCELL,
+    _RBATT,
+    _TBATT,
+    _TAMB,
+    _HVAC,
+    _CURTAIL,
 ) = range(len(FLOAT_COLUMNS))
+#: Rows of the per-step inputs ``ext`` of :func:`kernel`: measured extra auxiliary power
+#: (HVAC) [W], pack temperature [°C], ambient temperature [°C].
+EXT_AUX, EXT_TBATT, EXT_TAMB = range(3)
+N_EXT = 3
 
 #: Cumulative rows of :func:`accumulate`: the 11 energy kinds of the balance (engine.ENERGY_KINDS
 #: order), then terminal, cell, recovered and traction energy, distance, target distance and
@@ -160,6 +184,25 @@ _PARAM_NAMES = (
     "map_has_regen",
     "map_speed_uniform",
     "map_torque_uniform",
+    "soc_max",
+    "has_ocv_table",
+    "has_resistance_table",
+    "has_charge_table",
+    "battery_temperature_c",
+    "ambient_temperature_c",
+    "hvac_model",
+    "hvac_heating_threshold_c",
+    "hvac_heating_w_per_k",
+    "hvac_heating_max_w",
+    "hvac_cooling_threshold_c",
+    "hvac_cooling_w_per_k",
+    "hvac_cooling_max_w",
+    "has_coastdown",
+    "coastdown_a_n",
+    "coastdown_b_n_per_mps",
+    "coastdown_c_n_per_mps2",
+    "initial_soc",
+    "capacity_c",
 )
 _P = {name: i for i, name in enumerate(_PARAM_NAMES)}
 
@@ -172,7 +215,15 @@ class Packed:
     ``(variants, 1)`` columns or scalars; the motor's map is shared).
     """
 
-    __slots__ = ("params", "regen_table", "speed_grid", "table", "torque_grid")
+    __slots__ = (
+        "params",
+        "regen_table",
+        "speed_grid",
+        "table",
+        "tables1",
+        "tables2",
+        "torque_grid",
+    )
 
     def __init__(self, veh: Vehicle, variants: int | None = None) -> None:
         ch, ty, gb, mo, ba, rg, env = (
@@ -209,7 +260,28 @@ class Packed:
             "speed_max_rpm": mo.speed_max_rpm,
             "ocv_v": ba.open_circuit_voltage_v,
             "resistance_ohm": ba.resistance_ohm,
+            "soc_max": ba.soc_max,
+            "initial_soc": ba.initial_soc,
+            "capacity_c": ba.capacity_c,
+            "battery_temperature_c": ba.temperature_c,
+            "ambient_temperature_c": env.ambient_temperature_c,
         }
+        self.tables1, self.tables2 = _battery_tables(ba, values)
+        hv = veh.hvac_model
+        if hv is not None:
+            values["hvac_model"] = 1.0
+            values["hvac_heating_threshold_c"] = hv.heating_threshold_c
+            values["hvac_heating_w_per_k"] = hv.heating_w_per_k
+            values["hvac_heating_max_w"] = hv.heating_max_w
+            values["hvac_cooling_threshold_c"] = hv.cooling_threshold_c
+            values["hvac_cooling_w_per_k"] = hv.cooling_w_per_k
+            values["hvac_cooling_max_w"] = hv.cooling_max_w
+        cd = veh.coastdown
+        if cd is not None:
+            values["has_coastdown"] = 1.0
+            values["coastdown_a_n"] = cd.a_n
+            values["coastdown_b_n_per_mps"] = cd.b_n_per_mps
+            values["coastdown_c_n_per_mps2"] = cd.c_n_per_mps2
         empty = np.zeros(2)
         self.speed_grid, self.torque_grid = empty, empty
         self.table = self.regen_table = np.zeros((2, 2))
@@ -243,6 +315,33 @@ class Packed:
         self.params = p[0] if variants is None else p
 
 
+_NO_TABLE1 = np.zeros(2)
+_NO_TABLE2 = np.zeros((2, 2))
+#: per-step inputs absent: the vehicle's defaults hold (no extra load, its temperatures)
+NO_EXT = np.zeros((N_EXT, 0))
+
+
+def _battery_tables(
+    ba: Any, values: dict[str, object]
+) -> tuple[tuple[Array, ...], tuple[Array, Array]]:
+    """The battery's tables as :func:`kernel` takes them (placeholders where there are none)."""
+    c = np.ascontiguousarray
+    ocv_soc = ocv_v = r_soc = r_temp = ch_soc = ch_temp = _NO_TABLE1
+    r_tab = ch_tab = _NO_TABLE2
+    if ba.ocv_table is not None:
+        values["has_ocv_table"] = 1.0
+        ocv_soc, ocv_v = c(ba.ocv_table.x, dtype=float), c(ba.ocv_table.y, dtype=float)
+    if ba.resistance_table is not None:
+        values["has_resistance_table"] = 1.0
+        rt = ba.resistance_table
+        r_soc, r_temp, r_tab = c(rt.x, dtype=float), c(rt.y, dtype=float), c(rt.z, dtype=float)
+    if ba.charge_limit is not None:
+        values["has_charge_table"] = 1.0
+        ct = ba.charge_limit
+        ch_soc, ch_temp, ch_tab = c(ct.x, dtype=float), c(ct.y, dtype=float), c(ct.z, dtype=float)
+    return (ocv_soc, ocv_v, r_soc, r_temp, ch_soc, ch_temp), (r_tab, ch_tab)
+
+
 def run_kernel(
     packed: Packed,
     v0: Array,
@@ -251,6 +350,9 @@ def run_kernel(
     slope: Array,
     payload_kg: float,
     auxiliary_w: float,
+    ext: Array = NO_EXT,
+    q0: float = 0.0,
+    independent: bool = False,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """(floats[FLOAT_COLUMNS, n], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
     return kernel(
@@ -259,12 +361,17 @@ def run_kernel(
         packed.torque_grid,
         packed.table,
         packed.regen_table,
+        packed.tables1,
+        packed.tables2,
         v0,
         v1,
         dt,
         slope,
+        ext,
         float(payload_kg),
         float(auxiliary_w),
+        float(q0),
+        independent,
     )
 
 
@@ -277,11 +384,16 @@ _B1 = types.boolean[::1]
 _B2 = types.boolean[:, ::1]
 _I8 = types.int8[::1]
 _I64 = types.int64[::1]
+_T1 = types.UniTuple(_F1, 6)
+_T2 = types.UniTuple(_F2, 2)
+
+
+_F = types.float64
 
 
 @njit(
     types.Tuple((_F2, _B2, _I8))(
-        _F1, _F1, _F1, _F2, _F2, _F1, _F1, _F1, _F1, types.float64, types.float64
+        _F1, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F2, _F, _F, _F, types.boolean
     ),
     cache=True,
 )
@@ -291,12 +403,17 @@ def kernel(
     torque_grid: Array,
     table: Array,
     regen_table: Array,
+    tables1: tuple[Array, ...],
+    tables2: tuple[Array, Array],
     v0: Array,
     v1: Array,
     dt: Array,
     slope: Array,
+    ext: Array,
     payload_kg: float,
     auxiliary_w: float,
+    q0: float,
+    independent: bool,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """Backward model of steps ``v0 -> v1`` over ``dt`` [m/s, s] on ``slope`` [%], one pass.
 
@@ -314,13 +431,27 @@ def kernel(
        (:mod:`~evsim.physics.drivetrain`);
     4. motor torque envelope, efficiency (map, loss model or constant) and DC
        power, eq. (12) (:mod:`~evsim.physics.motor`);
-    5. battery: auxiliary load plus drive, clipped at the pack's limit
-       U0^2/(4R) (the rest booked as unmet and flagged), current by eq. (13)
-       (:mod:`~evsim.physics.battery`).
+    5. battery: auxiliary load (base, plus HVAC measured in ``ext`` or modelled
+       from the ambient temperature, :mod:`~evsim.physics.hvac`) plus drive;
+       charging limited by a full pack and the battery management's charge
+       limit (the curtailed recuperation goes to the friction brakes, flagged);
+       discharge clipped at the pack's limit U0^2/(4R) (the rest booked as unmet
+       and flagged); current by eq. (13) with U_B0 and R_Bi at the step's start
+       SOC and pack temperature (:mod:`~evsim.physics.battery`).
+
+    The state couples the steps: the SOC at each step's start is
+    ``SOC_0 - (q0 + charge of the steps before) / Q_N`` (eq. 14; ``q0`` the charge
+    drawn before the first step, SOC_0 and Q_N the vehicle's; with ``independent``
+    every step starts from ``q0``: alternatives for one step, not a sequence),
+    so a pack whose voltage, resistance or charge limit depends on it is
+    evaluated step by step, and the current is constant inside a step.
 
     Returns the rows of :data:`FLOAT_COLUMNS` and :data:`FLAG_COLUMNS` and the
     drive mode of each step. Scalars (payload, auxiliary load) hold for every
-    step; ``slope`` has one value per step.
+    step; ``slope`` has one value per step; ``ext`` (rows :data:`EXT_AUX`,
+    :data:`EXT_TBATT`, :data:`EXT_TAMB`) one per step, or no columns for the
+    vehicle's defaults. When the curtailed recuperation changes the motor's
+    operating point its efficiency is the one read at the uncurtailed point.
     """
     n = v0.size
     out = np.empty((N_FLOAT, n))
@@ -337,8 +468,19 @@ def kernel(
     k_cu, k_fe, k_w, p_0, n_base = p[24], p[25], p[26], p[27], p[28]
     u0, r_batt = p[29], p[30]
     has_regen_map, speed_uniform, torque_uniform = p[31] > 0, p[32] > 0, p[33] > 0
+    soc_max, has_ocv, has_r, has_ch = p[34], p[35] > 0, p[36] > 0, p[37] > 0
+    t_batt_default, t_amb_default, hvac_on = p[38], p[39], p[40] > 0
+    hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax = p[41], p[42], p[43], p[44], p[45], p[46]
+    has_cd, cd_a, cd_b, cd_c = p[47] > 0, p[48], p[49], p[50]
+    soc_initial, capacity_c = p[51], p[52]
+    ocv_soc, ocv_tab, r_soc, r_temp, ch_soc, ch_temp = tables1
+    r_tab, ch_tab = tables2
+    has_ext = ext.shape[1] > 0
+    state = has_ocv or has_r or has_ch or soc_max < 1.0 or soc_initial >= soc_max
+    u0_const, r_const = u0, r_batt
     radius = diameter / 2.0
     p_limit = bat.max_discharge_power_w(u0, r_batt)
+    q = q0
     slope_prev = math.nan
     cos_theta = sin_theta = 0.0
     for i in range(n):
@@ -351,10 +493,16 @@ def kernel(
         acc = (a1 - a0) / h
         moving = v > 0.0
         # 1. road load
-        f_aero = rl.aero_drag_n(v, rho, area, cw, wind) if moving else 0.0
-        f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
-        f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
-        f_bear = rl.bearing_friction_n(v, mass, g, k_b)
+        if has_cd:
+            f_r = 0.0
+            f_roll, f_aero = rl.coastdown_force_n(v, cd_a, cd_b, cd_c, wind, cos_theta)
+            f_aero = f_aero if moving else 0.0
+            f_bear = 0.0
+        else:
+            f_aero = rl.aero_drag_n(v, rho, area, cw, wind) if moving else 0.0
+            f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
+            f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
+            f_bear = rl.bearing_friction_n(v, mass, g, k_b)
         f_grade = rl.grade_force_n(mass, g, sin_theta) if moving else 0.0
         f_inert = rl.inertia_force_n(mass, acc, lam)
         f_total = f_aero + f_roll + f_bear + f_grade + f_inert
@@ -392,11 +540,43 @@ def kernel(
             loss = mot.induction_drive_loss_w(t_motor, n_abs, k_cu, k_fe, k_w, p_0, n_base)
             eta = mot.efficiency_from_loss(t_motor, n_abs, loss)
         p_elec = mot.electrical_power_w(p_motor, eta) if moving else 0.0
-        # 5. battery
-        demand = auxiliary_w + p_elec
+        # 5. battery, at the step's start state
+        t_b, t_a, hvac = t_batt_default, t_amb_default, 0.0
+        if has_ext:
+            hvac = ext[EXT_AUX, i]
+            t_b, t_a = ext[EXT_TBATT, i], ext[EXT_TAMB, i]
+        if hvac_on:
+            hvac += hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
+        aux = auxiliary_w + hvac
+        full_pack = charge_limited = False
+        curtailed = 0.0
+        if state:
+            soc = bat.soc_from_charge(q, capacity_c, soc_initial)
+            u0 = bat.open_circuit_voltage_v(u0_const, has_ocv, ocv_soc, ocv_tab, soc)
+            r_batt = bat.internal_resistance_ohm(r_const, has_r, r_soc, r_temp, r_tab, soc, t_b)
+            p_limit = bat.max_discharge_power_w(u0, r_batt)
+            if aux + p_elec < 0.0:
+                ch_max = bat.charge_power_limit_w(
+                    soc, soc_max, has_ch, ch_soc, ch_temp, ch_tab, t_b
+                )
+                if -(aux + p_elec) > ch_max:
+                    # the pack takes no more: recuperation curtailed, the friction brakes take it
+                    full_pack = soc >= soc_max
+                    charge_limited = not full_pack
+                    p_elec_new = -ch_max - aux
+                    p_motor_new = p_elec_new / eta if eta > 0 else 0.0
+                    p_drive_new = drv.wheel_power_from_motor_w(p_motor_new, eta_gb)
+                    curtailed = p_drive_new - p_drive
+                    p_elec, p_motor, p_drive = p_elec_new, p_motor_new, p_drive_new
+                    t_motor = drv.torque_from_power_nm(p_motor, omega)
+                    p_brake = p_drive - p_wheel
+                    gb_loss = p_motor - p_drive
+        demand = aux + p_elec
         over_battery = demand > p_limit
         p_batt = min(demand, p_limit)
         current = bat.battery_current_a(p_batt, u0, r_batt)
+        if not independent:
+            q += current * h
         # limits and mode
         over_torque = t_motor > t_env * (1 + 1e-12) and p_motor > 0
         n_peak = drv.motor_speed_rpm(drv.shaft_speed_rpm(max(a0, a1), diameter), ratio)
@@ -437,7 +617,7 @@ def kernel(
         out[_PELEC, i] = p_elec
         out[_ETA, i] = eta if moving else 0.0
         out[_MLOSS, i] = p_elec - p_motor
-        out[_AUX, i] = auxiliary_w
+        out[_AUX, i] = aux
         out[_PBATT, i] = p_batt
         out[_UNMET, i] = demand - p_batt
         out[_CUR, i] = current
@@ -445,11 +625,18 @@ def kernel(
         out[_OCV, i] = u0
         out[_BLOSS, i] = bat.resistive_loss_w(r_batt, current)
         out[_PCELL, i] = bat.cell_power_w(u0, current)
+        out[_RBATT, i] = r_batt
+        out[_TBATT, i] = t_b
+        out[_TAMB, i] = t_a
+        out[_HVAC, i] = hvac
+        out[_CURTAIL, i] = curtailed
         flags[0, i] = limited
         flags[1, i] = over_torque
         flags[2, i] = over_speed
         flags[3, i] = over_battery
         flags[4, i] = outside and moving
+        flags[5, i] = full_pack
+        flags[6, i] = charge_limited
     return out, flags, mode
 
 
@@ -518,8 +705,9 @@ def accumulate(
 #: Codes of :func:`segment_events`: a mode change, then the start and the end of each limit
 #: flag (FLAG_COLUMNS[1:] order: over_torque, over_speed, over_battery, outside_map).
 EV_MODE = 0
-EV_START = (1, 2, 3, 4)
-EV_END = (5, 6, 7, 8)
+#: (the limit flags are FLAG_COLUMNS[1:]; N_FLAG - 1 of them)
+EV_START = tuple(range(1, N_FLAG))
+EV_END = tuple(range(N_FLAG, 2 * N_FLAG - 1))
 
 
 @njit(cache=True)
@@ -731,6 +919,8 @@ _F3 = types.float64[:, :, ::1]
         _F1,
         _F2,
         _F2,
+        _T1,
+        _T2,
         _F1,
         _F1,
         _F1,
@@ -742,6 +932,7 @@ _F3 = types.float64[:, :, ::1]
         _I64,
         _I64,
         _F2,
+        _F1,
         types.boolean,
         types.int64,
         types.int64,
@@ -754,6 +945,8 @@ def lap_sums(
     torque_grid: Array,
     table: Array,
     regen_table: Array,
+    tables1: tuple[Array, ...],
+    tables2: tuple[Array, Array],
     v0: Array,
     v1: Array,
     dt: Array,
@@ -765,6 +958,7 @@ def lap_sums(
     start: NDArray[np.int64],
     upto: NDArray[np.int64],
     init: Array,
+    q_start: Array,
     want_charge: bool,
     every: int,
     block: int,
@@ -775,7 +969,9 @@ def lap_sums(
     ``grade + slope[r]`` (or ``slope[r]`` without a grade column) with its
     own payload and auxiliary load, ``block`` steps at a time (bounded
     memory whatever the lap's length). The sums start from ``init[:, r]``
-    and add the steps in order, as the engine accumulates them. Returns
+    and add the steps in order, as the engine accumulates them; ``q_start[r]``
+    is the charge drawn before step ``start[r]`` (it sets the SOC the kernel
+    starts from; only a full pack depends on it here). Returns
 
     * the charge of each step ``I dt`` [C] as ``(variants, steps)`` when
       ``want_charge`` (else an empty array);
@@ -793,9 +989,11 @@ def lap_sums(
     n_ck = (m + every - 1) // every if every > 0 else 0
     ck = np.empty((N_CELL, nv, n_ck))
     e = np.empty(N_CUM)
+    no_ext = np.zeros((N_EXT, 0))  # (a global array is read-only to numba: a local one)
     for r in range(nv):
         for q in range(N_CELL):
             sums[q, r] = init[q, r]
+        q_run = q_start[r]
         for a in range(start[r], upto[r], block):
             b = min(a + block, upto[r])
             whole = a == 0 and b == m
@@ -811,12 +1009,17 @@ def lap_sums(
                 torque_grid,
                 table,
                 regen_table,
+                tables1,
+                tables2,
                 va,
                 vb,
                 h,
                 slope_row,
+                no_ext,
                 payload_kg[r],
                 auxiliary_w[r],
+                q_run,
+                False,
             )
             for i in range(b - a):
                 if every > 0 and (a + i) % every == 0:
@@ -828,13 +1031,14 @@ def lap_sums(
                 for q in range(N_FLAG):
                     if flags[q, i]:
                         sums[N_CELL_ENERGY + q, r] += 1.0
+                q_run += e[CUM_CHARGE]
                 if want_charge:
                     dq[r, a + i] = e[CUM_CHARGE]
     return dq, sums, ck
 
 
 @njit(
-    types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _F1, _F1, _F1, _F1, _F1, _F1),
+    types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F1, _F1, _F1),
     cache=True,
 )
 def variant_steps(
@@ -843,15 +1047,19 @@ def variant_steps(
     torque_grid: Array,
     table: Array,
     regen_table: Array,
+    tables1: tuple[Array, ...],
+    tables2: tuple[Array, Array],
     v0: Array,
     v1: Array,
     dt: Array,
     slope: Array,
     payload_kg: Array,
     auxiliary_w: Array,
+    q0: Array,
 ) -> tuple[Array, NDArray[np.bool_]]:
-    """One step per variant (row ``r`` of ``params`` steps ``v0[r] -> v1[r]``): the kernel's
-    float rows and flags as ``(N_FLOAT, variants)`` and ``(N_FLAG, variants)``."""
+    """One step per variant (row ``r`` of ``params`` steps ``v0[r] -> v1[r]``, ``q0[r]`` drawn
+    before it): the kernel's float rows and flags as ``(N_FLOAT, variants)`` and
+    ``(N_FLAG, variants)``."""
     nv = params.shape[0]
     out = np.empty((N_FLOAT, nv))
     fl = np.empty((N_FLAG, nv), dtype=np.bool_)
@@ -859,6 +1067,7 @@ def variant_steps(
     b = np.empty(1)
     h = np.empty(1)
     s = np.empty(1)
+    no_ext = np.zeros((N_EXT, 0))
     for r in range(nv):
         a[0], b[0], h[0], s[0] = v0[r], v1[r], dt[r], slope[r]
         f, flags, _mode = kernel(
@@ -867,12 +1076,17 @@ def variant_steps(
             torque_grid,
             table,
             regen_table,
+            tables1,
+            tables2,
             a,
             b,
             h,
             s,
+            no_ext,
             payload_kg[r],
             auxiliary_w[r],
+            q0[r],
+            True,
         )
         for q in range(N_FLOAT):
             out[q, r] = f[q, 0]

@@ -185,12 +185,25 @@ def _check_step_model(veh, v0, v1, dt, slope, payload, aux) -> None:
     with np.errstate(invalid="ignore"):
         lim = np.where(np.isfinite(t_cap), t_cap * omega, np.inf)
     assert np.all(recup <= lim * (1 + 1e-12) + 1e-9), "recuperation torque limit"
-    uncapped = braking & (recup < np.minimum(rg.max_power_w, lim) * (1 - 1e-9))
+    # a full pack (SOC at its upper limit at the step's start, eq. 14 from the kernel's own
+    # currents) takes no charge: recuperation only as far as the auxiliary load uses it
+    soc = ba.initial_soc - np.r_[0.0, np.cumsum(k["battery_current_a"] * dt)[:-1]] / ba.capacity_c
+    full = k["full_pack"]
+    assert np.all(soc[full] >= ba.soc_max), "full_pack only at the upper SOC limit"
+    close(k["battery_power_w"][full], 0.0, "a full pack takes no charge")
+    charging = (aux + k["motor_elec_power_w"] < 0) | full
+    assert np.array_equal(full, charging & (soc >= ba.soc_max)), (
+        "every charging step of a full pack"
+    )
+    assert not k["charge_limited"].any(), "no charge-limit table here"
+    close(k["recuperation_curtailed_w"][~full], 0.0, "nothing curtailed below the limit")
+    uncapped = braking & ~full & (recup < np.minimum(rg.max_power_w, lim) * (1 - 1e-9))
     close(recup[uncapped], (share * -p_wheel * eta_g)[uncapped], "recuperation takes its share")
     with np.errstate(divide="ignore", invalid="ignore"):
         close(k["motor_torque_nm"], np.where(omega > 0, p_m / omega, 0.0), "M_m = P_m / omega")
     # efficiency, independently: constant, scipy's bilinear interpolation of the map, loss model
     eta = k["motor_efficiency"]
+    cut = k["full_pack"] | k["charge_limited"]
     t_abs, n_abs = np.abs(k["motor_torque_nm"]), np.abs(n_m)
     if mo.constant_efficiency is not None:
         ref = np.full(v.shape, mo.constant_efficiency)
@@ -207,14 +220,17 @@ def _check_step_model(veh, v0, v1, dt, slope, payload, aux) -> None:
             RegularGridInterpolator((mp.speed_rpm, mp.torque_nm), mp.efficiency)(pts),
         )
         outside = (n_abs > mp.speed_rpm[-1]) | (t_abs > mp.torque_nm[-1])
-        assert np.array_equal(k["outside_map"], outside & moving), "outside the map"
+        want = outside & moving
+        assert np.array_equal(k["outside_map"][~cut], want[~cut]), "outside the map"
     else:
         lm = mo.loss_model
         w = n_abs * np.pi / 30
         loss = lm.copper_w_per_nm2 * (t_abs * np.maximum(1, n_abs / lm.base_speed_rpm)) ** 2
         loss = loss + lm.iron_w_per_radps * w + lm.windage_w_per_radps3 * w**3 + lm.constant_w
         ref = t_abs * w / (t_abs * w + loss)
-    close(eta, np.where(moving, ref, 0.0), "efficiency")
+    # (curtailed recuperation keeps the efficiency read at the uncurtailed point: kernel docstring)
+    curtailed = k["full_pack"] | k["charge_limited"]
+    close(eta[~curtailed], np.where(moving, ref, 0.0)[~curtailed], "efficiency")
     with np.errstate(divide="ignore", invalid="ignore"):
         p_el = np.where(p_m >= 0, p_m / np.where(eta > 0, eta, 1.0), p_m * eta)
     close(k["motor_elec_power_w"], np.where(moving, p_el, 0.0), "eq. (12)")
@@ -338,7 +354,7 @@ def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
     nv, m, every = 5, v0.size, 64
     veh = replace(e2o, chassis=replace(e2o.chassis, mass_kg=np.linspace(900, 1300, nv)[:, None]))
     pk = C.Packed(veh, nv)
-    maps = (pk.speed_grid, pk.torque_grid, pk.table, pk.regen_table)
+    maps = (pk.speed_grid, pk.torque_grid, pk.table, pk.regen_table, pk.tables1, pk.tables2)
     loads = (np.zeros(0), False, np.zeros(nv), np.zeros(nv), np.full(nv, 300.0))
     zeros = np.zeros((C.N_CELL, nv))
 
@@ -353,6 +369,7 @@ def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
             start,
             upto,
             init,
+            np.full(nv, np.inf),  # inside a run: the pack below full (no state otherwise)
             first,
             every if first else 0,
             97,
