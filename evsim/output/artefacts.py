@@ -441,6 +441,7 @@ def recover(out: Path) -> None:
     """
     journal = out / JOURNAL
     staging = {p for p in out.glob(STAGING_PREFIX + "*") if p.is_dir()}
+    staging |= _sides_of(out, staging)  # a run killed before its journal named them
     if journal.exists():
         try:
             plan = _Plan.from_json(json.loads(journal.read_text(encoding="utf-8")))
@@ -463,6 +464,19 @@ def recover(out: Path) -> None:
         _fsync_dir(out)
     for s in staging:
         shutil.rmtree(s, ignore_errors=True)
+
+
+def _sides_of(out: Path, staging: set[Path]) -> set[Path]:
+    """Staging folders of the same names in the folders the staged files were headed for."""
+    sides = set()
+    for s in staging:
+        for f in (s / "new").rglob("*"):
+            rel = f.relative_to(s / "new")
+            for folder in list(rel.parents)[:-1]:  # not "." (that is ``s`` itself)
+                side = out / folder / s.name
+                if side.is_dir():
+                    sides.add(side)
+    return sides
 
 
 def _roll_back(out: Path, plan: _Plan) -> None:

@@ -389,8 +389,16 @@ def test_staging_folders_of_a_killed_run_are_removed_by_the_next_run(
     dead = previous / "out" / f"{STAGING}99999-abcdef"
     (dead / "new" / "timeseries").mkdir(parents=True)
     (dead / "new" / "timeseries" / "c1.parquet").write_bytes(b"half a file")
+    # its copy for a timeseries/ on another disk, made before its journal was written
+    side = previous / "out" / "timeseries" / dead.name
+    (side / "new").mkdir(parents=True)
+    (side / "new" / "c1.parquet").write_bytes(b"half a copy")
     assert run(previous, monkeypatch) == 0
     assert leftovers(previous) == []
+    assert sorted(p.name for p in (previous / "out" / "timeseries").iterdir()) == [
+        "c1.parquet",
+        "c2.parquet",
+    ]
 
 
 def test_an_output_folder_with_a_240_character_name_is_written(
