@@ -22,7 +22,7 @@ from typing import Any
 
 from evsim import __version__
 from evsim.errors import EvsimError, InputError, did_you_mean
-from evsim.output.artefacts import Signalled, untouched_message
+from evsim.output.artefacts import Signalled, new_run, signal_message
 from evsim.resources import data_dir
 
 SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
@@ -107,7 +107,7 @@ def _out_arg(text: str) -> Path:
 
 def _on_signal(signum: int, frame: Any) -> None:
     """SIGTERM and SIGHUP end a run like Ctrl-C (exit 143 and 129)."""
-    raise Signalled(signum, untouched_message(signum))
+    raise Signalled(signum, signal_message(signum))
 
 
 _CONTROL = re.compile(r"[\x00-\x09\x0b-\x1f\x7f-\x9f]")
@@ -136,6 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for s in (signal.SIGTERM, signal.SIGHUP):
         with contextlib.suppress(ValueError):  # not the main thread (e.g. a test runner thread)
             signal.signal(s, _on_signal)
+    new_run()
     args_in = list(sys.argv[1:] if argv is None else argv)
     # 'evsim [options] SCENARIO' means 'evsim run [options] SCENARIO'
     first = next((a for a in args_in if not a.startswith("-")), None)
@@ -152,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         return int(_dispatch(args) or 0)
     except KeyboardInterrupt as e:
-        _fail(f"evsim: {str(e) or 'interrupted; earlier outputs are untouched'}")
+        _fail(f"evsim: {str(e) or signal_message(signal.SIGINT)}")
         return e.exit_status if isinstance(e, Signalled) else 130
     except InputError as e:
         _fail(f"evsim: error: {e}")

@@ -79,8 +79,22 @@ class Signalled(KeyboardInterrupt):
         return 128 + self.signum
 
 
-def untouched_message(signum: int) -> str:
-    return f"{HELD_SIGNALS.get(signum, 'interrupted')}; earlier outputs are untouched"
+#: The output folder this process's run has committed to, once it has (for the messages).
+_committed: dict[str, Path | None] = {"out": None}
+
+
+def new_run() -> None:
+    """Forget an earlier run's commit (a process may run several, as tests do)."""
+    _committed["out"] = None
+
+
+def signal_message(signum: int) -> str:
+    """What a signal that ends the run means for the outputs, at the moment it arrives."""
+    word = HELD_SIGNALS.get(signum, "interrupted")
+    done = _committed["out"]
+    if done is not None:
+        return f"{word} after the outputs were written in full to {done}"
+    return f"{word}; earlier outputs are untouched"
 
 
 def check_output_dir(out: Path) -> None:
@@ -185,13 +199,14 @@ class Staging:
 
     def __enter__(self) -> Staging:
         check_output_dir(self.out)
+        _committed["out"] = None  # a new run: nothing of it committed yet
         with hold_signals() as held:
             try:
                 self._enter()
             except BaseException:
                 self._leave()
                 raise
-        held.deliver(untouched_message)
+        held.deliver(signal_message)
         return self
 
     def _enter(self) -> None:
@@ -313,6 +328,8 @@ class Staging:
             try:
                 _write_journal(self.out, self.dir, plan)
                 self._switch(plan)
+                # the commit point: without the journal, the new set is the outputs
+                (self.out / JOURNAL).unlink()
             except OSError as e:
                 where = self._at or self.out  # the artefact, not its staged copy
                 try:
@@ -327,11 +344,9 @@ class Staging:
                     expected="an output folder on one writable file system",
                 ) from None
             self._committed = True
-            # the commit point: without the journal, the new set is the outputs
-            (self.out / JOURNAL).unlink()
+            _committed["out"] = self.out
             _fsync_dir(self.out)
-        done = f"after the outputs were written in full to {self.out}"
-        held.deliver(lambda s: f"{HELD_SIGNALS.get(s, 'interrupted')} {done}")
+        held.deliver(signal_message)
         return [self.out / rel for rel in rels]
 
     def _plan(self, rels: list[str], stale: list[str]) -> _Plan:
@@ -409,7 +424,7 @@ class Staging:
     def __exit__(self, *exc: object) -> None:
         with hold_signals() as held:
             self._leave()
-        held.deliver(untouched_message)
+        held.deliver(signal_message)
 
     def _leave(self) -> None:
         for d in [self.dir, *self._sides]:
@@ -593,8 +608,8 @@ class _Held:
 def hold_signals() -> Iterator[_Held]:
     """Hold SIGINT, SIGTERM and SIGHUP for the block; the caller delivers them after it.
 
-    If the block raises, a held signal is delivered instead of the error, with
-    the "untouched" message (the block undid its work).
+    If the block raises, a held signal is delivered instead of the error (the
+    block undid its work, so the message says the earlier outputs are untouched).
     """
     held = _Held()
     old: dict[int, Any] = {}
@@ -607,7 +622,7 @@ def hold_signals() -> Iterator[_Held]:
         yield held
     except BaseException:
         _restore(old)
-        held.deliver(untouched_message)
+        held.deliver(signal_message)
         raise
     _restore(old)
 

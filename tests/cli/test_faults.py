@@ -656,3 +656,35 @@ def test_after_sigkill_at_a_rename_the_next_run_restores_the_previous_outputs(
     monkeypatch.undo()
     assert run(root, monkeypatch, *LIGHT) == 0
     assert leftovers(root) == []
+
+
+@pytest.mark.parametrize(
+    ("fault", "status", "line"),
+    [
+        ("sigterm", 143, "evsim: terminated after the outputs were written in full to out"),
+        ("ctrl-c", 130, "evsim: interrupted after the outputs were written in full to out"),
+    ],
+)
+def test_a_signal_after_the_commit_says_the_outputs_are_complete(
+    previous: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    fault: str,
+    status: int,
+    line: str,
+) -> None:
+    """While the summary prints, the new set is in place: the message must not say 'untouched'."""
+    use_fakes(monkeypatch)
+
+    def summary(*args: Any) -> None:
+        if fault == "sigterm":
+            cli._on_signal(signal.SIGTERM, None)  # what the handler does when SIGTERM arrives
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_print_summary", summary)
+    before = tree(previous)
+    assert run(previous, monkeypatch) == status
+    assert capsys.readouterr().err.splitlines() == [line]
+    after = tree(previous)
+    assert after["out/results.json"] != before["out/results.json"]
+    assert leftovers(previous) == []
