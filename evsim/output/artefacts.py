@@ -219,7 +219,12 @@ class Staging:
                 p = p.parent
             self._stat = os.stat(p)  # out, or the folder that will hold it
             for d in reversed(missing):
-                d.mkdir()
+                try:
+                    d.mkdir()
+                except FileExistsError:  # another run made it a moment ago: the lock decides
+                    if not d.is_dir():
+                        raise
+                    continue
                 self._made.append(d)
             self._fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
         except OSError as e:
