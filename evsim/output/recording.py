@@ -16,7 +16,11 @@ as state lanes) and ``events`` (a text log). A component's
 entity holds its flows as series, each named with its unit
 (``/runs/nedc/motor``: ``motor speed [rpm]``, ``motor mech power [W]``, ...);
 its states are child entities, one per unit (``/runs/nedc/battery/soc``).
-:func:`signal_layout` is the mapping, column by column.
+:func:`signal_layout` is the mapping, column by column. A run whose input is
+a logged trip also gets the log's measured signals as logged (speed, battery
+power, current, voltage, SOC, HVAC power: :func:`measured_traces`) under
+``/runs/<run id>/measured/``, each drawn in the same plots as its simulated
+counterpart (``simulated`` beside ``measured``).
 
 Timelines: ``sim_time`` (a duration in integer nanoseconds, rounded from the
 result's seconds, never float-truncated) and ``distance_mm`` (a sequence: the
@@ -53,6 +57,7 @@ if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
+    from evsim.inputs.trips import MeasuredLog
     from evsim.model.components import Motor
     from evsim.runs.results import RunOutcome, ScenarioResult
 
@@ -510,6 +515,7 @@ def _send_run(rec: rr.RecordingStream, o: RunOutcome, key: str) -> None:
         if "motor_speed_rpm" in s and "motor_torque_nm" in s:
             _send_motor_map(rec, o, f"{base}/motor/map", s, end)
     _send_events(rec, o, base)
+    _send_measured(rec, o, key)
 
 
 def _color(column: str, i: int) -> tuple[int, int, int]:
@@ -828,9 +834,12 @@ def _series_view(
     picks: Sequence[_Pick],
     layouts: Mapping[str, Layout],
     axis: rrb.TimeAxis | None = None,
+    *,
+    extra: Sequence[str] = (),
 ) -> rrb.TimeSeriesView:
     """A plot of some series of some runs; the other series of their entities are hidden
-    (and unnamed, so that the legend lists only what is drawn)."""
+    (and unnamed, so that the legend lists only what is drawn). ``extra``: whole entities
+    drawn as well (a logged trip's measured signals)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -859,7 +868,7 @@ def _series_view(
     return rrb.TimeSeriesView(
         name=title,
         origin="/",
-        contents=list(by_entity),
+        contents=[*by_entity, *extra],
         overrides=overrides or None,
         axis_x=axis,
     )
@@ -935,7 +944,11 @@ def _run_tab(
     for fig_title, panels in PAPER_FIGURES:
         views = [
             _series_view(
-                title, [_Pick(key, c) for c in cols], layouts, whole if cols == ("soc",) else lap
+                title,
+                _picks_beside_measured(o, key, cols),
+                layouts,
+                whole if cols == ("soc",) else lap,
+                extra=_measured_paths(o, key, cols),
             )
             for title, cols in panels
         ]
@@ -972,7 +985,7 @@ def _run_tab(
     if not all_signals:
         return overview
     signals = rrb.Grid(*_signal_views(key, lay, layouts), name="all signals")
-    return rrb.Tabs(overview, signals, name=key, active_tab=0)
+    return rrb.Tabs(overview, *_measured_tab(o, key, layouts), signals, name=key, active_tab=0)
 
 
 def _events_view(name: str, origin: str) -> rrb.TextLogView:
@@ -1086,3 +1099,171 @@ def _variations_tab(
         for o, k in zip(sr.variation_runs, keys[len(sr.runs) :], strict=True)
     )
     return rrb.Tabs(*contents, name="Table III", active_tab=0)
+
+
+# --------------------------------------------------------------------------- measured (logged trips)
+
+#: Parent entity (below the run) of a logged trip's measured signals.
+MEASURED_ENTITY = "measured"
+#: The colours of the two sides wherever a plot shows simulated beside measured.
+SIMULATED_COLOR = (31, 119, 180)
+MEASURED_COLOR = (255, 127, 14)
+
+
+@dataclass(frozen=True)
+class MeasuredTrace:
+    """A measured signal of a logged trip as the recording sends it.
+
+    Attributes
+    ----------
+    column : the simulated column it is drawn beside (``battery_power_w``).
+    time_s : the log's sample times where the signal has a value [s].
+    values : the logged values there, in the simulated column's unit.
+    distance_m : the log's distance at those times [m] (trapezoid of its speed).
+    interpolation : how the viewer joins the samples (``Linear``, or
+        ``StepAfter`` for a mean held over the second after its sample).
+    """
+
+    column: str
+    time_s: NDArray[np.float64]
+    values: NDArray[np.float64]
+    distance_m: NDArray[np.float64]
+    interpolation: str
+
+
+#: Measured entity (below ``measured/``) -> the simulated column it stands beside.
+MEASURED_COUNTERPART: dict[str, str] = {
+    "vehicle/speed_mps": "speed_mps",
+    "battery/power_w": "battery_power_w",
+    "battery/current_a": "battery_current_a",
+    "battery/voltage_v": "battery_voltage_v",
+    "battery/soc": "soc",
+    "hvac/power_w": "hvac_w",
+}
+
+
+def measured_traces(log: MeasuredLog) -> dict[str, MeasuredTrace]:
+    """The measured signals of a log, by entity below ``measured/``, as logged (no physics).
+
+    * ``vehicle/speed_mps``: the logged speed [m/s];
+    * ``battery/power_w``: ``battery_power_mean_w`` (the mean of U I over the
+      second after each sample, drawn held over it), else U I of each sample [W];
+    * ``battery/current_a``, ``battery/voltage_v``: as logged [A], [V];
+    * ``battery/soc``: ``soc_pct / 100`` [-];
+    * ``hvac/power_w``: ``heating_power_w + aircon_power_w`` (the columns the
+      log has) [W].
+
+    Empty cells are left out (never bridged), so every value sent is a
+    logged sample. A signal the log lacks, or whose cells are all empty, is
+    absent.
+    """
+    t = log.time_s
+    v = log.speed_mps
+    dist = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))))
+    cols = log.columns
+    nan = np.full(t.shape, math.nan)
+    out: dict[str, MeasuredTrace] = {}
+
+    def put(entity: str, values: NDArray[np.float64], interpolation: str = "Linear") -> None:
+        ok = np.isfinite(values)
+        if ok.any():
+            col = MEASURED_COUNTERPART[entity]
+            out[entity] = MeasuredTrace(col, t[ok], values[ok], dist[ok], interpolation)
+
+    put("vehicle/speed_mps", v)
+    mean_p = cols.get("battery_power_mean_w")
+    if mean_p is not None and np.isfinite(mean_p).any():
+        put("battery/power_w", mean_p, "StepAfter")
+    elif "battery_voltage_v" in cols and "battery_current_a" in cols:
+        put("battery/power_w", cols["battery_voltage_v"] * cols["battery_current_a"])
+    put("battery/current_a", cols.get("battery_current_a", nan))
+    put("battery/voltage_v", cols.get("battery_voltage_v", nan))
+    put("battery/soc", cols.get("soc_pct", nan) / 100.0)
+    hvac = [cols[c] for c in ("heating_power_w", "aircon_power_w") if c in cols]
+    if hvac:
+        put("hvac/power_w", np.sum(hvac, axis=0))
+    return out
+
+
+def _send_measured(rec: rr.RecordingStream, o: RunOutcome, key: str) -> None:
+    """A logged trip's measured signals: ``/runs/<key>/measured/...``, one series each,
+    on both timelines (the log's times; its own distance), named ``measured``."""
+    import rerun as rr
+
+    if o.cycle.measured is None:
+        return
+    base = f"{run_path(key)}/{MEASURED_ENTITY}"
+    for entity, tr in measured_traces(o.cycle.measured).items():
+        path = f"{base}/{entity}"
+        rec.log(
+            path,
+            rr.SeriesLines(
+                names="measured",
+                colors=[MEASURED_COLOR],
+                widths=1.5,
+                interpolation_mode=tr.interpolation,
+            ),
+            static=True,
+        )
+        rec.send_columns(
+            path,
+            indexes=[
+                rr.TimeColumn(TIME_TIMELINE, duration=time_ns(tr.time_s).view("timedelta64[ns]")),
+                rr.TimeColumn(DISTANCE_TIMELINE, sequence=distance_mm(tr.distance_m)),
+            ],
+            columns=rr.Scalars.columns(scalars=tr.values),
+        )
+
+
+def _measured_paths(o: RunOutcome, key: str, columns: Sequence[str]) -> list[str]:
+    """Entity paths of the measured counterparts of ``columns`` that the run's log has."""
+    if o.cycle.measured is None:
+        return []
+    have = measured_traces(o.cycle.measured)
+    base = f"{run_path(key)}/{MEASURED_ENTITY}"
+    return [f"{base}/{e}" for e, c in MEASURED_COUNTERPART.items() if c in columns and e in have]
+
+
+def _picks_beside_measured(o: RunOutcome, key: str, columns: Sequence[str]) -> list[_Pick]:
+    """A view's simulated series; those with a measured counterpart named ``simulated``
+    and coloured apart from it (a run without a log keeps its own names and colours)."""
+    if o.cycle.measured is None:
+        return [_Pick(key, c) for c in columns]
+    paired = set(MEASURED_COUNTERPART.values())
+    return [
+        _Pick(key, c, "simulated", SIMULATED_COLOR) if c in paired else _Pick(key, c)
+        for c in columns
+    ]
+
+
+#: The panels of a logged trip's "measured vs simulated" tab: title and simulated columns.
+MEASURED_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Speed [m/s]", ("speed_mps",)),
+    ("Battery power [W]", ("battery_power_w",)),
+    ("Battery current [A]", ("battery_current_a",)),
+    ("Battery voltage [V]", ("battery_voltage_v",)),
+    ("SOC [-]", ("soc",)),
+    ("HVAC power [W]", ("hvac_w",)),
+)
+
+
+def _measured_tab(o: RunOutcome, key: str, layouts: Mapping[str, Layout]) -> list[rrb.Container]:
+    """A logged trip's tab ``measured vs simulated``: each measured signal in one plot
+    with its simulated counterpart, over the whole trip (none for other runs)."""
+    import rerun.blueprint as rrb
+
+    if o.cycle.measured is None:
+        return []
+    whole = _until(max(o.result.duration_s, o.cycle.measured.duration_s, 1.0))
+    views = [
+        _series_view(
+            title,
+            _picks_beside_measured(o, key, cols),
+            layouts,
+            whole,
+            extra=_measured_paths(o, key, cols),
+        )
+        for title, cols in MEASURED_PANELS
+        if _measured_paths(o, key, cols)
+    ]
+    return [rrb.Grid(*views, name="measured vs simulated")] if views else []

@@ -58,3 +58,44 @@ def rerun_exe() -> str:
         skip_or_fail("the 'rerun' command (rerun-sdk) is not installed in this environment")
     assert exe is not None
     return exe
+
+
+#: A small logged-trip scenario: two winter trips and a summer trip of
+#: ``cycles/measured/tum_i3`` (TripB19 has an empty soc_pct cell), measured HVAC.
+TRIP_SCENARIO = """\
+[scenario]
+name = "trips_small"
+title = "Three logged trips"
+
+[vehicle]
+preset = "e2o"
+
+[loads]
+hvac = "measured"
+
+[[runs]]
+id = "a24"
+cycle = "tum_i3/TripA24"
+repeat = false
+
+[[runs]]
+id = "b33"
+cycle = "tum_i3/TripB33"
+repeat = false
+
+[[runs]]
+id = "b19"
+cycle = "tum_i3/TripB19"
+repeat = false
+"""
+
+
+@pytest.fixture(scope="session")
+def trip_result(tmp_path_factory: pytest.TempPathFactory) -> ScenarioResult:
+    """:data:`TRIP_SCENARIO` run once per session (about 2 s)."""
+    from evsim.inputs.scenario import load_scenario
+    from evsim.pipeline import run_scenario
+
+    path = tmp_path_factory.mktemp("trips") / "trips.toml"
+    path.write_text(TRIP_SCENARIO, encoding="utf-8")
+    return run_scenario(load_scenario(path))

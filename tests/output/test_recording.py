@@ -151,7 +151,8 @@ def test_every_signal_of_every_run_is_bit_exact_at_the_same_times(
             (style,) = readback.static[entity]
             names = style.column("SeriesLines:names").to_pylist()[0]
             assert names == [R.series_label(c) for c in sig.columns]
-    assert n_checked == sum(len(o.result.series or {}) - 6 for o, _ in _outcomes(paper_result))
+    series = [o.result.series for o, _ in _outcomes(paper_result) if o.result.series]
+    assert n_checked == sum(len(s) - len(R.signal_layout(s).lanes) for s in series)
 
 
 def test_mode_and_flags_are_lanes_that_change_at_step_starts(
@@ -334,3 +335,90 @@ def test_a_run_without_series_keeps_its_events(
 
 
 # --------------------------------------------------------------------------- speed
+
+
+# --------------------------------------------------------------------------- logged trips
+
+
+def _logged(log: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """What each measured entity must hold: the log's own samples (t, value), empty cells out."""
+    c = log.columns
+    want = {
+        "vehicle/speed_mps": log.speed_mps,
+        "battery/power_w": c["battery_power_mean_w"],
+        "battery/current_a": c["battery_current_a"],
+        "battery/voltage_v": c["battery_voltage_v"],
+        "battery/soc": c["soc_pct"] / 100.0,
+        "hvac/power_w": c["heating_power_w"] + c["aircon_power_w"],
+    }
+    return {e: (log.time_s[np.isfinite(v)], v[np.isfinite(v)]) for e, v in want.items()}
+
+
+def test_a_trip_runs_measured_signals_are_the_logs_samples(
+    trip_result: ScenarioResult, tmp_path: Path
+) -> None:
+    path = tmp_path / "trips.rrd"
+    R.write_recording(trip_result, path)
+    reader = RrdReader(path)
+    (store,) = reader.recordings()
+    temporal: dict[str, list[pa.RecordBatch]] = {}
+    for chunk in reader.stream(store=store):
+        if not chunk.is_static:
+            temporal.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    rb = Readback(temporal, {})
+    checked = 0
+    for o, key in _outcomes(trip_result):
+        log = o.cycle.measured
+        assert log is not None
+        base = f"{R.run_path(key)}/measured"
+        want = _logged(log)
+        assert {e for e in temporal if e.startswith(base + "/")} == {f"{base}/{e}" for e in want}
+        for entity, (t, v) in want.items():
+            got_t = rb.times(f"{base}/{entity}", R.TIME_TIMELINE)
+            got_v = rb.column(f"{base}/{entity}", "Scalars:scalars").flatten().to_numpy()
+            # the log's times to the ns and its values bit for bit
+            assert np.array_equal(got_t, np.rint(t * 1e9).astype(np.int64)), entity
+            assert np.array_equal(_bits(got_v), _bits(v)), entity
+            checked += 1
+        # TripB19 has one empty soc_pct cell: left out, not bridged
+        n_soc = len(rb.times(f"{base}/battery/soc", R.TIME_TIMELINE))
+        assert n_soc == len(log.time_s) - log.missing["soc_pct"]
+        # the distance timeline ends at the log's own distance (results.json), to 1 mm
+        d_mm = rb.times(f"{base}/vehicle/speed_mps", R.DISTANCE_TIMELINE)
+        assert d_mm[0] == 0
+        assert abs(d_mm[-1] - o.summary()["measured"]["distance_km"] * 1e6) <= 1.0
+    assert checked == 3 * 6
+    assert trip_result.runs[2].cycle.measured.missing["soc_pct"] == 1  # type: ignore[union-attr]
+
+
+def test_measured_and_simulated_share_the_plots(trip_result: ScenarioResult) -> None:
+    bp = R.blueprint(trip_result)
+    o, key = trip_result.runs[0], R.run_keys(trip_result.runs)[0]
+    base = R.run_path(key)
+    run_tab = bp.root_container.contents[0]
+    tabs = {t.name: t for t in run_tab.contents}
+    assert list(tabs) == [o.spec.name or key, "measured vs simulated", "all signals"]
+    panels = {v.name: _contents(v) for v in _views(tabs["measured vs simulated"])}
+    assert panels == {
+        "Speed [m/s]": [f"{base}/vehicle/speed_mps", f"{base}/measured/vehicle/speed_mps"],
+        "Battery power [W]": [f"{base}/battery", f"{base}/measured/battery/power_w"],
+        "Battery current [A]": [f"{base}/battery", f"{base}/measured/battery/current_a"],
+        "Battery voltage [V]": [f"{base}/battery", f"{base}/measured/battery/voltage_v"],
+        "SOC [-]": [f"{base}/battery/soc", f"{base}/measured/battery/soc"],
+        "HVAC power [W]": [f"{base}/other", f"{base}/measured/hvac/power_w"],
+    }
+    # the overview's paper panels carry the measured signal too
+    overview = {v.name: _contents(v) for v in _views(tabs[o.spec.name or key])}
+    assert overview["Battery power [W]"] == panels["Battery power [W]"]
+    assert overview["SOC [-]"] == panels["SOC [-]"]
+    # the simulated side is named "simulated" and coloured apart from "measured"
+    picks = R._picks_beside_measured(o, key, ("speed_target_mps", "speed_mps"))
+    assert [(p.column, p.name, p.color) for p in picks] == [
+        ("speed_target_mps", None, None),
+        ("speed_mps", "simulated", R.SIMULATED_COLOR),
+    ]
+    assert R.SIMULATED_COLOR != R.MEASURED_COLOR
+
+
+def test_the_paper_recording_has_no_measured_signals(readback: Readback) -> None:
+    assert not [e for e in readback.temporal if "/measured/" in e]
