@@ -71,6 +71,8 @@ ROAD_SPEC = Table(
         )
     },
 )
+#: What a run's ``loads.hvac`` may say (see LOADS_SPEC).
+HVAC_MODES = ("auto", "measured", "model", "none")
 LOADS_SPEC = Table(
     doc="Loads",
     fields={
@@ -87,6 +89,14 @@ LOADS_SPEC = Table(
             default=None,
             minimum=0.0,
             maximum=1e6,
+        ),
+        "hvac": Str(
+            doc="HVAC load on top of the auxiliary power: 'measured' (a logged trip's "
+            "heating_power_w + aircon_power_w), 'model' (the vehicle's auxiliary.hvac_model of "
+            "the ambient temperature), 'none', or 'auto' (measured where the log has the "
+            "columns, else the model where the vehicle has one, else none)",
+            default=None,
+            choices=HVAC_MODES,
         ),
     },
 )
@@ -345,6 +355,8 @@ class RunSpec:
     reference: dict[str, Any] | None
     record: bool
     note: str = ""
+    #: HVAC load mode (HVAC_MODES): resolved against the input and vehicle by the runner
+    hvac: str = "auto"
 
     def settings(self, auxiliary_w: float, tolerance_mps: float) -> RunSettings:
         return RunSettings(
@@ -489,6 +501,7 @@ def load_scenario(path: str | Path) -> Scenario:
         aux = loads.get("auxiliary_w")
         if aux is None:
             aux = data["loads"]["auxiliary_w"]
+        hvac = loads.get("hvac") or data["loads"]["hvac"] or "auto"
         over = flatten(r["overrides"] or {})
         _check_overrides(over, f, f"{key}.overrides")
         if r["initial_soc"] is not None:
@@ -542,6 +555,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 slope_pct=slope,
                 payload_kg=payload,
                 auxiliary_w=aux,
+                hvac=hvac,
                 overrides=over,
                 events=tuple(events),
                 reference=r["reference"],

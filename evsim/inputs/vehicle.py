@@ -121,6 +121,11 @@ VEHICLE_SPEC = Table(
                     minimum=-60.0,
                     maximum=60.0,
                 ),
+                "air_density_from_temperature": Bool(
+                    doc="Air density from the ambient temperature (ideal gas at 101325 Pa) "
+                    "instead of air_density_kgpm3",
+                    default=False,
+                ),
             },
         ),
         "tyres": Table(
@@ -142,6 +147,14 @@ VEHICLE_SPEC = Table(
                     minimum=0.0,
                     maximum=0.1,
                     default=0.0,
+                ),
+                "rolling_temperature_coefficient_per_k": Num(
+                    unit="1/K",
+                    doc="ISO 28580 temperature coefficient K_t: f_r(T) = f_r / (1 + K_t (T - 25 °C)) "
+                    "(0.008 for passenger-car tyres; 0 = none)",
+                    default=0.0,
+                    minimum=0.0,
+                    maximum=0.02,
                 ),
             },
         ),
@@ -582,7 +595,13 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             v["rotating_mass_in_inertia"],
         ),
         tyres=Tyres(
-            size, diameter, ty["rolling_f0"], ty["rolling_f1"], ty["rolling_f4"], ty["bearing_k_b"]
+            size,
+            diameter,
+            ty["rolling_f0"],
+            ty["rolling_f1"],
+            ty["rolling_f4"],
+            ty["bearing_k_b"],
+            ty["rolling_temperature_coefficient_per_k"],
         ),
         gearbox=Gearbox(dr["gear_ratio"], dr["gearbox_efficiency"]),
         motor=motor,
@@ -614,6 +633,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             env["air_density_kgpm3"],
             env["wind_mps"],
             env["ambient_temperature_c"],
+            env["air_density_from_temperature"],
         ),
         hvac_model=_hvac(aux["hvac_model"]),
         coastdown=None

@@ -42,6 +42,8 @@ class Tyres:
     f_r4: float
     #: Bearing / mechanical friction constant k_B, eq. (4).
     k_b: float
+    #: ISO 28580 temperature coefficient K_t of the rolling resistance [1/K] (0: none).
+    rolling_temperature_coefficient_per_k: float = 0.0
 
     @property
     def radius_m(self) -> float:
@@ -262,6 +264,8 @@ class Environment:
     wind_mps: float = 0.0
     #: Ambient temperature when no input gives it over time [°C] (the HVAC model reads it).
     ambient_temperature_c: float = 20.0
+    #: Air density from the ambient temperature (ideal gas) instead of air_density_kgpm3.
+    air_density_from_temperature: bool = False
 
 
 @dataclass(frozen=True)

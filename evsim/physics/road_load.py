@@ -193,3 +193,37 @@ def coastdown_force_n(
     v_air = speed_mps + wind_mps
     rolling = (a_n + b_n_per_mps * abs(speed_mps)) * cos_theta * motion_sign(speed_mps)
     return rolling, c_n_per_mps2 * v_air * abs(v_air)
+
+
+#: Specific gas constant of dry air [J/(kg K)] (ISO 2533 standard atmosphere).
+R_AIR_J_PER_KGK = 287.05
+#: Standard sea-level pressure [Pa] (ISO 2533).
+P_STANDARD_PA = 101325.0
+
+
+@equation
+def air_density_kgpm3(ambient_c: float) -> float:
+    r"""Density of dry air at standard pressure and the ambient temperature, ideal gas.
+
+    .. math:: \rho = \frac{p_0}{R_{air}\,(\vartheta_a + 273.15)}
+
+    1.293 kg/m^3 at 0 °C, 1.204 at 20 °C, 1.184 at 25 °C: cold air is denser
+    and raises the drag of eq. (1) by about 0.35 %/K. p_0 = 101325 Pa and
+    R_air = 287.05 J/(kg K) (ISO 2533); humidity and altitude are neglected.
+    """
+    return P_STANDARD_PA / (R_AIR_J_PER_KGK * (ambient_c + 273.15))
+
+
+@equation
+def rolling_temperature_factor(ambient_c: float, coefficient_per_k: float) -> float:
+    r"""Factor on the rolling coefficient at the ambient temperature (ISO 28580 correction).
+
+    .. math:: \frac{f_r(\vartheta_a)}{f_r(25\,°C)} = \frac{1}{1 + K_t(\vartheta_a - 25\,°C)}
+
+    ISO 28580 (and SAE J1269) correct a tyre's measured rolling resistance to
+    25 °C with :math:`F_{r,25} = F_r [1 + K_t(\vartheta - 25)]`, K_t = 0.008 /K
+    for passenger-car tyres: a cold tyre rolls harder (about +25 % at 0 °C).
+    The standard covers drum tests between 20 and 30 °C; below that the same
+    law is an extrapolation. ``coefficient_per_k`` = 0 leaves f_r as it is.
+    """
+    return 1.0 / (1.0 + coefficient_per_k * (ambient_c - 25.0))

@@ -38,6 +38,10 @@ class RunOutcome:
     #: Where the initial SOC of a logged trip came from: "log" (its first
     #: soc_pct sample), "scenario", or None (no logged SOC: the vehicle's).
     initial_soc_from: str | None = None
+    #: the HVAC load the run used: measured, model or none
+    hvac: str = "none"
+    #: why part of a measured HVAC signal was replaced (None: used as logged)
+    hvac_note: str | None = None
 
     @property
     def id(self) -> str:
@@ -139,6 +143,11 @@ class RunOutcome:
             "soc_end": r.final_soc,
             "distance_km": r.distance_m / 1000.0,
             "duration_s": r.duration_s,
+            "hvac": self.hvac,
+            "hvac_note": self.hvac_note,
+            "hvac_wh": float(np.sum(r.series["hvac_w"] * r.series["dt_s"])) / 3600.0
+            if r.series is not None and "hvac_w" in r.series
+            else None,
         }
         keys = ("energy_wh", "charge_ah", "soc_end", "distance_km")
         dev = {k: pct_change(sim[k], meas[k]) if one_pass else None for k in keys}

@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from evsim.analysis.performance import max_gradeability_pct
 from evsim.errors import CycleError, InputError, ScenarioError
 from evsim.inputs.cycles import Cycle, constant_speed, resample, resolve_cycle
@@ -21,6 +23,8 @@ from evsim.inputs.parameters import all_parameter_paths
 from evsim.inputs.scenario import INITIAL_SOC, RunSpec, Scenario, with_parameter
 from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
+from evsim.physics.equation import elementwise
+from evsim.physics.hvac import hvac_power_w
 from evsim.runs.results import RunOutcome, pct_change
 from evsim.sim.engine import Trace, simulate
 
@@ -102,6 +106,127 @@ def initial_soc_overrides(
     return {**spec.overrides, INITIAL_SOC: soc_pct / 100.0}, "log"
 
 
+#: The log's HVAC columns: heater and air-conditioning compressor electric power [W].
+HVAC_COLUMNS = ("heating_power_w", "aircon_power_w")
+
+
+def hvac_mode(sc: Scenario, spec: RunSpec, cyc: Cycle, veh: Vehicle) -> str:
+    """The run's HVAC load: ``measured``, ``model`` or ``none`` (``auto`` resolved; see LOADS_SPEC).
+
+    Asking for what the input or vehicle cannot give is an input error naming the run.
+    """
+    log = cyc.measured
+    has_log = log is not None and any(c in log.columns for c in HVAC_COLUMNS)
+    mode = spec.hvac
+    if mode == "auto":
+        return "measured" if has_log else ("model" if veh.hvac_model is not None else "none")
+    if mode == "measured" and not has_log:
+        raise ScenarioError(
+            "hvac = 'measured' needs a logged trip with heating_power_w or aircon_power_w",
+            file=sc.file,
+            key=f"{_where(sc, spec).split(': ', 1)[1]}.loads.hvac",
+            value=mode,
+            expected="a trip CSV with those columns, or hvac = 'model' / 'none'",
+        )
+    if mode == "model" and veh.hvac_model is None:
+        raise ScenarioError(
+            "hvac = 'model' needs a vehicle with [auxiliary.hvac_model]",
+            file=sc.file,
+            key=f"{_where(sc, spec).split(': ', 1)[1]}.loads.hvac",
+            value=mode,
+            expected="a vehicle file with auxiliary.hvac_model, or hvac = 'measured' / 'none'",
+        )
+    return mode
+
+
+def trip_channels(cyc: Cycle, hvac: str, veh: Vehicle) -> np.ndarray | None:
+    """Per-sample inputs of a logged trip for the engine (see evsim.sim.engine.Trace.channels).
+
+    The measured HVAC power (heater plus compressor) when ``hvac`` is
+    ``measured``, else 0; the pack and the ambient temperature where the log
+    has them, else the vehicle's ``battery.temperature_c`` and
+    ``environment.ambient_temperature_c``.
+    Empty cells are bridged linearly from their neighbours; None for a plain cycle.
+    """
+    log = cyc.measured
+    if log is None:
+        return None
+    t = cyc.time_s
+    n = t.size
+    hvac_w = np.zeros(n)
+    if hvac == "measured":
+        implausible = heater_implausible(log)
+        for c in HVAC_COLUMNS:
+            if c in log.columns:
+                if c == "heating_power_w" and implausible is not None:
+                    hvac_w += _modelled_heating(log, t, veh)
+                    continue
+                col = log.at(c, t)
+                hvac_w += np.where(np.isfinite(col), np.maximum(col, 0.0), 0.0)
+    temps = []
+    defaults = (veh.battery.temperature_c, veh.environment.ambient_temperature_c)
+    for c, default in zip(
+        ("battery_temperature_c", "ambient_temperature_c"), defaults, strict=True
+    ):
+        col = log.at(c, t) if c in log.columns else np.full(n, np.nan)
+        temps.append(np.where(np.isfinite(col), col, default))
+    return np.column_stack([hvac_w, *temps])
+
+
+#: The heater plausibility check: at standstill the logged heater and compressor power may
+#: exceed the pack's whole draw by this much [W] (sensor noise) on at most this share of samples.
+HEATER_SLACK_W, HEATER_IMPLAUSIBLE_SHARE = 200.0, 0.1
+
+
+def heater_implausible(log: Any) -> str | None:
+    """Why a log's heater signal cannot be the heater's power (None: it can).
+
+    At standstill the pack supplies only the auxiliaries, so the logged heater
+    plus compressor power cannot exceed the pack's power (``battery_power_mean_w``,
+    else U I) by more than :data:`HEATER_SLACK_W` on more than
+    :data:`HEATER_IMPLAUSIBLE_SHARE` of the standstill samples. The TUM dataset's
+    summer trips fail it (its description says their heater measurement is
+    incomplete): such a heater signal is replaced by the vehicle's HVAC model.
+    """
+    cols = log.columns
+    if "heating_power_w" not in cols:
+        return None
+    if "battery_power_mean_w" in cols:
+        pack = np.asarray(cols["battery_power_mean_w"], dtype=float)
+    elif "battery_voltage_v" in cols and "battery_current_a" in cols:
+        pack = np.asarray(cols["battery_voltage_v"]) * np.asarray(cols["battery_current_a"])
+    else:
+        return None
+    hv = np.nan_to_num(np.asarray(cols["heating_power_w"], dtype=float))
+    if "aircon_power_w" in cols:
+        hv = hv + np.nan_to_num(np.asarray(cols["aircon_power_w"], dtype=float))
+    still = (np.asarray(log.speed_mps) <= 0.0) & np.isfinite(pack)
+    if still.sum() < 10:
+        return None
+    share = float(np.mean(hv[still] > pack[still] + HEATER_SLACK_W))
+    if share <= HEATER_IMPLAUSIBLE_SHARE:
+        return None
+    return (
+        f"heating_power_w exceeds the pack's whole draw at standstill on {share:.0%} of the "
+        f"standstill samples (limit {HEATER_IMPLAUSIBLE_SHARE:.0%})"
+    )
+
+
+def _modelled_heating(log: Any, t: np.ndarray, veh: Vehicle) -> np.ndarray:
+    """The heating half of the vehicle's HVAC model at the log's ambient temperature [W] (0 without one)."""
+    hv = veh.hvac_model
+    if hv is None or "ambient_temperature_c" not in log.columns:
+        return np.zeros(t.size)
+    amb = log.at("ambient_temperature_c", t)
+    amb = np.where(np.isfinite(amb), amb, veh.environment.ambient_temperature_c)
+    return elementwise(
+        lambda a: hvac_power_w(
+            a, hv.heating_threshold_c, hv.heating_w_per_k, hv.heating_max_w, 0.0, 0.0, 0.0
+        ),
+        amb,
+    )
+
+
 def preflight(sc: Scenario) -> _VehicleCache:
     """Read every vehicle, map and input file the scenario names, before anything runs.
 
@@ -125,7 +250,18 @@ def run_one(
     cyc = make_input(sc, spec)
     overrides, soc_from = initial_soc_overrides(sc, spec, cyc)
     veh = vehicles.get(overrides)
-    trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name)
+    hvac = hvac_mode(sc, spec, cyc, veh)
+    channels = trip_channels(cyc, hvac, veh)
+    hvac_note = heater_implausible(cyc.measured) if hvac == "measured" else None
+    if hvac_note is not None:
+        hvac_note += (
+            ": the heater's power is the vehicle's HVAC model (heating half) instead"
+            if veh.hvac_model is not None
+            else ": it is left out (the vehicle has no HVAC model to replace it)"
+        )
+    if hvac != "model" and veh.hvac_model is not None:
+        veh = veh.with_(hvac_model=None)  # the kernel models HVAC only where the run asks
+    trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name, channels)
     aux = veh.auxiliary_w if spec.auxiliary_w is None else spec.auxiliary_w
     if spec.trace_miss == "follow" and spec.slope_pct > 0:
         grade_max = max_gradeability_pct(veh)
@@ -144,7 +280,9 @@ def run_one(
         if isinstance(e, InputError):
             raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
-    return RunOutcome(spec, veh, cyc, res, initial_soc_from=soc_from)
+    return RunOutcome(
+        spec, veh, cyc, res, initial_soc_from=soc_from, hvac=hvac, hvac_note=hvac_note
+    )
 
 
 def run_variations(

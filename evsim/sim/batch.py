@@ -119,6 +119,10 @@ PATH_FIELDS: dict[str, tuple[str | None, str]] = {
     "tyres.rolling_f1": ("tyres", "f_r1"),
     "tyres.rolling_f4": ("tyres", "f_r4"),
     "tyres.bearing_k_b": ("tyres", "k_b"),
+    "tyres.rolling_temperature_coefficient_per_k": (
+        "tyres",
+        "rolling_temperature_coefficient_per_k",
+    ),
     "drivetrain.gear_ratio": ("gearbox", "ratio"),
     "drivetrain.gearbox_efficiency": ("gearbox", "efficiency"),
     "motor.torque_max_nm": ("motor", "torque_max_nm"),

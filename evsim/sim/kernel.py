@@ -203,6 +203,8 @@ _PARAM_NAMES = (
     "coastdown_c_n_per_mps2",
     "initial_soc",
     "capacity_c",
+    "air_density_from_temperature",
+    "rolling_temperature_coefficient_per_k",
 )
 _P = {name: i for i, name in enumerate(_PARAM_NAMES)}
 
@@ -263,6 +265,8 @@ class Packed:
             "soc_max": ba.soc_max,
             "initial_soc": ba.initial_soc,
             "capacity_c": ba.capacity_c,
+            "air_density_from_temperature": env.air_density_from_temperature,
+            "rolling_temperature_coefficient_per_k": ty.rolling_temperature_coefficient_per_k,
             "battery_temperature_c": ba.temperature_c,
             "ambient_temperature_c": env.ambient_temperature_c,
         }
@@ -473,6 +477,7 @@ def kernel(
     hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax = p[41], p[42], p[43], p[44], p[45], p[46]
     has_cd, cd_a, cd_b, cd_c = p[47] > 0, p[48], p[49], p[50]
     soc_initial, capacity_c = p[51], p[52]
+    rho_from_t, k_t = p[53] > 0, p[54]
     ocv_soc, ocv_tab, r_soc, r_temp, ch_soc, ch_temp = tables1
     r_tab, ch_tab = tables2
     has_ext = ext.shape[1] > 0
@@ -492,6 +497,11 @@ def kernel(
         v = 0.5 * (a0 + a1)
         acc = (a1 - a0) / h
         moving = v > 0.0
+        t_b, t_a, hvac = t_batt_default, t_amb_default, 0.0
+        if has_ext:
+            hvac = ext[EXT_AUX, i]
+            t_b, t_a = ext[EXT_TBATT, i], ext[EXT_TAMB, i]
+        rho_i = rl.air_density_kgpm3(t_a) if rho_from_t else rho
         # 1. road load
         if has_cd:
             f_r = 0.0
@@ -499,8 +509,10 @@ def kernel(
             f_aero = f_aero if moving else 0.0
             f_bear = 0.0
         else:
-            f_aero = rl.aero_drag_n(v, rho, area, cw, wind) if moving else 0.0
+            f_aero = rl.aero_drag_n(v, rho_i, area, cw, wind) if moving else 0.0
             f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
+            if k_t != 0.0:
+                f_r = f_r * rl.rolling_temperature_factor(t_a, k_t)
             f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
             f_bear = rl.bearing_friction_n(v, mass, g, k_b)
         f_grade = rl.grade_force_n(mass, g, sin_theta) if moving else 0.0
@@ -541,10 +553,6 @@ def kernel(
             eta = mot.efficiency_from_loss(t_motor, n_abs, loss)
         p_elec = mot.electrical_power_w(p_motor, eta) if moving else 0.0
         # 5. battery, at the step's start state
-        t_b, t_a, hvac = t_batt_default, t_amb_default, 0.0
-        if has_ext:
-            hvac = ext[EXT_AUX, i]
-            t_b, t_a = ext[EXT_TBATT, i], ext[EXT_TAMB, i]
         if hvac_on:
             hvac += hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
         aux = auxiliary_w + hvac

@@ -1,0 +1,211 @@
+"""Fit the BMW i3 preset's drive unknowns to the measured trips, and cross-validate them.
+
+    python tools/fit_bmw_i3.py                 # fit on all trips, leave-one-trip-out CV, print
+    python tools/fit_bmw_i3.py --json FILE     # the same, with every figure as JSON
+    python tools/fit_bmw_i3.py --no-cv         # the fit alone
+
+The battery, auxiliary and HVAC sub-models come from the logged pack signals
+(``tools/fit_i3_submodels.py``). What only a drive simulation can tell is fitted
+here, with evsim's calibration (:func:`evsim.studies.calibration.calibrate`,
+bounded least squares on the relative errors): the trips' measured pack energy
+per km (``runs[].measured.energy_wh`` over the distance) against the simulated
+one, each trip run as ``scenarios/bmw_i3_trips.toml`` runs it with measured HVAC.
+
+Free parameters (:data:`FREE`): the rolling coefficient ``tyres.rolling_f0``
+(lumping bearing drag), the drivetrain efficiency ``drivetrain.gearbox_efficiency``
+(gearbox, and what the map's constant inverter efficiency leaves), and the
+recuperation share ``regen.fraction``. The mass is not fitted: it trades
+against the rolling coefficient on these mostly flat trips; it stays at TUM's
+1443.3 kg for the car as tested plus each trip's noted extra load.
+
+Cross-validation: for each trip, the parameters are fitted on the other 19 and
+the trip is predicted with them, with measured HVAC and with the HVAC model.
+The accuracy to claim is these held-out errors, not the errors of the fit on
+all trips (which are printed apart, labelled as training errors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from evsim.inputs.scenario import Scenario, load_scenario  # noqa: E402
+from evsim.runs.results import RunOutcome  # noqa: E402
+from evsim.runs.runner import preflight, run_one  # noqa: E402
+from evsim.sim.batch import with_values  # noqa: E402
+from evsim.sim.engine import Trace, simulate  # noqa: E402
+from evsim.studies.calibration import Case, FreeParameter, Target, calibrate  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "bmw_i3_trips.toml"
+#: (path, low, high, start): physically plausible bounds
+FREE = (
+    ("tyres.rolling_f0", 0.004, 0.020, 0.0065),
+    ("drivetrain.gearbox_efficiency", 0.75, 0.99, 0.97),
+    ("regen.fraction", 0.3, 1.0, 1.0),
+)
+
+
+def _cases(sc: Scenario, hvac: str) -> tuple[list[Case], dict[str, dict[str, Any]]]:
+    """One calibration case per trip run with the given HVAC mode, and the trips' measured figures."""
+    vehicles = preflight(sc)
+    cases: list[Case] = []
+    info: dict[str, dict[str, Any]] = {}
+    for spec in sc.runs:
+        if spec.hvac != hvac:
+            continue
+        o: RunOutcome = run_one(sc, replace(spec, record=False), vehicles)
+        s = o.summary()
+        trace = Trace(
+            o.cycle.time_s, o.cycle.speed_mps, o.cycle.grade_pct, o.cycle.name, _channels(o)
+        )
+        settings = replace(
+            spec.settings(o.vehicle.auxiliary_w, sc.tolerance_mps), keep_series=False
+        )
+        trip = spec.id.removesuffix("_model")
+        cases.append(Case(trip, o.vehicle, trace, settings, label=trip))
+        info[trip] = {
+            "measured_wh": s["measured"]["energy_wh"],
+            "distance_km": s["measured"]["distance_km"],
+            "soc_end_measured": s["measured"]["soc_end"],
+            "season": "winter" if trip.startswith("B") else "summer",
+            "hvac_note": s["simulated"]["hvac_note"],
+        }
+    return cases, info
+
+
+def _channels(o: RunOutcome) -> Any:
+    from evsim.runs.runner import trip_channels
+
+    return trip_channels(o.cycle, o.hvac, o.vehicle)
+
+
+def _targets(info: dict[str, dict[str, Any]], keys: list[str]) -> list[Target]:
+    return [
+        Target(k, "energy_wh_per_km", info[k]["measured_wh"] / info[k]["distance_km"], label=k)
+        for k in keys
+    ]
+
+
+def _free() -> list[FreeParameter]:
+    return [FreeParameter(p, lo, hi, x0) for p, lo, hi, x0 in FREE]
+
+
+def _fit(cases: list[Case], info: dict[str, dict[str, Any]], keys: list[str]) -> dict[str, float]:
+    by = {c.key: c for c in cases}
+    res = calibrate(
+        [by[k] for k in keys], _free(), _targets(info, keys), workers=1, max_evaluations=60
+    )
+    return dict(res.values)
+
+
+def _predict(case: Case, values: dict[str, float]) -> tuple[float, float]:
+    """(pack energy [Wh], end SOC) of a case with the fitted values."""
+    veh = with_values(case.vehicle, values)
+    r = simulate(veh, case.trace, replace(case.settings, keep_series=False))
+    return r.terminal_energy_j / 3600.0, r.final_soc
+
+
+def _stats(errs: dict[str, float], info: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    def one(keys: list[str]) -> dict[str, float] | None:
+        if not keys:
+            return None
+        a = [abs(errs[k]) for k in keys]
+        worst = max(keys, key=lambda k: abs(errs[k]))
+        return {
+            "trips": len(keys),
+            "mean_abs_pct": statistics.mean(a),
+            "median_abs_pct": statistics.median(a),
+            "mean_pct": statistics.mean(errs[k] for k in keys),
+            "worst_pct": errs[worst],
+            "worst_trip": worst,
+        }
+
+    keys = sorted(errs)
+    return {
+        "all": one(keys),
+        "summer": one([k for k in keys if info[k]["season"] == "summer"]),
+        "winter": one([k for k in keys if info[k]["season"] == "winter"]),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write every figure here")
+    ap.add_argument("--no-cv", action="store_true", help="fit on all trips only")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    sc = load_scenario(SCENARIO)
+    cases, info = _cases(sc, "measured")
+    cases_model, _ = _cases(sc, "model")
+    keys = sorted(info)
+    full = _fit(cases, info, keys)
+    print("fit on all 20 trips (measured HVAC):")
+    for p, v in full.items():
+        print(f"  {p} = {v:.6g}")
+    out: dict[str, Any] = {"fitted_on_all": full, "free": FREE}
+    train = {}
+    for c in cases:
+        wh, _ = _predict(c, full)
+        train[c.key] = (wh / info[c.key]["measured_wh"] - 1) * 100
+    out["training"] = _stats(train, info)
+    print(f"  training error (not the accuracy): {out['training']['all']}")
+    if not args.no_cv:
+        by_m = {c.key: c for c in cases_model}
+        rows = []
+        for k in keys:
+            vals = _fit(cases, info, [x for x in keys if x != k])
+            case = next(c for c in cases if c.key == k)
+            wh, soc = _predict(case, vals)
+            wh_m, _ = _predict(by_m[k], vals)
+            m = info[k]
+            rows.append(
+                {
+                    "trip": k,
+                    "season": m["season"],
+                    "measured_wh": m["measured_wh"],
+                    "cv_wh_measured_hvac": wh,
+                    "cv_err_pct_measured_hvac": (wh / m["measured_wh"] - 1) * 100,
+                    "cv_wh_model_hvac": wh_m,
+                    "cv_err_pct_model_hvac": (wh_m / m["measured_wh"] - 1) * 100,
+                    "soc_end_measured": m["soc_end_measured"],
+                    "cv_soc_end": soc,
+                    "cv_soc_points": None
+                    if m["soc_end_measured"] is None
+                    else (soc - m["soc_end_measured"]) * 100,
+                    "fitted": vals,
+                    "hvac_note": m["hvac_note"],
+                }
+            )
+            print(
+                f"  {k}: {rows[-1]['cv_err_pct_measured_hvac']:+6.1f} % (measured HVAC), "
+                f"{rows[-1]['cv_err_pct_model_hvac']:+6.1f} % (model), "
+                f"SOC {rows[-1]['cv_soc_points'] if rows[-1]['cv_soc_points'] is None else round(rows[-1]['cv_soc_points'], 2)} pt"
+            )
+        out["cv_rows"] = rows
+        out["cv_measured_hvac"] = _stats(
+            {r["trip"]: r["cv_err_pct_measured_hvac"] for r in rows}, info
+        )
+        out["cv_model_hvac"] = _stats({r["trip"]: r["cv_err_pct_model_hvac"] for r in rows}, info)
+        soc_pts = [abs(r["cv_soc_points"]) for r in rows if r["cv_soc_points"] is not None]
+        out["cv_soc_points_median_abs"] = statistics.median(soc_pts)
+        print("leave-one-trip-out, measured HVAC:", json.dumps(out["cv_measured_hvac"], indent=1))
+        print("leave-one-trip-out, HVAC model:", json.dumps(out["cv_model_hvac"], indent=1))
+        print(f"end SOC, median |error|: {out['cv_soc_points_median_abs']:.2f} SOC points")
+    out["seconds"] = time.perf_counter() - t0
+    print(f"({out['seconds']:.0f} s)")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
