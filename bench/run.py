@@ -3,6 +3,7 @@
     python bench/run.py              # everything (creates bench/.venv-fastsim on first use)
     python bench/run.py --no-fastsim # evsim only
     python bench/run.py --quick      # fewer repeats and variants (a smoke run)
+    python bench/run.py --trips [--cv-json FILE]  # also 7: the BMW i3 trips (bench/i3_trips.py)
 
 Figures are medians of repeated runs after a warm-up. FASTSim runs in its own
 venv (fastsim 3.1.0 pins polars < 2) with RUST_BACKTRACE=0 (with 1 it is
@@ -334,6 +335,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-fastsim", action="store_true")
+    ap.add_argument("--trips", action="store_true", help="also the BMW i3 trips (minutes)")
+    ap.add_argument("--cv-json", help="with --trips: tools/fit_bmw_i3.py --json output to use")
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     repeats = 5 if a.quick else 30
@@ -398,7 +401,7 @@ def main() -> int:
     )
 
     if a.no_fastsim:
-        return 0
+        return i3_trips_section(a)
     print(
         f"\n6. FASTSim {FASTSIM_VERSION} side by side (same cycles; configured alike: bench/FASTSIM.md)"
     )
@@ -452,7 +455,20 @@ def main() -> int:
                 f"{single[k]['cells_per_s'] / fsps:.1f}x" for k in single if k.startswith("batch_")
             )
         )
-    return 0
+    return i3_trips_section(a)
+
+
+def i3_trips_section(a: argparse.Namespace) -> int:
+    """7. (``--trips``) the BMW i3 trips: bench/i3_trips.py, which prints and writes its own."""
+    if not a.trips:
+        return 0
+    sys.path.insert(0, str(BENCH))
+    import i3_trips
+
+    print("\n7. BMW i3 trips, evsim and FASTSim (bench/i3_trips.py)")
+    return i3_trips.main(
+        ["--no-fastsim"] * a.no_fastsim + (["--cv-json", a.cv_json] if a.cv_json else [])
+    )
 
 
 if __name__ == "__main__":
