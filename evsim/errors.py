@@ -73,6 +73,18 @@ class OutputError(InputError):
     """An output folder or file cannot be written."""
 
 
+def no_kernel_cache_error() -> OutputError:
+    """The error for a numba that can cache evsim's compiled code nowhere (names the fix)."""
+    import os  # lazy: only this rare error reads the environment
+
+    return OutputError(
+        "numba finds no writable folder to cache evsim's compiled kernel in",
+        key="NUMBA_CACHE_DIR",
+        value=os.environ.get("NUMBA_CACHE_DIR", "(unset)"),
+        expected="a writable folder in NUMBA_CACHE_DIR (or a writable evsim install or home folder)",
+    )
+
+
 class PhysicsLimitError(EvsimError):
     """A request exceeds what a component can physically deliver.
 

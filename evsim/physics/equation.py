@@ -21,12 +21,23 @@ from typing import Any, TypeVar
 import numpy as np
 from numba import njit
 
+from evsim.errors import no_kernel_cache_error
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def equation(fn: F) -> F:
-    """Compile ``fn``, a scalar equation, with numba (cached); see the module docstring."""
-    return njit(cache=True)(fn)  # type: ignore[no-any-return]
+    """Compile ``fn``, a scalar equation, with numba (cached); see the module docstring.
+
+    Where numba can cache nowhere (no writable folder beside the package, in
+    ``NUMBA_CACHE_DIR`` or the user's cache) this is an output error naming the fix.
+    """
+    try:
+        return njit(cache=True)(fn)  # type: ignore[no-any-return]
+    except RuntimeError as e:
+        if "cannot cache function" not in str(e):
+            raise
+        raise no_kernel_cache_error() from None
 
 
 def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:

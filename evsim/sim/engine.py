@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import weakref
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -47,7 +46,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from evsim.errors import InputError, OutputError
+from evsim.errors import InputError, no_kernel_cache_error
 from evsim.model.components import Vehicle
 
 Array = NDArray[np.float64]
@@ -150,13 +149,7 @@ def compiled_kernels() -> Any:
         except RuntimeError as e:
             if "cannot cache function" not in str(e):
                 raise
-            raise OutputError(
-                "numba finds no writable folder to cache evsim's compiled kernel in",
-                key="NUMBA_CACHE_DIR",
-                value=os.environ.get("NUMBA_CACHE_DIR", "(unset)"),
-                expected="a writable folder in NUMBA_CACHE_DIR (or a writable evsim install or "
-                "home folder)",
-            ) from None
+            raise no_kernel_cache_error() from None
         _compiled = evsim.sim.kernel
     return _compiled
 

@@ -17,7 +17,7 @@ fit = importlib.util.module_from_spec(_spec)
 sys.modules["fit_i3"] = fit  # dataclasses look their module up there
 _spec.loader.exec_module(fit)
 
-FRAGMENT = ROOT / "evsim" / "data" / "vehicles" / "bmw_i3_60ah_submodels.toml"
+FRAGMENT = ROOT / "evsim" / "data" / "vehicles" / "parts" / "bmw_i3_60ah_submodels.toml"
 
 
 def test_run_length_by_hand():
