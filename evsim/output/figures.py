@@ -19,17 +19,25 @@ Choices that keep the report small and fast:
   one HTML page;
 * nothing is rasterised.
 
+Logged trips (runs with a measured log) also get the validation figures
+(:func:`validation_figures`). These are a parity plot of simulated against measured pack
+energy, the per-trip deviations, and the battery power and SOC of the worst trip. Their
+rows (:func:`validation_rows`) are the runs' ``measured``/``simulated`` of
+``results.json``, with the season taken from the trip set's ``trips.csv``.
+
 Strings from scenario files reach matplotlib only through :func:`mpl_text`,
 which disables mathtext (``$``) so that a name can never be parsed as markup.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -973,6 +981,384 @@ def study_figures(name: str, key: str, summary: dict[str, Any]) -> list[ReportFi
 
 # --------------------------------------------------------------------------- all of them
 
+# --------------------------------------------------------------------------- validation (logged trips)
+
+#: Half-width of the parity plot's band [%]: simulated within +-4 % of measured energy.
+VALIDATION_BAND_PCT = 4.0
+#: Colours of the two sides in the trip traces.
+SIMULATED_COLOUR = PALETTE[0]
+MEASURED_COLOUR = PALETTE[1]
+#: Marker colour per season (None: not known).
+SEASON_COLOURS = {"summer": "#E69F00", "winter": "#56B4E9", None: "#555555"}
+#: Marker per HVAC mode of the run.
+HVAC_MARKERS = {"measured": "o", "model": "s", "none": "^"}
+#: Where a set of logged trips keeps its index (``trips.csv``, a ``season`` column).
+TRIP_INDEX = "trips.csv"
+
+
+@dataclass(frozen=True)
+class TripRow:
+    """A run of a logged trip against its log, as ``results.json`` gives it."""
+
+    outcome: RunOutcome
+    run: str  #: the run's name (or id)
+    trip: str  #: the trip (the cycle's name)
+    season: str | None  #: from the trip set's index, when it says
+    hvac: str  #: the HVAC load of the run: measured, model or none
+    distance_km: float | None  #: measured distance
+    energy_measured_wh: float | None
+    energy_simulated_wh: float
+    deviation_pct: float | None  #: simulated against measured energy
+    soc_end_measured: float | None
+    soc_end_simulated: float
+
+    @property
+    def soc_end_diff_pts(self) -> float | None:
+        """Simulated minus measured end SOC [SOC points, %]."""
+        if self.soc_end_measured is None:
+            return None
+        return (self.soc_end_simulated - self.soc_end_measured) * 100.0
+
+
+@functools.cache
+def _seasons(index: Path) -> dict[str, str]:
+    """trip -> season of a trip set's ``trips.csv`` (empty when it has no such column)."""
+    import csv
+
+    try:
+        with index.open(encoding="utf-8", newline="") as f:
+            return {
+                r["trip"]: r["season"].strip().lower()
+                for r in csv.DictReader(f)
+                if r.get("trip") and (r.get("season") or "").strip()
+            }
+    except (OSError, KeyError, csv.Error, UnicodeDecodeError):
+        return {}
+
+
+def trip_season(o: RunOutcome) -> str | None:
+    """The season of a logged trip, where its set's index (``trips.csv``, column
+    ``season``) says: beside the trip files, or one folder up. None when unknown.
+
+    For the bundled sets the index is ``cycles/measured/<set>/trips.csv``
+    (``tum_i3``: ``TripA*`` summer, ``TripB*`` winter).
+    """
+    from evsim.resources import data_dir
+
+    src = o.cycle.source
+    if src.startswith("bundled:") and "/" in src:
+        group = src.removeprefix("bundled:").split("/")[0]
+        places = [data_dir("cycles") / "measured" / group / TRIP_INDEX]
+    elif src.startswith(("bundled:", "constant:")):
+        return None
+    else:
+        p = Path(src)
+        places = [p.parent / TRIP_INDEX, p.parent.parent / TRIP_INDEX]
+    for index in places:
+        season = _seasons(index).get(o.cycle.name)
+        if season:
+            return season
+    return None
+
+
+def validation_rows(sr: ScenarioResult) -> list[TripRow]:
+    """One row per run of a logged trip (``measured`` in results.json), in run order."""
+    rows = []
+    for o in sr.runs:
+        if o.cycle.measured is None:
+            continue
+        s = o.summary()
+        meas, sim, dev = s["measured"], s["simulated"], s["deviation_pct"]
+        rows.append(
+            TripRow(
+                outcome=o,
+                run=o.spec.name or o.id,
+                trip=o.cycle.name,
+                season=trip_season(o),
+                hvac=str(sim["hvac"]),
+                distance_km=meas["distance_km"],
+                energy_measured_wh=meas["energy_wh"],
+                energy_simulated_wh=sim["energy_wh"],
+                deviation_pct=dev["energy_wh"],
+                soc_end_measured=meas["soc_end"],
+                soc_end_simulated=sim["soc_end"],
+            )
+        )
+    return rows
+
+
+def worst_trip(rows: Sequence[TripRow]) -> TripRow | None:
+    """The row with the largest |energy deviation| (the first of equals); None if none has one."""
+    rated = [r for r in rows if r.deviation_pct is not None]
+    return max(rated, key=lambda r: abs(r.deviation_pct or 0.0)) if rated else None
+
+
+def _hvac_label(mode: str) -> str:
+    return {"measured": "measured HVAC", "model": "HVAC model", "none": "no HVAC"}.get(
+        mode, f"HVAC {mode}"
+    )
+
+
+def _framed_legend(target: Any, *args: Any, **kw: Any) -> Any:
+    """A legend with a white frame (the report's other legends go without)."""
+    leg = target.legend(*args, frameon=True, fancybox=False, framealpha=0.95, **kw)
+    leg.get_frame().set_edgecolor("#999999")
+    leg.get_frame().set_linewidth(0.5)
+    return leg
+
+
+def _marker_entries(ax: Axes) -> tuple[list[Any], list[str]]:
+    """Legend entries whose markers show their face colour (the season), not the line colour."""
+    from matplotlib.lines import Line2D
+
+    handles, labels = ax.get_legend_handles_labels()
+    out = [
+        Line2D(
+            [],
+            [],
+            ls="none",
+            marker=h.get_marker(),
+            ms=5.0,
+            mfc=h.get_markerfacecolor(),
+            mec=h.get_markeredgecolor(),
+            mew=h.get_markeredgewidth(),
+        )
+        if isinstance(h, Line2D) and h.get_linestyle() in ("None", "none", "")
+        else h
+        for h in handles
+    ]
+    return out, labels
+
+
+def fig_validation_parity(rows: Sequence[TripRow]) -> ReportFigure | None:
+    """Simulated against measured pack energy, one point per trip run, 1:1 line and +-4 % band."""
+    pts = [r for r in rows if r.energy_measured_wh is not None]
+    if not pts:
+        return None
+    x = np.array([r.energy_measured_wh for r in pts], dtype=float) / 1000.0
+    y = np.array([r.energy_simulated_wh for r in pts], dtype=float) / 1000.0
+    hi = float(max(x.max(), y.max(), 0.0)) * 1.08 or 1.0
+    lo = min(0.0, float(min(x.min(), y.min())) * 1.08)
+    fig = _new_figure(3.7, "val-parity", left=2.0, right=1.9, top=0.1, bottom=0.45)
+    ax = fig.add_subplot()
+    line = np.array([lo, hi])
+    band = VALIDATION_BAND_PCT / 100.0
+    ax.fill_between(
+        line,
+        line * (1 - band),
+        line * (1 + band),
+        color="#cccccc",
+        alpha=0.45,
+        lw=0,
+        label=f"\u00b1{VALIDATION_BAND_PCT:g} %",
+    )
+    ax.plot(line, line, color="black", lw=0.8, label="1:1 (simulated = measured)")
+    seen: set[tuple[str | None, str]] = set()
+    for r, xi, yi in zip(pts, x, y, strict=True):
+        k = (r.season, r.hvac)
+        label = None
+        if k not in seen:
+            seen.add(k)
+            label = ", ".join(s for s in (r.season, _hvac_label(r.hvac)) if s)
+        ax.plot(
+            xi,
+            yi,
+            ls="none",
+            marker=HVAC_MARKERS.get(r.hvac, "D"),
+            ms=5.0,
+            mfc=SEASON_COLOURS.get(r.season, SEASON_COLOURS[None]),
+            mec="black",
+            mew=0.5,
+            label=label,
+        )
+    w = worst_trip(pts)
+    if w is not None and w.energy_measured_wh is not None:
+        ax.annotate(
+            mpl_text(f"{w.trip} ({w.deviation_pct:+.1f} %)", MAX_LABEL),
+            (w.energy_measured_wh / 1000.0, w.energy_simulated_wh / 1000.0),
+            xytext=(6, -10),
+            textcoords="offset points",
+            fontsize=6.8,
+        )
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("measured pack energy [kWh]")
+    ax.set_ylabel("simulated pack energy [kWh]")
+    _framed_legend(ax, *_marker_entries(ax), loc="upper left")
+    return ReportFigure(
+        "val-parity",
+        "validation",
+        "Simulated against measured pack energy, every logged trip",
+        "Energy at the battery terminals over each trip (discharge positive): the log's "
+        "integral of U I against the simulation's. Points on the black line agree; the grey band "
+        f"is \u00b1{VALIDATION_BAND_PCT:g} % of the measured energy. Colour: season (where the "
+        "trip set's index says); marker: the run's HVAC load. The worst trip is labelled.",
+        _svg(fig),
+    )
+
+
+def summary_groups(rows: Sequence[TripRow]) -> list[tuple[str, list[TripRow], bool]]:
+    """The groups the validation summarises: ``(label, rows, is_total)``.
+
+    Per HVAC mode (when the runs differ in it) all trips, then each season
+    apart when the trips span more than one (a trip whose season is unknown
+    goes to ``season unknown``); without seasons no split.
+    """
+    modes = list(dict.fromkeys(r.hvac for r in rows))
+    out: list[tuple[str, list[TripRow], bool]] = []
+    for m in modes:
+        rs = [r for r in rows if r.hvac == m]
+        prefix = f"{_hvac_label(m)}, " if len(modes) > 1 else ""
+        out.append((f"{prefix}all trips", rs, True))
+        seasons = list(dict.fromkeys(r.season for r in rs))
+        if len(seasons) > 1:
+            for se in seasons:
+                label = f"{prefix}{se or 'season unknown'}"
+                out.append((label, [r for r in rs if r.season == se], False))
+    return out
+
+
+def fig_validation_errors(rows: Sequence[TripRow]) -> ReportFigure | None:
+    """The per-trip energy deviations as a strip, one row per group, with each group's mean."""
+    rated = [r for r in rows if r.deviation_pct is not None]
+    if not rated:
+        return None
+    every = summary_groups(rated)
+    parts = [(g, rs) for g, rs, total in every if not total]
+    groups = parts or [(g, rs) for g, rs, _ in every]  # by season where known
+    labels = [mpl_text(g, MAX_LABEL) for g, _ in groups]
+    n = len(groups)
+    fig = _new_figure(
+        1.15 + 0.42 * n, "val-errors", left=_label_width_in(labels), top=0.1, bottom=0.7
+    )
+    ax = fig.add_subplot()
+    ax.axvspan(
+        -VALIDATION_BAND_PCT,
+        VALIDATION_BAND_PCT,
+        color="#cccccc",
+        alpha=0.45,
+        lw=0,
+        label=f"\u00b1{VALIDATION_BAND_PCT:g} %",
+    )
+    ax.axvline(0.0, color="black", lw=0.8)
+    first = True
+    for i, (_, rs) in enumerate(groups):
+        d = np.array([r.deviation_pct for r in rs], dtype=float)
+        # a deterministic spread: points of one row alternate above and below its line
+        k = np.arange(len(d))
+        dy = np.where(k % 2 == 0, 1, -1) * ((k + 1) // 2) * 0.06
+        yy = n - 1 - i + np.clip(dy, -0.3, 0.3)
+        colours = [SEASON_COLOURS.get(r.season, SEASON_COLOURS[None]) for r in rs]
+        ax.scatter(d, yy, s=16, c=colours, edgecolors="black", linewidths=0.5, zorder=3)
+        ax.plot(
+            [d.mean()] * 2,
+            [n - 1 - i - 0.35, n - 1 - i + 0.35],
+            color="black",
+            lw=1.6,
+            label="mean" if first else None,
+        )
+        first = False
+    for season in dict.fromkeys(r.season for r in rated):
+        ax.scatter(
+            [],
+            [],
+            s=16,
+            c=SEASON_COLOURS.get(season, SEASON_COLOURS[None]),
+            edgecolors="black",
+            linewidths=0.5,
+            label=f"trip, {season}" if season else "trip",
+        )
+    lim = max(
+        float(np.max(np.abs([r.deviation_pct for r in rated]))) * 1.1, 2 * VALIDATION_BAND_PCT
+    )
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-0.6, n - 0.4)
+    ax.set_yticks(range(n), labels[::-1])
+    ax.grid(axis="y", visible=False)
+    ax.set_xlabel("simulated against measured pack energy [%]")
+    _framed_legend(
+        fig, *_legend_entries(ax), loc="lower center", ncols=4, bbox_to_anchor=(0.5, 0.0)
+    )
+    return ReportFigure(
+        "val-errors",
+        "validation",
+        "The energy deviation of every trip",
+        "Simulated against measured pack energy per trip [%], grouped as in the summary table "
+        f"(season where known, HVAC load when the runs differ in it); bars: group means; grey: "
+        f"\u00b1{VALIDATION_BAND_PCT:g} %.",
+        _svg(fig),
+    )
+
+
+def fig_validation_worst(row: TripRow) -> ReportFigure:
+    """Battery power and SOC of one trip, measured and simulated, over the whole trip."""
+    o = row.outcome
+    log = o.cycle.measured
+    if log is None:
+        raise ValueError(f"run {o.id!r} has no measured log")
+    s = _series(o)
+    t = s["time_s"]
+    t0 = float(t[0] - s["dt_s"][0])
+    fig = _new_figure(4.0, f"val-worst-{o.id}", top=0.1, bottom=0.45, hspace=0.12)
+    a, b = fig.subplots(2, 1, sharex=True)
+    _flow(
+        a, t, s["battery_power_w"] / 1000.0, t0, color=SIMULATED_COLOUR, lw=0.8, label="simulated"
+    )
+    lt = log.time_s
+    if "battery_power_mean_w" in log.columns:
+        p = log.columns["battery_power_mean_w"]
+        ok = np.isfinite(p)
+        # the mean over [t, t + 1 s): held from each sample to the next
+        xs = np.repeat(lt[ok], 2)[1:]
+        ys = np.repeat(p[ok], 2)[:-1]
+        _line(a, xs, ys / 1000.0, color=MEASURED_COLOUR, lw=0.8, label="measured")
+    elif "battery_voltage_v" in log.columns and "battery_current_a" in log.columns:
+        p = log.columns["battery_voltage_v"] * log.columns["battery_current_a"]
+        ok = np.isfinite(p)
+        _line(a, lt[ok], p[ok] / 1000.0, color=MEASURED_COLOUR, lw=0.8, label="measured")
+    a.axhline(0.0, color="black", lw=0.4)
+    a.set_ylabel("battery power [kW]")
+    b.plot(
+        np.concatenate(([t0], t)),
+        np.concatenate(([o.vehicle.battery.initial_soc], s["soc"])) * 100.0,
+        color=SIMULATED_COLOUR,
+        lw=1.0,
+        label="simulated",
+    )
+    if "soc_pct" in log.columns:
+        soc = log.columns["soc_pct"]
+        ok = np.isfinite(soc)
+        _line(b, lt[ok], soc[ok], color=MEASURED_COLOUR, lw=1.0, label="measured")
+    b.set_ylabel("SOC [%]")
+    b.set_xlabel("time [s]")
+    b.set_xlim(min(t0, 0.0), max(float(t[-1]), float(lt[-1])))
+    _framed_legend(a, loc="upper right", ncols=2)
+    _framed_legend(b, loc="upper right", ncols=2)
+    dev = f"{row.deviation_pct:+.1f} %" if row.deviation_pct is not None else "n/a"
+    return ReportFigure(
+        f"val-worst-{slug(o.id)}",
+        "validation",
+        f"The worst trip, {row.trip} ({row.run}): battery power and SOC, measured and simulated",
+        f"The trip whose simulated pack energy deviates most from the log's ({dev}). Battery "
+        "power positive when the pack discharges; the measured power is the log's mean over "
+        "each second, held over it; the simulated one is constant within each step. Lines drawn "
+        f"with at most {MAX_POINTS} points (min/max decimation).",
+        _svg(fig),
+    )
+
+
+def validation_figures(sr: ScenarioResult) -> list[ReportFigure]:
+    """The validation section's figures (none when no run has a log)."""
+    rows = validation_rows(sr)
+    if not rows:
+        return []
+    out = [f for f in (fig_validation_parity(rows), fig_validation_errors(rows)) if f is not None]
+    w = worst_trip(rows)
+    if w is not None and _has_series(w.outcome):
+        out.append(fig_validation_worst(w))
+    return out
+
 
 def scenario_figures(
     sr: ScenarioResult, timings: dict[str, float] | None = None
@@ -1002,6 +1388,12 @@ def scenario_figures(
                 timings[f"figure:{name}"] = time.perf_counter() - t
             if f is not None:
                 out.append(f)
+        t = time.perf_counter()
+        val = validation_figures(sr)
+        if val:  # logged trips only: other reports keep their timings as they were
+            out += val
+            if timings is not None:
+                timings["figure:validation"] = time.perf_counter() - t
     return out
 
 

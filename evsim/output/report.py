@@ -16,6 +16,12 @@ unescaped unless the template marks it as code) in Typst.
 
 Deviations are coloured by one rule in both outputs (:func:`tolerance_class`):
 |dev| <= 1 % green, <= 5 % amber, above red.
+
+A scenario with runs of logged trips (``measured`` in ``results.json``) gets a
+section "Validation against measured trips" (:func:`_validation`): a table per
+trip run, summary lines by HVAC mode and season, and the figures of
+:func:`evsim.output.figures.validation_figures`. Other scenarios (the paper's)
+do not get it, and their reports stay byte for byte as they were.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from __future__ import annotations
 import functools
 import math
 import platform
+import statistics
 import tempfile
 import time
 import warnings
@@ -943,6 +950,99 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
     return out
 
 
+# --------------------------------------------------------------------------- validation
+
+
+def _pct(x: float | None) -> str:
+    return DASH if x is None or not math.isfinite(x) else f"{x:.2f} %"
+
+
+def _validation(sr: ScenarioResult) -> dict[str, Any] | None:
+    """The section "Validation against measured trips": None unless some run has a log.
+
+    Every value comes from the runs' ``measured``, ``simulated`` and
+    ``deviation_pct`` (what ``results.json`` holds); the season from the trip
+    set's index where it says (:func:`evsim.output.figures.trip_season`).
+    """
+    rows = F.validation_rows(sr)
+    if not rows:
+        return None
+    table = []
+    for r in rows:
+        d = r.soc_end_diff_pts
+        table.append(
+            {
+                "run": r.run,
+                "trip": r.trip,
+                "season": r.season or DASH,
+                "distance": fmt(r.distance_km, ".2f"),
+                "measured": fmt(r.energy_measured_wh, ".0f"),
+                "simulated": fmt(r.energy_simulated_wh, ".0f"),
+                "dev": dev_cell(r.deviation_pct),
+                "soc_measured": fmt(
+                    None if r.soc_end_measured is None else r.soc_end_measured * 100.0, ".1f"
+                ),
+                "soc_simulated": fmt(r.soc_end_simulated * 100.0, ".1f"),
+                "soc_diff": DASH if d is None else f"{d:+.1f}",
+                "hvac": r.hvac,
+            }
+        )
+    rated = [r for r in rows if r.deviation_pct is not None]
+    summary = []
+    for label, rs, total in F.summary_groups(rated):
+        devs = [float(r.deviation_pct or 0.0) for r in rs]
+        soc = [abs(d) for r in rs if (d := r.soc_end_diff_pts) is not None]
+        w = F.worst_trip(rs)
+        summary.append(
+            {
+                "group": label,
+                "total": total,
+                "n": str(len(rs)),
+                "mean_abs": _pct(statistics.fmean(abs(x) for x in devs)),
+                "bias": fmt_dev(statistics.fmean(devs)),
+                "median": fmt_dev(statistics.median(devs)),
+                "worst": dev_cell(None if w is None else w.deviation_pct),
+                "worst_trip": "" if w is None else w.trip,
+                "soc_abs": fmt(statistics.fmean(soc), ".1f") if soc else DASH,
+            }
+        )
+    w = F.worst_trip(rows)
+    seasons = sorted({r.season for r in rows if r.season})
+    return {
+        "rows": table,
+        "summary": summary,
+        "n_trips": len({r.trip for r in rows}),
+        "n_runs": len(rows),
+        "n_rated": len(rated),
+        "band_pct": fmt(F.VALIDATION_BAND_PCT, "g"),
+        "worst": None
+        if w is None
+        else {
+            "trip": w.trip,
+            "run": w.run,
+            "dev": fmt_dev(w.deviation_pct),
+            "dev_pct": w.deviation_pct,
+        },
+        "seasons": ", ".join(seasons),
+    }
+
+
+def _validation_finding(v: dict[str, Any]) -> dict[str, str]:
+    parts = [
+        f"{s['group']}: mean |dev| {s['mean_abs']}, median {s['median']}, worst "
+        f"{s['worst']['text']} ({s['worst_trip']})"
+        for s in v["summary"]
+        if s["total"]
+    ]
+    w = v["worst"]
+    return {
+        "text": f"Validation against {v['n_trips']} measured trip(s) ({v['n_runs']} run(s)), pack "
+        f"energy simulated against measured: " + "; ".join(parts) + ". "
+        "See Validation against measured trips.",
+        "cls": tolerance_class(w["dev_pct"] if w else None),
+    }
+
+
 def report_context(sr: ScenarioResult) -> dict[str, Any]:
     """Everything the templates print, formatted once (HTML and PDF show the same strings)."""
     sc = sr.scenario
@@ -965,8 +1065,11 @@ def report_context(sr: ScenarioResult) -> dict[str, Any]:
         "repro": _repro(sr),
         "studies": _studies(sr),
         "energy": _energy(sr),
+        "validation": _validation(sr),
     }
     ctx["findings"] = _findings(ctx, sr)
+    if ctx["validation"] is not None:
+        ctx["findings"].append(_validation_finding(ctx["validation"]))
     return ctx
 
 
@@ -1009,7 +1112,7 @@ def _energy(sr: ScenarioResult) -> dict[str, Any]:
 # --------------------------------------------------------------------------- figures
 
 #: Where figures go: sections of the report in the order they appear ("other" last).
-FIGURE_SECTIONS = ("vehicle", "table2", "timeseries", "table3", "other")
+FIGURE_SECTIONS = ("vehicle", "table2", "validation", "timeseries", "table3", "other")
 
 
 def report_figures(
@@ -1027,7 +1130,8 @@ def report_figures(
         "gear-ratio": "table3",
     }
     for f in figs:
-        by[place.get(f.key, "timeseries" if f.key.startswith("ts-") else "other")].append(f)
+        default = "validation" if f.key.startswith("val-") else "other"
+        by[place.get(f.key, "timeseries" if f.key.startswith("ts-") else default)].append(f)
     for st in ctx["studies"]:
         t = time.perf_counter()
         sf = F.with_rc(lambda st=st: F.study_figures(st["name"], st["key"], st["summary"]))
@@ -1042,6 +1146,7 @@ def _numbered(ctx: dict[str, Any], by: dict[str, list[ReportFigure]]) -> dict[st
     order = [
         *by["vehicle"],
         *by["table2"],
+        *by["validation"],
         *by["timeseries"],
         *by["table3"],
         *(f for st in ctx["studies"] for f in st.get("figures", [])),
