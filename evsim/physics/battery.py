@@ -166,3 +166,27 @@ def internal_resistance_ohm(
     if not has_table:
         return constant_ohm
     return lookup_2d(soc_grid, temperature_grid_c, resistance, soc, temperature_c)
+
+
+@equation
+def charge_to_full_power_w(
+    soc: float,
+    soc_max: float,
+    capacity_c: float,
+    dt_s: float,
+    open_circuit_voltage_v: float,
+    resistance_ohm: float,
+) -> float:
+    r"""Charging power at the terminals that fills the pack to ``soc_max`` in exactly ``dt_s`` [W] (>= 0).
+
+    .. math:: I_{max} = \frac{(SOC_{max} - SOC)\,Q_N}{\Delta t},\qquad
+              P = U_{B0} I_{max} + R_{Bi} I_{max}^2
+
+    The step's charge is capped at what the pack can still take: with this
+    power at the terminals, eq. (13) gives the current :math:`-I_{max}` and the
+    step ends exactly at :math:`SOC_{max}` (eq. 14). 0 for a pack already full.
+    """
+    if soc >= soc_max:
+        return 0.0
+    i_max = (soc_max - soc) * capacity_c / dt_s
+    return open_circuit_voltage_v * i_max + resistance_ohm * i_max * i_max

@@ -481,7 +481,6 @@ def kernel(
     ocv_soc, ocv_tab, r_soc, r_temp, ch_soc, ch_temp = tables1
     r_tab, ch_tab = tables2
     has_ext = ext.shape[1] > 0
-    state = has_ocv or has_r or has_ch or soc_max < 1.0 or soc_initial >= soc_max
     u0_const, r_const = u0, r_batt
     radius = diameter / 2.0
     p_limit = bat.max_discharge_power_w(u0, r_batt)
@@ -558,27 +557,27 @@ def kernel(
         aux = auxiliary_w + hvac
         full_pack = charge_limited = False
         curtailed = 0.0
-        if state:
-            soc = bat.soc_from_charge(q, capacity_c, soc_initial)
-            u0 = bat.open_circuit_voltage_v(u0_const, has_ocv, ocv_soc, ocv_tab, soc)
-            r_batt = bat.internal_resistance_ohm(r_const, has_r, r_soc, r_temp, r_tab, soc, t_b)
-            p_limit = bat.max_discharge_power_w(u0, r_batt)
-            if aux + p_elec < 0.0:
-                ch_max = bat.charge_power_limit_w(
-                    soc, soc_max, has_ch, ch_soc, ch_temp, ch_tab, t_b
-                )
-                if -(aux + p_elec) > ch_max:
-                    # the pack takes no more: recuperation curtailed, the friction brakes take it
-                    full_pack = soc >= soc_max
-                    charge_limited = not full_pack
-                    p_elec_new = -ch_max - aux
-                    p_motor_new = p_elec_new / eta if eta > 0 else 0.0
-                    p_drive_new = drv.wheel_power_from_motor_w(p_motor_new, eta_gb)
-                    curtailed = p_drive_new - p_drive
-                    p_elec, p_motor, p_drive = p_elec_new, p_motor_new, p_drive_new
-                    t_motor = drv.torque_from_power_nm(p_motor, omega)
-                    p_brake = p_drive - p_wheel
-                    gb_loss = p_motor - p_drive
+        # the pack's state at the step's start (eq. 14)
+        soc = bat.soc_from_charge(q, capacity_c, soc_initial)
+        u0 = bat.open_circuit_voltage_v(u0_const, has_ocv, ocv_soc, ocv_tab, soc)
+        r_batt = bat.internal_resistance_ohm(r_const, has_r, r_soc, r_temp, r_tab, soc, t_b)
+        p_limit = bat.max_discharge_power_w(u0, r_batt)
+        if aux + p_elec < 0.0:
+            ch_table = bat.charge_power_limit_w(soc, soc_max, has_ch, ch_soc, ch_temp, ch_tab, t_b)
+            ch_full = bat.charge_to_full_power_w(soc, soc_max, capacity_c, h, u0, r_batt)
+            ch_max = min(ch_table, ch_full)
+            if -(aux + p_elec) > ch_max:
+                # the pack takes no more: recuperation curtailed, the friction brakes take it
+                full_pack = ch_full <= ch_table
+                charge_limited = not full_pack
+                p_elec_new = -ch_max - aux
+                p_motor_new = p_elec_new / eta if eta > 0 else 0.0
+                p_drive_new = drv.wheel_power_from_motor_w(p_motor_new, eta_gb)
+                curtailed = p_drive_new - p_drive
+                p_elec, p_motor, p_drive = p_elec_new, p_motor_new, p_drive_new
+                t_motor = drv.torque_from_power_nm(p_motor, omega)
+                p_brake = p_drive - p_wheel
+                gb_loss = p_motor - p_drive
         demand = aux + p_elec
         over_battery = demand > p_limit
         p_batt = min(demand, p_limit)

@@ -185,16 +185,18 @@ def _check_step_model(veh, v0, v1, dt, slope, payload, aux) -> None:
     with np.errstate(invalid="ignore"):
         lim = np.where(np.isfinite(t_cap), t_cap * omega, np.inf)
     assert np.all(recup <= lim * (1 + 1e-12) + 1e-9), "recuperation torque limit"
-    # a full pack (SOC at its upper limit at the step's start, eq. 14 from the kernel's own
-    # currents) takes no charge: recuperation only as far as the auxiliary load uses it
-    soc = ba.initial_soc - np.r_[0.0, np.cumsum(k["battery_current_a"] * dt)[:-1]] / ba.capacity_c
+    # a full pack (eq. 14 from the kernel's own currents) takes no more charge: a step that
+    # would fill it past its upper limit ends exactly there, a step that starts full takes none
+    q_end = np.cumsum(k["battery_current_a"] * dt)
+    soc = ba.initial_soc - np.r_[0.0, q_end[:-1]] / ba.capacity_c
+    soc_end = ba.initial_soc - q_end / ba.capacity_c
     full = k["full_pack"]
-    assert np.all(soc[full] >= ba.soc_max), "full_pack only at the upper SOC limit"
-    close(k["battery_power_w"][full], 0.0, "a full pack takes no charge")
-    charging = (aux + k["motor_elec_power_w"] < 0) | full
-    assert np.array_equal(full, charging & (soc >= ba.soc_max)), (
-        "every charging step of a full pack"
-    )
+    assert np.all(soc_end <= ba.soc_max * (1 + 1e-12)), "SOC never above its upper limit"
+    np.testing.assert_allclose(soc_end[full], ba.soc_max, rtol=1e-9, err_msg="fills to the limit")
+    at_limit = soc >= ba.soc_max
+    close(k["battery_power_w"][full & at_limit], 0.0, "a full pack takes no charge")
+    charging = aux + k["motor_elec_power_w"] < 0
+    assert np.all(full[charging & at_limit]), "every charging step of a full pack is flagged"
     assert not k["charge_limited"].any(), "no charge-limit table here"
     close(k["recuperation_curtailed_w"][~full], 0.0, "nothing curtailed below the limit")
     uncapped = braking & ~full & (recup < np.minimum(rg.max_power_w, lim) * (1 - 1e-9))

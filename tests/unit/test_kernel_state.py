@@ -100,9 +100,13 @@ def test_constant_pack_results_do_not_depend_on_q0_below_a_full_pack(e2o_const):
         assert not k["full_pack"].any()
     for q0, first_full in ((0.0, 0), (1000.0, 14)):  # 1000 C / 75 A: full from step 14
         full = steps(e2o_const, v, slope, q0=q0)
-        assert np.flatnonzero(full["full_pack"])[0] == first_full
+        flagged = np.flatnonzero(full["full_pack"])
+        # the step that fills the pack is cut at the limit (flagged), the steps after take none
+        assert flagged[0] == max(first_full - 1, 0) if q0 > 0 else flagged[0] == 0
         np.testing.assert_array_equal(full["full_pack"][first_full:30], True)
         assert full["battery_power_w"][first_full] == 0.0 != ref["battery_power_w"][first_full]
+        q_end = q0 + np.cumsum(full["battery_current_a"])  # 1 s steps
+        assert q_end.min() >= -1e-9 * e2o_const.battery.capacity_c  # never above SOC 1
 
 
 def test_constant_pack_below_full_does_not_depend_on_q0(e2o_const):
@@ -160,12 +164,18 @@ def test_full_pack_flags_curtails_and_balances(e2o_const, soc_max, soc0):
     soc = soc_at_step_starts(veh, k)
     at_limit = soc[:-1] >= veh.battery.soc_max
     charging = free["battery_power_w"] < 0.0
-    np.testing.assert_array_equal(k["full_pack"], at_limit & charging)
-    assert k["full_pack"].sum() > 100  # most of both downhill stretches
-    assert not k["charge_limited"].any()
     fp = k["full_pack"]
-    np.testing.assert_array_equal(k["battery_power_w"][fp], 0.0)
-    np.testing.assert_array_equal(k["battery_current_a"][fp], 0.0)
+    # every charging step of a full pack is flagged, and so is the step that fills it (cut at
+    # the limit): it ends exactly at soc_max
+    assert np.all(fp[at_limit & charging])
+    filling = fp & ~at_limit
+    assert filling.sum() <= 2  # one per downhill stretch at most
+    np.testing.assert_allclose(soc[1:][filling], veh.battery.soc_max, rtol=1e-12)
+    assert fp.sum() > 100  # most of both downhill stretches
+    assert not k["charge_limited"].any()
+    full = fp & at_limit
+    np.testing.assert_array_equal(k["battery_power_w"][full], 0.0)
+    np.testing.assert_array_equal(k["battery_current_a"][full], 0.0)
     # the curtailed recuperation goes to the friction brakes
     assert np.all(k["recuperation_curtailed_w"][fp] > 0.0)
     np.testing.assert_array_equal(k["recuperation_curtailed_w"][~fp], 0.0)
@@ -182,39 +192,20 @@ def test_full_pack_flags_curtails_and_balances(e2o_const, soc_max, soc0):
 
 
 @pytest.mark.parametrize(("soc_max", "soc0"), FULL_PACKS)
-def test_full_pack_soc_never_exceeds_soc_max_by_more_than_a_step(e2o_const, soc_max, soc0):
-    """The limit is read at each step's start: a step that starts below soc_max may end one
-    step's charge above it (about 1e-4 here), never more."""
-    veh, k, free = full_pack_run(e2o_const, soc0, soc_max)
-    soc = soc_at_step_starts(veh, k)
-    one_step = np.max(np.abs(free["battery_current_a"])) * 1.0 / veh.battery.capacity_c
-    assert soc.max() <= veh.battery.soc_max + one_step * (1 + 1e-9)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: the step that starts just below soc_max charges in full, so the SOC ends up "
-    "to one step's charge above soc_max (4e-5 at soc_max 0.95); the kernel reads the limit "
-    "only at the step's start and does not cut the step's charge at soc_max",
-)
-def test_full_pack_soc_never_above_soc_max(e2o_const):
-    veh, k, _ = full_pack_run(e2o_const, 0.949, 0.95)
+def test_full_pack_soc_never_above_soc_max(e2o_const, soc_max, soc0):
+    """A step that would fill the pack past soc_max is cut at it: the SOC never exceeds it."""
+    veh, k, _ = full_pack_run(e2o_const, soc0, soc_max)
     soc = soc_at_step_starts(veh, k)
     assert k["full_pack"].any()
-    assert soc.max() <= veh.battery.soc_max + 1e-12
+    assert soc.max() <= veh.battery.soc_max * (1 + 1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: with soc_max = 1, no tables and SOC_0 < 1 the kernel never evaluates the SOC "
-    "(kernel.py: state = ... or soc_max < 1.0 or soc_initial >= soc_max), so charging is "
-    "never curtailed: the e2o started at SOC 0.999 ends a downhill at SOC 1.02",
-)
 def test_full_pack_limit_applies_to_a_constant_pack_started_below_full(e2o_const):
+    """The e2o started at SOC 0.999 fills on the downhill and stops at SOC 1."""
     veh, k, _ = full_pack_run(e2o_const, 0.999)
     soc = soc_at_step_starts(veh, k)
     assert k["full_pack"].any()
-    assert soc.max() <= 1.0 + 1e-3  # at most a few steps' charge above full
+    assert soc.max() <= 1.0 + 1e-12
 
 
 # --------------------------------------------------------------------------- (d) charge limit
