@@ -154,7 +154,7 @@ def full_pack_run(veh, soc0, soc_max=1.0):  # type: ignore[no-untyped-def]
     return veh, k, free
 
 
-FULL_PACKS = [(1.0, 1.0), (0.95, 0.95), (0.95, 0.949)]  # (soc_max, SOC_0)
+FULL_PACKS = [(1.0, 1.0), (1.0, 0.999), (0.95, 0.95), (0.95, 0.949)]  # (soc_max, SOC_0)
 
 
 @pytest.mark.parametrize(("soc_max", "soc0"), FULL_PACKS)
@@ -165,11 +165,12 @@ def test_full_pack_flags_curtails_and_balances(e2o_const, soc_max, soc0):
     at_limit = soc[:-1] >= veh.battery.soc_max
     charging = free["battery_power_w"] < 0.0
     fp = k["full_pack"]
-    # every charging step of a full pack is flagged, and so is the step that fills it (cut at
-    # the limit): it ends exactly at soc_max
-    assert np.all(fp[at_limit & charging])
+    # flagged exactly: every charging step of a full pack, and the step whose charge would
+    # carry the pack past soc_max (cut at the limit: it ends exactly at soc_max)
+    overfill = soc[:-1] - free["battery_current_a"] * k["dt_s"] / veh.battery.capacity_c
+    np.testing.assert_array_equal(fp, charging & (at_limit | (overfill > veh.battery.soc_max)))
     filling = fp & ~at_limit
-    assert filling.sum() <= 2  # one per downhill stretch at most
+    assert 1 <= filling.sum() <= 2  # one per downhill stretch that fills it
     np.testing.assert_allclose(soc[1:][filling], veh.battery.soc_max, rtol=1e-12)
     assert fp.sum() > 100  # most of both downhill stretches
     assert not k["charge_limited"].any()
