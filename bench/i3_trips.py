@@ -20,11 +20,15 @@ Benchmark only (issue 13 item 6; issue 15 item 4); evsim never imports this.
    ``tools/fit_bmw_i3.py`` (each trip predicted with the drive unknowns fitted on the other
    19), with measured HVAC and with the HVAC model. FASTSim's are its published-data runs
    (``bench/FASTSIM.md``, last section; nothing fitted): its default run, and with
-   ``--no-summer-heating``. The latter is the counterpart of evsim's heater plausibility
-   rule (``evsim.runs.runner.heater_implausible``): evsim replaces a summer heater signal
-   that exceeds the pack's standstill draw by the heating half of its HVAC model, which is
-   zero at the summer trips' ambient temperatures; FASTSim's option drops the summer
-   heater signal. The report prints which summer trips evsim's rule flagged.
+   ``--no-summer-heating`` (the heater signal dropped on all 11 summer trips). Neither is
+   quite evsim's heater plausibility rule (``evsim.runs.runner.heater_implausible``),
+   which replaces the heater signal only where it exceeds the pack's standstill draw (4
+   summer trips), by the heating half of its HVAC model (zero above 19.75 degC, so a few
+   tens of Wh at most on these trips; printed per trip). The column "FS rule" is the
+   counterpart: ``--no-summer-heating`` on the trips evsim flags, the default on the rest.
+   Every column is against the same measurement, the log's int U I dt (evsim's
+   ``runs[].measured.energy_wh``); ``fastsim_trips.py``'s own ``deviation_pct`` uses
+   ``trips.csv`` (the trips where the two differ by > 0.5 % are named).
 3. ``bench/results_i3_trips.json`` receives every figure, with a provenance record.
 
 Error = simulated / measured pack energy - 1 [%], discharge positive, both simulators at
@@ -73,6 +77,7 @@ COLUMNS = (
     ("evsim_model_hvac", "evsim CV, HVAC model"),
     ("fastsim_default", "FASTSim, default"),
     ("fastsim_no_summer_heating", "FASTSim, --no-summer-heating"),
+    ("fastsim_evsim_rule", "FASTSim, evsim's heater rule"),
 )
 
 
@@ -82,9 +87,11 @@ COLUMNS = (
 def evsim_runs() -> list[dict[str, Any]]:
     """The scenario's measured-HVAC runs, built once: id, vehicle, trace, settings, km, note."""
     # lazy: the evsim imports only when the benchmark runs (bench/run.py imports this module)
+    import numpy as np
+
     from evsim.inputs.scenario import load_scenario
     from evsim.runs.runner import preflight, run_one, trip_channels
-    from evsim.sim.engine import Trace
+    from evsim.sim.engine import Trace, simulate
 
     sc = load_scenario(SCENARIO)
     vehicles = preflight(sc)
@@ -94,24 +101,37 @@ def evsim_runs() -> list[dict[str, Any]]:
             continue
         o = run_one(sc, replace(spec, record=False), vehicles)
         cyc = o.cycle
-        trace = Trace(
-            cyc.time_s,
-            cyc.speed_mps,
-            cyc.grade_pct,
-            cyc.name,
-            trip_channels(cyc, o.hvac, o.vehicle),
-        )
+        # the channels as run_one builds them: from the vehicle before it drops its HVAC
+        # model (a replaced heater signal is that model's heating half)
+        hvac_model = vehicles.get(spec.overrides).hvac_model
+        channels = trip_channels(cyc, o.hvac, o.vehicle.with_(hvac_model=hvac_model))
+        trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name, channels)
         aux = o.vehicle.auxiliary_w if spec.auxiliary_w is None else spec.auxiliary_w
+        settings = spec.settings(aux, sc.tolerance_mps)
+        again = simulate(o.vehicle, trace, replace(settings, keep_series=False))
+        if abs(again.terminal_energy_j - o.result.terminal_energy_j) > 1e-9 * abs(
+            o.result.terminal_energy_j
+        ):
+            raise RuntimeError(f"{spec.id}: the rebuilt run does not reproduce run_one's energy")
         s = o.summary()
+        heater_wh = None
+        if o.hvac_note is not None:
+            # what evsim gives the heater instead of its log: HVAC channel - logged aircon,
+            # each sample held over the step that starts at it [Wh]
+            ac = cyc.measured.at("aircon_power_w", cyc.time_s)
+            ac = np.where(np.isfinite(ac), np.maximum(ac, 0.0), 0.0)
+            heater = trace.channels[:, 0] - ac
+            heater_wh = float(np.sum(heater[:-1] * np.diff(cyc.time_s)) / 3600.0)
         runs.append(
             {
                 "trip": spec.id,
                 "vehicle": o.vehicle,
                 "trace": trace,
-                "settings": spec.settings(aux, sc.tolerance_mps),
+                "settings": settings,
                 "steps": int(cyc.time_s.size - 1),
                 "distance_km": s["measured"]["distance_km"],
                 "hvac_note": o.hvac_note,
+                "modelled_heater_wh": heater_wh,
             }
         )
     return runs
@@ -297,6 +317,7 @@ def build_rows(
 ) -> list[dict[str, Any]]:
     km = {r["trip"]: r["distance_km"] for r in runs}
     notes = {r["trip"]: r["hvac_note"] for r in runs}
+    heater_wh = {r["trip"]: r["modelled_heater_wh"] for r in runs if r["hvac_note"]}
     fs = {label: {_trip_key(x["trip"]): x for x in doc["rows"]} for label, doc in fastsim.items()}
     rows = []
     for c in cv["cv_rows"]:
@@ -312,13 +333,19 @@ def build_rows(
             "evsim_heater_replaced": notes.get(k) is not None,
         }
         for label, by in fs.items():
-            x = by.get(k)
-            row[label] = None if x is None else x.get("deviation_pct")
-            if x is not None and x.get("energy_wh_measured"):
-                # both sides must compare with the same measurement (trips.csv / the log)
-                rel = x["energy_wh_measured"] / c["measured_wh"] - 1.0
-                if abs(rel) > MEASURED_AGREE:
-                    row.setdefault("measured_differs", {})[label] = x["energy_wh_measured"]
+            x = by.get(k) or {}
+            e = x.get("fastsim_energy_wh")
+            # against the same measurement as evsim's columns: the log's int U I dt
+            # (fastsim_trips.py's own deviation_pct uses trips.csv, kept in its JSON)
+            row[label] = None if e is None else (e / c["measured_wh"] - 1.0) * 100.0
+            table_wh = x.get("energy_wh_measured")
+            if table_wh and abs(table_wh / c["measured_wh"] - 1.0) > MEASURED_AGREE:
+                row["trips_csv_wh"] = table_wh
+        if fs:
+            row["fastsim_evsim_rule"] = row[
+                "fastsim_no_summer_heating" if row["evsim_heater_replaced"] else "fastsim_default"
+            ]
+        row["evsim_modelled_heater_wh"] = heater_wh.get(k)
         rows.append(row)
     return rows
 
@@ -371,8 +398,13 @@ def print_report(doc: dict[str, Any]) -> None:
     if "warning" in src:
         print(f"   WARNING: {src['warning']}")
     print(
-        "   FASTSim: published i3 data, nothing fitted (bench/FASTSIM.md). Its counterpart of "
-        "evsim's heater rule is --no-summer-heating (the module docstring says why)"
+        "   measured = the log's int U I dt (evsim's runs[].measured.energy_wh), in every column.\n"
+        "   ev meas / ev model: evsim held out, measured HVAC / HVAC model. SOC pt: evsim's end\n"
+        "   SOC error (measured HVAC, held out). FASTSim (published i3 data, nothing fitted;\n"
+        "   bench/FASTSIM.md): FS dflt its default run; FS noSH with --no-summer-heating (no\n"
+        "   heater on any summer trip); FS rule, the counterpart of evsim's heater rule: noSH\n"
+        "   on the trips whose heater signal evsim replaces by its HVAC model, dflt on the\n"
+        "   others (FASTSim then lacks only the modelled heater Wh shown on those rows)"
     )
     cols = [c for c in COLUMNS if c[0] in doc["stats"]]
     hdr = f"   {'trip':<6}{'season':<8}{'km':>7}{'meas Wh':>9}"
@@ -381,6 +413,7 @@ def print_report(doc: dict[str, Any]) -> None:
         "evsim_model_hvac": "ev model",
         "fastsim_default": "FS dflt",
         "fastsim_no_summer_heating": "FS noSH",
+        "fastsim_evsim_rule": "FS rule",
     }
     hdr += "".join(f"{short[c]:>10}" for c, _ in cols) + f"{'SOC pt':>8}"
     print(hdr)
@@ -392,9 +425,7 @@ def print_report(doc: dict[str, Any]) -> None:
         line += "".join(f"   {_fmt(r[c])}" for c, _ in cols)
         line += f" {_fmt(r['evsim_soc_points'], '+7.2f')}"
         if r["evsim_heater_replaced"]:
-            line += "  heater signal replaced (evsim)"
-        if "measured_differs" in r:
-            line += f"  FASTSim's measured Wh differ: {r['measured_differs']}"
+            line += f"  heater replaced by the model ({r['evsim_modelled_heater_wh']:.0f} Wh)"
         print(line)
     print(f"   {'-' * (len(hdr) - 3)}")
     for stat, label in (
@@ -409,10 +440,22 @@ def print_report(doc: dict[str, Any]) -> None:
                 cells.append(
                     f"   {_fmt(None if s is None else s[stat], '7.1f' if stat != 'worst_pct' else '+7.1f')}"
                 )
-            print(f"   {label + ' ' + season:<30}" + "".join(cells))
+            goals = [
+                f"{short[c]} <= {bound:.0f}"
+                for (c, st), bound in TARGETS.items()
+                if st == stat and season == "all" and c in doc["stats"]
+            ]
+            note = f"   target (issue 13): {', '.join(goals)}" if goals else ""
+            print(f"   {label + ' ' + season:<30}" + "".join(cells) + note)
+    differ = [f"{r['trip']} {r['trips_csv_wh']:.0f}" for r in doc["rows"] if "trips_csv_wh" in r]
+    if differ:
+        print(
+            f"   trips.csv's measured Wh differ by > {MEASURED_AGREE:.1%} on: {', '.join(differ)} "
+            "(not used)"
+        )
     print(
         "   worst trips: "
-        + ", ".join(f"{name} {doc['stats'][c]['all']['worst_trip']}" for c, name in cols)
+        + "; ".join(f"{name}: {doc['stats'][c]['all']['worst_trip']}" for c, name in cols)
     )
     print("\n   issue 13 targets (evsim, held-out errors):")
     for (c, stat), bound in TARGETS.items():
@@ -495,6 +538,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
 
+    try:  # first: a bad --cv-json fails before minutes of timing
+        cv = cv_figures(a.cv_json)
+    except (ValueError, json.JSONDecodeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     runs = evsim_runs()
     timing: dict[str, Any] = {"evsim": time_evsim(runs, a.repeats)}
     fastsim: dict[str, dict[str, Any]] = {}
@@ -502,13 +550,10 @@ def main(argv: list[str] | None = None) -> int:
         fastsim["fastsim_default"] = fastsim_side(False, a.repeats)
         fastsim["fastsim_no_summer_heating"] = fastsim_side(True, a.repeats)
         timing["fastsim"] = fastsim["fastsim_default"]["timing"]
-    try:
-        cv = cv_figures(a.cv_json)
-    except (ValueError, json.JSONDecodeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     rows = build_rows(runs, cv, fastsim)
     cols = ["evsim_measured_hvac", "evsim_model_hvac", *fastsim]
+    if fastsim:
+        cols.append("fastsim_evsim_rule")
     soc = [abs(r["evsim_soc_points"]) for r in rows if r["evsim_soc_points"] is not None]
     fs_version = next(iter(fastsim.values()))["fastsim_version"] if fastsim else None
     doc: dict[str, Any] = {
