@@ -1132,7 +1132,8 @@ def _marker_entries(ax: Axes) -> tuple[list[Any], list[str]]:
 
 def fig_validation_parity(rows: Sequence[TripRow]) -> ReportFigure | None:
     """Simulated against measured pack energy, one point per trip run, 1:1 line and +-4 % band."""
-    pts = [r for r in rows if r.energy_measured_wh is not None]
+    # like for like only: a run that repeated its log has no deviation (and no point)
+    pts = [r for r in rows if r.energy_measured_wh is not None and r.deviation_pct is not None]
     if not pts:
         return None
     x = np.array([r.energy_measured_wh for r in pts], dtype=float) / 1000.0

@@ -1035,6 +1035,12 @@ def _validation_finding(v: dict[str, Any]) -> dict[str, str]:
         if s["total"]
     ]
     w = v["worst"]
+    if not parts:
+        return {
+            "text": f"Validation: {v['n_runs']} run(s) of logged trips, none with a like-for-like "
+            "reference (a run that repeats its log has none). See Validation against measured trips.",
+            "cls": "",
+        }
     return {
         "text": f"Validation against {v['n_trips']} measured trip(s) ({v['n_runs']} run(s)), pack "
         f"energy simulated against measured: " + "; ".join(parts) + ". "
