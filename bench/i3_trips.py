@@ -483,6 +483,17 @@ def _git_head() -> str:
     return r.stdout.strip() or "unknown"
 
 
+def _git_uncommitted() -> list[str]:
+    """Files the figures depend on that differ from HEAD (the working tree is what ran)."""
+    r = subprocess.run(
+        ["git", "status", "--porcelain", "--", "evsim", "tools", "scenarios", "cycles", "bench"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    return [ln[3:] for ln in r.stdout.splitlines() if ln[3:] != str(OUT_JSON.relative_to(ROOT))]
+
+
 def provenance(fastsim_version: str | None) -> dict[str, Any]:
     import numba  # lazy: only for its version
     import numpy as np
@@ -499,12 +510,16 @@ def provenance(fastsim_version: str | None) -> dict[str, Any]:
         "numba": numba.__version__,
         "evsim": getattr(evsim, "__version__", "unknown"),
         "git_head": _git_head(),
+        "git_uncommitted": _git_uncommitted(),
         "preset_sha256": hashlib.sha256(PRESET.read_bytes()).hexdigest()[:12],
         "fastsim": fastsim_version,
     }
+    dirty = p["git_uncommitted"]
     p["line"] = (
         f"provenance: {p['date']}, {p['host']}, nproc {p['nproc']}, Python {p['python']}, "
-        f"numpy {p['numpy']}, numba {p['numba']}, evsim {p['evsim']} (git {p['git_head']}, "
+        f"numpy {p['numpy']}, numba {p['numba']}, evsim {p['evsim']} (git {p['git_head']}"
+        + (f" + {len(dirty)} uncommitted files (in the JSON)" if dirty else "")
+        + ", "
         f"{PRESET.name} sha256 {p['preset_sha256']}), "
         + (f"fastsim {fastsim_version}" if fastsim_version else "FASTSim not run")
     )
