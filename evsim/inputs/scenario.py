@@ -275,6 +275,14 @@ def scenario_spec() -> Table:
                         minimum=0.0,
                         exclusive_minimum=True,
                     ),
+                    "memory_budget_gb": Num(
+                        unit="GB",
+                        doc="Memory the scenario may use (evsim.runs.cost); "
+                        "EVSIM_MEMORY_BUDGET_GB wins; default: half the machine's",
+                        default=None,
+                        minimum=0.0,
+                        exclusive_minimum=True,
+                    ),
                 },
             ),
             "stop": Table(doc=STOP_SPEC.doc, fields=STOP_SPEC.fields),

@@ -18,8 +18,13 @@ from evsim.inputs.spec import AnyOf, Bool, List, Num, Str, Table
 
 KINDS = ("oat", "grid", "random", "calibration")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
-#: Largest number of variants one study may ask for (per run).
-MAX_VARIANTS = 10_000_000
+#: Largest number of variants one study may ask for (per base run), whatever its kind:
+#: the values of an oat study (summed), of a grid (multiplied), a random study's samples.
+#: A million summaries fit in well under a gigabyte; the memory budget
+#: (:mod:`evsim.runs.cost`) may refuse less.
+MAX_VARIANTS = 1_000_000
+#: Most values one parameter's ``range`` may expand to (``num``, or (stop - start) / step + 1).
+MAX_RANGE_VALUES = 1_000_000
 
 PARAMETER_SPEC = Table(
     doc="A parameter of a study, by path",
@@ -37,7 +42,7 @@ PARAMETER_SPEC = Table(
             fields={
                 "start": Num(),
                 "stop": Num(),
-                "num": Num(integer=True, minimum=2, maximum=1e6, default=None),
+                "num": Num(integer=True, minimum=2, maximum=MAX_RANGE_VALUES, default=None),
                 "step": Num(minimum=0.0, exclusive_minimum=True, default=None),
             },
         ),
@@ -230,14 +235,15 @@ def check_studies(studies: list[dict[str, Any]], run_ids: list[str], file: str) 
                 key=f"{key}.samples",
                 expected="e.g. samples = 1000",
             )
-        if kind == "grid":
-            total = math.prod(len(parameter_values(p)) for p in st["parameters"])
+        if kind in ("grid", "oat"):
+            total = variant_count(st)
             if total > MAX_VARIANTS:
                 raise ScenarioError(
-                    f"the grid has {total} variants",
+                    f"the {'grid' if kind == 'grid' else 'oat study'} has {total:.0f} variants per run",
                     file=file,
                     key=f"{key}.parameters",
-                    expected=f"at most {MAX_VARIANTS} (fewer values, or kind = random)",
+                    expected=f"at most {MAX_VARIANTS} (fewer values"
+                    + (", or kind = random)" if kind == "grid" else ")"),
                 )
         if kind == "calibration":
             for j, t in enumerate(st["targets"] or []):
@@ -303,8 +309,12 @@ def _check_parameter(
         for v in vals:
             if is_bool != isinstance(v, bool):
                 raise fail("wrong kind of value", "true/false" if is_bool else "numbers", v)
+        if p["range"] is not None:
+            _check_range(p["range"], file, f"{key}.range")
         if node is not None:
-            for v in parameter_values(p):
+            # a range's values lie between its first and last: those two stand for all of them
+            checked = vals if p["range"] is None else _range_ends(p["range"])
+            for v in checked:
                 node.check(float(v), f"{key}.values", file)
     elif kind == "random":
         if is_bool:
@@ -350,13 +360,72 @@ def _check_parameter(
             raise fail("start value outside the bounds", "low <= initial <= high", p["initial"])
 
 
+def range_count(r: dict[str, Any]) -> float:
+    """How many values a ``range`` expands to, counted without expanding it.
+
+    ``num``, or ``floor((stop - start) / step) + 1`` (a float: a tiny step
+    gives a count far beyond any list, e.g. 2e11 for 900 to 1100 by 1e-9).
+    """
+    if r["num"] is not None:
+        return float(r["num"])
+    return math.floor(abs(r["stop"] - r["start"]) / r["step"] + 1e-9) + 1.0
+
+
+def value_count(p: dict[str, Any]) -> float:
+    """How many values an oat/grid parameter takes (its list, or its range), without building them."""
+    return float(len(p["values"])) if p["values"] is not None else range_count(p["range"])
+
+
+def variant_count(st: dict[str, Any]) -> float:
+    """The variants a study asks for per base run, counted arithmetically.
+
+    oat: the sum of its parameters' values; grid: their product; random:
+    ``samples``; calibration: ``max_evaluations``. (The base, elasticity and
+    tornado variants every sweep adds are a few per parameter, not counted.)
+    """
+    kind = st["kind"]
+    if kind == "oat":
+        return float(sum(value_count(p) for p in st["parameters"]))
+    if kind == "grid":
+        return float(math.prod(value_count(p) for p in st["parameters"]))
+    if kind == "random":
+        return float(st["samples"] or 0)
+    return float(st["max_evaluations"])
+
+
+def _check_range(r: dict[str, Any], file: str, key: str) -> None:
+    """Refuse a range of more than :data:`MAX_RANGE_VALUES` values before it is expanded."""
+    n = range_count(r)
+    if n > MAX_RANGE_VALUES:
+        raise ScenarioError(
+            f"the range from {r['start']:g} to {r['stop']:g} by {r['step']:g} has {n:.3g} values",
+            file=file,
+            key=f"{key}.step",
+            value=r["step"],
+            expected=f"at most {MAX_RANGE_VALUES} values (a step of at least "
+            f"{abs(r['stop'] - r['start']) / (MAX_RANGE_VALUES - 1):.3g}, or num = ...)",
+        )
+
+
+def _range_ends(r: dict[str, Any]) -> tuple[float, float]:
+    """The first and last value of a range (as :func:`parameter_values` expands it)."""
+    if r["num"] is not None:
+        return float(r["start"]), float(r["stop"])
+    step = r["step"] if r["stop"] >= r["start"] else -r["step"]
+    return float(r["start"]), float(r["start"] + (range_count(r) - 1) * step)
+
+
 def parameter_values(p: dict[str, Any]) -> list[Any]:
-    """The values of an oat/grid parameter: its list, or its range."""
+    """The values of an oat/grid parameter: its list, or its range (at most MAX_RANGE_VALUES)."""
     if p["values"] is not None:
         return list(p["values"])
     r = p["range"]
     if r["num"] is not None:
         return [float(x) for x in np.linspace(r["start"], r["stop"], int(r["num"]))]
+    n = int(range_count(r))
+    if n > MAX_RANGE_VALUES:  # check_studies refuses it first, naming the key
+        raise ScenarioError(
+            "range too long", key="range.step", expected=f"at most {MAX_RANGE_VALUES} values"
+        )
     step = r["step"] if r["stop"] >= r["start"] else -r["step"]
-    n = math.floor((r["stop"] - r["start"]) / step + 1e-9) + 1
     return [float(r["start"] + k * step) for k in range(n)]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -25,8 +25,9 @@ from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
 from evsim.physics.hvac import hvac_power_w
+from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost
 from evsim.runs.results import RunOutcome, pct_change
-from evsim.sim.engine import Trace, simulate
+from evsim.sim.engine import RunSettings, Trace, simulate
 
 
 class _VehicleCache:
@@ -228,25 +229,45 @@ def _modelled_heating(log: Any, t: np.ndarray, veh: Vehicle) -> np.ndarray:
 
 
 def preflight(sc: Scenario) -> _VehicleCache:
-    """Read every vehicle, map and input file the scenario names, before anything runs.
+    """Read every vehicle, map and input file the scenario names, and cost it, before anything runs.
 
-    Bad input then fails at once, with nothing printed or written.
+    Bad input then fails at once, with nothing printed or written; so does a
+    scenario whose work or memory is over a limit (:mod:`evsim.runs.cost`:
+    each run's steps, and the memory of its runs, variations and studies).
     """
+    check_costs(sc, None)  # what is known before any input is read
     cache = _VehicleCache(sc)
     cache.get({})
+    budget, _ = memory_budget(sc)
+    costs: dict[str, RunCost] = {}
+    settings: dict[str, RunSettings] = {}
     for r in sc.runs:
         cache.get(r.overrides)
-        cyc = make_input(sc, r)
-        cache.get(initial_soc_overrides(sc, r, cyc)[0])
+        p = _prepare(sc, r, cache)
+        where = _where(sc, r).split(": ", 1)[1]
+        settings[r.id] = p.settings
+        try:  # the costing may evaluate one lap: its input errors name the run, as run_one's
+            costs[r.id] = run_cost(where, r, p.cyc, p.veh, p.trace, p.settings, budget)
+        except InputError as e:
+            raise type(e)(f"{_where(sc, r)}: {e}") from None
+    check_costs(sc, costs, settings.__getitem__)
     return cache
 
 
-def run_one(
-    sc: Scenario,
-    spec: RunSpec,
-    vehicles: _VehicleCache,
-    progress: Callable[[float], None] | None = None,
-) -> RunOutcome:
+@dataclass(frozen=True)
+class _Prepared:
+    """A run ready for the engine: its input, vehicle, trace and settings."""
+
+    cyc: Cycle
+    veh: Vehicle
+    trace: Trace
+    settings: RunSettings
+    soc_from: str | None
+    hvac: str
+    hvac_note: str | None
+
+
+def _prepare(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> _Prepared:
     cyc = make_input(sc, spec)
     overrides, soc_from = initial_soc_overrides(sc, spec, cyc)
     veh = vehicles.get(overrides)
@@ -274,14 +295,31 @@ def run_one(
                 expected=f"a slope up to the vehicle's gradeability, {grade_max:.2f} % "
                 "(or trace_miss = 'ignore' to price the demand anyway)",
             )
+    settings = spec.settings(aux, sc.tolerance_mps)
+    return _Prepared(cyc, veh, trace, settings, soc_from, hvac, hvac_note)
+
+
+def run_one(
+    sc: Scenario,
+    spec: RunSpec,
+    vehicles: _VehicleCache,
+    progress: Callable[[float], None] | None = None,
+) -> RunOutcome:
+    p = _prepare(sc, spec, vehicles)
     try:
-        res = simulate(veh, trace, spec.settings(aux, sc.tolerance_mps), progress=progress)
+        res = simulate(p.veh, p.trace, p.settings, progress=progress)
     except Exception as e:  # add the run id to input errors
         if isinstance(e, InputError):
             raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
     return RunOutcome(
-        spec, veh, cyc, res, initial_soc_from=soc_from, hvac=hvac, hvac_note=hvac_note
+        spec,
+        p.veh,
+        p.cyc,
+        res,
+        initial_soc_from=p.soc_from,
+        hvac=p.hvac,
+        hvac_note=p.hvac_note,
     )
 
 
@@ -292,6 +330,20 @@ def run_variations(
     by_id = {o.id: o for o in runs}
     outs: list[RunOutcome] = []
     rows: list[dict[str, Any]] = []
+    ids: dict[str, str] = {o.id: f"runs ({o.id})" for o in runs}  # id -> where it was made
+
+    def unique(run_id: str, where: str) -> str:
+        """A variant's id, refused if another run has it (its Parquet file would be lost)."""
+        if run_id in ids:
+            raise ScenarioError(
+                f"makes run {run_id!r}, the same run as {ids[run_id]}",
+                file=sc.file,
+                key=where,
+                expected="each variation's value once per parameter and run",
+            )
+        ids[run_id] = where
+        return run_id
+
     for i, var in enumerate(sc.variations):
         path = var["parameter"]
         node = all_parameter_paths()[path]
@@ -304,15 +356,16 @@ def run_variations(
                 var["from"], before_val, rel_tol=1e-12, abs_tol=1e-12
             ):
                 frm = node.check(var["from"], f"{key}.from", sc.file)
-                spec_b = _renamed(with_parameter(base.spec, path, frm), f"{rid}@{path}={frm:g}")
+                run_b = unique(f"{rid}@{path}={_id_number(frm)}", f"{key}.from")
+                spec_b = _renamed(with_parameter(base.spec, path, frm), run_b)
                 before = run_one(sc, spec_b, vehicles)
-                before.variant_of, before.label = rid, f"{path} = {var['from']:g}"
+                before.variant_of, before.label = rid, f"{path} = {_id_number(var['from'])}"
                 outs.append(before)
             to = node.check(var["to"], f"{key}.to", sc.file)
             spec_a = with_parameter(base.spec, path, to)
-            spec_a = _renamed(spec_a, f"{rid}@{path}={to:g}")
+            spec_a = _renamed(spec_a, unique(f"{rid}@{path}={_id_number(to)}", f"{key}.to"))
             after = run_one(sc, spec_a, vehicles)
-            after.variant_of, after.label = rid, f"{path} = {to:g}"
+            after.variant_of, after.label = rid, f"{path} = {_id_number(to)}"
             outs.append(after)
             rb = before.result.range_km.get("80")
             ra = after.result.range_km.get("80")
@@ -340,6 +393,16 @@ def run_variations(
                 }
             )
     return outs, rows
+
+
+def _id_number(x: float) -> str:
+    """A parameter value in a run id: ``%g`` where that is exact, else ``repr`` (all digits).
+
+    ``%g`` keeps 6 digits, so 10.5 and 10.5000001 would both be ``10.5``: one run
+    id for two runs, and one Parquet file silently lost. ``repr`` round-trips.
+    """
+    short = f"{x:g}"
+    return short if float(short) == x else repr(float(x))
 
 
 def _renamed(spec: RunSpec, new_id: str) -> RunSpec:

@@ -1,0 +1,292 @@
+"""What a scenario will cost, estimated before it runs, and refused when it is too much.
+
+A scenario's work is its runs (each ``laps x steps per lap``), its Table III
+variation runs and its studies (``variants per base run x base runs``); its
+memory is what the results keep until the outputs are written. Both are
+estimated from the loaded scenario and its inputs without running it
+(:func:`check_costs`, called by :func:`evsim.runs.runner.preflight`, so
+``evsim validate`` costs a scenario too), and a scenario over a limit is
+refused at once with one line that names the key, the estimate and the limit:
+
+* a run needing more than the engine's ``max_steps`` steps (the runaway guard
+  of :class:`evsim.sim.engine.RunSettings`): its stop lies too far away;
+* a scenario needing more memory than the budget (:func:`memory_budget`).
+
+How a run is costed
+-------------------
+Steps per lap are the input's samples (less one). Laps: one for an input that
+does not repeat; otherwise the first stop reached of ``laps``, ``time_s / lap
+duration``, ``distance_km / lap distance`` and, for a SOC stop, ``(initial SOC
+- lowest threshold) / SOC drawn by one lap``: that lap is evaluated once by the
+engine (series not kept, memory bounded by its block) only when the other
+stops do not already bound the run within the limits.
+
+Memory, in bytes (sizes measured on evsim's own runs, rounded up):
+
+* a recorded run keeps :data:`SERIES_BYTES_PER_STEP` per step (its ~70 series
+  columns, about 490 bytes a step, twice: the series and the frames and
+  files the outputs make from it);
+* every run, recorded or not, costs :data:`RUN_BYTES` (its result, events,
+  tables, report rows and figures);
+* a study keeps :data:`STUDY_BYTES_PER_VARIANT` per variant (its row of
+  parameters and summaries, in the batch's columns and the study's tables),
+  plus the series of the variants it records.
+
+The budget is ``EVSIM_MEMORY_BUDGET_GB`` if set, else the scenario's
+``[simulation] memory_budget_gb``, else :data:`DEFAULT_BUDGET_FRACTION` of the
+machine's physical memory.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+from evsim.errors import InputError, ScenarioError
+from evsim.inputs.cycles import Cycle
+from evsim.inputs.scenario import RunSpec, Scenario
+from evsim.inputs.study_spec import variant_count
+from evsim.model.components import Vehicle
+from evsim.sim.engine import RunSettings, Trace, simulate
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+#: Share of the machine's physical memory a scenario may use by default.
+DEFAULT_BUDGET_FRACTION = 0.5
+#: The environment variable that sets the memory budget [GB] (wins over the scenario's key).
+BUDGET_ENV = "EVSIM_MEMORY_BUDGET_GB"
+#: The scenario key that sets it.
+BUDGET_KEY = "[simulation] memory_budget_gb"
+#: Bytes a recorded run keeps per step: ~70 series columns (492 bytes a step), twice.
+SERIES_BYTES_PER_STEP = 1024
+#: Bytes every run costs whatever its length (result, events, tables, its share of the
+#: outputs): 10,000 runs of a 20 s cycle were measured at 15 GB with every output.
+RUN_BYTES = 1_500_000
+#: Bytes a study keeps per variant: 40,000 variants of a random study were measured at
+#: about 5.7 kB each (batch columns, variant table, summaries); rounded up.
+STUDY_BYTES_PER_VARIANT = 8192
+#: Variants a sweep study adds per numeric parameter (elasticity pair, low and high) and once (base).
+DERIVED_PER_PARAMETER, DERIVED_BASE = 4, 1
+
+GB = 1e9
+
+
+@dataclass(frozen=True)
+class RunCost:
+    """A run's estimated work and memory."""
+
+    #: where the run is in its file (``runs[i] (id)``) and the key of its binding stop
+    where: str
+    stop_key: str
+    steps_per_lap: int
+    laps: float
+    #: how the laps were found, e.g. "stop.time_s / 1180 s per lap"
+    laps_from: str
+    record: bool
+
+    @property
+    def steps(self) -> float:
+        return self.laps * self.steps_per_lap
+
+    @property
+    def bytes(self) -> float:
+        series = self.steps * SERIES_BYTES_PER_STEP if self.record else 0.0
+        return RUN_BYTES + series
+
+
+def memory_budget(sc: Scenario) -> tuple[float, str]:
+    """The memory budget [bytes] and where it comes from (for the refusal's message)."""
+    env = os.environ.get(BUDGET_ENV, "").strip()
+    if env:
+        try:
+            gb = float(env)
+        except ValueError:
+            gb = math.nan
+        if not (math.isfinite(gb) and gb > 0):
+            raise InputError(
+                "not a positive number of gigabytes",
+                key=BUDGET_ENV,
+                value=env,
+                expected="e.g. 8 (or unset: half the machine's memory)",
+            )
+        return gb * GB, f"{BUDGET_ENV}={env}"
+    gb_key = (sc.raw.get("simulation") or {}).get("memory_budget_gb")
+    if gb_key is not None:
+        return float(gb_key) * GB, f"{BUDGET_KEY} = {gb_key:g}"
+    total = physical_memory_bytes()
+    return DEFAULT_BUDGET_FRACTION * total, (
+        f"{DEFAULT_BUDGET_FRACTION:.0%} of this machine's {total / GB:.1f} GB"
+    )
+
+
+def physical_memory_bytes() -> float:
+    """The machine's physical memory [bytes] (``os.sysconf``; 8 GB where it cannot say)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 8 * GB
+
+
+def run_cost(
+    where: str,
+    spec: RunSpec,
+    cyc: Cycle,
+    veh: Vehicle,
+    trace: Trace,
+    settings: RunSettings,
+    budget_bytes: float,
+) -> RunCost:
+    """Estimate one run's steps and memory (one lap evaluated only when needed)."""
+    n = max(int(cyc.time_s.size) - 1, 1)
+
+    def cost(laps: float, key: str, src: str) -> RunCost:
+        return RunCost(where, key, n, laps, src, spec.record)
+
+    if not spec.repeat:
+        return cost(1.0, "repeat", "one pass (repeat = false)")
+    dur = float(cyc.duration_s)
+    lap_m = float(cyc.distance_m)
+    bounds: list[tuple[float, str, str]] = []
+    if spec.max_laps:
+        bounds.append((float(spec.max_laps), "stop.laps", f"stop.laps = {spec.max_laps}"))
+    if spec.max_time_s and dur > 0:
+        bounds.append(
+            (
+                math.ceil(spec.max_time_s / dur),
+                "stop.time_s",
+                f"stop.time_s = {spec.max_time_s:g} s at {dur:g} s a lap",
+            )
+        )
+    if spec.max_distance_km and lap_m > 0:
+        bounds.append(
+            (
+                math.ceil(spec.max_distance_km * 1000.0 / lap_m),
+                "stop.distance_km",
+                f"stop.distance_km = {spec.max_distance_km:g} at {lap_m / 1000:.3g} km a lap",
+            )
+        )
+    best = min(bounds, default=(math.inf, "stop", ""))
+    if _within(cost(*best), settings, budget_bytes):
+        return cost(*best)
+    soc = _soc_laps(veh, trace, settings)
+    if soc is not None and soc[0] < best[0]:
+        return cost(*soc)
+    if math.isinf(best[0]):  # no stop it can reach: the engine says so after the first lap
+        return cost(1.0, "stop", "the first lap")
+    return cost(*best)
+
+
+def _within(c: RunCost, settings: RunSettings, budget_bytes: float) -> bool:
+    return c.steps <= settings.max_steps and c.bytes <= budget_bytes
+
+
+def _soc_laps(veh: Vehicle, trace: Trace, settings: RunSettings) -> tuple[float, str, str] | None:
+    """Laps to the lowest SOC threshold, from the SOC one lap draws (None: no SOC stop it reaches)."""
+    if not settings.soc_thresholds:
+        return None
+    lowest = min(settings.soc_thresholds)
+    soc0 = veh.battery.initial_soc
+    if lowest >= soc0:
+        return 1.0, "stop.soc", "the initial SOC is at the threshold"
+    one = replace(
+        settings,
+        max_laps=1.0,
+        max_time_s=math.inf,
+        max_distance_m=math.inf,
+        keep_series=False,
+        record_mode_events=False,
+        events=(),
+    )
+    res = simulate(veh, trace, one)
+    drawn = soc0 - res.final_soc
+    if res.stop_reason == "lowest SOC threshold":
+        return 1.0, "stop.soc", "reached in the first lap"
+    if not drawn > 0:
+        return None
+    laps = math.ceil((soc0 - lowest) / drawn)
+    return (
+        float(laps),
+        "stop.soc",
+        f"SOC {soc0:g} to {lowest:g} at {drawn:.3g} a lap (the first lap's draw)",
+    )
+
+
+def check_costs(
+    sc: Scenario,
+    costs: dict[str, RunCost] | None,
+    settings_of: Callable[[str], RunSettings] | None = None,
+) -> float:
+    """Refuse a scenario over a limit (see the module docstring); its estimated bytes otherwise.
+
+    ``costs`` maps run ids to their :class:`RunCost`. With None, only what is
+    known before any input is read is costed (each run at :data:`RUN_BYTES`,
+    the studies' variants): a lower bound that refuses 10,000 runs or a
+    billion variants before their files are read.
+    """
+    budget, budget_from = memory_budget(sc)
+    for rid, c in (costs or {}).items():
+        limit = settings_of(rid).max_steps if settings_of is not None else math.inf
+        if c.steps > limit:
+            raise ScenarioError(
+                f"this run needs about {_num(c.steps)} steps ({_num(c.laps)} laps of "
+                f"{c.steps_per_lap} steps; laps from {c.laps_from}); the engine's limit is "
+                f"{_num(limit)} steps a run",
+                file=sc.file,
+                key=f"{c.where}.{c.stop_key}",
+                expected="a nearer stop (stop.laps, stop.time_s, stop.distance_km or a higher "
+                "SOC threshold), a larger dt_s or a shorter input",
+            )
+    parts = _parts(sc, costs)
+    total = sum(p[0] for p in parts)
+    if total > budget:
+        big = max(parts, key=lambda p: p[0])
+        raise ScenarioError(
+            f"this scenario needs about {_gb(total)} (the most, {_gb(big[0])}, for "
+            f"{big[2]}; {len(sc.runs)} run(s)); the budget is {_gb(budget)} ({budget_from}; "
+            f"set with {BUDGET_ENV} or {BUDGET_KEY})",
+            file=sc.file,
+            key=big[1],
+            expected="fewer variants, runs or steps (a nearer stop, a larger dt_s, "
+            "record = false), or a larger budget",
+        )
+    return total
+
+
+def _parts(sc: Scenario, costs: dict[str, RunCost] | None) -> list[tuple[float, str, str]]:
+    """The scenario's memory, part by part: (bytes, key, what)."""
+
+    def run_bytes(rid: str) -> float:
+        return costs[rid].bytes if costs is not None else float(RUN_BYTES)
+
+    def run_steps(rid: str) -> float:
+        return costs[rid].steps if costs is not None else 0.0
+
+    parts: list[tuple[float, str, str]] = []
+    if costs is None:
+        parts.append((len(sc.runs) * float(RUN_BYTES), "runs", f"{len(sc.runs)} runs"))
+    else:
+        for c in costs.values():
+            parts.append((c.bytes, c.where, f"{_num(c.steps)} steps"))
+    for i, var in enumerate(sc.variations):
+        for rid in var["runs"]:
+            parts.append((2 * run_bytes(rid), f"variations[{i}]", f"2 runs of {rid}"))
+    for i, st in enumerate(sc.studies):
+        nv = variant_count(st)
+        if st["kind"] != "calibration":
+            nv += DERIVED_BASE + DERIVED_PER_PARAMETER * len(st["parameters"])
+        rec = len(st["record"]) + 1  # the base is recorded for the figures
+        for rid in st["runs"]:
+            b = nv * STUDY_BYTES_PER_VARIANT + rec * run_steps(rid) * SERIES_BYTES_PER_STEP
+            parts.append((b, f"studies[{i}]", f"{_num(nv)} variants of {rid}"))
+    return parts
+
+
+def _gb(b: float) -> str:
+    return f"{b / GB:.3g} GB"
+
+
+def _num(x: float) -> str:
+    return f"{x:.3g}" if x >= 1e6 else f"{x:g}"
