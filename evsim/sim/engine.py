@@ -493,6 +493,7 @@ def simulate(
             stop_reason = reason
             break
         walk.check_reachable(lap)
+        walk.check_steps(lap)
     return walk.result(stop_reason)
 
 
@@ -636,6 +637,40 @@ class _Walk:
                     expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
                 )
         return None
+
+    def check_steps(self, lap: int) -> None:
+        """After the first lap, raise if the stop lies beyond ``max_steps``: the runaway guard.
+
+        The steps still needed are projected from the first lap (its steps,
+        time, distance and SOC drawn) to the nearest stop; a run projected past
+        ``max_steps`` is refused now, with the estimate, rather than after
+        ``max_steps`` steps (and the memory they take). Runs with scheduled
+        events, which may change the load, keep only the guard inside
+        :meth:`walk_lap`.
+        """
+        s, st = self.settings, self.st
+        if lap != 0 or not s.repeat or self.has_events or st.steps <= 0:
+            return
+        laps = [s.max_laps - 1.0]
+        if math.isfinite(s.max_time_s):
+            laps.append((s.max_time_s - st.t) / max(st.t, 1e-300))
+        if math.isfinite(s.max_distance_m) and st.d > 0.0:
+            laps.append((s.max_distance_m - st.d) / st.d)
+        drawn = self.veh.battery.initial_soc - st.soc
+        if self.pending and drawn > 0.0:
+            laps.append((st.soc - self.pending[-1].soc) / drawn)
+        more = max(min(laps), 0.0)
+        if math.isinf(more):  # no stop it makes progress to: check_reachable's verdict
+            return
+        projected = st.steps * (1.0 + more)
+        if projected > s.max_steps:
+            raise InputError(
+                f"this run would need about {projected:.3g} steps ({1.0 + more:.3g} laps of "
+                f"{st.steps} steps, projected from the first); the limit is {s.max_steps} steps",
+                key="stop",
+                expected="a nearer stop (laps, time, distance or a higher SOC threshold), "
+                "a larger dt_s or a shorter input",
+            )
 
     def _time_cuts(
         self, t_start_lap: float, t_end_lap: float
