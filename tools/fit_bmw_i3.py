@@ -40,12 +40,20 @@ sys.path.insert(0, str(ROOT))
 
 from evsim.inputs.scenario import Scenario, load_scenario  # noqa: E402
 from evsim.runs.results import RunOutcome  # noqa: E402
-from evsim.runs.runner import preflight, run_one  # noqa: E402
+from evsim.runs.runner import (  # noqa: E402
+    initial_soc_overrides,
+    preflight,
+    run_one,
+    trip_channels,
+)
 from evsim.sim.batch import with_values  # noqa: E402
 from evsim.sim.engine import Trace, simulate  # noqa: E402
 from evsim.studies.calibration import Case, FreeParameter, Target, calibrate  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "bmw_i3_trips.toml"
+#: Robust least squares: a trip off by much more than LOSS_SCALE (a faulty heater or GPS
+#: signal) counts less than its square, so it does not pull the parameters for every trip.
+LOSS, LOSS_SCALE = "soft_l1", 0.03
 #: (path, low, high, start): physically plausible bounds
 FREE = (
     ("tyres.rolling_f0", 0.004, 0.020, 0.0065),
@@ -64,9 +72,11 @@ def _cases(sc: Scenario, hvac: str) -> tuple[list[Case], dict[str, dict[str, Any
             continue
         o: RunOutcome = run_one(sc, replace(spec, record=False), vehicles)
         s = o.summary()
-        trace = Trace(
-            o.cycle.time_s, o.cycle.speed_mps, o.cycle.grade_pct, o.cycle.name, _channels(o)
-        )
+        # the channels as run_one builds them: from the vehicle with its HVAC model (which
+        # run_one's outcome no longer carries when the run measures HVAC)
+        full_vehicle = vehicles.get(initial_soc_overrides(sc, spec, o.cycle)[0])
+        channels = trip_channels(o.cycle, o.hvac, full_vehicle)
+        trace = Trace(o.cycle.time_s, o.cycle.speed_mps, o.cycle.grade_pct, o.cycle.name, channels)
         settings = replace(
             spec.settings(o.vehicle.auxiliary_w, sc.tolerance_mps), keep_series=False
         )
@@ -80,12 +90,6 @@ def _cases(sc: Scenario, hvac: str) -> tuple[list[Case], dict[str, dict[str, Any
             "hvac_note": s["simulated"]["hvac_note"],
         }
     return cases, info
-
-
-def _channels(o: RunOutcome) -> Any:
-    from evsim.runs.runner import trip_channels
-
-    return trip_channels(o.cycle, o.hvac, o.vehicle)
 
 
 def _targets(info: dict[str, dict[str, Any]], keys: list[str]) -> list[Target]:
@@ -102,7 +106,13 @@ def _free() -> list[FreeParameter]:
 def _fit(cases: list[Case], info: dict[str, dict[str, Any]], keys: list[str]) -> dict[str, float]:
     by = {c.key: c for c in cases}
     res = calibrate(
-        [by[k] for k in keys], _free(), _targets(info, keys), workers=1, max_evaluations=60
+        [by[k] for k in keys],
+        _free(),
+        _targets(info, keys),
+        workers=1,
+        max_evaluations=60,
+        loss=LOSS,
+        loss_scale=LOSS_SCALE,
     )
     return dict(res.values)
 

@@ -33,7 +33,7 @@ def equation(fn: F) -> F:
     ``NUMBA_CACHE_DIR`` or the user's cache) this is an output error naming the fix.
     """
     try:
-        return njit(cache=True)(fn)  # type: ignore[no-any-return]
+        return njit(cache=True, inline="always")(fn)  # type: ignore[no-any-return]
     except RuntimeError as e:
         if "cannot cache function" not in str(e):
             raise

@@ -36,8 +36,12 @@ from evsim.physics import drivetrain as drv
 from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
+from evsim.sim import _cache
 
 Array = NDArray[np.float64]
+
+# the cache of the functions below depends on the equations they inline (see evsim.sim._cache)
+_cache.install()
 
 #: Float columns of the kernel, in the order of the rows of its output (names as step_kernel's).
 FLOAT_COLUMNS = (
@@ -400,6 +404,7 @@ _F = types.float64
         _F1, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F2, _F, _F, _F, types.boolean
     ),
     cache=True,
+    error_model="numpy",
 )
 def kernel(
     p: Array,
@@ -647,7 +652,7 @@ def kernel(
     return out, flags, mode
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     """Step ``i``'s rows of :func:`accumulate` into ``e`` [J, m, C] (see there)."""
     h = f[_DT, i]
@@ -677,6 +682,7 @@ def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
 @njit(
     types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1, types.float64, types.float64),
     cache=True,
+    error_model="numpy",
 )
 def accumulate(
     f: Array, vt0: Array, vt1: Array, offsets: Array, soc0: float, capacity_c: float
@@ -717,7 +723,7 @@ EV_START = tuple(range(1, N_FLAG))
 EV_END = tuple(range(N_FLAG, 2 * N_FLAG - 1))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
     """``np.interp(x, xp, fp)`` for ``xp[0] <= x <= xp[-1]``, searching from interval ``j``.
 
@@ -761,6 +767,7 @@ def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
         types.boolean,
     ),
     cache=True,
+    error_model="numpy",
 )
 def segment_events(
     f: Array,
@@ -945,6 +952,7 @@ _F3 = types.float64[:, :, ::1]
         types.int64,
     ),
     cache=True,
+    error_model="numpy",
 )
 def lap_sums(
     params: Array,
@@ -1047,6 +1055,7 @@ def lap_sums(
 @njit(
     types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F1, _F1, _F1),
     cache=True,
+    error_model="numpy",
 )
 def variant_steps(
     params: Array,

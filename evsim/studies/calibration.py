@@ -280,12 +280,19 @@ def calibrate(
     max_evaluations: int = 200,
     xtol: float = 1e-6,
     log: Callable[[str], None] | None = None,
+    loss: str = "linear",
+    loss_scale: float = 1.0,
 ) -> CalibrationResult:
     """Fit ``free`` to ``targets`` by bounded least squares; see the module docstring.
 
     ``xtol`` is the solver's step tolerance in bound widths (1e-6: the
     parameters to about a millionth of their range; the cost is then within
-    1e-3 of its floor for the paper's problem).
+    1e-3 of its floor for the paper's problem). ``loss`` and ``loss_scale`` are
+    :func:`scipy.optimize.least_squares`' robust loss and its scale (in the
+    residuals' units, a fraction for relative residuals): ``"soft_l1"`` weighs a
+    target whose residual is well beyond the scale less than its square, so one
+    faulty measurement does not pull every parameter (``"linear"``: plain least
+    squares, the default).
 
     Returns a :class:`CalibrationResult`: fitted values, each target's
     residual before and after, the cost, and the identifiability analysis.
@@ -300,7 +307,7 @@ def calibrate(
     say(
         f"  calibration: {len(free)} free parameter(s), {len(targets)} target(s), start cost {cost0:.4g}"
     )
-    sol = pb.solve(u0, xtol, max_evaluations)
+    sol = pb.solve(u0, xtol, max_evaluations, loss, loss_scale)
     x = pb.fitted_values(sol.x)
     u_fin = pb.to_unit(x)
     r_fin = pb.fun(u_fin)
@@ -393,7 +400,9 @@ class _ScaledProblem:
         self.cache[u.tobytes()] = res[0]
         return ((res[1:] - res[0]) / steps[:, None]).T
 
-    def solve(self, u0: Array, xtol: float, max_evaluations: int) -> Any:
+    def solve(
+        self, u0: Array, xtol: float, max_evaluations: int, loss: str = "linear", scale: float = 1.0
+    ) -> Any:
         """:func:`scipy.optimize.least_squares` from ``u0`` (trust-region reflective, bounds [0, 1])."""
         from scipy.optimize import least_squares
 
@@ -408,6 +417,8 @@ class _ScaledProblem:
             xtol=xtol,
             gtol=1e-10,
             max_nfev=max_evaluations,
+            loss=loss,
+            f_scale=scale,
         )
 
     def fitted_values(self, u_sol: Array) -> Array:

@@ -41,8 +41,13 @@ HAND = 1e-12
 def step_kernel(veh, v0, v1, dt, slope_pct, payload_kg, auxiliary_w):  # type: ignore[no-untyped-def]
     """The step columns of the compiled kernel (what simulate runs) for 1-D steps."""
     f = lambda x: np.array(np.broadcast_to(np.asarray(x, dtype=float), np.shape(v0)))  # noqa: E731
-    k, *_ = run_steps(veh, f(v0), f(v1), f(dt), slope_pct, float(payload_kg), float(auxiliary_w))
+    # q0: the pack below full, as inside a run (a full pack refuses recuperation: its own tests)
+    k, *_ = run_steps(
+        veh, f(v0), f(v1), f(dt), slope_pct, float(payload_kg), float(auxiliary_w), q0=1e5
+    )
     return k
+
+
 BALANCE = 1e-9
 CROSSING = 1e-6
 U0, R, Q_N = 53.6, 0.008, 720000.0
