@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from evsim.errors import CycleError, did_you_mean
+from evsim.inputs.spec import quotable, resolve_path
 from evsim.inputs.trips import (
     MEASURED_COLUMNS,
     MeasuredLog,
@@ -79,6 +80,15 @@ _MAX_GRADE_PCT = 100.0
 _DEFAULT_MAX_BYTES = 50_000_000
 # Largest number of samples a generated or resampled cycle may have (80 MB per array).
 _MAX_SAMPLES = 10_000_000
+#: Longest time between two samples of a cycle CSV [s]: one hour. Standard cycles
+#: are sampled at 1 s and logs at 1-10 s; a step of hours is a typo (a time in the
+#: speed column, an exponent) that would otherwise drive far past every stop.
+MAX_STEP_S = 3600.0
+#: Largest |acceleration| between two samples of a cycle CSV [m/s^2]. A road tyre's
+#: grip (friction coefficient ~1.0-1.2, so |a| <= mu * g ~ 12 m/s^2) bounds what any
+#: road vehicle can do; 15 m/s^2 (1.5 g) is above every road car's launch and
+#: braking. A larger one is a unit or time typo (0-50 km/h in 1 ns).
+MAX_ACCELERATION_MPS2 = 15.0
 
 _TIME = "time_s"
 # Speed columns and the divisor that turns their unit into m/s.
@@ -357,7 +367,12 @@ def resolve_cycle(spec: str, *, base_dir: Path | None = None) -> Cycle:
         path = Path(spec).expanduser()
         if not path.is_absolute():
             # resolved, so messages and results name the file without "../" detours
-            path = ((Path(base_dir) if base_dir is not None else Path.cwd()) / path).resolve()
+            path = resolve_path(
+                (Path(base_dir) if base_dir is not None else Path.cwd()) / path,
+                error=CycleError,
+                key="cycle",
+                expected="an existing CSV file",
+            )
         return read_cycle_csv(path)
     return load_bundled(spec)
 
@@ -374,8 +389,12 @@ def read_cycle_csv(
     and blank lines, then a header with ``time_s``, exactly one of
     ``speed_kmh`` / ``speed_mps`` and optionally one of ``grade_pct`` /
     ``elevation_m``, in any order; then one row per sample. Times [s] start
-    at 0 and increase strictly; speeds are finite and >= 0; grades lie within
-    +-100 %. Blank lines are ignored; a UTF-8 byte-order mark is accepted.
+    at 0 and increase strictly, by at most :data:`MAX_STEP_S` (3600 s) per
+    row; speeds are finite and >= 0 and change by at most
+    :data:`MAX_ACCELERATION_MPS2` (15 m/s^2) times the step; grades lie within
+    +-100 %. Numbers are ASCII decimals (``1.5``, ``-2e3``): other scripts'
+    digits (Arabic-Indic, full-width), which Python's ``float`` would read, are
+    not numbers here. Blank lines are ignored; a UTF-8 byte-order mark is accepted.
 
     An ``elevation_m`` column [m] is converted to a grade per sample, the grade
     of the interval that starts at the sample,
@@ -591,16 +610,23 @@ def _check_header(path: Path, line: str, line_no: int) -> list[str]:
     try:
         fields = next(csv.reader([line], strict=True))
     except csv.Error as exc:
-        raise CycleError(f"malformed header: {exc}", file=path, key=key, value=line) from None
+        raise CycleError(
+            f"malformed header: {exc}", file=path, key=key, expected=_HEADER_HELP
+        ) from None
     columns = [f.strip() for f in fields]
     for i, col in enumerate(columns):
         if col not in _VALID_COLUMNS:
-            if ";" in col or "\t" in col:
-                hint = " (columns must be separated by commas)"
+            if not quotable(re.split(r"[;\t]", col)):
+                # not a CSV of ours (``/etc/shadow``): name the header expected, quote nothing
+                what = "not a cycle CSV header"
+            elif ";" in col or "\t" in col:
+                what = (
+                    f"unknown column {col!r} (column {i + 1}) (columns must be separated by commas)"
+                )
             else:
-                hint = did_you_mean(col, _VALID_COLUMNS)
+                what = f"unknown column {col!r} (column {i + 1}){did_you_mean(col, _VALID_COLUMNS)}"
             raise CycleError(
-                f"unknown column {col!r} (column {i + 1}){hint}",
+                what,
                 file=path,
                 key=key,
                 expected=f"{_HEADER_HELP}; valid columns: {', '.join(_VALID_COLUMNS)}",
@@ -667,7 +693,7 @@ def _parse_fast(body: str, ncols: int) -> np.ndarray | None:
     Accepts exactly what :func:`_parse_slow` accepts, with the same values;
     anything unusual returns None so that the slow path reports the error.
     """
-    if '"' in body or "_" in body or "#" in body:
+    if '"' in body or "_" in body or "#" in body or not body.isascii():
         return None
     if body.count("\r") != body.count("\r\n"):
         return None  # a lone CR is a line break for csv; let the slow path count lines
@@ -745,7 +771,7 @@ def _parse_slow(
                 values.append(math.nan)
                 continue
             try:
-                if "_" in field:
+                if "_" in field or not field.isascii():  # float() reads "١٢" and "１２"
                     raise ValueError(field)
                 values.append(float(field))
             except ValueError:
@@ -754,7 +780,7 @@ def _parse_slow(
                     file=path,
                     key=f"row {line_no}, column {col}",
                     value=field,
-                    expected="a decimal number",
+                    expected="a decimal number (ASCII digits)",
                 ) from None
     table = np.frombuffer(values, dtype=np.float64).reshape(-1, len(columns)).copy()
     if not empty:
@@ -816,9 +842,32 @@ def _check_table(
         prev_line, prev_fields = locate(k - 1)
         prev = prev_fields[columns.index(_TIME)].strip()
         raise fail(k, _TIME, "time does not increase", f"a time > {prev} (row {prev_line})")
+    dt = np.diff(time_s)
+    long = np.flatnonzero(dt > MAX_STEP_S)
+    if long.size:
+        k = int(long[0]) + 1
+        prev_line, prev_fields = locate(k - 1)
+        prev = prev_fields[columns.index(_TIME)].strip()
+        raise fail(
+            k,
+            _TIME,
+            f"a step of {float(dt[k - 1]):.6g} s after row {prev_line} (time {prev})",
+            f"a step of at most {MAX_STEP_S:g} s between rows",
+        )
     negative = np.flatnonzero(speed_mps < 0.0)
     if negative.size:
         raise fail(int(negative[0]), speed_col, "negative speed", "a speed >= 0")
+    accel = np.abs(np.diff(speed_mps)) / dt
+    hard = np.flatnonzero(accel > MAX_ACCELERATION_MPS2)
+    if hard.size:
+        k = int(hard[0]) + 1
+        prev_line, _ = locate(k - 1)
+        raise fail(
+            k,
+            speed_col,
+            f"an acceleration of {float(accel[k - 1]):.6g} m/s^2 from row {prev_line}",
+            f"|acceleration| <= {MAX_ACCELERATION_MPS2:g} m/s^2 (1.5 g, above any road vehicle)",
+        )
 
     grade_pct: np.ndarray | None = None
     if _GRADE in columns:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from evsim.errors import MapError
+from evsim.inputs.spec import quotable
 from evsim.model.components import EfficiencyMap
 
 HEADER = ("speed_rpm", "torque_nm", "efficiency")
@@ -39,7 +40,7 @@ def read_map_csv(path: str | Path) -> EfficiencyMap:
     try:
         st = p.resolve().stat()
         key = (str(p.resolve()), st.st_size, st.st_mtime_ns)
-    except OSError:
+    except (OSError, RuntimeError):  # RuntimeError: a symbolic link loop, reported below
         key = None
     if key is not None and key in _READ:
         return _READ[key]
@@ -68,6 +69,7 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise MapError(f"not UTF-8 text (byte {e.start})", file=p, expected="a text CSV") from None
+    text = text.removeprefix("\ufeff")  # a byte-order mark, as spreadsheets save UTF-8 CSV
     rows: list[tuple[int, float, float, float]] = []
     header_seen = False
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -77,8 +79,13 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         cells = [c.strip() for c in s.split(",")]
         if not header_seen:
             if tuple(cells) != HEADER:
+                # quote a header that looks like one; a file that is not a CSV is not echoed
                 raise MapError(
-                    "wrong header", file=p, key=f"row {lineno}", value=s, expected=",".join(HEADER)
+                    "wrong header" if quotable(cells) else "not a motor map CSV header",
+                    file=p,
+                    key=f"row {lineno}",
+                    value=s if quotable(cells) else None,
+                    expected=",".join(HEADER),
                 )
             header_seen = True
             continue
@@ -89,6 +96,8 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         vals: list[float] = []
         for name, c in zip(HEADER, cells, strict=True):
             try:
+                if "_" in c or not c.isascii():  # float() reads "1_0", "١٢" and "１２"
+                    raise ValueError(c)
                 x = float(c)
             except ValueError:
                 raise MapError(
@@ -96,7 +105,7 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
                     file=p,
                     key=f"row {lineno}, column {name}",
                     value=c,
-                    expected="a decimal number",
+                    expected="a decimal number (ASCII digits)",
                 ) from None
             if not math.isfinite(x):
                 raise MapError(
@@ -138,9 +147,16 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         mirrored = regen.copy()
         mirrored[:, 1] = -mirrored[:, 1]
         regen_eff, s2, t2 = _grid(p, mirrored, rows)
-        if not (np.array_equal(s2, speeds) and np.allclose(t2, torques, rtol=0, atol=0.5)):
+        same = (
+            s2.shape == speeds.shape
+            and t2.shape == torques.shape
+            and np.array_equal(s2, speeds)
+            and np.allclose(t2, torques, rtol=0, atol=0.5)
+        )
+        if not same:
             raise MapError(
-                "negative-torque rows do not mirror the positive grid",
+                f"negative-torque rows do not mirror the positive grid ({s2.size} speeds x "
+                f"{t2.size} |torques| against {speeds.size} x {torques.size})",
                 file=p,
                 expected="the same speeds and |torques| as the motoring rows",
             )
@@ -183,6 +199,28 @@ def _grid(
             expected="every speed with every torque exactly once",
         )
     return eff, speeds, torques
+
+
+def grid_row(path: str | Path, speed_rpm: float, torque_nm: float) -> int | None:
+    """The line number of the row of grid point (speed, torque) in a map file read before.
+
+    Only error messages use it (the map keeps values, not rows); None if not found.
+    """
+    try:
+        text = Path(path).read_bytes().decode("utf-8").removeprefix("\ufeff")
+    except (OSError, UnicodeDecodeError):
+        return None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != 3:
+            continue
+        try:
+            n, t = float(cells[0]), float(cells[1])
+        except ValueError:
+            continue
+        if n == speed_rpm and t == torque_nm:
+            return lineno
+    return None
 
 
 def write_map_csv(path: str | Path, emap: EfficiencyMap, comment: str = "") -> None:

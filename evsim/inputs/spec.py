@@ -10,14 +10,80 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from evsim.errors import ScenarioError, did_you_mean
+from evsim.errors import InputError, ScenarioError, did_you_mean
 
 REQUIRED: Any = object()
 _INDEX = re.compile(r"\[\d+\]")  # the "[0]" of "runs[0].events"
+
+#: The deepest nesting of tables and arrays a file of ours may have. evsim's own
+#: formats nest 4 deep at most (``runs[0].events[0].set``); a limit far above that
+#: turns a hostile file (3000 ``[`` in a row) into one input error instead of a
+#: RecursionError in the parser or in the checks that walk the result.
+MAX_NESTING = 32
+
+
+_QUOTABLE = re.compile(r"[A-Za-z0-9_.+\- ]{0,40}")
+
+
+def quotable(cells: list[str]) -> bool:
+    """True when header cells look like column names or numbers, safe to quote in an error.
+
+    A file that is not of evsim's formats (``/etc/shadow`` named as a cycle) must
+    not have its first line echoed into an error message: such a header is named
+    with the header expected, without its content.
+    """
+    return bool(cells) and all(_QUOTABLE.fullmatch(c) for c in cells)
+
+
+def nesting_depth(value: Any) -> int:
+    """How deep tables and arrays nest in ``value`` (a scalar is 0), without recursion."""
+    deepest = 0
+    stack: list[tuple[Any, int]] = [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, dict):
+            items: Any = v.values()
+        elif isinstance(v, list):
+            items = v
+        else:
+            continue
+        deepest = max(deepest, d + 1)
+        if d + 1 > MAX_NESTING:  # deep enough to refuse: stop walking
+            return deepest
+        stack.extend((x, d + 1) for x in items)
+    return deepest
+
+
+def resolve_path(
+    path: Path,
+    *,
+    error: type[InputError] = ScenarioError,
+    file: str | None = None,
+    key: str | None = None,
+    expected: str = "an existing file",
+) -> Path:
+    """``path.resolve()``, with a symbolic-link loop as one input error naming the path.
+
+    ``Path.resolve`` raises RuntimeError on a loop (``a -> b -> a``); a file a user
+    names is input, so that is an :class:`~evsim.errors.InputError` (``error``) that
+    names the file the scenario gave (``file``/``key``: where it was named).
+    """
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError) as e:
+        reason = "a symbolic link loop" if isinstance(e, RuntimeError) else e.strerror or str(e)
+        raise error(
+            f"{os.path.abspath(path)}: cannot be resolved ({reason})",
+            file=file,
+            key=key,
+            expected=expected,
+        ) from None
 
 
 @dataclass(frozen=True)

@@ -19,12 +19,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim.errors import ScenarioError, did_you_mean
-from evsim.inputs.motor_maps import read_map_csv
-from evsim.inputs.spec import Bool, List, Num, Str, Table, flatten
+from evsim.inputs.motor_maps import grid_row, read_map_csv
+from evsim.inputs.spec import (
+    MAX_NESTING,
+    Bool,
+    List,
+    Num,
+    Str,
+    Table,
+    flatten,
+    nesting_depth,
+    resolve_path,
+)
 from evsim.model.components import (
     Battery,
     Chassis,
     Coastdown,
+    EfficiencyMap,
     Environment,
     Gearbox,
     HvacModel,
@@ -374,7 +385,8 @@ def resolve_vehicle_path(
     p = Path(spec).expanduser()
     if not p.is_absolute() and base_dir is not None:
         p = base_dir / p
-    return p.resolve()  # messages and results name the file without "../" detours
+    # messages and results name the file without "../" detours
+    return resolve_path(p, file=file or None, key=key, expected="an existing vehicle TOML file")
 
 
 def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
@@ -401,10 +413,20 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
             key=f"line {line_no}",
             expected="a TOML text file saved as UTF-8",
         ) from None
+    too_deep = ScenarioError(
+        f"tables or arrays nested more than {MAX_NESTING} deep",
+        file=path,
+        expected=f"a {what} of evsim's format (tables nest a few levels deep)",
+    )
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise _toml_syntax_error(path, text, e) from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise too_deep from None
+    if nesting_depth(data) > MAX_NESTING:  # the checks that walk it recurse too
+        raise too_deep
+    return data
 
 
 def _toml_syntax_error(path: Path, text: str, e: tomllib.TOMLDecodeError) -> ScenarioError:
@@ -415,6 +437,15 @@ def _toml_syntax_error(path: Path, text: str, e: tomllib.TOMLDecodeError) -> Sce
         return ScenarioError(f"TOML syntax error: {reason}", file=path, expected="valid TOML")
     reason = reason[: where.start()]
     line_no, col = int(where[1]), int(where[2])
+    if path.suffix.lower() != ".toml":
+        # not named as a TOML file of ours (``/etc/shadow`` as a vehicle): locate the
+        # error, quote nothing of the file
+        return ScenarioError(
+            f"TOML syntax error: {reason} (not a .toml file)",
+            file=path,
+            key=f"line {line_no}, column {col}",
+            expected="a TOML file (.toml) of evsim's format",
+        )
     lines = text.splitlines()
     source = lines[line_no - 1].strip() if 0 < line_no <= len(lines) else "(end of file)"
     return ScenarioError(
@@ -562,7 +593,9 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
     if mo["map"] is not None:
         mp = Path(mo["map"]).expanduser()
         if not mp.is_absolute():
-            mp = (base_dir / mp).resolve()
+            mp = resolve_path(
+                base_dir / mp, file=file, key="motor.map", expected="an existing CSV file"
+            )
         emap = read_map_csv(mp)
         map_file = str(mp)
     elif mo["loss_model"] is not None:
@@ -584,6 +617,8 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         constant_efficiency=mo["constant_efficiency"],
         map_file=map_file,
     )
+    if emap is not None and map_file is not None:
+        _check_map_efficiency(motor, emap, map_file)
     params = {k: val for k, val in flatten({s: data[s] for s in PARAMETER_SECTIONS}).items()}
     return Vehicle(
         name=data["name"],
@@ -646,6 +681,54 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         sources=dict(data.get("sources") or {}),
         parameters=params,
         file=file,
+    )
+
+
+def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> None:
+    """Refuse a map whose motoring efficiency is 0 where the motor delivers power.
+
+    The electrical power of a motoring step is ``P_elec = P_mech / eta``: an eta of
+    0 inside the envelope (speed in (0, speed_max_rpm], torque in (0, T_max(n)])
+    makes it infinite, so such a map cannot describe a motor that turns. The map
+    is interpolated as the kernel does (:meth:`EfficiencyMap.lookup`) on a 40 x 40
+    grid over the envelope; where eta <= 0, the message names the nearest grid row
+    whose efficiency is 0. At zero speed or zero torque no power flows and any eta
+    is allowed (maps often hold 0 there); the recuperation map may hold 0 (nothing
+    recovered is a possible answer).
+    """
+    k = np.arange(1, 41) / 40.0
+    n = np.repeat(k * motor.speed_max_rpm, k.size)
+    t = np.tile(k, k.size) * motor.max_torque_nm(n)
+    flows = (n > 0) & (t > 0)
+    if not flows.any():
+        return
+    n, t = n[flows], t[flows]
+    eta, _ = emap.lookup(n, t)
+    bad = np.flatnonzero(~(eta > 0))
+    if not bad.size:
+        return
+    n0, t0 = float(n[bad[0]]), float(t[bad[0]])
+    speeds, torques = np.asarray(emap.speed_rpm), np.asarray(emap.torque_nm)
+    zero = [
+        (float(speeds[i]), float(torques[j]))
+        for i, j in zip(*np.nonzero(~(np.asarray(emap.efficiency) > 0)), strict=True)
+    ]
+    span_n = float(np.ptp(speeds)) or 1.0
+    span_t = float(np.ptp(torques)) or 1.0
+    powered = [p for p in zero if p[0] > 0 and p[1] > 0]  # a 0 where power flows, if any
+    sn, st = min(
+        powered or zero or [(n0, t0)],
+        key=lambda p: ((p[0] - n0) / span_n) ** 2 + ((p[1] - t0) / span_t) ** 2,
+    )
+    row = grid_row(map_file, sn, st)
+    raise ScenarioError(
+        f"efficiency 0 at speed_rpm = {sn:g}, torque_nm = {st:g}: inside the motor's envelope "
+        f"the map gives eta = {float(eta[bad[0]]):g} (at {n0:.4g} rpm, {t0:.4g} N m), "
+        "an infinite electrical power",
+        file=map_file,
+        key=f"row {row}, column efficiency" if row is not None else "efficiency",
+        value=0.0,
+        expected="an efficiency > 0 wherever the motor delivers power (speed > 0, torque > 0)",
     )
 
 

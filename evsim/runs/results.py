@@ -26,6 +26,11 @@ from evsim.jsonutil import jsonable
 from evsim.model.components import Vehicle
 from evsim.sim.engine import ENERGY_KINDS, RunResult
 
+#: Share of a run's steps on which the battery's power limit may bind before the run
+#: carries a warning: a few limited steps at the very end of a discharge are the
+#: pack running out, 1 % or more means the pack cannot drive the input.
+BATTERY_WARNING_SHARE = 0.01
+
 
 @dataclass
 class RunOutcome:
@@ -113,11 +118,50 @@ class RunOutcome:
                 <= r.trace["top_speed_mps"] * (1 + 1e-9),
             },
             "flags": r.flags,
+            "warnings": self.warnings(),
             "note": self.spec.note,
             "events": [e.to_dict() for e in r.events],
         }
         if self.cycle.measured is not None:
             out.update(self._against_log(self.cycle.measured, out["events"]))
+        return out
+
+    def warnings(self) -> list[str]:
+        """One line per limit that makes the run's numbers doubtful (results.json ``warnings``).
+
+        * torque: any step that demands more torque than the motor's envelope
+          (under ``trace_miss = 'ignore'`` it is priced anyway, as the paper does);
+        * battery: at least :data:`BATTERY_WARNING_SHARE` of the steps demand more
+          electrical power than the pack can deliver, ``P_max = U0^2 / (4 R)``
+          [W] (the Rint pack at matched load: beyond it eq. 13 has no real current,
+          :func:`evsim.physics.battery.max_discharge_power_w`). The energy drawn is
+          then cut at that limit, so energy per km and range describe a vehicle
+          that did not do the drive (a pack voltage typed as 5.36 V for 53.6 V
+          gives a few Wh/km): a physically impossible result, said as loudly as
+          the torque one.
+        """
+        r = self.result
+        steps = r.n_steps
+        out: list[str] = []
+        over = r.flags.get("over_torque_steps", 0)
+        if over:
+            out.append(
+                f"{over} of {steps} steps demand more torque than the motor has "
+                f"(slope {self.spec.slope_pct:g} %); policy '{self.spec.trace_miss}'"
+                + (
+                    ": computed anyway, as the paper's backward model does"
+                    if self.spec.trace_miss == "ignore"
+                    else ""
+                )
+            )
+        batt = r.flags.get("over_battery_steps", 0)
+        if steps and batt >= BATTERY_WARNING_SHARE * steps:
+            out.append(
+                f"{batt} of {steps} steps ({100.0 * batt / steps:.0f} %) demand more power than the "
+                "battery can deliver (U0^2 / 4R): the energy drawn is cut at that limit, so the "
+                "energy per km and the range are not those of this drive; check the battery's "
+                "open_circuit_voltage_v and resistance_ohm"
+            )
         return out
 
     def _against_log(self, log: MeasuredLog, events: list[dict[str, Any]]) -> dict[str, Any]:

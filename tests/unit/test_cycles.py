@@ -362,7 +362,8 @@ def test_read_tolerates_bom_crlf_blank_lines_spaces_and_column_order(tmp_path: P
 
 def test_fast_and_csv_module_paths_agree(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(1)
-    t = np.cumsum(rng.uniform(0.1, 2.0, 200))
+    # steps of 3 s or more: 130 km/h in 3 s is 12 m/s^2, within the readers' 15 m/s^2 bound
+    t = np.cumsum(rng.uniform(3.0, 20.0, 200))
     t[0] = 0.0
     v = rng.uniform(0, 130, 200)
     rows = [f"{float(a)!r},{float(b)!r}" for a, b in zip(t, v, strict=True)]
