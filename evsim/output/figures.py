@@ -176,13 +176,13 @@ def decimate(x: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndar
 def _series(o: RunOutcome) -> dict[str, np.ndarray]:
     """A run's time series; callers pick runs that kept one (``record = true``)."""
     s = o.result.series
-    if s is None or len(s["time_s"]) == 0:
+    if s is None or len(s.get("time_s", ())) == 0:  # a run of zero steps has no columns
         raise ValueError(f"run {o.id!r} kept no time series")
     return s
 
 
 def _has_series(o: RunOutcome) -> bool:
-    return o.result.series is not None and len(o.result.series["time_s"]) > 0
+    return o.result.series is not None and len(o.result.series.get("time_s", ())) > 0
 
 
 def _first_lap(o: RunOutcome) -> dict[str, np.ndarray]:
@@ -375,6 +375,8 @@ def _draw_map(ax: Axes, sr: ScenarioResult, t_lim: float, n_lim: float, filled: 
         n, t, eta = grid
         keep_t = t <= t_lim * 1.02
         keep_n = n <= n_lim * 1.02
+        if keep_n.sum() < 2 or keep_t.sum() < 2:  # a map coarser than the limits: draw it all
+            keep_n, keep_t = np.ones_like(keep_n), np.ones_like(keep_t)
         if keep_n.sum() > 60:  # a smooth map: every other speed is plenty for contours
             keep_n &= np.arange(len(n)) % 2 == 0
         if keep_t.sum() > 100:  # and every other torque
