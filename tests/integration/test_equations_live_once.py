@@ -1,8 +1,10 @@
 """Each equation lives once: editing it in evsim/physics/ changes what evsim computes.
 
-A copy of the package has one equation edited in its source (the drag of
-eq. (1) doubled); a fresh process with its own numba cache compiles that copy
-and runs NEDC, and this process runs the unedited package. The compiled kernel, the only implementation of the model, must
+A copy of the package runs NEDC in a fresh process with a numba cache of its
+own; then one equation is edited in its source (the drag of eq. (1) doubled)
+and a second process runs it with the same cache. numba keys a cached function
+on its own file only; evsim's kernel cache also keys on the equations it
+inlines (evsim.sim._cache), so the edit must recompile the kernel. The compiled kernel, the only implementation of the model, must
 pick the edit up: the drag energy doubles exactly (the speeds are given), and
 nothing else in the road load moves.
 """
@@ -71,9 +73,11 @@ def test_editing_an_equation_changes_the_compiled_run(tmp_path: Path) -> None:
     text = road.read_text(encoding="utf-8")
     old = "return 0.5 * air_density_kgpm3 * frontal_area_m2 * drag_coefficient * v_air * abs(v_air)"
     assert text.count(old) == 1, "the drag equation is written once, in road_load.py"
-    base = json.loads(_in_process())
+    cache = tmp_path / "cache"  # one cache for both: the edit must invalidate the compiled kernel
+    base = _run(copy, cache)
+    assert base == pytest.approx(json.loads(_in_process()), rel=1e-12)  # the copy is evsim
     road.write_text(text.replace(old, "return 2.0 * (" + old.removeprefix("return ") + ")"))
-    edited = _run(copy, tmp_path / "cache-b")
+    edited = _run(copy, cache)
     assert edited["aero"] == pytest.approx(2.0 * base["aero"], rel=1e-12)
     for kind in ("rolling", "bearing", "kinetic"):
         assert edited[kind] == pytest.approx(base[kind], rel=1e-12), kind
