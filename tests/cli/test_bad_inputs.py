@@ -120,6 +120,18 @@ def folder_in_the_way(root: Path) -> None:
     (prev / "timeseries" / "base.parquet").write_bytes(b"previous parquet bytes")
 
 
+def symlink_loop(rel: str) -> Setup:
+    """``rel`` -> its ``_b`` twin -> ``rel``: a loop no path resolution can end."""
+
+    def make(root: Path) -> None:
+        a = root / rel
+        b = a.with_name(a.name.replace("_a", "_b"))
+        a.symlink_to(b.name)
+        b.symlink_to(a.name)
+
+    return make
+
+
 def run(name: str, *fragments: str, setup: Setup | None = None, args: tuple[str, ...] = ()):
     """A case that runs ``scenarios/NAME.toml --out out`` (or the given args)."""
     argv = args or (f"scenarios/{name}.toml", "--out", "out", *NO_EXTRAS)
@@ -593,6 +605,120 @@ CASES = [
         "got 'high'",
         "a decimal number",
     ),
+    # --- physics that cannot happen (issue 16, item 4)
+    run(
+        "cycle_step_too_long",
+        "cycles/step_too_long.csv",
+        "row 5, column time_s",
+        "got '1e300'",
+        "a step of at most 3600 s",
+    ),
+    run(
+        "cycle_acceleration_too_high",
+        "cycles/acceleration_too_high.csv",
+        "row 4, column speed_kmh",
+        "an acceleration of 1.38889e+10 m/s^2",
+        "got '50'",
+        "|acceleration| <= 15 m/s^2",
+    ),
+    run(
+        "map_zero_efficiency",
+        "maps/zero_efficiency.csv",
+        "row 7, column efficiency",
+        "efficiency 0 at speed_rpm = 3500, torque_nm = 30",
+        "an efficiency > 0 wherever the motor delivers power",
+    ),
+    # --- internal errors that are input errors (issue 16, item 5)
+    run(
+        "map_regen_not_mirrored",
+        "maps/regen_not_mirrored.csv",
+        "do not mirror the positive grid (2 speeds x 3 |torques| against 2 x 2)",
+        "the same speeds and |torques| as the motoring rows",
+    ),
+    run(
+        "cycle_symlink_loop",
+        "cycles/loop_a.csv",
+        "runs[0] (base).cycle",
+        "a symbolic link loop",
+        "an existing CSV file",
+        setup=symlink_loop("cycles/loop_a.csv"),
+    ),
+    run(
+        "vehicle_symlink_loop",
+        "vehicles/loop_a.toml",
+        "vehicle.preset",
+        "a symbolic link loop",
+        "an existing vehicle TOML file",
+        setup=symlink_loop("vehicles/loop_a.toml"),
+    ),
+    run(
+        "map_symlink_loop",
+        "vehicles/map_symlink_loop.toml",
+        "motor.map",
+        "maps/loop_a.csv",
+        "a symbolic link loop",
+        setup=symlink_loop("maps/loop_a.csv"),
+    ),
+    run(
+        "nested_too_deep",
+        "scenarios/nested_too_deep.toml",
+        "nested more than 32 deep",
+        "a scenario file of evsim's format",
+    ),
+    run(
+        "overrides_nested_too_deep",
+        "scenarios/overrides_nested_too_deep.toml",
+        "nested more than 32 deep",
+    ),
+    run(
+        "validate_nested_too_deep",
+        "vehicles/nested_too_deep.toml",
+        "nested more than 32 deep",
+        args=("validate", "vehicles/nested_too_deep.toml"),
+    ),
+    # --- names and messages (issue 16, item 6)
+    run(
+        "cycle_arabic_digits",
+        "cycles/arabic_digits.csv",
+        "row 4, column speed_kmh",
+        "got '\u0662\u0660'",
+        "a decimal number (ASCII digits)",
+    ),
+    run(
+        "map_fullwidth_digits",
+        "maps/fullwidth_digits.csv",
+        "row 7, column efficiency",
+        "got '\uff10.80'",
+        "a decimal number (ASCII digits)",
+    ),
+    run(
+        "map_not_csv",
+        "maps/not_csv.txt",
+        "row 1",
+        "not a motor map CSV header",
+        "expected speed_rpm,torque_nm,efficiency",
+    ),
+    run(
+        "cycle_not_csv",
+        "cycles/not_csv.txt",
+        "row 1 (header)",
+        "not a cycle CSV header",
+        "a header row with time_s",
+    ),
+    run(
+        "vehicle_not_toml",
+        "vehicles/not_toml.txt",
+        "line 1, column 5",
+        "(not a .toml file)",
+        "a TOML file (.toml)",
+    ),
+    run(
+        "variation_repeated",
+        "scenarios/variation_repeated.toml",
+        "variations[1].to",
+        "base@drivetrain.gear_ratio=10.5",
+        "the same run as variations[0].to",
+    ),
     # --- stops that can never be reached (must end at once, not loop)
     run(
         "stop_unreachable_idle",
@@ -770,6 +896,15 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert not missing, f"message lacks {missing}:\n{line}"
     assert r.stdout == ""
     assert snapshot(corpus) == before, "the failed run wrote or changed files"
+
+
+@pytest.mark.parametrize("name", ["map_not_csv", "cycle_not_csv", "vehicle_not_toml"])
+def test_a_file_not_of_our_formats_is_not_quoted(corpus: Path, name: str) -> None:
+    """A scenario may name any file (``/etc/shadow``): its error locates, never echoes, it."""
+    r = run_evsim(corpus, f"scenarios/{name}.toml", "--out", "out", *NO_EXTRAS)
+    assert r.returncode == 2, r.stderr
+    for secret in ("root:", "ZZZsecretZZZ", "$6$", "daemon"):
+        assert secret not in r.stderr, r.stderr
 
 
 def _skip_unless_permissions_hold(root: Path) -> None:
