@@ -1,0 +1,125 @@
+"""Hostile inputs whose right answer is a result, not an error (issue 16, items 4-6).
+
+The files live in ``tests/data/bad_inputs/results/`` beside the bad-input
+corpus, whose base files they reuse; each case is a real ``evsim`` process in a
+copy of the corpus, as in ``test_bad_inputs.py``. Each must exit 0, print no
+traceback and write a ``results.json`` whose numbers hold what the input
+implies. The cases that once crashed the report's figures (a map coarser than
+the motor, ``speed_max_rpm = 1e-300``, a run of zero steps) run with the HTML
+report, which draws every figure; the others skip it to save time.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from evsim.runs.results import BATTERY_WARNING_SHARE
+
+CORPUS = Path(__file__).resolve().parents[1] / "data" / "bad_inputs"
+QUICK = ("--no-rrd", "--no-pdf", "--no-html")
+
+
+@pytest.fixture
+def corpus(tmp_path: Path) -> Path:
+    for sub in ("scenarios", "vehicles", "maps", "cycles", "results"):
+        shutil.copytree(CORPUS / sub, tmp_path / sub)
+    return tmp_path
+
+
+def run_ok(root: Path, name: str, *, html: bool = False) -> dict[str, Any]:
+    """Run ``results/NAME.toml``; assert exit 0 without a traceback; return results.json."""
+    extras = ("--no-rrd", "--no-pdf") + (() if html else ("--no-html",))
+    r = subprocess.run(
+        [sys.executable, "-m", "evsim", f"results/{name}.toml", "--out", "out", "-q", *extras],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert r.returncode == 0, f"exit {r.returncode}\n{r.stderr}"
+    assert "Traceback" not in r.stderr + r.stdout
+    if html:
+        assert (root / "out" / "report.html").stat().st_size > 0
+    return json.loads((root / "out" / "results.json").read_text(encoding="utf-8"))
+
+
+def test_a_map_with_a_byte_order_mark_is_the_map_without_it(corpus: Path) -> None:
+    bom = run_ok(corpus, "map_bom")["runs"][0]
+    shutil.rmtree(corpus / "out")
+    base = run_ok_base(corpus)
+    # the same bytes after the mark: the same run, to the last bit
+    assert bom["energy_terminal_wh"] == base["energy_terminal_wh"]
+    assert bom["steps"] == base["steps"] > 0
+
+
+def run_ok_base(root: Path) -> dict[str, Any]:
+    r = subprocess.run(
+        [sys.executable, "-m", "evsim", "scenarios/ok.toml", "--out", "out", "-q", *QUICK],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert r.returncode == 0, r.stderr
+    return json.loads((root / "out" / "results.json").read_text(encoding="utf-8"))["runs"][0]
+
+
+def test_a_map_coarser_than_the_motor_draws_its_report(corpus: Path) -> None:
+    run = run_ok(corpus, "coarse_map", html=True)["runs"][0]
+    # the scenario's stop, 1 km, is reached and ends the run exactly there
+    assert run["stop_reason"] == "distance 1 km"
+    assert run["distance_km"] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_a_motor_that_cannot_turn_is_a_result_with_its_limits(corpus: Path) -> None:
+    run = run_ok(corpus, "tiny_speed_max", html=True)["runs"][0]
+    # top speed from 1e-300 rpm is 0: the input's 20 km/h is out of reach, and said so
+    assert run["trace"]["reachable"] is False
+    assert run["trace"]["top_speed_kmh"] == pytest.approx(0.0, abs=1e-12)
+    assert any("torque" in w for w in run["warnings"])
+
+
+def test_a_stop_before_the_first_step_is_a_run_of_zero_steps(corpus: Path) -> None:
+    run = run_ok(corpus, "stop_at_once", html=True)["runs"][0]
+    assert run["steps"] == 0
+    assert run["distance_km"] == 0.0
+    assert run["energy_wh_per_km"] is None  # no distance: no energy per km (not nan)
+
+
+def test_a_pack_that_cannot_drive_the_input_says_so(corpus: Path) -> None:
+    """5.36 V for 53.6 V: P_max = U0^2 / 4R = 5.36^2 / 0.032 = 897.8 W, below the NEDC's demand."""
+    run = run_ok(corpus, "voltage_typo")["runs"][0]
+    flags = run["flags"]
+    assert flags["over_battery_steps"] >= BATTERY_WARNING_SHARE * run["steps"]
+    battery = [w for w in run["warnings"] if "battery can deliver" in w]
+    assert len(battery) == 1
+    assert battery[0].startswith(f"{flags['over_battery_steps']} of {run['steps']} steps")
+    # the base pack (53.6 V: 89.8 kW) never binds on this cycle: no warning there
+    assert all("battery" not in w for w in run_ok_base_warnings(corpus))
+
+
+def run_ok_base_warnings(root: Path) -> list[str]:
+    shutil.rmtree(root / "out")
+    return list(run_ok_base(root)["warnings"])
+
+
+def test_variation_values_that_round_alike_get_their_own_runs(corpus: Path) -> None:
+    doc = run_ok(corpus, "variation_close_values")
+    ids = [v["variant_run"] for v in doc["variations"]]
+    assert ids == [
+        "base@drivetrain.gear_ratio=10.5",
+        "base@drivetrain.gear_ratio=10.5000001",
+    ]
+    files = sorted(p.name for p in (corpus / "out" / "timeseries").glob("*.parquet"))
+    assert files == [
+        "base.parquet",
+        "base_drivetrain.gear_ratio=10.5.parquet",
+        "base_drivetrain.gear_ratio=10.5000001.parquet",
+    ]
