@@ -52,12 +52,16 @@ says which those are for the installed engine.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
+import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any
@@ -1054,6 +1058,81 @@ def _dask_client(scheduler: Any) -> Any:
     return scheduler
 
 
+#: How often a local worker checks that its parent is still there [s].
+POLL_S = 0.25
+#: Longest wait for a pool's workers to end on Ctrl-C or an error [s].
+ABANDON_S = 0.5
+#: Linux's prctl option that sends a signal to a process when its parent dies.
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent_pid: int | None) -> None:
+    """Set up a local worker process: it leaves Ctrl-C to its parent and dies with it.
+
+    The terminal sends Ctrl-C to every process of the group: the worker ignores
+    it (the parent cancels the batch and ends its workers), and takes back the
+    default SIGTERM and SIGHUP (the parent's handlers, inherited by ``fork``,
+    would turn them into exceptions a worker survives). On Linux the kernel
+    kills the worker when its parent dies (``prctl(PR_SET_PDEATHSIG)``); on
+    every platform a thread checks every :data:`POLL_S` that the parent is
+    still the same, so no worker outlives the main process, even killed with
+    SIGKILL. ``parent_pid`` (None: the start method puts a server in between)
+    catches a parent that died before the worker started.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    ppid = os.getppid()
+    if parent_pid is not None and ppid != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(POLL_S)
+            if os.getppid() != ppid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="evsim-parent-watch", daemon=True).start()
+
+
+def _local_pool(workers: int) -> Any:
+    """A :class:`multiprocessing.pool.Pool` of local workers (see :func:`_worker_init`).
+
+    A ``Pool`` rather than a ``ProcessPoolExecutor``: its ``terminate`` ends the
+    workers and its own threads (daemons) at once, where an executor whose
+    workers are killed can leave its feeder thread blocked on a full pipe and
+    the interpreter waiting for it at exit (Python 3.11).
+    """
+    ctx = multiprocessing.get_context()
+    direct = ctx.get_start_method() in ("fork", "spawn")
+    return ctx.Pool(
+        processes=workers,
+        initializer=_worker_init,
+        initargs=(os.getpid() if direct else None,),
+    )
+
+
+def _indexed(job: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]:
+    """Run one task in a worker, returning its index with its result."""
+    fn, i, task = job
+    return i, fn(task)
+
+
+def _abandon(pool: Any) -> None:
+    """Stop a pool now, queued chunks dropped and workers ended (on Ctrl-C or an error).
+
+    ``terminate`` runs in a daemon thread given :data:`ABANDON_S`: in the rare
+    case it hangs (a worker ended halfway through sending a result), the
+    interrupt still goes through, and the daemon threads do not hold the exit.
+    """
+    t = threading.Thread(target=pool.terminate, name="evsim-pool-terminate", daemon=True)
+    t.start()
+    t.join(ABANDON_S)
+
+
 def _run_tasks(
     fn: Callable[[Any], dict[str, NDArray[Any]]],
     tasks: list[Any],
@@ -1063,7 +1142,14 @@ def _run_tasks(
     scheduler: Any,
     progress: Progress | None,
 ) -> list[dict[str, NDArray[Any]]]:
-    """Evaluate tasks in order: here, in local processes or on Dask."""
+    """Evaluate tasks in order: here, in local processes or on Dask.
+
+    A Ctrl-C (or any error) while chunks are out cancels the rest at once:
+    the local pool's queued chunks are dropped and its workers ended
+    (:func:`_abandon`), a Dask cluster's futures cancelled. The main process
+    waits on a lock, which a signal interrupts at once, so the interrupt acts
+    within a second.
+    """
     results: list[dict[str, NDArray[Any]] | None] = [None] * len(tasks)
 
     def done(i: int, r: dict[str, NDArray[Any]]) -> None:
@@ -1076,21 +1162,31 @@ def _run_tasks(
 
         client = _dask_client(scheduler)
         own = isinstance(scheduler, str)
+        futs: list[Any] = []
         try:
             futs = client.map(fn, tasks, pure=False)
             index = {f.key: i for i, f in enumerate(futs)}
             for f in as_completed(futs):
                 done(index[f.key], f.result())
+        except BaseException:
+            with contextlib.suppress(Exception):
+                client.cancel(futs)
+            raise
         finally:
             if own:
                 client.close()
     elif workers > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as ex:
-            futs = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
-            from concurrent.futures import as_completed as cf_done
-
-            for f in cf_done(futs):
-                done(futs[f], f.result())
+        pool = _local_pool(min(workers, len(tasks)))
+        try:
+            jobs = ((fn, i, t) for i, t in enumerate(tasks))
+            # the wait for the next result is on a lock, which a signal interrupts at once
+            for i, r in pool.imap_unordered(_indexed, jobs, chunksize=1):
+                done(i, r)
+        except BaseException:
+            _abandon(pool)
+            raise
+        pool.close()
+        pool.join()
     else:
         for i, t in enumerate(tasks):
             done(i, fn(t))
