@@ -580,6 +580,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             key="tyres",
             expected="tyres.size or tyres.diameter_m",
         )
+    _check_efficiencies(data, file)
     chosen = [k for k in ("map", "loss_model", "constant_efficiency") if mo.get(k) is not None]
     if len(chosen) != 1:
         raise ScenarioError(
@@ -684,15 +685,40 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
     )
 
 
+#: Smallest motor or gearbox efficiency where power flows. A motoring step draws
+#: ``P_in = P_out / eta``: eta = 0 makes it infinite, and a tiny eta (1e-320)
+#: overflows it to inf, so the losses are not finite. No motor, inverter or gearbox
+#: turns less than 0.1 % of its input into work (the bundled e2o map's lowest value
+#: inside its envelope is 0.096), so a value below this is a typo, not a machine.
+MIN_EFFICIENCY = 1e-3
+
+
+def _check_efficiencies(data: dict[str, Any], file: str) -> None:
+    """Refuse a constant motor or gearbox efficiency below :data:`MIN_EFFICIENCY`."""
+    for key, value in (
+        ("motor.constant_efficiency", data["motor"]["constant_efficiency"]),
+        ("drivetrain.gearbox_efficiency", data["drivetrain"]["gearbox_efficiency"]),
+    ):
+        if value is not None and value < MIN_EFFICIENCY:
+            raise ScenarioError(
+                "losses are not finite (P_in = P_out / eta)",
+                file=file,
+                key=key,
+                value=value,
+                expected=f"an efficiency >= {MIN_EFFICIENCY:g} and <= 1",
+            )
+
+
 def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> None:
-    """Refuse a map whose motoring efficiency is 0 where the motor delivers power.
+    """Refuse a map whose motoring efficiency is 0 (or tiny) where the motor delivers power.
 
     The electrical power of a motoring step is ``P_elec = P_mech / eta``: an eta of
     0 inside the envelope (speed in (0, speed_max_rpm], torque in (0, T_max(n)])
-    makes it infinite, so such a map cannot describe a motor that turns. The map
+    makes it infinite, so such a map cannot describe a motor that turns; below
+    :data:`MIN_EFFICIENCY` the losses overflow or are not those of a machine. The map
     is interpolated as the kernel does (:meth:`EfficiencyMap.lookup`) on a 40 x 40
-    grid over the envelope; where eta <= 0, the message names the nearest grid row
-    whose efficiency is 0. At zero speed or zero torque no power flows and any eta
+    grid over the envelope; where eta < MIN_EFFICIENCY, the message names the nearest
+    grid row whose efficiency is that low. At zero speed or zero torque no power flows and any eta
     is allowed (maps often hold 0 there); the recuperation map may hold 0 (nothing
     recovered is a possible answer).
     """
@@ -704,14 +730,15 @@ def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> N
         return
     n, t = n[flows], t[flows]
     eta, _ = emap.lookup(n, t)
-    bad = np.flatnonzero(~(eta > 0))
+    bad = np.flatnonzero(~(eta >= MIN_EFFICIENCY))
     if not bad.size:
         return
     n0, t0 = float(n[bad[0]]), float(t[bad[0]])
     speeds, torques = np.asarray(emap.speed_rpm), np.asarray(emap.torque_nm)
+    table = np.asarray(emap.efficiency)
     zero = [
         (float(speeds[i]), float(torques[j]))
-        for i, j in zip(*np.nonzero(~(np.asarray(emap.efficiency) > 0)), strict=True)
+        for i, j in zip(*np.nonzero(~(table >= MIN_EFFICIENCY)), strict=True)
     ]
     span_n = float(np.ptp(speeds)) or 1.0
     span_t = float(np.ptp(torques)) or 1.0
@@ -721,14 +748,16 @@ def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> N
         key=lambda p: ((p[0] - n0) / span_n) ** 2 + ((p[1] - t0) / span_t) ** 2,
     )
     row = grid_row(map_file, sn, st)
+    low = float(table[np.searchsorted(speeds, sn), np.searchsorted(torques, st)]) if zero else 0.0
     raise ScenarioError(
-        f"efficiency 0 at speed_rpm = {sn:g}, torque_nm = {st:g}: inside the motor's envelope "
+        f"efficiency {low:g} at speed_rpm = {sn:g}, torque_nm = {st:g}: inside the motor's envelope "
         f"the map gives eta = {float(eta[bad[0]]):g} (at {n0:.4g} rpm, {t0:.4g} N m), "
         "an infinite electrical power",
         file=map_file,
         key=f"row {row}, column efficiency" if row is not None else "efficiency",
-        value=0.0,
-        expected="an efficiency > 0 wherever the motor delivers power (speed > 0, torque > 0)",
+        value=low,
+        expected=f"an efficiency >= {MIN_EFFICIENCY:g} wherever the motor delivers power "
+        "(speed > 0, torque > 0)",
     )
 
 

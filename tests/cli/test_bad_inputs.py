@@ -626,7 +626,15 @@ CASES = [
         "maps/zero_efficiency.csv",
         "row 7, column efficiency",
         "efficiency 0 at speed_rpm = 3500, torque_nm = 30",
-        "an efficiency > 0 wherever the motor delivers power",
+        "an efficiency >= 0.001 wherever the motor delivers power",
+    ),
+    run(
+        "vehicle_motor_efficiency_tiny",
+        "vehicles/motor_efficiency_tiny.toml",
+        "motor.constant_efficiency",
+        "losses are not finite",
+        "got 1e-320",
+        "an efficiency >= 0.001 and <= 1",
     ),
     # --- internal errors that are input errors (issue 16, item 5)
     run(
