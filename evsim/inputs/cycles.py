@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from evsim.errors import CycleError, did_you_mean
+from evsim.inputs.motor_maps import HEADER as MAP_HEADER
 from evsim.inputs.spec import quotable, resolve_path
 from evsim.inputs.trips import (
     MEASURED_COLUMNS,
@@ -614,6 +615,13 @@ def _check_header(path: Path, line: str, line_no: int) -> list[str]:
             f"malformed header: {exc}", file=path, key=key, expected=_HEADER_HELP
         ) from None
     columns = [f.strip() for f in fields]
+    if tuple(c.removeprefix("\ufeff") for c in columns) == MAP_HEADER:
+        raise CycleError(
+            f"a motor map ({','.join(MAP_HEADER)}), not a drive cycle",
+            file=path,
+            key=key,
+            expected=f"{_HEADER_HELP} (a map belongs in a vehicle's motor.map)",
+        )
     for i, col in enumerate(columns):
         if col not in _VALID_COLUMNS:
             if not quotable(re.split(r"[;\t]", col)):

@@ -1,0 +1,109 @@
+"""Unit checks of the readers' guards against hostile inputs (issue 16, items 4-6).
+
+The CLI corpus (``tests/cli/test_bad_inputs.py``) holds one case per fault; these
+tests pin the bounds themselves: where a limit starts, that the value at the
+limit still passes, and the helpers the messages rely on.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evsim.errors import CycleError, MapError, ScenarioError
+from evsim.inputs.cycles import MAX_ACCELERATION_MPS2, MAX_STEP_S, read_cycle_csv
+from evsim.inputs.motor_maps import read_map_csv
+from evsim.inputs.spec import MAX_NESTING, nesting_depth, quotable, resolve_path
+from evsim.inputs.vehicle import read_toml
+from evsim.runs.runner import _id_number
+
+BASE_MAP = "speed_rpm,torque_nm,efficiency\n0,0,0.7\n0,30,0.8\n7000,0,0.7\n7000,30,0.8\n"
+
+
+def _write(tmp_path: Path, text: str, name: str) -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def test_a_step_of_exactly_the_limit_passes_and_one_beyond_it_does_not(tmp_path: Path) -> None:
+    ok = read_cycle_csv(_write(tmp_path, f"time_s,speed_kmh\n0,0\n{MAX_STEP_S:g},0\n", "a.csv"))
+    assert ok.duration_s == 3600.0
+    with pytest.raises(CycleError, match=r"row 3, column time_s: a step of 3600\.5 s"):
+        read_cycle_csv(_write(tmp_path, "time_s,speed_kmh\n0,0\n3600.5,0\n", "b.csv"))
+
+
+def test_an_acceleration_of_exactly_the_limit_passes(tmp_path: Path) -> None:
+    # 15 m/s^2 for 2 s: 0 -> 30 m/s (108 km/h); speed_mps keeps the numbers exact
+    ok = read_cycle_csv(_write(tmp_path, "time_s,speed_mps\n0,0\n2,30\n", "a.csv"))
+    assert float(np.diff(ok.speed_mps)[0] / np.diff(ok.time_s)[0]) == MAX_ACCELERATION_MPS2
+    # braking counts the same: 30 -> 0 m/s in 1.9 s is 15.8 m/s^2
+    with pytest.raises(CycleError, match=r"row 4, column speed_mps: an acceleration of 15\.78"):
+        read_cycle_csv(_write(tmp_path, "time_s,speed_mps\n0,30\n2,30\n3.9,0\n", "b.csv"))
+
+
+@pytest.mark.parametrize("digits", ["\u0662\u0660", "\uff12\uff10", "\u0968\u0966"])
+def test_digits_of_other_scripts_are_not_numbers(tmp_path: Path, digits: str) -> None:
+    # Python's float() reads all three as 20.0
+    assert float(digits) == 20.0
+    cycle = f"time_s,speed_kmh\n0,0\n5,{digits}\n"
+    with pytest.raises(CycleError, match="row 3, column speed_kmh: not a number"):
+        read_cycle_csv(_write(tmp_path, cycle, "c.csv"))
+    with pytest.raises(MapError, match="row 3, column torque_nm: not a number"):
+        read_map_csv(_write(tmp_path, BASE_MAP.replace("0,30,0.8", f"0,{digits},0.8"), "m.csv"))
+
+
+def test_a_map_with_a_byte_order_mark_is_the_same_map(tmp_path: Path) -> None:
+    plain = read_map_csv(_write(tmp_path, BASE_MAP, "plain.csv"))
+    bom = read_map_csv(_write(tmp_path, "\ufeff" + BASE_MAP, "bom.csv"))
+    np.testing.assert_array_equal(bom.efficiency, plain.efficiency)
+    np.testing.assert_array_equal(bom.torque_nm, [0.0, 30.0])
+
+
+def test_a_map_named_as_a_cycle_is_called_a_map(tmp_path: Path) -> None:
+    with pytest.raises(CycleError, match=r"a motor map \(speed_rpm,torque_nm,efficiency\)"):
+        read_cycle_csv(_write(tmp_path, "\ufeff" + BASE_MAP, "m.csv"))
+
+
+def test_headers_are_quoted_only_when_they_look_like_ours() -> None:
+    assert quotable(["rpm", "nm", "eta"])
+    assert quotable(["0"])
+    assert quotable([""])
+    assert not quotable(["root:$6$hash:19000:0:99999:7:::"])
+    assert not quotable(["x" * 41])
+
+
+def test_nesting_depth_counts_tables_and_arrays_without_recursion() -> None:
+    assert nesting_depth(1) == 0
+    assert nesting_depth({"a": [1, {"b": 2}]}) == 3
+    deep: list[object] = []
+    for _ in range(100_000):  # far past the interpreter's recursion limit
+        deep = [deep]
+    assert nesting_depth(deep) == MAX_NESTING + 1  # stops once it is too deep
+
+
+def test_toml_nested_past_the_limit_is_one_error(tmp_path: Path) -> None:
+    n = MAX_NESTING - 1  # the top table and 31 arrays: exactly the limit
+    ok = _write(tmp_path, "x = " + "[" * n + "]" * n + "\n", "ok.toml")
+    assert nesting_depth(read_toml(ok)) == MAX_NESTING
+    deep = _write(tmp_path, "x = " + "[" * 5000 + "]" * 5000 + "\n", "deep.toml")
+    with pytest.raises(ScenarioError, match=f"nested more than {MAX_NESTING} deep"):
+        read_toml(deep)
+
+
+def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
+    (tmp_path / "a").symlink_to("b")
+    (tmp_path / "b").symlink_to("a")
+    with pytest.raises(CycleError, match="a symbolic link loop"):
+        resolve_path(tmp_path / "a", error=CycleError, key="cycle")
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(10.5, "10.5"), (1140.0, "1140"), (0.26, "0.26"), (10.5000001, "10.5000001"), (1e-7, "1e-07")],
+)
+def test_run_ids_keep_every_digit_that_tells_values_apart(value: float, text: str) -> None:
+    assert _id_number(value) == text
+    assert float(_id_number(value)) == value
