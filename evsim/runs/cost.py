@@ -86,6 +86,8 @@ class RunCost:
     #: how the laps were found, e.g. "stop.time_s / 1180 s per lap"
     laps_from: str
     record: bool
+    #: the binding stop's value, as the scenario gives it
+    stop_value: object = None
 
     @property
     def steps(self) -> float:
@@ -142,8 +144,16 @@ def run_cost(
     """Estimate one run's steps and memory (one lap evaluated only when needed)."""
     n = max(int(cyc.time_s.size) - 1, 1)
 
+    values = {
+        "stop.laps": spec.max_laps,
+        "stop.time_s": spec.max_time_s,
+        "stop.distance_km": spec.max_distance_km,
+        "stop.soc": list(spec.soc_thresholds),
+        "repeat": spec.repeat,
+    }
+
     def cost(laps: float, key: str, src: str) -> RunCost:
-        return RunCost(where, key, n, laps, src, spec.record)
+        return RunCost(where, key, n, laps, src, spec.record, values.get(key))
 
     if not spec.repeat:
         return cost(1.0, "repeat", "one pass (repeat = false)")
@@ -236,6 +246,7 @@ def check_costs(
                 f"{_num(limit)} steps a run",
                 file=sc.file,
                 key=f"{c.where}.{c.stop_key}",
+                value=c.stop_value,
                 expected="a nearer stop (stop.laps, stop.time_s, stop.distance_km or a higher "
                 "SOC threshold), a larger dt_s or a shorter input",
             )
