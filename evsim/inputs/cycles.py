@@ -90,6 +90,11 @@ MAX_STEP_S = 3600.0
 #: road vehicle can do; 15 m/s^2 (1.5 g) is above every road car's launch and
 #: braking. A larger one is a unit or time typo (0-50 km/h in 1 ns).
 MAX_ACCELERATION_MPS2 = 15.0
+#: Highest speed a cycle CSV may hold [km/h]: the bound of a scenario's constant
+#: speed too, above every road vehicle's top speed (the fastest production cars
+#: stay under 500 km/h). A larger one is a unit typo (m/s as km/h is only 3.6x;
+#: mm/s or an exponent is not).
+MAX_SPEED_KMH = 500.0
 
 _TIME = "time_s"
 # Speed columns and the divisor that turns their unit into m/s.
@@ -391,8 +396,9 @@ def read_cycle_csv(
     ``speed_kmh`` / ``speed_mps`` and optionally one of ``grade_pct`` /
     ``elevation_m``, in any order; then one row per sample. Times [s] start
     at 0 and increase strictly, by at most :data:`MAX_STEP_S` (3600 s) per
-    row; speeds are finite and >= 0 and change by at most
-    :data:`MAX_ACCELERATION_MPS2` (15 m/s^2) times the step; grades lie within
+    row; speeds are finite, >= 0 and <= :data:`MAX_SPEED_KMH` (500 km/h) and
+    change by at most :data:`MAX_ACCELERATION_MPS2` (15 m/s^2) times the step;
+    grades lie within
     +-100 %. Numbers are ASCII decimals (``1.5``, ``-2e3``): other scripts'
     digits (Arabic-Indic, full-width), which Python's ``float`` would read, are
     not numbers here. Blank lines are ignored; a UTF-8 byte-order mark is accepted.
@@ -865,6 +871,14 @@ def _check_table(
     negative = np.flatnonzero(speed_mps < 0.0)
     if negative.size:
         raise fail(int(negative[0]), speed_col, "negative speed", "a speed >= 0")
+    too_fast = np.flatnonzero(speed_mps > MAX_SPEED_KMH / _KMH_PER_MPS)
+    if too_fast.size:
+        raise fail(
+            int(too_fast[0]),
+            speed_col,
+            "speed above any road vehicle's",
+            f"a speed <= {MAX_SPEED_KMH:g} km/h ({MAX_SPEED_KMH / _KMH_PER_MPS:.1f} m/s)",
+        )
     accel = np.abs(np.diff(speed_mps)) / dt
     hard = np.flatnonzero(accel > MAX_ACCELERATION_MPS2)
     if hard.size:

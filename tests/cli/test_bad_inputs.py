@@ -666,6 +666,13 @@ CASES = [
         "|acceleration| <= 15 m/s^2",
     ),
     run(
+        "cycle_speed_too_high",
+        "cycles/speed_too_high.csv",
+        "row 4, column speed_kmh",
+        "got '54000'",
+        "a speed <= 500 km/h",
+    ),
+    run(
         "map_zero_efficiency",
         "maps/zero_efficiency.csv",
         "row 7, column efficiency",

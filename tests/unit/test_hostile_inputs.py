@@ -44,6 +44,14 @@ def test_an_acceleration_of_exactly_the_limit_passes(tmp_path: Path) -> None:
         read_cycle_csv(_write(tmp_path, "time_s,speed_mps\n0,30\n2,30\n3.9,0\n", "b.csv"))
 
 
+def test_a_speed_of_exactly_the_limit_passes(tmp_path: Path) -> None:
+    # 0 -> 500 km/h (138.9 m/s) in 10 s is 13.9 m/s^2, within the acceleration bound
+    ok = read_cycle_csv(_write(tmp_path, "time_s,speed_kmh\n0,0\n10,500\n", "a.csv"))
+    assert ok.max_speed_mps * 3.6 == pytest.approx(500.0, rel=1e-15)
+    with pytest.raises(CycleError, match=r"row 3, column speed_kmh: speed above"):
+        read_cycle_csv(_write(tmp_path, "time_s,speed_kmh\n0,0\n10,500.1\n", "b.csv"))
+
+
 @pytest.mark.parametrize("digits", ["\u0662\u0660", "\uff12\uff10", "\u0968\u0966"])
 def test_digits_of_other_scripts_are_not_numbers(tmp_path: Path, digits: str) -> None:
     # Python's float() reads all three as 20.0
