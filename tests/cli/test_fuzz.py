@@ -14,7 +14,7 @@ hangs (an example over :data:`EXAMPLE_TIMEOUT_S` fails).
 ``EVSIM_DEBUG=1`` makes an internal error raise with its traceback instead of
 returning 1, so a failure shows where it happened; hypothesis then shrinks it
 to the smallest mutation that still fails. ``derandomize=True``: the same
-examples every run (a fixed seed), within about a minute.
+examples every run (a fixed seed), 150 of them in well under a minute.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ TOML_VALUES = (
     "1e-300",
     "1e300",
     "5e-324",
+    "1e-320",
     "nan",
     "inf",
     "-inf",
@@ -94,6 +95,7 @@ CELLS = (
     "5;5",
     "1.0000000001",
     "200",
+    "54000",
 )
 #: Environment variables evsim reads, with hostile values.
 ENV = {
@@ -232,7 +234,7 @@ def case(draw: st.DrawFn) -> tuple[dict[str, str], dict[str, str], tuple[str, ..
 
 
 @settings(
-    max_examples=40,
+    max_examples=150,
     derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
