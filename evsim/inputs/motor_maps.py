@@ -55,6 +55,8 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         raise MapError("motor map file not found", file=p, expected="an existing CSV file")
     if p.is_dir():
         raise MapError("is a folder, not a file", file=p, expected="a CSV file")
+    if not p.is_file():  # a pipe or a device: its size says nothing, reading may block
+        raise MapError("not a regular file (a pipe or a device)", file=p, expected="a CSV file")
     size = p.stat().st_size
     if size == 0:
         raise MapError(

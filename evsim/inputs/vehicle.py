@@ -395,6 +395,12 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
         raise ScenarioError(f"{what} not found", file=path, expected="an existing TOML file")
     if path.is_dir():
         raise ScenarioError("is a folder, not a file", file=path, expected=f"a TOML {what}")
+    if (
+        not path.is_file()
+    ):  # a pipe or a device (/dev/zero): its size says nothing, reading may block
+        raise ScenarioError(
+            "not a regular file (a pipe or a device)", file=path, expected=f"a TOML {what}"
+        )
     size = path.stat().st_size
     if size == 0:
         raise ScenarioError(f"{what} is empty", file=path, expected="TOML tables")

@@ -132,6 +132,15 @@ def symlink_loop(rel: str) -> Setup:
     return make
 
 
+def fifo(rel: str) -> Setup:
+    """A named pipe at ``rel``: reading it would block until a writer comes."""
+
+    def make(root: Path) -> None:
+        os.mkfifo(root / rel)
+
+    return make
+
+
 def run(name: str, *fragments: str, setup: Setup | None = None, args: tuple[str, ...] = ()):
     """A case that runs ``scenarios/NAME.toml --out out`` (or the given args)."""
     argv = args or (f"scenarios/{name}.toml", "--out", "out", *NO_EXTRAS)
@@ -717,6 +726,27 @@ CASES = [
         "maps/loop_a.csv",
         "a symbolic link loop",
         setup=symlink_loop("maps/loop_a.csv"),
+    ),
+    run(
+        "vehicle_fifo",
+        "vehicles/fifo.toml",
+        "not a regular file (a pipe or a device)",
+        "a TOML vehicle file",
+        setup=fifo("vehicles/fifo.toml"),
+    ),
+    run(
+        "map_fifo",
+        "maps/fifo.csv",
+        "not a regular file (a pipe or a device)",
+        "a CSV file",
+        setup=fifo("maps/fifo.csv"),
+    ),
+    run(
+        "cycle_fifo",
+        "cycles/fifo.csv",
+        "not a regular file",
+        "a CSV file",
+        setup=fifo("cycles/fifo.csv"),
     ),
     run(
         "nested_too_deep",
