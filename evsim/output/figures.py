@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from evsim.resources import data_dir
 from evsim.sim.engine import ENERGY_KINDS, MODE_NAMES
 
 if TYPE_CHECKING:
@@ -1045,7 +1046,6 @@ def trip_season(o: RunOutcome) -> str | None:
     For the bundled sets the index is ``cycles/measured/<set>/trips.csv``
     (``tum_i3``: ``TripA*`` summer, ``TripB*`` winter).
     """
-    from evsim.resources import data_dir
 
     src = o.cycle.source
     if src.startswith("bundled:") and "/" in src:
