@@ -259,7 +259,8 @@ def _validate_csv(path: Path) -> int:
     head = ""
     if path.is_file():
         with path.open("rb") as f:
-            lines = [ln.decode("utf-8", "replace").strip() for ln in f.read(4096).splitlines()]
+            raw = f.read(4096).removeprefix(b"\xef\xbb\xbf")  # a byte-order mark is accepted
+            lines = [ln.decode("utf-8", "replace").strip() for ln in raw.splitlines()]
         head = next((ln for ln in lines if ln and not ln.startswith("#")), "")
     if [c.strip() for c in head.split(",")] == list(HEADER):
         m = read_map_csv(path)
@@ -525,14 +526,8 @@ def _print_summary(
             f"{o.id:<12}{s['input']['description'][:33]:<34}{_fmt(rk.get('80')):>11}{_fmt(ref.get('80')):>9}{_fmt(dev.get('80'), '+.1f'):>8}"
             f"{_fmt(rk.get('100')):>12}{_fmt(ref.get('100')):>9}{_fmt(dev.get('100'), '+.1f'):>8}{s['energy_wh_per_km']:>8.1f}"
         )
-        over = s["flags"].get("over_torque_steps", 0)
-        if over:
-            ignore = s["trace_miss_policy"] == "ignore"
-            _echo(
-                f"{'':<12}! {over} of {s['steps']} steps demand more torque than the motor has "
-                f"(slope {s['slope_pct']:g} %); policy '{s['trace_miss_policy']}'"
-                + (": computed anyway, as the paper's backward model does" if ignore else "")
-            )
+        for w in s.get("warnings") or []:  # torque and battery limits, as results.json has them
+            _echo(f"{'':<12}! {w}")
         if not s["trace"]["reachable"]:
             _echo(
                 f"{'':<12}! the vehicle cannot reach this input's {s['trace']['max_target_speed_kmh']:.0f} km/h "
