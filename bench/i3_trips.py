@@ -90,8 +90,8 @@ def evsim_runs() -> list[dict[str, Any]]:
     import numpy as np
 
     from evsim.inputs.scenario import load_scenario
-    from evsim.runs.runner import preflight, run_one, trip_channels
-    from evsim.sim.engine import Trace, simulate
+    from evsim.runs.runner import preflight, prepare_run, run_one
+    from evsim.sim.engine import simulate
 
     sc = load_scenario(SCENARIO)
     vehicles = preflight(sc)
@@ -101,14 +101,9 @@ def evsim_runs() -> list[dict[str, Any]]:
             continue
         o = run_one(sc, replace(spec, record=False), vehicles)
         cyc = o.cycle
-        # the channels as run_one builds them: from the vehicle before it drops its HVAC
-        # model (a replaced heater signal is that model's heating half)
-        hvac_model = vehicles.get(spec.overrides).hvac_model
-        channels = trip_channels(cyc, o.hvac, o.vehicle.with_(hvac_model=hvac_model))
-        trace = Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name, channels)
-        aux = o.vehicle.auxiliary_w if spec.auxiliary_w is None else spec.auxiliary_w
-        settings = spec.settings(aux, sc.tolerance_mps)
-        again = simulate(o.vehicle, trace, replace(settings, keep_series=False))
+        p = prepare_run(sc, spec, vehicles)  # exactly what run_one ran
+        trace, settings = p.trace, p.settings
+        again = simulate(p.veh, trace, replace(settings, keep_series=False))
         if abs(again.terminal_energy_j - o.result.terminal_energy_j) > 1e-9 * abs(
             o.result.terminal_energy_j
         ):

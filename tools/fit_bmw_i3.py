@@ -40,14 +40,9 @@ sys.path.insert(0, str(ROOT))
 
 from evsim.inputs.scenario import Scenario, load_scenario  # noqa: E402
 from evsim.runs.results import RunOutcome  # noqa: E402
-from evsim.runs.runner import (  # noqa: E402
-    initial_soc_overrides,
-    preflight,
-    run_one,
-    trip_channels,
-)
+from evsim.runs.runner import preflight, prepare_run, run_one  # noqa: E402
 from evsim.sim.batch import with_values  # noqa: E402
-from evsim.sim.engine import Trace, simulate  # noqa: E402
+from evsim.sim.engine import simulate  # noqa: E402
 from evsim.studies.calibration import Case, FreeParameter, Target, calibrate  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "bmw_i3_trips.toml"
@@ -72,16 +67,10 @@ def _cases(sc: Scenario, hvac: str) -> tuple[list[Case], dict[str, dict[str, Any
             continue
         o: RunOutcome = run_one(sc, replace(spec, record=False), vehicles)
         s = o.summary()
-        # the channels as run_one builds them: from the vehicle with its HVAC model (which
-        # run_one's outcome no longer carries when the run measures HVAC)
-        full_vehicle = vehicles.get(initial_soc_overrides(sc, spec, o.cycle)[0])
-        channels = trip_channels(o.cycle, o.hvac, full_vehicle)
-        trace = Trace(o.cycle.time_s, o.cycle.speed_mps, o.cycle.grade_pct, o.cycle.name, channels)
-        settings = replace(
-            spec.settings(o.vehicle.auxiliary_w, sc.tolerance_mps), keep_series=False
-        )
+        p = prepare_run(sc, spec, vehicles)  # what run_one ran, for the fit to run again
         trip = spec.id.removesuffix("_model")
-        cases.append(Case(trip, o.vehicle, trace, settings, label=trip))
+        settings = replace(p.settings, keep_series=False)
+        cases.append(Case(trip, p.veh, p.trace, settings, label=trip))
         info[trip] = {
             "measured_wh": s["measured"]["energy_wh"],
             "distance_km": s["measured"]["distance_km"],

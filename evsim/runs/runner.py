@@ -243,7 +243,7 @@ def preflight(sc: Scenario) -> _VehicleCache:
     settings: dict[str, RunSettings] = {}
     for r in sc.runs:
         cache.get(r.overrides)
-        p = _prepare(sc, r, cache)
+        p = prepare_run(sc, r, cache)
         where = _where(sc, r).split(": ", 1)[1]
         settings[r.id] = p.settings
         try:  # the costing may evaluate one lap: its input errors name the run, as run_one's
@@ -255,8 +255,8 @@ def preflight(sc: Scenario) -> _VehicleCache:
 
 
 @dataclass(frozen=True)
-class _Prepared:
-    """A run ready for the engine: its input, vehicle, trace and settings."""
+class PreparedRun:
+    """A run ready for the engine: its input, vehicle, trace and settings (:func:`prepare_run`)."""
 
     cyc: Cycle
     veh: Vehicle
@@ -267,7 +267,13 @@ class _Prepared:
     hvac_note: str | None
 
 
-def _prepare(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> _Prepared:
+def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> PreparedRun:
+    """What :func:`run_one` hands the engine: the input with its per-sample channels, the
+    vehicle (initial SOC from a log, HVAC model only where the run asks), the settings.
+
+    Tools that run a scenario's runs themselves (fitting, benchmarks) build them here, so
+    they run exactly what ``evsim`` runs.
+    """
     cyc = make_input(sc, spec)
     overrides, soc_from = initial_soc_overrides(sc, spec, cyc)
     veh = vehicles.get(overrides)
@@ -296,7 +302,7 @@ def _prepare(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> _Prepared:
                 "(or trace_miss = 'ignore' to price the demand anyway)",
             )
     settings = spec.settings(aux, sc.tolerance_mps)
-    return _Prepared(cyc, veh, trace, settings, soc_from, hvac, hvac_note)
+    return PreparedRun(cyc, veh, trace, settings, soc_from, hvac, hvac_note)
 
 
 def run_one(
@@ -305,7 +311,7 @@ def run_one(
     vehicles: _VehicleCache,
     progress: Callable[[float], None] | None = None,
 ) -> RunOutcome:
-    p = _prepare(sc, spec, vehicles)
+    p = prepare_run(sc, spec, vehicles)
     try:
         res = simulate(p.veh, p.trace, p.settings, progress=progress)
     except Exception as e:  # add the run id to input errors

@@ -28,7 +28,7 @@ from evsim.inputs.scenario import load_scenario
 from evsim.inputs.study_spec import MAX_VARIANTS, range_count, variant_count
 from evsim.inputs.vehicle import load_vehicle
 from evsim.runs import cost
-from evsim.runs.runner import _prepare, _VehicleCache, preflight, run_one
+from evsim.runs.runner import _VehicleCache, preflight, prepare_run, run_one
 from evsim.sim.engine import RunSettings, Trace, simulate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -205,7 +205,7 @@ def _costs(p: Path) -> dict[str, cost.RunCost]:
     cache = _VehicleCache(sc)
     out = {}
     for r in sc.runs:
-        pr = _prepare(sc, r, cache)
+        pr = prepare_run(sc, r, cache)
         out[r.id] = cost.run_cost("runs[0]", r, pr.cyc, pr.veh, pr.trace, pr.settings, 1e12)
     return out
 
@@ -235,7 +235,7 @@ def test_the_soc_estimate_from_the_first_lap_matches_the_run(tmp_path):
     # the one-lap estimate preflight makes for a run with only a SOC stop
     sc = load_scenario(p)
     cache = _VehicleCache(sc)
-    pr = _prepare(sc, sc.runs[0], cache)
+    pr = prepare_run(sc, sc.runs[0], cache)
     laps, key, src = cost._soc_laps(pr.veh, pr.trace, pr.settings)
     actual = run_one(sc, sc.runs[0], cache).result.laps
     assert key == "stop.soc"
