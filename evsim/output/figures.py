@@ -346,8 +346,16 @@ def _cycle_runs(sr: ScenarioResult) -> list[RunOutcome]:
     return [o for o in sr.runs if o.spec.input.kind == "cycle" and _has_series(o)]
 
 
-def _is_paper(sr: ScenarioResult) -> bool:
+def is_paper(sr: ScenarioResult) -> bool:
+    """Whether the scenario reproduces the paper (its reference names Bhatt 2016).
+
+    Only such a scenario's report and figures speak of "the paper" (its table and
+    figure numbers); any other speaks of its own references, or of none.
+    """
     return "bhatt" in (sr.scenario.reference or "").lower()
+
+
+_is_paper = is_paper
 
 
 # --------------------------------------------------------------------------- the figures
@@ -584,16 +592,18 @@ def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
     d.set_xlim(t0, float(t[-1]))
     paper = PAPER_TIME_FIGS.get(o.cycle.name) if _is_paper(sr) else None
     what = (
-        f"evsim's version of the paper's {paper}"
+        f"; evsim's version of the paper's {paper}"
         if paper
-        else "the paper shows these curves for NEDC and IDC only (Fig. 12-17)"
+        else "; the paper shows these curves for NEDC and IDC only (Fig. 12-17)"
+        if _is_paper(sr)
+        else ""
     )
     return ReportFigure(
         f"ts-{slug(o.id)}",
         "figures",
         f"{o.spec.name or o.id}: speed, shaft force, powers, battery power and SOC (first lap)",
         f"First lap: {o.cycle.name}, {o.cycle.duration_s:g} s, {o.cycle.distance_m / 1000:.2f} km, "
-        f"{o.result.laps:.2f} laps in the whole run; {what}.",
+        f"{o.result.laps:.2f} laps in the whole run{what}.",
         _svg(fig),
     )
 
@@ -606,6 +616,7 @@ def fig_soc(sr: ScenarioResult) -> ReportFigure | None:
     fig = _new_figure(3.4 + 0.15 * n_leg, "soc", top=0.08, bottom=0.5 + 0.15 * n_leg)
     ax = fig.add_subplot()
     thr: set[float] = set()
+    any_ref = False
     for k, o in enumerate(runs):
         s = _series(o)
         col = PALETTE[k % len(PALETTE)]
@@ -619,11 +630,22 @@ def fig_soc(sr: ScenarioResult) -> ReportFigure | None:
                 ax.plot(th.distance_m / 1000.0, th.soc * 100.0, marker="o", ms=3.5, color=col)
             r = ref.get(th.label)
             if r is not None:
+                any_ref = True
                 ax.plot(float(r), th.soc * 100.0, marker="x", ms=6, mew=1.4, color=col)
     for v in sorted(thr):
         ax.axhline(v * 100.0, color="black", lw=0.5, ls=":")
     ax.plot([], [], ls="none", marker="o", ms=3.5, color="black", label="evsim range")
-    ax.plot([], [], ls="none", marker="x", ms=6, mew=1.4, color="black", label="paper's range")
+    if any_ref:  # a legend entry only for what is drawn
+        ax.plot(
+            [],
+            [],
+            ls="none",
+            marker="x",
+            ms=6,
+            mew=1.4,
+            color="black",
+            label="paper's range" if _is_paper(sr) else "reference range",
+        )
     ax.set_xlabel("distance [km]")
     ax.set_ylabel("state of charge SOC [%]")
     ax.set_ylim(-2, 102)
@@ -634,8 +656,14 @@ def fig_soc(sr: ScenarioResult) -> ReportFigure | None:
         "figures",
         "State of charge over the whole run, every run",
         "SOC against distance over each full run (repeated laps until the last SOC threshold). "
-        "Dots: where evsim crosses each threshold (its range); crosses: the reference's range at the "
-        f"same threshold (Table II). Lines drawn with at most {MAX_POINTS} points (min/max decimation).",
+        "Dots: where evsim crosses each threshold (its range)"
+        + (
+            "; crosses: the reference's range at the same threshold"
+            + (" (Table II)" if _is_paper(sr) else "")
+            if any_ref
+            else ""
+        )
+        + f". Lines drawn with at most {MAX_POINTS} points (min/max decimation).",
         _svg(fig),
     )
 
@@ -831,7 +859,13 @@ def fig_table3(sr: ScenarioResult) -> ReportFigure | None:
     )
     ax.barh(y + 0.18, ev, height=0.34, color=PALETTE[0], label="evsim")
     if np.any(np.isfinite(pa)):
-        ax.barh(y - 0.18, np.nan_to_num(pa), height=0.34, color=PALETTE[4], label="paper")
+        ax.barh(
+            y - 0.18,
+            np.nan_to_num(pa),
+            height=0.34,
+            color=PALETTE[4],
+            label="paper" if _is_paper(sr) else "reference",
+        )
     ax.axvline(0.0, color="black", lw=0.6)
     ax.set_yticks(y, labels)
     ax.set_xlabel("change of range at 80 % [%]")
@@ -840,8 +874,17 @@ def fig_table3(sr: ScenarioResult) -> ReportFigure | None:
     return ReportFigure(
         "table3",
         "figures",
-        "Table III at a glance: range change for one parameter changed",
-        "Relative change of the 80 % range when one parameter changes, evsim beside the paper.",
+        "Table III at a glance: range change for one parameter changed"
+        if _is_paper(sr)
+        else "Range change for one parameter changed",
+        "Relative change of the 80 % range when one parameter changes"
+        + (
+            ", evsim beside the paper."
+            if _is_paper(sr) and np.any(np.isfinite(pa))
+            else ", evsim beside the reference."
+            if np.any(np.isfinite(pa))
+            else "."
+        ),
         _svg(fig),
     )
 

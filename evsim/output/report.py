@@ -59,6 +59,11 @@ TOL_LEGEND = (
     f"Deviation colours: |dev| \u2264 {TOL_OK_PCT:g} % green, \u2264 {TOL_WARN_PCT:g} % amber, "
     f"> {TOL_WARN_PCT:g} % red (relative to the reference: the paper's or the maker's value)."
 )
+#: The same for a scenario that does not reproduce the paper.
+TOL_LEGEND_OWN = (
+    f"Deviation colours: |dev| \u2264 {TOL_OK_PCT:g} % green, \u2264 {TOL_WARN_PCT:g} % amber, "
+    f"> {TOL_WARN_PCT:g} % red (relative to the reference value)."
+)
 #: Rows a generic study table shows before it stops (the rest is in results.json).
 MAX_STUDY_ROWS = 60
 DASH = "\u2013"
@@ -356,6 +361,32 @@ def _labels(runs: Iterable[RunOutcome]) -> list[str]:
     return out
 
 
+def _refs(sr: ScenarioResult) -> dict[str, Any]:
+    """What the scenario compares against, so a report shows only the sections and columns it fills.
+
+    ``paper``: the scenario reproduces the paper (its reference names Bhatt);
+    ``table2`` / ``table3``: some run or Table III row has a reference value;
+    ``word``: what the reference columns are called ("paper" or "reference");
+    ``any``: something in the report has a deviation to colour.
+    """
+    paper = F.is_paper(sr)
+    table2 = any(o.summary()["reference_range_km"] for o in sr.runs)
+    table3 = any(
+        v["reference_change_pct"] is not None or v["reference_after_km"] is not None
+        for v in sr.variations
+    )
+    p = sr.performance or {}
+    perf = bool(p.get("maker_accel_time_s") or p.get("maker_top_speed_kmh"))
+    return {
+        "paper": paper,
+        "table2": table2,
+        "table3": table3,
+        "performance": perf,
+        "word": "paper" if paper else "reference",
+        "any": table2 or table3 or perf or sr.check is not None or F.validation_rows(sr) != [],
+    }
+
+
 def _table2(sr: ScenarioResult) -> dict[str, Any]:
     labels = _labels(sr.runs)
     rows = []
@@ -383,7 +414,15 @@ def _table2(sr: ScenarioResult) -> dict[str, Any]:
                 "note": s["note"] or "",
             }
         )
-    return {"labels": labels, "rows": rows}
+    refs = _refs(sr)
+    return {
+        "labels": labels,
+        "rows": rows,
+        "ref": refs["table2"],
+        "word": refs["word"],
+        # the paper's table number only where the scenario reproduces it
+        "title": "Table II: driving range" if refs["paper"] and refs["table2"] else "Driving range",
+    }
 
 
 def _table3(sr: ScenarioResult) -> list[dict[str, Any]]:
@@ -426,11 +465,28 @@ def _table3(sr: ScenarioResult) -> list[dict[str, Any]]:
     return rows
 
 
-def _claims(sr: ScenarioResult) -> list[dict[str, Any]] | None:
-    if sr.claims is None:
+def _claims(sr: ScenarioResult) -> dict[str, Any] | None:
+    """The claims as two tables: the paper's own, and evsim's inferences about the paper."""
+    if not sr.claims:
         return None
+    rows = _claim_rows(sr.claims)
+    paper = [r for r in rows if r["source"] == "paper"]
+    evsim = [r for r in rows if r["source"] == "evsim"]
+
+    def count(rs: list[dict[str, Any]]) -> str:
+        return f"{sum(r['holds']['text'] == 'holds' for r in rs)} of {len(rs)} hold"
+
+    return {
+        "paper": paper,
+        "evsim": evsim,
+        "paper_count": count(paper),
+        "evsim_count": count(evsim),
+    }
+
+
+def _claim_rows(claims: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
-    for c in sr.claims:
+    for c in claims:
         h = c["holds"]
         out.append(
             {
@@ -442,6 +498,7 @@ def _claims(sr: ScenarioResult) -> list[dict[str, Any]] | None:
                     "not checkable" if h is None else ("holds" if h else "fails"),
                     "warn" if h is None else ("ok" if h else "bad"),
                 ),
+                "source": c.get("source", "paper"),
             }
         )
     return out
@@ -461,7 +518,13 @@ def _performance(sr: ScenarioResult) -> dict[str, Any] | None:
             "evsim": fmt(acc, ".2f"),
             "reference": fmt(maker, "g"),
             "dev": dev_cell(dev),
-            "note": "maker's figure (quoted in the paper)",
+            "note": (
+                ""
+                if maker is None
+                else "maker's figure (quoted in the paper)"
+                if F.is_paper(sr)
+                else "maker's figure"
+            ),
         }
     )
     for ts in p.get("top_speed", []):
@@ -512,7 +575,7 @@ def _performance(sr: ScenarioResult) -> dict[str, Any] | None:
         "base_speed_kmh",
     }
     extra = [{"key": k, "value": _generic_value(v)} for k, v in p.items() if k not in known]
-    return {"rows": rows, "extra": extra}
+    return {"rows": rows, "extra": extra, "ref": _refs(sr)["performance"]}
 
 
 def _trace(sr: ScenarioResult) -> dict[str, Any]:
@@ -662,7 +725,9 @@ def _assumptions(sr: ScenarioResult) -> list[dict[str, Any]]:
             + ", ".join(f"'{p}'" for p in policies)
             + ": "
             + (
-                "the demanded speed is priced as if driven (the paper's backward model) and the steps "
+                "the demanded speed is priced as if driven ("
+                + ("the paper's backward model" if F.is_paper(sr) else "a backward model")
+                + ") and the steps "
                 "beyond the vehicle's envelope are counted and flagged."
                 if policies == ["ignore"]
                 else "see the trace-miss table for each run's policy ('ignore': priced as demanded and flagged; "
@@ -863,7 +928,8 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
         by = {k: sum(tolerance_class(c[0]) == k for c in cells) for k in ("ok", "warn", "bad")}
         out.append(
             {
-                "text": f"Table II: of {len(cells)} ranges, {by['ok']} within {TOL_OK_PCT:g} % of the paper, "
+                "text": f"{ctx['table2']['title'].split(':')[0]}: of {len(cells)} ranges, "
+                f"{by['ok']} within {TOL_OK_PCT:g} % of the {ctx['refs']['word']}, "
                 f"{by['warn']} within {TOL_WARN_PCT:g} %, {by['bad']} beyond; the largest deviation is "
                 f"{fmt_dev(worst_c[0])} ({worst_c[1]}, {worst_c[2]} %).",
                 "cls": tolerance_class(worst_c[0]),
@@ -879,7 +945,8 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
         worst_v = max(t3, key=lambda v: abs(v["change_pct"] - v["reference_change_pct"]))
         out.append(
             {
-                "text": f"Table III: the change has the paper's sign in {agree} of {len(t3)} rows; "
+                "text": f"{ctx['table3_title'].split(':')[0]}: the change has the {ctx['refs']['word']}'s sign "
+                f"in {agree} of {len(t3)} rows; "
                 f"the largest difference in the change is "
                 f"{worst_v['change_pct'] - worst_v['reference_change_pct']:+.1f} percentage points "
                 f"({worst_v['label']}, {worst_v['run']}: {fmt_dev(worst_v['change_pct'])} against "
@@ -893,24 +960,36 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
         lo, hi = min(per_km, key=lambda p: p[0]), max(per_km, key=lambda p: p[0])
         rec = max(er, key=lambda p: p[0].result.recovered_j / max(p[0].result.traction_j, 1e-9))[0]
         share = rec.result.recovered_j / max(rec.result.traction_j, 1e-9) * 100.0
-        out.append(
-            {
-                "text": f"Energy from the cells: {lo[0]:.1f} Wh/km ({lo[1].spec.name or lo[1].id}) to "
+        if len(er) == 1:
+            text = (
+                f"Energy from the cells: {lo[0]:.1f} Wh/km ({lo[1].spec.name or lo[1].id}); "
+                f"recuperation returns {share:.0f} % of the traction energy. "
+                f"Where it goes: {ctx['table2']['title']}, the energy table and figure."
+            )
+        else:
+            text = (
+                f"Energy from the cells: {lo[0]:.1f} Wh/km ({lo[1].spec.name or lo[1].id}) to "
                 f"{hi[0]:.1f} Wh/km ({hi[1].spec.name or hi[1].id}); recuperation returns up to "
                 f"{share:.0f} % of the traction energy ({rec.spec.name or rec.id}). "
-                "Where it goes, run by run: Table II's energy table and figure.",
-                "cls": "",
-            }
-        )
-    if sr.claims:
-        held = sum(c["holds"] is True for c in sr.claims)
-        failed = [c["claim"] for c in sr.claims if c["holds"] is False]
+                + (
+                    "Where it goes, run by run: Table II's energy table and figure."
+                    if ctx["table2"]["title"].startswith("Table II")
+                    else f"Where it goes, run by run: {ctx['table2']['title']}, the energy table and figure."
+                )
+            )
+        out.append({"text": text, "cls": ""})
+    for source, what in (("paper", "Claims of the paper"), ("evsim", "evsim's inferences")):
+        cs = [c for c in sr.claims or [] if c.get("source", "paper") == source]
+        if not cs:
+            continue
+        held = sum(c["holds"] is True for c in cs)
+        failed = [c["claim"] for c in cs if c["holds"] is False]
         out.append(
             {
-                "text": f"Claims of the paper: {held} of {len(sr.claims)} hold"
+                "text": f"{what}: {held} of {len(cs)} hold"
                 + (f"; failing: {'; '.join(failed)}" if failed else "")
                 + ".",
-                "cls": "ok" if held == len(sr.claims) else "bad",
+                "cls": "ok" if held == len(cs) else "bad",
             }
         )
     miss = [r for r in ctx["trace"]["rows"] if r["reachable"]["text"] == "no" and not r["variant"]]
@@ -933,8 +1012,13 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
         r0 = ctx["performance"]["rows"][0]
         out.append(
             {
-                "text": f"Performance: {r0['quantity']} in {r0['evsim']} s (reference {r0['reference']} s, "
-                f"{r0['dev']['text']}); largest climbable slope {fmt(sr.performance.get('max_gradeability_pct'), '.1f')} %.",
+                "text": f"Performance: {r0['quantity']} in {r0['evsim']} s"
+                + (
+                    f" (reference {r0['reference']} s, {r0['dev']['text']})"
+                    if sr.performance.get("maker_accel_time_s")
+                    else ""
+                )
+                + f"; largest climbable slope {fmt(sr.performance.get('max_gradeability_pct'), '.1f')} %.",
                 "cls": r0["dev"]["cls"],
             }
         )
@@ -1058,12 +1142,13 @@ def report_context(sr: ScenarioResult) -> dict[str, Any]:
         "description": sc.description,
         "reference": sc.reference,
         "version": __version__,
-        "tol_legend": TOL_LEGEND,
+        "tol_legend": TOL_LEGEND if F.is_paper(sr) else TOL_LEGEND_OWN,
         "tol_colours": TOL_COLOURS,
         "vehicle": _vehicle(sr),
         "check": _check(sr),
         "table2": _table2(sr),
         "table3": _table3(sr),
+        "refs": _refs(sr),
         "claims": _claims(sr),
         "performance": _performance(sr),
         "trace": _trace(sr),
@@ -1073,6 +1158,20 @@ def report_context(sr: ScenarioResult) -> dict[str, Any]:
         "energy": _energy(sr),
         "validation": _validation(sr),
     }
+    paper = ctx["refs"]["paper"]
+    ctx["table3_title"] = (
+        "Table III: one parameter changed"
+        if paper and ctx["refs"]["table3"]
+        else "One parameter changed"
+    )
+    ctx["assumptions_title"] = (
+        "Assumptions where the paper is silent" if paper else "Assumptions and modelling choices"
+    )
+    ctx["timeseries_intro"] = (
+        "evsim's versions of the paper's Fig. 12\u201317, for every drive cycle"
+        if paper
+        else "Every drive cycle"
+    )
     ctx["findings"] = _findings(ctx, sr)
     if ctx["validation"] is not None:
         ctx["findings"].append(_validation_finding(ctx["validation"]))

@@ -3,6 +3,12 @@
 Each claim reports the paper's numbers, evsim's, the criterion, and whether
 it holds. A claim whose runs or variations are missing from the scenario is
 reported as not checkable rather than silently dropped.
+
+Each claim also says whose it is (``source``): ``"paper"`` for what the paper
+states, ``"evsim"`` for evsim's own inference about the paper (today one: which
+Japanese cycle the paper ran, which the paper never names). The report and the
+summary count the two apart, so an inference that fails under a preset is not
+read as the paper being wrong.
 """
 
 from __future__ import annotations
@@ -28,14 +34,36 @@ def _rng(sr: ScenarioResult, rid: str, label: str = "80") -> float | None:
     return None
 
 
+#: Whose claim it is: the paper's own statement, or evsim's inference about the paper.
+SOURCES = ("paper", "evsim")
+
+
 def _claim(
-    claim: str, paper: str, evsim: str, criterion: str, holds: bool | None
+    claim: str,
+    paper: str,
+    evsim: str,
+    criterion: str,
+    holds: bool | None,
+    source: str = "paper",
 ) -> dict[str, Any]:
-    return {"claim": claim, "paper": paper, "evsim": evsim, "criterion": criterion, "holds": holds}
+    if source not in SOURCES:  # a programming slip in this module, not an input error
+        raise ValueError(f"claim source {source!r}: expected one of {SOURCES}")
+    return {
+        "claim": claim,
+        "paper": paper,
+        "evsim": evsim,
+        "criterion": criterion,
+        "holds": holds,
+        "source": source,
+    }
 
 
 def check_claims(sr: ScenarioResult) -> list[dict[str, Any]]:
-    """The paper's claims the scenario's runs and variations can check, in PAPER.md's order."""
+    """The claims the scenario's runs and variations can check, in PAPER.md's order.
+
+    Each carries ``source``: ``"paper"`` (the paper states it) or ``"evsim"``
+    (evsim's own inference about the paper).
+    """
     out: list[dict[str, Any]] = []
     for check in _CHECKS:
         out.extend(check(sr))
@@ -108,6 +136,7 @@ def _japanese_is_jc08(sr: ScenarioResult) -> list[dict[str, Any]]:
             + f" (absolute 80 %: JC08 {jap:.2f} km, 10-15 {j1015:.2f} km, paper 76.27 km)",
             "sum of squared relative misses of both ratios; fails = the 10-15 mode fits the paper closer",
             m_jc08 < m_1015,
+            source="evsim",
         )
     ]
 

@@ -1,0 +1,155 @@
+"""A report of a user's own scenario (no references, no claims) speaks no paper.
+
+Issue 14.3: paper sections, "paper" columns, "the paper's" legends and the
+deviation columns appear only where the scenario has references or claims. The
+scenario here is what a new user writes first: one run on NEDC with their own
+car (a vehicle file without the e2o's sources and without maker figures).
+"""
+
+from __future__ import annotations
+
+import html
+import re
+from typing import Any
+
+import pytest
+
+from evsim.inputs.scenario import load_scenario
+from evsim.output.report import render_report, report_context
+from evsim.pipeline import run_scenario
+
+#: The user's car: the e2o's numbers, but no [sources], no maker figures, no map.
+VEHICLE = """\
+name = "My car"
+
+[vehicle]
+mass_kg = 1100.0
+frontal_area_m2 = 2.2
+drag_coefficient = 0.31
+rotating_mass_factor = 1.08
+
+[environment]
+gravity_mps2 = 9.81
+air_density_kgpm3 = 1.2
+
+[tyres]
+size = "155/70 R13"
+rolling_f0 = 0.009
+rolling_f1 = 0.0015
+rolling_f4 = 0.0012
+bearing_k_b = 0.005
+
+[drivetrain]
+gear_ratio = 8.59
+gearbox_efficiency = 0.97
+
+[motor]
+constant_efficiency = 0.85
+torque_max_nm = 60.0
+power_max_w = 25000.0
+speed_max_rpm = 9000.0
+
+[battery]
+open_circuit_voltage_v = 53.6
+resistance_ohm = 0.008
+capacity_ah = 200.0
+initial_soc = 1.0
+
+[auxiliary]
+power_w = 300.0
+
+[regen]
+fraction = 1.0
+"""
+
+SCENARIO = """\
+[scenario]
+name = "my_commute"
+title = "My commute"
+
+[vehicle]
+preset = "mycar.toml"
+
+[stop]
+soc = [0.2]
+
+[performance]
+slopes_pct = [0.0, 5.0]
+
+[[runs]]
+id = "commute"
+name = "My commute"
+cycle = "nedc"
+"""
+
+
+@pytest.fixture(scope="module")
+def own(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    d = tmp_path_factory.mktemp("own")
+    (d / "mycar.toml").write_text(VEHICLE, encoding="utf-8")
+    (d / "commute.toml").write_text(SCENARIO, encoding="utf-8")
+    sr = run_scenario(load_scenario(d / "commute.toml"))
+    render_report(sr, d / "report.html", d / "report.pdf")
+    return {"sr": sr, "dir": d, "html": (d / "report.html").read_text(encoding="utf-8")}
+
+
+def _visible_text(page: str) -> str:
+    """The text a reader sees: tags dropped, SVG text kept (figure labels and legends)."""
+    page = re.sub(r"<style.*?</style>", " ", page, flags=re.S)
+    page = re.sub(r"<[^>]+>", " ", page)
+    return " ".join(html.unescape(page).split())
+
+
+def test_no_paper_wording(own: dict[str, Any]) -> None:
+    text = _visible_text(own["html"])
+    hits = [text[max(m.start() - 60, 0) : m.end() + 60] for m in re.finditer("paper", text, re.I)]
+    assert hits == []
+    for words in ("Table II", "Table III", "Bhatt", "maker"):
+        assert words not in text, words
+
+
+def test_headings_read_right(own: dict[str, Any]) -> None:
+    heads = re.findall(r"<h2[^>]*>(.*?)</h2>", own["html"])
+    assert "Driving range" in heads
+    assert "Assumptions and modelling choices" in heads
+    assert not any("Claims" in h for h in heads)  # no claims in this scenario
+
+
+def test_no_column_of_dashes_only(own: dict[str, Any]) -> None:
+    """No table column whose every body cell is empty or a dash (an unfilled reference)."""
+    for table in re.findall(r"<table.*?</table>", own["html"], flags=re.S):
+        body = re.search(r"<tbody>(.*?)</tbody>", table, flags=re.S)
+        if body is None:
+            continue
+        rows = [
+            [_visible_text(c) for c in re.findall(r"<td[^>]*>(.*?)</td>", tr, flags=re.S)]
+            for tr in re.findall(r"<tr[^>]*>(.*?)</tr>", body.group(1), flags=re.S)
+        ]
+        rows = [r for r in rows if len(r) > 1]
+        width = max((len(r) for r in rows), default=0)
+        for j in range(width):
+            col = [r[j] for r in rows if len(r) == width]
+            if len(col) >= 1:
+                assert not all(c in ("", "\u2013", "-") for c in col), (j, table[:200])
+
+
+def test_single_run_summary_line(own: dict[str, Any]) -> None:
+    """One run: one energy, not 'X (My commute) to X (My commute)'."""
+    ctx = report_context(own["sr"])
+    energy = next(f["text"] for f in ctx["findings"] if f["text"].startswith("Energy"))
+    o = own["sr"].runs[0]
+    wh_km = o.result.cell_energy_j / 3600.0 / (o.result.distance_m / 1000.0)
+    assert f"{wh_km:.1f} Wh/km (My commute);" in energy
+    assert " to " not in energy
+    # and no deviation legend: nothing in this report has a reference to deviate from
+    assert "Deviation colours" not in _visible_text(own["html"])
+
+
+def test_pdf_speaks_no_paper(own: dict[str, Any]) -> None:
+    from pypdf import PdfReader
+
+    text = " ".join(p.extract_text() for p in PdfReader(own["dir"] / "report.pdf").pages)
+    assert "Driving range" in text
+    assert "paper" not in text.lower()
+    assert "Table II" not in text
+    assert "Assumptions and modelling choices" in text
