@@ -10,12 +10,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from evsim.analysis.check import analytic_check
+from evsim.analysis.check import analytic_check, check_warnings
 from evsim.analysis.performance import performance
 from evsim.inputs.scenario import Scenario
 from evsim.runs.claims import check_claims
 from evsim.runs.results import RunOutcome, ScenarioResult
-from evsim.runs.runner import preflight, run_one, run_variations
+from evsim.runs.runner import preflight, run_one, run_variations, vehicle_warnings
 from evsim.studies.study import run_studies
 
 
@@ -28,9 +28,13 @@ def run_scenario(
     t0 = time.perf_counter()
     vehicles = preflight(sc)
     base = vehicles.get({})
+    warnings = vehicle_warnings(sc, vehicles)
     check = None
     if sc.analytic_check_kmh is not None:
         check = analytic_check(base, sc.analytic_check_kmh)
+        warnings += [
+            f"analytic_check.speed_kmh: {w}" for w in check_warnings(base, sc.analytic_check_kmh)
+        ]
     timings["check"] = time.perf_counter() - t0
     runs: list[RunOutcome] = []
     for spec in sc.runs:
@@ -66,6 +70,7 @@ def run_scenario(
         None,
         timings_s=timings,
         command=command,
+        warnings=warnings,
     )
     if sc.claims:
         sr.claims = check_claims(sr)

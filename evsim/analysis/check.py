@@ -186,6 +186,30 @@ def analytic_check(
     return rows
 
 
+def check_warnings(veh: Vehicle, speed_kmh: float) -> list[str]:
+    """Why the check at ``speed_kmh`` describes a speed the vehicle cannot drive (empty: it can).
+
+    The motor turns at ``n_m = 60 v i / (pi D)`` [rpm] (eqs. 7 and 10); beyond the
+    motor's ``speed_max_rpm`` the vehicle's top speed (``Vehicle.top_speed_from_motor_mps``)
+    is passed, and the check's forces and powers are those of a speed the drive
+    cannot reach (its torque envelope is 0 there). One line naming the speed, the
+    motor speed and the limit.
+    """
+    v = speed_kmh / 3.6
+    n_m = float(
+        drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), veh.gearbox.ratio)
+    )
+    limit = veh.motor.speed_max_rpm
+    if n_m <= limit * (1.0 + 1e-9):
+        return []
+    return [
+        f"at {speed_kmh:g} km/h the motor would turn at {n_m:,.0f} rpm, beyond its "
+        f"speed_max_rpm of {limit:,.0f} rpm (the vehicle's top speed is "
+        f"{veh.top_speed_from_motor_mps * 3.6:.1f} km/h): the check's values are those of a "
+        "speed the vehicle cannot drive"
+    ]
+
+
 def check_json(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The ``evsim check --json`` form: exactly symbol, quantity, unit, value, paper."""
     return [{k: r[k] for k in ("symbol", "quantity", "unit", "value", "paper")} for r in rows]

@@ -38,7 +38,7 @@ import re
 import stat
 from array import array
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import repeat
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -49,7 +49,9 @@ from evsim.errors import CycleError, did_you_mean
 from evsim.inputs.motor_maps import HEADER as MAP_HEADER
 from evsim.inputs.spec import quotable, resolve_path
 from evsim.inputs.trips import (
+    MAX_GAP_S,
     MEASURED_COLUMNS,
+    Gap,
     MeasuredLog,
     find_gaps,
     grade_from_gps_elevation,
@@ -95,6 +97,19 @@ MAX_ACCELERATION_MPS2 = 15.0
 #: stay under 500 km/h). A larger one is a unit typo (m/s as km/h is only 3.6x;
 #: mm/s or an exponent is not).
 MAX_SPEED_KMH = 500.0
+#: Longest time between two samples of a plain cycle CSV that is not a gap in it [s].
+#: Standard cycles are sampled at 1 Hz (every bundled one is); a step of more than
+#: 10 s in such a file is a hole (lost rows, a cut-and-paste slip) that the reader
+#: bridges with a straight line from the speed before to the speed after, which
+#: nothing in the file asked for. Such a step is kept, and each one becomes a
+#: warning of every run of the cycle (the file, the row, the time and the length;
+#: :func:`evsim.runs.results.gap_warnings`). A cycle written as breakpoints (a
+#: cruise as two rows 600 s apart) gets the warning too: its speed *is* the
+#: straight line, and the warning says so. A logged trip is held to
+#: :data:`evsim.inputs.trips.MAX_GAP_S` (5 s: a 1 Hz logger's lost samples) instead.
+MAX_CYCLE_GAP_S = 10.0
+#: Gaps whose row is looked up in the file (the rest keep only their time).
+_MAX_LOCATED_GAPS = 20
 
 _TIME = "time_s"
 # Speed columns and the divisor that turns their unit into m/s.
@@ -143,6 +158,13 @@ class Cycle:
     measured : MeasuredLog or None
         The measured signals of a logged trip, on the log's own time axis
         (kept as read when the cycle is resampled); None for a plain cycle.
+    gaps : tuple of Gap
+        The file's steps longer than :data:`MAX_CYCLE_GAP_S` (a logged trip's:
+        :data:`evsim.inputs.trips.MAX_GAP_S`), with the row that ends each, in
+        time order: the input is a straight line across them. Kept when the
+        cycle is resampled; empty for a generated cycle.
+    gap_limit_s : float
+        The limit ``gaps`` were found with [s].
 
     Notes
     -----
@@ -158,6 +180,8 @@ class Cycle:
     sha256: str
     description: str = ""
     measured: MeasuredLog | None = None
+    gaps: tuple[Gap, ...] = ()
+    gap_limit_s: float = MAX_CYCLE_GAP_S
 
     def __post_init__(self) -> None:
         time_s = _frozen_array(self.time_s)
@@ -456,8 +480,10 @@ def _read(path: Path, *, name: str, source: str, max_bytes: int) -> Cycle:
     table, empty, locate = _parse_rows(path, body, header_line, columns, may_be_empty)
     time_s, speed_mps, grade_pct = _check_table(path, table, empty, columns, locate, trip)
     measured = None
+    limit = MAX_GAP_S if trip else MAX_CYCLE_GAP_S
+    gaps = _located_gaps(find_gaps(time_s, limit), time_s, locate)
     if trip:
-        measured = _measured_log(path, table, empty, columns, locate, time_s, speed_mps)
+        measured = _measured_log(path, table, empty, columns, locate, time_s, speed_mps, gaps)
         if measured.elevation is not None:
             grade_pct = measured.elevation.grade_pct
     return Cycle(
@@ -469,7 +495,20 @@ def _read(path: Path, *, name: str, source: str, max_bytes: int) -> Cycle:
         sha256=hashlib.sha256(data).hexdigest(),
         description=description,
         measured=measured,
+        gaps=gaps,
+        gap_limit_s=limit,
     )
+
+
+def _located_gaps(gaps: tuple[Gap, ...], time_s: np.ndarray, locate: _Locate) -> tuple[Gap, ...]:
+    """``gaps`` with the file's line of the sample ending each (the first few: a lookup scans)."""
+    out = []
+    for i, g in enumerate(gaps):
+        if i < _MAX_LOCATED_GAPS:
+            k = int(np.searchsorted(time_s, g.time_s + g.duration_s))
+            g = replace(g, row=locate(min(k, time_s.size - 1))[0])
+        out.append(g)
+    return tuple(out)
 
 
 def _measured_log(
@@ -480,6 +519,7 @@ def _measured_log(
     locate: _Locate,
     time_s: np.ndarray,
     speed_mps: np.ndarray,
+    gaps: tuple[Gap, ...],
 ) -> MeasuredLog:
     """The measured columns of a logged trip, checked against their ranges; the GPS grade."""
     kept: dict[str, np.ndarray] = {}
@@ -520,7 +560,7 @@ def _measured_log(
         speed_mps=speed_mps,
         columns=kept,
         missing=missing,
-        gaps=find_gaps(time_s),
+        gaps=gaps,
         elevation=elevation,
     )
 
@@ -1056,6 +1096,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         sha256=cycle.sha256,
         description=cycle.description,
         measured=cycle.measured,
+        gaps=cycle.gaps,
+        gap_limit_s=cycle.gap_limit_s,
     )
 
 

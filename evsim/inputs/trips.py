@@ -53,9 +53,10 @@ __all__ = [
 #: ordinary CAN-logger behaviour and are bridged by the linear interpolation
 #: every cycle gets, but a longer hole is reported: each spacing above this
 #: limit becomes a ``data_gap`` event of the run (time, duration) in
-#: ``results.json``. The input is still linear across the gap (the simulation
-#: and the measured integrals both bridge it), so the event says where the
-#: comparison rests on a straight line rather than on data.
+#: ``results.json`` and a warning of the run (summarised when there are many, see
+#: :func:`evsim.runs.results.gap_warnings`). The input is still linear across the
+#: gap (the simulation and the measured integrals both bridge it), so the event
+#: says where the comparison rests on a straight line rather than on data.
 MAX_GAP_S = 5.0
 
 #: The measured columns a logged trip may carry: name -> (unit, meaning,
@@ -247,10 +248,15 @@ def _running(x: np.ndarray, k: int, reduce: object) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Gap:
-    """A stretch without samples longer than :data:`MAX_GAP_S`: from ``time_s`` for ``duration_s`` [s]."""
+    """A stretch without samples longer than a limit: from ``time_s`` for ``duration_s`` [s].
+
+    ``row`` is the 1-based line of the file's sample that ends the gap, where the
+    reader knows it (None for gaps found on bare arrays).
+    """
 
     time_s: float
     duration_s: float
+    row: int | None = None
 
 
 def find_gaps(time_s: np.ndarray, limit_s: float = MAX_GAP_S) -> tuple[Gap, ...]:

@@ -21,7 +21,7 @@ from evsim import __version__
 from evsim.analysis.check import check_json
 from evsim.inputs.cycles import Cycle
 from evsim.inputs.scenario import RunSpec, Scenario
-from evsim.inputs.trips import MAX_GAP_S, MeasuredLog, elevation_summary, measured_totals
+from evsim.inputs.trips import MAX_GAP_S, Gap, MeasuredLog, elevation_summary, measured_totals
 from evsim.jsonutil import jsonable
 from evsim.model.components import Vehicle
 from evsim.sim.engine import ENERGY_KINDS, RunResult
@@ -30,6 +30,8 @@ from evsim.sim.engine import ENERGY_KINDS, RunResult
 #: carries a warning: a few limited steps at the very end of a discharge are the
 #: pack running out, 1 % or more means the pack cannot drive the input.
 BATTERY_WARNING_SHARE = 0.01
+#: A run's input gaps each get a line up to this many; more are summarised in one line.
+MAX_GAP_LINES = 5
 
 
 @dataclass
@@ -138,7 +140,15 @@ class RunOutcome:
           then cut at that limit, so energy per km and range describe a vehicle
           that did not do the drive (a pack voltage typed as 5.36 V for 53.6 V
           gives a few Wh/km): a physically impossible result, said as loudly as
-          the torque one.
+          the torque one;
+        * speed: the input asks for more than the vehicle's top speed, the speed
+          at which the motor reaches its ``speed_max_rpm``
+          (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
+        * gaps: each stretch of the input without samples longer than its limit
+          (:func:`gap_warnings`) that the run drove over;
+        * range: the input ended (``repeat = false``) before a stop the run asks
+          for (a SOC threshold, ``stop.distance_km``, ``stop.time_s``), with the
+          distance driven: that range is missing because the input was too short.
         """
         r = self.result
         steps = r.n_steps
@@ -162,7 +172,30 @@ class RunOutcome:
                 "energy per km and the range are not those of this drive; check the battery's "
                 "open_circuit_voltage_v and resistance_ohm"
             )
+        out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
+        out += gap_warnings(self.cycle, r.duration_s)
+        missed = self._stops_missed()
+        if missed:
+            out.append(
+                f"the input ended after {r.distance_m / 1000.0:.2f} km ({r.duration_s:g} s, "
+                f"repeat = false) before {' and '.join(missed)} was reached: no result for it "
+                "(repeat = true drives the input again until the stop)"
+            )
         return out
+
+    def _stops_missed(self) -> list[str]:
+        """The stops a run that ended with its input did not reach (empty: none asked or all reached)."""
+        r, spec = self.result, self.spec
+        if r.stop_reason != "end of input":
+            return []
+        missed = [
+            f"SOC {t.soc:g} (range {t.label} %)" for t in r.thresholds if t.distance_m is None
+        ]
+        if spec.max_distance_km and r.distance_m < spec.max_distance_km * 1000.0:
+            missed.append(f"stop.distance_km = {spec.max_distance_km:g}")
+        if spec.max_time_s and r.duration_s < spec.max_time_s:
+            missed.append(f"stop.time_s = {spec.max_time_s:g}")
+        return missed
 
     def _against_log(self, log: MeasuredLog, events: list[dict[str, Any]]) -> dict[str, Any]:
         """``measured``, ``simulated`` and ``deviation_pct`` of a logged trip; gaps as events.
@@ -222,6 +255,52 @@ class RunOutcome:
         return {"measured": meas, "simulated": sim, "deviation_pct": dev}
 
 
+def speed_warning(speed_mps: float, veh: Vehicle, policy: str) -> list[str]:
+    """The line for an input that asks for ``speed_mps`` [m/s] beyond ``veh``'s top speed ([]: it does not).
+
+    The top speed is where the motor reaches its ``speed_max_rpm``
+    (``Vehicle.top_speed_from_motor_mps``; a relative 1e-9 is rounding, as the
+    summary's ``trace.reachable``).
+    """
+    top = veh.top_speed_from_motor_mps
+    if not speed_mps > top * (1 + 1e-9):
+        return []
+    return [
+        f"the input asks for {speed_mps * 3.6:.1f} km/h, beyond the vehicle's top speed of "
+        f"{top * 3.6:.1f} km/h (the motor's speed_max_rpm, {veh.motor.speed_max_rpm:g} rpm); "
+        f"policy '{policy}'"
+    ]
+
+
+def gap_warnings(cycle: Cycle, until_s: float = float("inf")) -> list[str]:
+    """One line per gap of ``cycle`` before ``until_s`` [s] (``Cycle.gaps``), or a summary of many.
+
+    Each line names the input (its file), the time and row where the samples
+    resume, the gap's length and the limit: across the gap the input is the
+    straight line the reader drew. Up to :data:`MAX_GAP_LINES` gaps get a line
+    each; more give one line with their count, the longest and the first few.
+    """
+    gaps = [g for g in cycle.gaps if g.time_s < until_s]
+    if not gaps:
+        return []
+    src = cycle.source.removeprefix("bundled:")
+    lim = f"longer than the {cycle.gap_limit_s:g} s limit"
+
+    def at(g: Gap) -> str:
+        row = f", row {g.row}" if g.row is not None else ""
+        return f"{g.duration_s:g} s from t = {g.time_s:g} s{row}"
+
+    tail = "the input is a straight line across it (speed and measurements bridged linearly)"
+    if len(gaps) <= MAX_GAP_LINES:
+        return [f"{src}: no samples for {at(g)} ({lim}): {tail}" for g in gaps]
+    longest = max(gaps, key=lambda g: g.duration_s)
+    first = "; ".join(at(g) for g in gaps[:3])
+    return [
+        f"{src}: {len(gaps)} gaps without samples {lim} (longest {at(longest)}; first {first}; "
+        f"every one in results.json events): the input is a straight line across each"
+    ]
+
+
 @dataclass
 class ScenarioResult:
     scenario: Scenario
@@ -235,6 +314,22 @@ class ScenarioResult:
     studies: list[Any] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     command: str = ""
+    #: What makes the scenario's numbers doubtful beyond a single run: vehicle values no
+    #: road vehicle has (:func:`evsim.analysis.plausibility.implausible_values`, prefixed
+    #: with the runs whose overrides give them), an analytic check beyond the top speed.
+    #: results.json ``warnings`` (absent when empty); each run's own are its ``warnings``.
+    warnings: list[str] = field(default_factory=list)
+
+    def all_warnings(self) -> list[tuple[str | None, str]]:
+        """Every warning of the scenario for a report: ``(run id or None, line)``.
+
+        The scenario's (:attr:`warnings`, run None) first, then each run's
+        (:meth:`RunOutcome.warnings`) in run order, Table III variant runs last.
+        """
+        out: list[tuple[str | None, str]] = [(None, w) for w in self.warnings]
+        for o in [*self.runs, *self.variation_runs]:
+            out += [(o.id, w) for w in o.warnings()]
+        return out
 
     def outcome(self, run_id: str) -> RunOutcome:
         for o in self.runs:
@@ -286,4 +381,6 @@ def results_document(sr: ScenarioResult) -> dict[str, Any]:
         doc["claims"] = sr.claims
     if sr.studies:
         doc["studies"] = [s.summary() for s in sr.studies]
+    if sr.warnings:
+        doc["warnings"] = list(sr.warnings)
     return jsonable(doc)

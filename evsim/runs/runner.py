@@ -1,6 +1,8 @@
 """Running a scenario's runs: vehicles and inputs resolved, the engine run, Table III rows.
 
 :func:`preflight` reads every file a scenario names before anything runs;
+:func:`vehicle_warnings` names the vehicle values no road vehicle has;
+:func:`first_laps` runs each run's first laps, as ``evsim validate`` does;
 :func:`run_one` simulates one run (a logged trip starts at its first SOC
 sample unless the scenario sets the initial SOC); :func:`run_variations` the paper's
 one-parameter-at-a-time rows. :func:`evsim.pipeline.run_scenario` puts them together
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from evsim.analysis.performance import max_gradeability_pct
+from evsim.analysis.plausibility import implausible_values
 from evsim.errors import CycleError, InputError, ScenarioError
 from evsim.inputs.cycles import Cycle, constant_speed, resample, resolve_cycle
 from evsim.inputs.parameters import all_parameter_paths
@@ -26,7 +29,7 @@ from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
 from evsim.physics.hvac import hvac_power_w
 from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost
-from evsim.runs.results import RunOutcome, pct_change
+from evsim.runs.results import RunOutcome, gap_warnings, pct_change, speed_warning
 from evsim.sim.engine import RunSettings, Trace, simulate
 
 
@@ -303,6 +306,112 @@ def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> Prepare
             )
     settings = spec.settings(aux, sc.tolerance_mps)
     return PreparedRun(cyc, veh, trace, settings, soc_from, hvac, hvac_note)
+
+
+def vehicle_warnings(sc: Scenario, vehicles: _VehicleCache) -> list[str]:
+    """The scenario's vehicle values outside what road vehicles have, each line once.
+
+    The scenario's vehicle (file and ``vehicle.overrides``) is named by its name;
+    a value that only a run's overrides give is prefixed with the ids of the runs
+    that give it (:func:`evsim.analysis.plausibility.implausible_values`).
+    """
+    base = vehicles.get({})
+    base_lines = implausible_values(base)
+    out = [f"vehicle '{base.name}': {w}" for w in base_lines]
+    by_line: dict[str, list[str]] = {}
+    for r in sc.runs:
+        if not r.overrides:
+            continue
+        for w in implausible_values(vehicles.get(r.overrides)):
+            if w not in base_lines:
+                by_line.setdefault(w, []).append(r.id)
+    for w, ids in by_line.items():
+        out.append(f"run{'s' if len(ids) > 1 else ''} {', '.join(ids)} (overrides): {w}")
+    return out
+
+
+#: Most steps :func:`first_laps` runs for one run (two laps of it): above, the run is
+#: left to ``evsim run`` (about a second of the engine; a lap this long is a day's log).
+VALIDATE_MAX_STEPS = 2_000_000
+
+
+class _LapsDone(Exception):
+    """Raised by :func:`first_laps`' progress hook: the laps it wanted are walked."""
+
+
+@dataclass(frozen=True)
+class FirstLaps:
+    """What running a run's first laps gives (:func:`first_laps`).
+
+    ``outcome`` is the whole run when it ended within them (an input that does
+    not repeat is one lap), else None; ``laps_run`` the laps walked (0: not run,
+    ``skipped`` says why). ``warnings`` are the run's warnings: the whole run's
+    (:meth:`RunOutcome.warnings`) when it ended, else those its input and vehicle
+    give without running (a speed beyond the top speed, the input's gaps).
+    """
+
+    spec: RunSpec
+    outcome: RunOutcome | None
+    laps_run: int
+    skipped: str = ""
+    warnings: tuple[str, ...] = ()
+
+
+def first_laps(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> FirstLaps:
+    """Run ``spec`` as :func:`run_one` does until the engine's first-lap checks are made.
+
+    The engine decides after the first lap whether a repeating run's stop can
+    ever be reached and whether it lies beyond ``max_steps`` (the runaway
+    guard), and inside a lap whether a ``follow`` run can move at all; this runs
+    the run with its own settings (series and mode events off) and stops it at
+    the end of its second lap, the first moment after those checks that the
+    engine reports back (its progress hook). Everything the run would reject
+    there raises here, as :func:`run_one` raises it. A run of more than
+    :data:`VALIDATE_MAX_STEPS` steps in those laps is not run (``skipped``).
+    """
+    p = prepare_run(sc, spec, vehicles)
+    static = tuple(_input_warnings(p))
+    per_lap = max(int(p.cyc.time_s.size) - 1, 1)
+    laps = 2 if spec.repeat else 1
+    if per_lap * laps > VALIDATE_MAX_STEPS:
+        return FirstLaps(
+            spec,
+            None,
+            0,
+            f"not run: {laps} lap(s) of {per_lap} steps are over validate's "
+            f"{VALIDATE_MAX_STEPS:,} steps",
+            static,
+        )
+    settings = replace(p.settings, keep_series=False, record_mode_events=False)
+    walked = 0
+
+    def stop_after_two(t_s: float) -> None:
+        nonlocal walked
+        walked += 1
+        if walked >= 2:
+            raise _LapsDone
+
+    try:
+        res = simulate(p.veh, p.trace, settings, progress=stop_after_two)
+    except _LapsDone:
+        return FirstLaps(spec, None, walked, "", static)
+    except InputError as e:
+        raise type(e)(f"{_where(sc, spec)}: {e}") from None
+    outcome = RunOutcome(
+        spec,
+        p.veh,
+        p.cyc,
+        res,
+        initial_soc_from=p.soc_from,
+        hvac=p.hvac,
+        hvac_note=p.hvac_note,
+    )
+    return FirstLaps(spec, outcome, walked, "", tuple(outcome.warnings()))
+
+
+def _input_warnings(p: PreparedRun) -> list[str]:
+    """A run's warnings known before it runs: its input's top speed and its gaps."""
+    return speed_warning(p.cyc.max_speed_mps, p.veh, p.settings.trace_miss) + gap_warnings(p.cyc)
 
 
 def run_one(

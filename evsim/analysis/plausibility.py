@@ -1,0 +1,152 @@
+"""Vehicle values that are possible but no road vehicle has: a warning, not a refusal.
+
+The vehicle reader (:mod:`evsim.inputs.vehicle`) refuses what is impossible (a
+negative mass, an efficiency above 1). What it lets through may still be a slip
+that makes every number of the run wrong without a word: a mass typed in tonnes
+(1.2 for 1200 kg), a pack voltage one decimal off (5.36 V for 53.6 V), a drag
+coefficient in per cent. :func:`implausible_values` names each value outside
+the range that spans every road vehicle, from a light electric quadricycle to a
+heavy truck combination, so the run goes on and says so (``results.json``
+``warnings``, the CLI summary and the report).
+
+The bounds (:data:`BOUNDS`) are wide on purpose: a value inside them is not
+checked for being right, only for being a road vehicle's. Each bound's reason:
+
+* ``vehicle.mass_kg`` 100 kg - 60 t: an electric moped with its rider is about
+  100 kg; the heaviest road combinations allowed in Europe are the Nordic
+  modular (EMS) trucks of 60 t (Sweden and Finland allow up to 64-76 t on
+  chosen roads; EU Directive 96/53/EC sets 40-44 t elsewhere).
+* ``vehicle.frontal_area_m2`` 0.3 - 10.5 m^2: a motorcycle with its rider is
+  0.5-0.8 m^2, a streamlined two-wheeler about 0.3 m^2; a truck's is at most
+  its legal width times height, 2.55 m x 4 m = 10.2 m^2 (Directive 96/53/EC).
+* ``vehicle.drag_coefficient`` 0.15 - 1.2: the most streamlined production
+  cars are near 0.20 (Mercedes EQS, Lucid Air), record prototypes near 0.15;
+  an upright rider or a truck cab is 0.6-1.0, a flat plate about 1.2
+  (Hucho, Aerodynamik des Automobils, 5th ed., 2005).
+* rolling coefficient at 50 km/h (eq. 3 with the file's ``rolling_f0``,
+  ``rolling_f1``, ``rolling_f4``) 0.003 - 0.04: low-rolling-resistance truck
+  tyres are about 0.004, car tyres 0.006-0.015 on asphalt, 0.02-0.03 on gravel
+  (Mitschke & Wallentowitz, Dynamik der Kraftfahrzeuge, 2014, sec. 2.2; EU tyre
+  label classes A-E: 6.5-12 kg/t for cars, 4-8 kg/t for trucks); a vehicle with
+  a coast-down road load does not use eq. 3 and is not checked here.
+* ``drivetrain.gearbox_efficiency`` >= 0.80: a single-speed EV reduction is
+  0.95-0.98, a multi-stage or worm gear not below 0.80. No upper bound below 1:
+  a lossless gearbox is an idealisation, not a slip.
+* ``motor.constant_efficiency`` >= 0.50: a motor and inverter run at 0.70-0.97
+  over a drive cycle; a hub motor of an e-scooter at least 0.6.
+* ``battery.open_circuit_voltage_v`` 24 - 1500 V: small electric vehicles run
+  on 24-72 V packs (the e2o's 48 V nominal), cars and trucks on 300-900 V; 1500 V
+  DC is the top of the low-voltage range (Directive 2014/35/EU) no traction pack
+  exceeds.
+* ``battery.capacity_ah`` 2 - 3000 Ah and pack energy (U0 x capacity)
+  0.3 - 2000 kWh: an e-scooter pack is 0.3-1 kWh, the largest truck packs are
+  about 1 MWh (Tesla Semi, Mercedes eActros 600: 621 kWh).
+* ``tyres`` diameter 0.25 - 1.5 m: a small scooter wheel is about 0.3 m, a
+  truck tyre about 1.1 m, an agricultural road tractor's rear wheel 1.5 m.
+
+A value outside a bound gives one line naming the parameter path, the value,
+the range and a hint at the likely slip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from evsim.model.components import Vehicle
+from evsim.physics.road_load import rolling_coefficient
+
+__all__ = ["BOUNDS", "ROLLING_CHECK_SPEED_KMH", "Bound", "implausible_values"]
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The range of a vehicle value that road vehicles span: ``low <= value <= high``."""
+
+    path: str
+    unit: str
+    low: float
+    high: float
+    #: what a value outside usually is (shown after the range)
+    hint: str
+
+
+#: Speed at which the rolling coefficient of eq. (3) is checked [km/h] (the paper's check speed).
+ROLLING_CHECK_SPEED_KMH = 50.0
+
+_INF = float("inf")
+
+#: Every checked value; the reasons are in the module docstring.
+BOUNDS: dict[str, Bound] = {
+    b.path: b
+    for b in (
+        Bound("vehicle.mass_kg", "kg", 100.0, 60_000.0, "a mass in tonnes, or in grams?"),
+        Bound("vehicle.frontal_area_m2", "m^2", 0.3, 10.5, "an area in cm^2 or a width alone?"),
+        Bound("vehicle.drag_coefficient", "", 0.15, 1.2, "a c_w in per cent?"),
+        Bound(
+            "tyres.rolling_coefficient",
+            "",
+            0.003,
+            0.04,
+            "a decimal slip in rolling_f0, rolling_f1 or rolling_f4?",
+        ),
+        Bound("drivetrain.gearbox_efficiency", "", 0.80, _INF, "an efficiency in per cent?"),
+        Bound("motor.constant_efficiency", "", 0.50, _INF, "an efficiency in per cent?"),
+        Bound("battery.open_circuit_voltage_v", "V", 24.0, 1500.0, "a decimal slip?"),
+        Bound("battery.capacity_ah", "Ah", 2.0, 3000.0, "a capacity in mAh or in kWh?"),
+        Bound("battery.energy_kwh", "kWh", 0.3, 2000.0, "a slip in the voltage or the capacity?"),
+        Bound("tyres.diameter_m", "m", 0.25, 1.5, "a diameter in mm or inches?"),
+    )
+}
+
+
+def _values(veh: Vehicle) -> dict[str, float | None]:
+    """The checked values of ``veh`` by :data:`BOUNDS` path (None: not used by this vehicle)."""
+    ty, ba = veh.tyres, veh.battery
+    f_r = rolling_coefficient(ROLLING_CHECK_SPEED_KMH / 3.6, ty.f_r0, ty.f_r1, ty.f_r4)
+    return {
+        "vehicle.mass_kg": veh.chassis.mass_kg,
+        "vehicle.frontal_area_m2": veh.chassis.frontal_area_m2,
+        "vehicle.drag_coefficient": veh.chassis.drag_coefficient,
+        "tyres.rolling_coefficient": None if veh.coastdown is not None else f_r,
+        "drivetrain.gearbox_efficiency": veh.gearbox.efficiency,
+        "motor.constant_efficiency": veh.motor.constant_efficiency,
+        "battery.open_circuit_voltage_v": ba.open_circuit_voltage_v,
+        "battery.capacity_ah": ba.capacity_ah,
+        "battery.energy_kwh": ba.open_circuit_voltage_v * ba.capacity_ah / 1000.0,
+        "tyres.diameter_m": ty.diameter_m,
+    }
+
+
+def _range(b: Bound) -> str:
+    unit = f" {b.unit}" if b.unit else ""
+    if b.high == _INF:
+        return f">= {b.low:g}{unit}"
+    return f"{b.low:g}-{b.high:g}{unit}"
+
+
+def implausible_values(veh: Vehicle) -> list[str]:
+    """One line per value of ``veh`` outside what road vehicles have (:data:`BOUNDS`).
+
+    Each line names the parameter path, the value, the range of road vehicles and
+    the slip it may be, e.g. ``vehicle.mass_kg = 1.2 kg is outside what road
+    vehicles have (100-60000 kg): a mass in tonnes, or in grams? The run goes on
+    with it.`` An empty list: every checked value is a road vehicle's.
+    """
+    out: list[str] = []
+    for path, value in _values(veh).items():
+        if value is None:
+            continue
+        b = BOUNDS[path]
+        if b.low <= value <= b.high:
+            continue
+        unit = f" {b.unit}" if b.unit else ""
+        what = path
+        if path == "tyres.rolling_coefficient":
+            what = f"the rolling coefficient at {ROLLING_CHECK_SPEED_KMH:g} km/h (eq. 3)"
+        elif path == "battery.energy_kwh":
+            what = "the pack energy (open_circuit_voltage_v x capacity_ah)"
+        out.append(
+            f"{what} = {value:.4g}{unit} is outside what road vehicles have ({_range(b)}): "
+            f"{b.hint} The run goes on with it."
+        )
+    return out
