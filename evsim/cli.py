@@ -200,7 +200,8 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     # lazy: a command imports only what it runs (start-up time)
-    from evsim.analysis.check import analytic_check, check_json
+    from evsim.analysis.check import analytic_check, check_json, check_warnings
+    from evsim.analysis.plausibility import implausible_values
     from evsim.inputs.vehicle import load_vehicle
 
     if not (0 < args.speed_kmh <= 300):
@@ -212,8 +213,11 @@ def cmd_check(args: argparse.Namespace) -> int:
         )
     veh = load_vehicle(args.vehicle, base_dir=Path.cwd())
     rows = analytic_check(veh, args.speed_kmh)
-    if args.json:
+    warnings = [*implausible_values(veh), *check_warnings(veh, args.speed_kmh)]
+    if args.json:  # stdout stays the JSON list; the warnings go to stderr
         print(json.dumps(check_json(rows), indent=2))
+        for w in warnings:
+            _fail(f"evsim: warning: {w}")
         return 0
     print(f"Analytic check at {args.speed_kmh:g} km/h, {veh.name} (Bhatt 2016, Section II)")
     print(f"{'symbol':<11}{'quantity':<38}{'unit':<7}{'evsim':>12}{'paper':>12}{'dev %':>9}  note")
@@ -223,10 +227,19 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(
             f"{r['symbol']:<11}{r['quantity']:<38}{r['unit']:<7}{r['value']:>12.6g}{paper:>12}{dev:>9}  {r['flag']}"
         )
+    for w in warnings:
+        _echo(f"! {w}")
     return 0
 
 
 def cmd_validate(path: Path) -> int:
+    """Check a scenario, vehicle or CSV file without running it: the line 'valid ...' and its warnings.
+
+    A scenario is read and costed as a run reads it (``preflight``), then each
+    run's first laps are run (``first_laps``: the engine's own first-lap checks,
+    series off), so a scenario called valid is not one its run rejects there; the
+    checks only a whole run makes are named on the last line.
+    """
     # lazy: a command imports only what it runs (start-up time)
     from evsim.inputs.scenario import load_scenario
     from evsim.inputs.vehicle import VEHICLE_SPEC, build_vehicle, read_toml
@@ -237,17 +250,69 @@ def cmd_validate(path: Path) -> int:
     if "runs" in raw or "scenario" in raw or "stop" in raw:
         sc = load_scenario(path)
         # lazy: a command imports only what it runs (start-up time)
-        from evsim.runs.runner import preflight
+        from evsim.analysis.check import check_warnings
+        from evsim.runs.runner import first_laps, preflight, vehicle_warnings
 
-        preflight(sc)
+        vehicles = preflight(sc)
+        warnings = vehicle_warnings(sc, vehicles)
+        if sc.analytic_check_kmh is not None:
+            warnings += [
+                f"analytic_check.speed_kmh: {w}"
+                for w in check_warnings(vehicles.get({}), sc.analytic_check_kmh)
+            ]
+        t0 = time.perf_counter()
+        laps = [first_laps(sc, r, vehicles) for r in sc.runs]
+        ms = (time.perf_counter() - t0) * 1000.0
         print(
             f"{path}: valid scenario '{sc.name}' with {len(sc.runs)} run(s), {len(sc.variations)} variation(s), {len(sc.studies)} stud(y/ies)"
+            f"; each run's first lap(s) run in {ms:.0f} ms"
         )
+        for w in warnings:
+            _echo(f"  ! {w}")
+        for fl in laps:
+            if fl.skipped:
+                _echo(f"  run {fl.spec.id}: {fl.skipped}")
+            for w in fl.warnings:
+                _echo(f"  ! run {fl.spec.id}: {w}")
+        later = _full_run_checks(sc, laps)
+        if later:
+            _echo(f"  checked only by the full run: {'; '.join(later)}")
     else:
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.analysis.plausibility import implausible_values
+
         data = VEHICLE_SPEC.check(raw, "", str(path))
         veh = build_vehicle(data, file=str(path), base_dir=path.resolve().parent)
         print(f"{path}: valid vehicle '{veh.name}'")
+        for w in implausible_values(veh):
+            _echo(f"  ! {w}")
     return 0
+
+
+def _full_run_checks(sc: Any, laps: list[Any]) -> list[str]:
+    """What ``evsim validate`` leaves to the run: one phrase per kind, naming the runs."""
+    out = []
+    skipped = [fl.spec.id for fl in laps if fl.skipped]
+    if skipped:
+        out.append(f"runs {', '.join(skipped)} (too long to run here)")
+    longer = [fl.spec.id for fl in laps if fl.outcome is None and not fl.skipped]
+    if longer:
+        out.append(
+            f"the torque and battery warnings of runs {', '.join(longer)} "
+            "(counted over the whole run, which goes on past its first laps)"
+        )
+    evented = [r.id for r in sc.runs if r.events and r.repeat]
+    if evented:
+        out.append(
+            f"whether the stop of runs {', '.join(evented)} can be reached (scheduled events "
+            "may change the load: the engine decides after 1000 laps)"
+        )
+    n_var = sum(len(v["runs"]) for v in sc.variations)
+    if n_var:
+        out.append(f"the {n_var} Table III variation pair(s), run from the finished runs")
+    if sc.studies:
+        out.append(f"the variants of {len(sc.studies)} stud(y/ies)")
+    return out
 
 
 def _validate_csv(path: Path) -> int:
@@ -274,6 +339,11 @@ def _validate_csv(path: Path) -> int:
             f"{path}: valid cycle, {c.duration_s:g} s, {c.distance_m / 1000:.4f} km, "
             f"max {c.max_speed_mps * 3.6:.2f} km/h"
         )
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.runs.results import gap_warnings
+
+        for w in gap_warnings(c):
+            _echo(f"  ! {w}")
     return 0
 
 
