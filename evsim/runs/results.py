@@ -290,7 +290,8 @@ def gap_warnings(cycle: Cycle, until_s: float = float("inf")) -> list[str]:
         row = f", row {g.row}" if g.row is not None else ""
         return f"{g.duration_s:g} s from t = {g.time_s:g} s{row}"
 
-    tail = "the input is a straight line across it (speed and measurements bridged linearly)"
+    bridged = "speed and measurements" if cycle.measured is not None else "the speed"
+    tail = f"the input is a straight line across it ({bridged} bridged linearly)"
     if len(gaps) <= MAX_GAP_LINES:
         return [f"{src}: no samples for {at(g)} ({lim}): {tail}" for g in gaps]
     longest = max(gaps, key=lambda g: g.duration_s)
