@@ -178,8 +178,10 @@ class RunOutcome:
         if missed:
             out.append(
                 f"the input ended after {r.distance_m / 1000.0:.2f} km ({r.duration_s:g} s, "
-                f"repeat = false) before {' and '.join(missed)} was reached: no result for it "
-                "(repeat = true drives the input again until the stop)"
+                f"repeat = false) before {' and '.join(missed)} "
+                f"{'was' if len(missed) == 1 else 'were'} reached: no result for "
+                f"{'it' if len(missed) == 1 else 'them'} (repeat = true drives the input again "
+                "until the stop)"
             )
         return out
 

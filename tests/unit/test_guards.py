@@ -1,0 +1,253 @@
+"""Guards that warn instead of staying silent (issue 14, items 4 and 5).
+
+Each guard is exercised in-process: an implausible vehicle value, a gap in an
+input, a speed beyond the vehicle's envelope, a range missed because the input
+ended, and ``evsim validate`` rejecting what the run's first lap rejects.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from evsim import cli
+from evsim.analysis.check import check_warnings
+from evsim.analysis.plausibility import BOUNDS, implausible_values
+from evsim.inputs.cycles import MAX_CYCLE_GAP_S, read_cycle_csv, resample
+from evsim.inputs.scenario import load_scenario
+from evsim.inputs.trips import MAX_GAP_S, Gap
+from evsim.inputs.vehicle import load_vehicle
+from evsim.pipeline import run_scenario
+from evsim.resources import data_dir
+from evsim.runs.results import MAX_GAP_LINES, gap_warnings, results_document
+from evsim.runs.runner import first_laps, preflight, run_one
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------- plausibility
+
+
+def test_bundled_vehicles_are_plausible():
+    for name in ("e2o", "e2o_calibrated", "bmw_i3_60ah"):
+        assert implausible_values(load_vehicle(name)) == [], name
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "shown"),
+    [
+        ("vehicle.mass_kg", 1.2, "vehicle.mass_kg = 1.2 kg"),  # tonnes typed for kg
+        ("vehicle.mass_kg", 61_000.0, "vehicle.mass_kg = 6.1e+04 kg"),
+        ("vehicle.frontal_area_m2", 23.6, "vehicle.frontal_area_m2 = 23.6 m^2"),
+        ("vehicle.drag_coefficient", 30.0, "vehicle.drag_coefficient = 30 is"),  # per cent
+        ("drivetrain.gearbox_efficiency", 0.5, "drivetrain.gearbox_efficiency = 0.5 is"),
+        ("battery.open_circuit_voltage_v", 5.36, "battery.open_circuit_voltage_v = 5.36 V"),
+        ("battery.capacity_ah", 200_000.0, "battery.capacity_ah = 2e+05 Ah"),  # mAh
+    ],
+)
+def test_an_implausible_value_is_named_with_its_range(path, value, shown):
+    lines = implausible_values(load_vehicle("e2o", {path: value}))
+    b = BOUNDS[path]
+    assert any(shown in w for w in lines), lines
+    assert any(f"{b.low:g}" in w and "road vehicles" in w for w in lines)
+
+
+def test_the_rolling_coefficient_is_checked_at_50_kmh():
+    # eq. (3): f_r = f0 + f1 (v/100 km/h) + f4 (v/100 km/h)^4 = 0.098 + 0 + 0 at f0 = 0.098
+    lines = implausible_values(load_vehicle("e2o", {"tyres.rolling_f0": 0.098}))
+    (line,) = [w for w in lines if "rolling coefficient" in w]
+    # 0.098 + 0.0015 * 0.5 + 0.0012 * 0.5^4 = 0.098825, shown to 4 digits
+    assert "= 0.09882" in line or "= 0.09883" in line
+
+
+def test_a_bound_itself_is_plausible():
+    lo = BOUNDS["vehicle.mass_kg"].low
+    assert implausible_values(load_vehicle("e2o", {"vehicle.mass_kg": lo})) == []
+    assert implausible_values(load_vehicle("e2o", {"vehicle.mass_kg": lo * 0.999}))
+
+
+# --------------------------------------------------------------------------- analytic check
+
+
+def test_check_beyond_the_motor_speed_limit_warns(e2o):
+    # n_m = v / (pi D) * 60 * i = (200 / 3.6) / (pi * 0.5472...) * 60 * 8.59 rpm
+    n_m = 200 / 3.6 / (math.pi * e2o.tyres.diameter_m) * 60.0 * e2o.gearbox.ratio
+    assert n_m == pytest.approx(16_656, abs=1)  # the issue's figure
+    (line,) = check_warnings(e2o, 200.0)
+    assert f"{n_m:,.0f} rpm" in line
+    assert "6,746 rpm" in line
+    assert "81.0 km/h" in line
+    assert check_warnings(e2o, 81.0) == []  # top speed 81.0029 km/h
+
+
+def test_cli_check_prints_the_warning_once(capsys):
+    assert cli.main(["check", "--speed-kmh", "200"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("16,656 rpm") == 1
+    assert cli.main(["check", "--speed-kmh", "200", "--json"]) == 0
+    cap = capsys.readouterr()
+    json.loads(cap.out)  # stdout stays JSON
+    assert "evsim: warning: at 200 km/h the motor would turn at 16,656 rpm" in cap.err
+    assert cli.main(["check"]) == 0
+    assert "!" not in capsys.readouterr().out  # the paper's 50 km/h: nothing to say
+
+
+# --------------------------------------------------------------------------- gaps
+
+
+def test_a_hole_in_a_cycle_is_a_gap_with_its_row(tmp_path):
+    p = _write(
+        tmp_path / "hole.csv",
+        "# comment\ntime_s,speed_kmh\n0,0\n1,10\n2,20\n302,40\n303,0\n",
+    )
+    c = read_cycle_csv(p)
+    assert c.gaps == (Gap(2.0, 300.0, row=6),)  # row 6 of the file is "302,40"
+    assert resample(c, 0.5).gaps == c.gaps  # the file's gap, whatever the grid
+    (line,) = gap_warnings(c)
+    assert line.startswith(f"{p}: no samples for 300 s from t = 2 s, row 6 (longer than")
+    assert gap_warnings(c, until_s=2.0) == []  # a run that stopped before it
+
+
+def test_a_step_at_the_limit_is_not_a_gap(tmp_path):
+    p = _write(tmp_path / "c.csv", f"time_s,speed_kmh\n0,0\n{MAX_CYCLE_GAP_S:g},30\n11,30\n")
+    assert read_cycle_csv(p).gaps == ()
+    assert read_cycle_csv(data_dir("cycles") / "nedc.csv").gaps == ()
+
+
+def test_many_gaps_are_one_line(tmp_path):
+    n = MAX_GAP_LINES + 2
+    rows = "".join(f"{20 * k},10\n" for k in range(n + 1))
+    c = read_cycle_csv(_write(tmp_path / "sparse.csv", "time_s,speed_kmh\n" + rows))
+    assert len(c.gaps) == n
+    (line,) = gap_warnings(c)
+    assert f"{n} gaps" in line
+    assert "longest 20 s" in line
+
+
+def test_a_trip_gap_is_a_warning_and_an_event(tmp_path):
+    rows = "".join(f"{t},20,350,0\n" for t in [0, 1, 2, 3, 12, 13])  # 9 s hole: over 5 s
+    p = _write(
+        tmp_path / "trip.csv", "time_s,speed_kmh,battery_voltage_v,battery_current_a\n" + rows
+    )
+    c = read_cycle_csv(p)
+    assert c.gap_limit_s == MAX_GAP_S
+    assert c.gaps == c.measured.gaps == (Gap(3.0, 9.0, row=6),)
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "t"\n[vehicle]\npreset = "e2o"\n'
+        f'[[runs]]\nid = "trip"\ncycle = "{p.name}"\nrepeat = false\n',
+    )
+    doc = results_document(run_scenario(load_scenario(sc_file)))
+    (run,) = doc["runs"]
+    assert [w for w in run["warnings"] if "no samples for 9 s" in w]
+    assert [e for e in run["events"] if e["kind"] == "data_gap"]
+
+
+# --------------------------------------------------------------------------- speeds and ranges
+
+
+def test_paper_runs_warn_of_their_speeds_only(paper_result):
+    doc = results_document(paper_result)
+    assert "warnings" not in doc  # the paper's vehicle and check are plausible
+    speed = {
+        r["id"]: [w for w in r["warnings"] if "beyond the vehicle's top speed" in w]
+        for r in doc["runs"]
+    }
+    assert speed["nedc"] == [
+        "the input asks for 120.0 km/h, beyond the vehicle's top speed of 81.0 km/h "
+        "(the motor's speed_max_rpm, 6746 rpm); policy 'ignore'"
+    ]
+    assert [k for k, v in speed.items() if v] == ["nedc", "japanese"]  # 120 and 81.6 km/h
+    for r in doc["runs"]:
+        assert not [w for w in r["warnings"] if "input ended" in w or "no samples" in w]
+
+
+def test_a_range_missed_because_the_input_ended(tmp_path):
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n[stop]\nsoc = [0.2, 0.0]\n'
+        '[[runs]]\nid = "once"\ncycle = "nedc"\nrepeat = false\n'
+        '[[runs]]\nid = "far"\ncycle = "nedc"\nrepeat = false\nstop = { distance_km = 50 }\n',
+    )
+    sc = load_scenario(sc_file)
+    vehicles = preflight(sc)
+    once = run_one(sc, sc.run("once"), vehicles)
+    assert once.result.range_km == {"80": None, "100": None}
+    km = once.result.distance_m / 1000.0
+    assert km == pytest.approx(11.0, abs=0.1)  # one NEDC lap (11.01 km)
+    (line,) = [w for w in once.warnings() if "input ended" in w]
+    assert f"after {km:.2f} km (1180 s, repeat = false) before " in line
+    assert "SOC 0.2 (range 80 %) and SOC 0 (range 100 %) were reached" in line
+    far = run_one(sc, sc.run("far"), vehicles)
+    (line,) = [w for w in far.warnings() if "input ended" in w]
+    assert "(range 100 %) and stop.distance_km = 50 were reached" in line
+
+
+def test_scenario_warnings_name_the_runs_that_give_them(tmp_path):
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
+        'overrides = { "vehicle.mass_kg" = 1.2 }\n'
+        "[analytic_check]\nspeed_kmh = 100.0\n"
+        '[[runs]]\nid = "a"\nconstant = { speed_kmh = 30, duration_s = 60 }\nrepeat = false\n'
+        '[[runs]]\nid = "b"\nconstant = { speed_kmh = 30, duration_s = 60 }\nrepeat = false\n'
+        'overrides = { "battery.open_circuit_voltage_v" = 5.36 }\n',
+    )
+    sr = run_scenario(load_scenario(sc_file))
+    doc = results_document(sr)
+    mass, volt, check = doc["warnings"]
+    assert mass.startswith("vehicle 'Mahindra e2o (Bhatt 2016)': vehicle.mass_kg = 1.2 kg")
+    assert volt.startswith("run b (overrides): battery.open_circuit_voltage_v = 5.36 V")
+    assert check.startswith("analytic_check.speed_kmh: at 100 km/h the motor would turn")
+    assert [w for w in sr.all_warnings() if w[0] is None] == [(None, w) for w in doc["warnings"]]
+
+
+# --------------------------------------------------------------------------- validate
+
+
+def test_validate_rejects_what_the_first_lap_rejects(tmp_path, capsys):
+    _write(tmp_path / "still.csv", "time_s,speed_kmh\n0,0\n1,0\n2,0\n")
+    sc_file = _write(
+        tmp_path / "never.toml",
+        '[scenario]\nname = "never"\n[vehicle]\npreset = "e2o"\n'
+        '[[runs]]\nid = "still"\ncycle = "still.csv"\nloads = { auxiliary_w = 0.0 }\n',
+    )
+    preflight(load_scenario(sc_file))  # the static checks pass it: only the lap can tell
+    assert cli.main(["validate", str(sc_file)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "the stop can never be reached" in err
+    assert "runs[0] (still)" in err
+
+
+def test_validate_prints_the_warnings_and_what_it_leaves(tmp_path, capsys):
+    _write(tmp_path / "hole.csv", "time_s,speed_kmh\n0,0\n1,10\n2,20\n302,40\n303,0\n")
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
+        'overrides = { "vehicle.mass_kg" = 1.2 }\n[stop]\nsoc = [0.2]\n'
+        '[[runs]]\nid = "once"\ncycle = "hole.csv"\nrepeat = false\n'
+        '[[runs]]\nid = "loop"\ncycle = "nedc"\n',
+    )
+    assert cli.main(["validate", str(sc_file)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "valid scenario 's' with 2 run(s)" in out[0]
+    assert sum("vehicle.mass_kg = 1.2 kg" in ln for ln in out) == 1
+    assert sum("run once:" in ln and "no samples for 300 s" in ln for ln in out) == 1
+    assert sum("run once:" in ln and "input ended" in ln for ln in out) == 1
+    assert sum("run loop:" in ln and "120.0 km/h" in ln for ln in out) == 1
+    assert out[-1].startswith("  checked only by the full run: the torque and battery warnings")
+    assert "runs loop " in out[-1]
+
+
+def test_first_laps_stop_after_two_laps():
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_e2o.toml")
+    vehicles = preflight(sc)
+    fl = first_laps(sc, sc.run("nedc"), vehicles)
+    assert (fl.outcome, fl.laps_run, fl.skipped) == (None, 2, "")  # the range needs ~6 laps
