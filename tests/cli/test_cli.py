@@ -98,8 +98,15 @@ def _stderr_on_a_terminal(cwd: Path, *args: str) -> str:
 def test_validate_reports_one_line(tmp_path: Path) -> None:
     r = evsim(tmp_path, "validate", str(REPO / "scenarios" / "paper_e2o.toml"))
     assert r.returncode == 0, r.stderr
-    assert len(r.stdout.splitlines()) == 1
-    assert "valid scenario 'paper_e2o' with 6 run(s)" in r.stdout
+    first, *rest = r.stdout.splitlines()
+    assert "valid scenario 'paper_e2o' with 6 run(s)" in first
+    # then the runs' warnings (NEDC's 120 km/h and JC08's 81.6 km/h beyond the e2o's
+    # 81.0 km/h) and what only the full run checks
+    assert [ln.split(":")[0] for ln in rest] == [
+        "  ! run nedc",
+        "  ! run japanese",
+        "  checked only by the full run",
+    ]
     r = evsim(tmp_path, "validate", str(CORPUS / "vehicles" / "ok_map.toml"))
     assert (r.returncode, "valid vehicle 'corpus base vehicle'" in r.stdout) == (0, True)
 
