@@ -584,6 +584,8 @@ def _print_summary(
     sr: Any, out: Path, written: list[Path], t_sim: float, timings: dict[str, float], t_total: float
 ) -> None:
     _echo(f"\n{sr.scenario.title}")
+    for w in sr.warnings:  # the scenario's own (results.json warnings)
+        _echo(f"! {w}")
     _echo(
         f"{'run':<12}{'input':<34}{'range 80 %':>11}{'paper':>9}{'dev %':>8}{'range 100 %':>12}{'paper':>9}{'dev %':>8}{'Wh/km':>8}"
     )
@@ -598,11 +600,6 @@ def _print_summary(
         )
         for w in s.get("warnings") or []:  # torque and battery limits, as results.json has them
             _echo(f"{'':<12}! {w}")
-        if not s["trace"]["reachable"]:
-            _echo(
-                f"{'':<12}! the vehicle cannot reach this input's {s['trace']['max_target_speed_kmh']:.0f} km/h "
-                f"(top speed {s['trace']['top_speed_kmh']:.1f} km/h); policy '{s['trace_miss_policy']}'"
-            )
     if sr.variations:
         _echo(
             f"\n{'parameter':<24}{'run':<8}{'from':>8}{'to':>8}{'before':>9}{'after':>9}{'paper':>9}{'change %':>9}{'paper %':>9}"
