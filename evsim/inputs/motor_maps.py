@@ -18,15 +18,78 @@ from pathlib import Path
 
 import numpy as np
 
-from evsim.errors import MapError
-from evsim.inputs.spec import quotable
+from evsim.errors import MapError, did_you_mean
+from evsim.inputs.spec import quotable, resolve_path
 from evsim.model.components import EfficiencyMap
+from evsim.resources import data_dir
 
 HEADER = ("speed_rpm", "torque_nm", "efficiency")
 MAX_BYTES = 20_000_000
 
 
 _READ: dict[tuple[str, int, int], EfficiencyMap] = {}
+
+
+def bundled_map_names() -> list[str]:
+    """The maps shipped in ``evsim/data/motors/``, by name (file stem): ``e2o_asm``, ..."""
+    return sorted(p.stem for p in data_dir("motors").glob("*.csv"))
+
+
+def is_map_name(value: str) -> bool:
+    """True when a ``motor.map`` value names a bundled map: no path separator, no suffix."""
+    return "/" not in value and "\\" not in value and not Path(value).suffix and value != ""
+
+
+def resolve_map(value: str, base_dir: Path, *, file: str, key: str = "motor.map") -> Path:
+    """The map file a vehicle file's ``motor.map`` means, as an absolute path.
+
+    A value without a path separator and without a suffix (``e2o_asm``) names a
+    bundled map (:func:`bundled_map_names`); anything else is a CSV path, relative
+    to the vehicle file's folder ``base_dir`` unless absolute (``~`` expanded).
+    Errors name the vehicle file ``file`` and ``key``, the value and what is valid.
+    """
+    names = bundled_map_names()
+    valid = f"a bundled map name ({', '.join(names)}) or a CSV path relative to the vehicle file"
+    if is_map_name(value):
+        if value not in names:
+            raise MapError(
+                f"no bundled motor map of that name{did_you_mean(value, names)}",
+                file=file,
+                key=key,
+                value=value,
+                expected=valid,
+            )
+        return data_dir("motors") / f"{value}.csv"
+    mp = Path(value).expanduser()
+    if not mp.is_absolute():
+        mp = base_dir / mp
+    mp = resolve_path(mp, error=MapError, file=file, key=key, expected="an existing CSV file")
+    if not mp.exists():
+        raise MapError(
+            f"motor map file not found ({mp})",
+            file=file,
+            key=key,
+            value=value,
+            expected=f"an existing CSV file: {valid}",
+        )
+    return mp
+
+
+def map_summary(path: Path) -> dict[str, float | int | bool | str]:
+    """Name, grid and ranges of a map file, for listings (``evsim vehicles``)."""
+    m = read_map_csv(path)
+    return {
+        "name": path.stem,
+        "file": str(path),
+        "speeds": int(m.speed_rpm.size),
+        "torques": int(m.torque_nm.size),
+        "speed_min_rpm": float(m.speed_rpm[0]),
+        "speed_max_rpm": float(m.speed_rpm[-1]),
+        "torque_min_nm": float(m.torque_nm[0]),
+        "torque_max_nm": float(m.torque_nm[-1]),
+        "efficiency_max": float(np.nanmax(m.efficiency)),
+        "regen_map": m.regen_efficiency is not None,
+    }
 
 
 def read_map_csv(path: str | Path) -> EfficiencyMap:

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from evsim.errors import ScenarioError, did_you_mean
-from evsim.inputs.motor_maps import grid_row, read_map_csv
+from evsim.errors import MapError, ScenarioError, did_you_mean
+from evsim.inputs.motor_maps import grid_row, read_map_csv, resolve_map
 from evsim.inputs.spec import (
     MAX_NESTING,
     Bool,
@@ -56,12 +56,12 @@ _eff = {"minimum": 0.0, "maximum": 1.0, "exclusive_minimum": True}
 _soc_axis = List(
     item=Num(doc="SOC (fraction)", minimum=0.0, maximum=1.0),
     min_items=2,
-    doc="SOC points [-], strictly increasing",
+    doc="SOC points (fraction), strictly increasing",
 )
 _temp_axis = List(
     item=Num(unit="°C", doc="Pack temperature", minimum=-60.0, maximum=100.0),
     min_items=2,
-    doc="Pack temperatures [°C], strictly increasing",
+    doc="Pack temperatures, strictly increasing",
 )
 
 
@@ -104,9 +104,13 @@ VEHICLE_SPEC = Table(
                     "replaces drag, rolling and bearing resistance (eqs. 1-4)",
                     default=None,
                     fields={
-                        "a_n": Num(unit="N", doc="A", minimum=0.0, maximum=1e5),
-                        "b_n_per_mps": Num(unit="N/(m/s)", doc="B", minimum=0.0, maximum=1e4),
-                        "c_n_per_mps2": Num(unit="N/(m/s)^2", doc="C", minimum=0.0, maximum=1e3),
+                        "a_n": Num(unit="N", doc="A (constant term)", minimum=0.0, maximum=1e5),
+                        "b_n_per_mps": Num(
+                            unit="N/(m/s)", doc="B (linear term)", minimum=0.0, maximum=1e4
+                        ),
+                        "c_n_per_mps2": Num(
+                            unit="N/(m/s)^2", doc="C (quadratic term)", minimum=0.0, maximum=1e3
+                        ),
                     },
                 ),
             },
@@ -150,11 +154,25 @@ VEHICLE_SPEC = Table(
                     minimum=0.1,
                     maximum=3.0,
                 ),
-                "rolling_f0": Num(doc="f_R0 of eq. (3)", minimum=0.0, maximum=0.1),
-                "rolling_f1": Num(doc="f_R1 of eq. (3)", minimum=0.0, maximum=0.1, default=0.0),
-                "rolling_f4": Num(doc="f_R4 of eq. (3)", minimum=0.0, maximum=0.1, default=0.0),
+                "rolling_f0": Num(
+                    doc="Rolling resistance f_R0 in f_R = f_R0 + f_R1 (v/100 km/h) + f_R4 (v/100 km/h)^4, eq. (3)",
+                    minimum=0.0,
+                    maximum=0.1,
+                ),
+                "rolling_f1": Num(
+                    doc="f_R1 of eq. (3): the term linear in v/100 km/h",
+                    minimum=0.0,
+                    maximum=0.1,
+                    default=0.0,
+                ),
+                "rolling_f4": Num(
+                    doc="f_R4 of eq. (3): the term in (v/100 km/h)^4",
+                    minimum=0.0,
+                    maximum=0.1,
+                    default=0.0,
+                ),
                 "bearing_k_b": Num(
-                    doc="Bearing/mechanical friction k_B of eq. (4)",
+                    doc="Bearing/mechanical friction k_B of eq. (4): F_B = m g k_B while moving",
                     minimum=0.0,
                     maximum=0.1,
                     default=0.0,
@@ -180,17 +198,33 @@ VEHICLE_SPEC = Table(
             doc="Motor + inverter: exactly one of map, loss_model, constant_efficiency",
             fields={
                 "map": Str(
-                    doc="Efficiency map CSV (speed_rpm,torque_nm,efficiency), relative to this file",
+                    doc="Motor + inverter efficiency map: a bundled map's name (e2o_asm, "
+                    "bmw_i3_psm; evsim vehicles lists them) or a CSV path "
+                    "(speed_rpm,torque_nm,efficiency) relative to this vehicle file",
                     default=None,
                 ),
                 "loss_model": Table(
                     doc="Physical loss model instead of a map",
                     default=None,
                     fields={
-                        "copper_w_per_nm2": Num(unit="W/(N m)^2", minimum=0.0),
-                        "iron_w_per_radps": Num(unit="W/(rad/s)", minimum=0.0),
-                        "windage_w_per_radps3": Num(unit="W/(rad/s)^3", minimum=0.0),
-                        "constant_w": Num(unit="W", minimum=0.0),
+                        "copper_w_per_nm2": Num(
+                            unit="W/(N m)^2",
+                            doc="Copper loss k_cu: k_cu (T max(1, omega/omega_b))^2",
+                            minimum=0.0,
+                        ),
+                        "iron_w_per_radps": Num(
+                            unit="W/(rad/s)",
+                            doc="Iron and bearing loss k_fe: k_fe omega",
+                            minimum=0.0,
+                        ),
+                        "windage_w_per_radps3": Num(
+                            unit="W/(rad/s)^3", doc="Windage loss k_w: k_w omega^3", minimum=0.0
+                        ),
+                        "constant_w": Num(
+                            unit="W",
+                            doc="Constant loss P_0 (inverter, control, magnetising)",
+                            minimum=0.0,
+                        ),
                         "base_speed_rpm": Num(
                             unit="rpm",
                             doc="Start of field weakening (default: power_max / torque_max)",
@@ -245,8 +279,12 @@ VEHICLE_SPEC = Table(
                     default=None,
                     fields={
                         "soc": _soc_axis,
-                        "ocv_v": List(item=Num(unit="V", **_pos), min_items=2, doc="U_B0 [V]"),
-                        "source": Str(default=""),
+                        "ocv_v": List(
+                            item=Num(unit="V", **_pos),
+                            min_items=2,
+                            doc="U_B0 at each SOC point",
+                        ),
+                        "source": Str(doc="Where the table comes from", default=""),
                     },
                 ),
                 "resistance_table": Table(
@@ -256,8 +294,8 @@ VEHICLE_SPEC = Table(
                     fields={
                         "soc": _soc_axis,
                         "temperature_c": _temp_axis,
-                        "resistance_ohm": _grid("ohm", "R_Bi [ohm]", minimum=0.0, maximum=100.0),
-                        "source": Str(default=""),
+                        "resistance_ohm": _grid("ohm", "R_Bi", minimum=0.0, maximum=100.0),
+                        "source": Str(doc="Where the table comes from", default=""),
                     },
                 ),
                 "charge_limit": Table(
@@ -267,8 +305,8 @@ VEHICLE_SPEC = Table(
                     fields={
                         "soc": _soc_axis,
                         "temperature_c": _temp_axis,
-                        "max_charge_power_w": _grid("W", "P_ch,max [W]", minimum=0.0, maximum=1e7),
-                        "source": Str(default=""),
+                        "max_charge_power_w": _grid("W", "P_ch,max", minimum=0.0, maximum=1e7),
+                        "source": Str(doc="Where the table comes from", default=""),
                     },
                 ),
             },
@@ -284,13 +322,31 @@ VEHICLE_SPEC = Table(
                     "runs with hvac = 'model'",
                     default=None,
                     fields={
-                        "heating_threshold_c": Num(unit="°C", minimum=-60.0, maximum=60.0),
-                        "heating_w_per_k": Num(unit="W/K", minimum=0.0, maximum=1e4),
-                        "heating_max_w": Num(unit="W", minimum=0.0, maximum=1e5),
-                        "cooling_threshold_c": Num(unit="°C", minimum=-60.0, maximum=60.0),
-                        "cooling_w_per_k": Num(unit="W/K", minimum=0.0, maximum=1e4),
-                        "cooling_max_w": Num(unit="W", minimum=0.0, maximum=1e5),
-                        "source": Str(default=""),
+                        "heating_threshold_c": Num(
+                            unit="°C", doc="Heating below this ambient", minimum=-60.0, maximum=60.0
+                        ),
+                        "heating_w_per_k": Num(
+                            unit="W/K",
+                            doc="Heating power per kelvin below the threshold",
+                            minimum=0.0,
+                            maximum=1e4,
+                        ),
+                        "heating_max_w": Num(
+                            unit="W", doc="Largest heating power", minimum=0.0, maximum=1e5
+                        ),
+                        "cooling_threshold_c": Num(
+                            unit="°C", doc="Cooling above this ambient", minimum=-60.0, maximum=60.0
+                        ),
+                        "cooling_w_per_k": Num(
+                            unit="W/K",
+                            doc="Cooling power per kelvin above the threshold",
+                            minimum=0.0,
+                            maximum=1e4,
+                        ),
+                        "cooling_max_w": Num(
+                            unit="W", doc="Largest cooling power", minimum=0.0, maximum=1e5
+                        ),
+                        "source": Str(doc="Where the model comes from", default=""),
                     },
                 ),
             },
@@ -360,6 +416,28 @@ def parameter_paths() -> dict[str, Num]:
                 for k2, s2 in sub.fields.items():
                     if isinstance(s2, Num):
                         out[f"{sec}.{key}.{k2}"] = s2
+    return out
+
+
+def override_paths() -> dict[str, Any]:
+    """Every vehicle key a scenario may override, by dotted path, with its spec node.
+
+    The numeric parameters (:func:`parameter_paths`) and the other leaves of the
+    parameter sections (``motor.map``, ``tyres.size``, the flags, the tables' axes).
+    """
+    out: dict[str, Any] = {}
+    stack: list[tuple[str, Table]] = [
+        (sec, node)
+        for sec in PARAMETER_SECTIONS
+        if isinstance(node := VEHICLE_SPEC.fields[sec], Table)
+    ]
+    while stack:
+        prefix, table = stack.pop(0)
+        for key, sub in table.fields.items():
+            if isinstance(sub, Table):
+                stack.append((f"{prefix}.{key}", sub))
+            else:
+                out[f"{prefix}.{key}"] = sub
     return out
 
 
@@ -598,12 +676,11 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
     emap = loss = None
     map_file = None
     if mo["map"] is not None:
-        mp = Path(mo["map"]).expanduser()
-        if not mp.is_absolute():
-            mp = resolve_path(
-                base_dir / mp, file=file, key="motor.map", expected="an existing CSV file"
-            )
-        emap = read_map_csv(mp)
+        mp = resolve_map(mo["map"], base_dir, file=file)
+        try:
+            emap = read_map_csv(mp)
+        except MapError as e:  # the map's own line, led by the vehicle file and key naming it
+            raise MapError(str(e), file=file, key="motor.map") from None
         map_file = str(mp)
     elif mo["loss_model"] is not None:
         lm = mo["loss_model"]
@@ -625,7 +702,10 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         map_file=map_file,
     )
     if emap is not None and map_file is not None:
-        _check_map_efficiency(motor, emap, map_file)
+        try:
+            _check_map_efficiency(motor, emap, map_file)
+        except ScenarioError as e:  # names the map's row: lead with the vehicle file and key
+            raise ScenarioError(str(e), file=file, key="motor.map") from None
     params = {k: val for k, val in flatten({s: data[s] for s in PARAMETER_SECTIONS}).items()}
     return Vehicle(
         name=data["name"],
