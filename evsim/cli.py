@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import re
 import sys
+import textwrap
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,7 +27,7 @@ from evsim.errors import EvsimError, InputError, did_you_mean
 from evsim.output.artefacts import Signalled, new_run, signal_message
 from evsim.resources import data_dir
 
-SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "view")
+SUBCOMMANDS = ("run", "check", "validate", "schema", "cycles", "vehicles", "init", "view")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -38,7 +40,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="evsim",
         description="Electric-vehicle energy and range simulator. "
         "'evsim SCENARIO.toml' runs a scenario and writes results.json, Parquet time series, "
-        "a Rerun recording and HTML/PDF reports.",
+        "a Rerun recording and HTML/PDF reports; 'evsim CYCLE.csv' runs a cycle file on a "
+        "bundled vehicle for a first look; 'evsim init FOLDER' writes a vehicle file and a "
+        "scenario for your own car.",
         epilog="Exit statuses: 0 success, 2 bad input or usage, 1 internal fault, "
         "130 interrupted, 143 terminated, 129 hung up. "
         "Default scenario: scenarios/paper_e2o.toml (the paper reproduction).",
@@ -62,23 +66,63 @@ def _parser() -> argparse.ArgumentParser:
     )
     v = sub.add_parser("validate", help="check a scenario or vehicle file without running it")
     v.add_argument("file", type=Path)
-    sub.add_parser("schema", help="print the JSON Schema of the scenario format")
+    sc = sub.add_parser(
+        "schema",
+        help="print the JSON Schema of the scenario format (--parameters: the parameter paths)",
+    )
+    sc.add_argument(
+        "--parameters",
+        action="store_true",
+        help="list every parameter path (vehicle.overrides, variations, studies) with unit "
+        "and bounds instead",
+    )
     cy = sub.add_parser(
         "cycles", help="list the bundled drive cycles with statistics from the data"
     )
     cy.add_argument("--json", action="store_true")
+    ve = sub.add_parser("vehicles", help="list the bundled vehicles and motor maps")
+    ve.add_argument("--json", action="store_true")
+    ini = sub.add_parser(
+        "init",
+        help="write vehicle.toml and scenario.toml for your own car (every key commented)",
+    )
+    ini.add_argument(
+        "folder", type=Path, nargs="?", default=Path("."), help="where (default: here)"
+    )
+    ini.add_argument(
+        "--from",
+        dest="preset",
+        default="e2o",
+        help="bundled vehicle to start from (evsim vehicles; default e2o)",
+    )
     vw = sub.add_parser("view", help="open the Rerun viewer on an output folder or .rrd file")
     vw.add_argument("target", type=Path)
     return p
 
 
 def _run_args(r: argparse.ArgumentParser) -> None:
-    r.add_argument("scenario", type=Path, help="scenario TOML file")
+    r.add_argument(
+        "scenario",
+        type=Path,
+        help="scenario TOML file, a bundled scenario's name, or a drive-cycle CSV file",
+    )
+    r.add_argument(
+        "--vehicle",
+        default=None,
+        help="for a cycle CSV: the bundled vehicle (evsim vehicles) or vehicle TOML to drive "
+        "it (default e2o)",
+    )
+    r.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite an output folder that holds another scenario file's results",
+    )
     r.add_argument(
         "--out",
         type=_out_arg,
         default=None,
-        help="output folder (default: the scenario's, else reports/<name>)",
+        help="output folder (default: the scenario's, else reports/<name>; "
+        "for a cycle CSV reports/<file stem>)",
     )
     r.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
     r.add_argument("--no-pdf", action="store_true", help="skip the PDF report")
@@ -181,18 +225,13 @@ def _dispatch(args: argparse.Namespace) -> int:
     if cmd == "validate":
         return cmd_validate(args.file)
     if cmd == "schema":
-        # lazy: a command imports only what it runs (start-up time)
-        from evsim.inputs.scenario import scenario_spec
-
-        schema = {
-            "$schema": "https://json-schema.org/draft/2020-12/schema",
-            "title": "evsim scenario",
-            **scenario_spec().json_schema(),
-        }
-        print(json.dumps(schema, indent=2))
-        return 0
+        return cmd_schema(args.parameters)
     if cmd == "cycles":
         return cmd_cycles(args.json)
+    if cmd == "vehicles":
+        return cmd_vehicles(args.json)
+    if cmd == "init":
+        return cmd_init(args.folder, args.preset)
     if cmd == "view":
         return cmd_view(args.target)
     raise InputError(f"unknown command {cmd!r}")
@@ -366,16 +405,192 @@ def cmd_cycles(as_json: bool) -> int:
     return 0
 
 
+def scenario_schema() -> dict[str, Any]:
+    """The JSON Schema of the scenario format, with every parameter path spelled out.
+
+    The spec declares overrides as "any key" (a key is a dotted path); here each
+    path becomes a property with its unit and bounds, and the ``parameter`` of a
+    variation and the ``path`` of a study parameter an ``enum`` of the paths.
+    """
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.parameters import all_parameter_paths
+    from evsim.inputs.scenario import scenario_spec
+    from evsim.inputs.vehicle import override_paths
+
+    schema: dict[str, Any] = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "evsim scenario",
+        **scenario_spec().json_schema(),
+    }
+    overrides = {p: n.json_schema() for p, n in override_paths().items()}
+    paths = list(all_parameter_paths())
+    for where, key, value in (
+        (("vehicle", "overrides"), "properties", overrides),
+        (("runs", "*", "overrides"), "properties", overrides),
+        (("variations", "*", "parameter"), "enum", paths),
+        (("studies", "*", "parameters", "*", "path"), "enum", paths),
+    ):
+        node: Any = schema
+        for part in where:
+            node = (
+                node.get("items") if part == "*" else node.get("properties", {}).get(part)
+            ) or {}
+        if node:
+            node[key] = value
+    return schema
+
+
+def cmd_schema(parameters: bool) -> int:
+    if not parameters:
+        print(json.dumps(scenario_schema(), indent=2))
+        return 0
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.parameters import all_parameter_paths
+    from evsim.inputs.starter import describe_node
+    from evsim.inputs.vehicle import override_paths
+
+    numeric = all_parameter_paths()
+    rows = []
+    for path, node in {**override_paths(), **numeric}.items():
+        kind, unit, bounds, default, meaning = describe_node(node)
+        use = "all" if path in numeric else "overrides"
+        rows.append([path, unit or "-", kind if bounds == "" else bounds, default, use, meaning])
+    print(
+        "Parameter paths: [vehicle.overrides] and [runs.overrides] take any of them; "
+        "[[variations]], [[runs.events]] and [[studies]] the numeric ones (use: all)."
+    )
+    headers = ["path", "unit", "bounds", "default", "use", "meaning"]
+    for line in _table(headers, rows, "<<<<<<", wrap={2: 30, 5: 60}):
+        _echo(line)
+    return 0
+
+
+def cmd_vehicles(as_json: bool) -> int:
+    """The bundled vehicles (name, title, mass, battery, motor) and motor maps (ranges)."""
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.motor_maps import bundled_map_names, map_summary
+    from evsim.inputs.vehicle import bundled_vehicle_names, load_vehicle
+
+    vehicles = []
+    for name in bundled_vehicle_names():
+        v = load_vehicle(name)
+        b, m = v.battery, v.motor
+        vehicles.append(
+            {
+                "name": name,
+                "title": v.name,
+                "description": _vehicle_description(name),
+                "mass_kg": v.chassis.mass_kg,
+                "battery_kwh": b.open_circuit_voltage_v * b.capacity_ah / 1000.0,
+                "battery_v": b.open_circuit_voltage_v,
+                "battery_ah": b.capacity_ah,
+                "motor_power_kw": m.power_max_w / 1000.0,
+                "motor_torque_nm": m.torque_max_nm,
+                "motor_speed_max_rpm": m.speed_max_rpm,
+                "motor_map": Path(m.map_file).stem if m.map_file else None,
+                "file": v.file,
+            }
+        )
+    maps = [map_summary(data_dir("motors") / f"{n}.csv") for n in bundled_map_names()]
+    if as_json:
+        print(json.dumps({"vehicles": vehicles, "motor_maps": maps}, indent=2))
+        return 0
+    rows = [
+        [
+            v["name"],
+            v["title"],
+            f"{v['mass_kg']:.0f}",
+            f"{v['battery_kwh']:.1f} kWh ({v['battery_v']:g} V x {v['battery_ah']:g} Ah)",
+            f"{v['motor_power_kw']:.1f} kW, {v['motor_torque_nm']:g} N m, "
+            f"{v['motor_speed_max_rpm']:g} rpm, "
+            + (f"map {v['motor_map']}" if v["motor_map"] else "no map"),
+        ]
+        for v in vehicles
+    ]
+    _echo(
+        "Bundled vehicles ([vehicle] preset = NAME, evsim CYCLE.csv --vehicle NAME, evsim init --from NAME):"
+    )
+    for line in _table(["name", "title", "mass kg", "battery (nominal)", "motor"], rows, "<<><<"):
+        _echo(line)
+    rows = [
+        [
+            str(m["name"]),
+            f"{m['speed_min_rpm']:g}-{m['speed_max_rpm']:g}",
+            f"{m['torque_min_nm']:g}-{m['torque_max_nm']:g}",
+            f"{m['speeds']} x {m['torques']}",
+            f"{m['efficiency_max']:.3f}",
+            "yes" if m["regen_map"] else "no (motoring map both ways)",
+        ]
+        for m in maps
+    ]
+    _echo("\nBundled motor maps (motor.map = NAME in a vehicle file):")
+    for line in _table(
+        ["name", "speed rpm", "torque N m", "grid", "max eta", "regen map"], rows, "<>>>><"
+    ):
+        _echo(line)
+    return 0
+
+
+def _vehicle_description(name: str) -> str:
+    """The ``description`` of a bundled vehicle file ("" if it has none)."""
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.vehicle import load_vehicle_data
+
+    return str(load_vehicle_data(data_dir("vehicles") / f"{name}.toml")["description"])
+
+
+def cmd_init(folder: Path, preset: str) -> int:
+    """Write a starter vehicle file and scenario (refuses to overwrite either)."""
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.inputs.starter import write_starter
+
+    vehicle, scenario = write_starter(folder, preset)
+    print(f"wrote {vehicle} (your car, from {preset}) and {scenario} (what to run)")
+    print(f"next: edit {vehicle}, then run: evsim {scenario}")
+    return 0
+
+
+#: Where the viewer's server listens: this machine only (Rerun's default is 0.0.0.0,
+#: every interface, which would share the recording with the whole network).
+VIEWER_BIND = "127.0.0.1"
+
+
+def _has_display() -> bool:
+    """False on Linux (and other X11/Wayland systems) without DISPLAY or WAYLAND_DISPLAY."""
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _recording_path(target: Path) -> Path:
+    """The .rrd an ``evsim view`` target means; anything else is an input error."""
+    expected = "an output folder holding recording.rrd, or a Rerun recording (.rrd)"
+    if target.is_dir():
+        rrd = target / "recording.rrd"
+        if not rrd.is_file():
+            raise InputError("no recording.rrd in this folder", file=target, expected=expected)
+        return rrd
+    if not target.exists():
+        raise InputError("no such file or folder", file=target, expected=expected)
+    if target.suffix.lower() != ".rrd" or not target.is_file():
+        hint = ""
+        if target.suffix.lower() == ".toml":
+            hint = " (a scenario: run it with 'evsim FILE', then view its output folder)"
+        raise InputError(f"not a Rerun recording{hint}", file=target, expected=expected)
+    return target
+
+
 def cmd_view(target: Path) -> int:
     import shutil
     import subprocess
 
-    rrd = target / "recording.rrd" if target.is_dir() else target
-    if not rrd.is_file():
+    rrd = _recording_path(target)
+    if not _has_display():
         raise InputError(
-            "no recording found",
+            "no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset)",
             file=rrd,
-            expected="an output folder with recording.rrd or an .rrd file",
+            expected="a desktop session, or copy the .rrd to a machine with one and run "
+            "'rerun FILE.rrd' there",
         )
     # the viewer ships with rerun-sdk next to this interpreter, also in a venv that is not activated
     beside = Path(sys.executable).with_name("rerun")
@@ -385,7 +600,7 @@ def cmd_view(target: Path) -> int:
             "the 'rerun' viewer command is not on PATH",
             expected="rerun-sdk installed in this environment",
         )
-    return subprocess.call([exe, str(rrd)])
+    return subprocess.call([exe, "--bind", VIEWER_BIND, str(rrd)])
 
 
 def _scenario_path(arg: Path) -> Path:
@@ -455,9 +670,30 @@ def _check_environment(args: argparse.Namespace) -> None:
         os.environ["EVSIM_DASK_SCHEDULER"] = args.scheduler
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _load(args: argparse.Namespace, scenario_file: Path) -> Any:
+    """The scenario to run: a scenario file, or a first look at a cycle CSV (``evsim CYCLE.csv``)."""
+    is_cycle = scenario_file.suffix.lower() == ".csv"
+    if args.vehicle is not None and not is_cycle:
+        raise InputError(
+            "--vehicle drives a cycle file; a scenario names its vehicle itself",
+            key="--vehicle",
+            value=args.vehicle,
+            expected="a cycle CSV (evsim CYCLE.csv --vehicle NAME), or [vehicle] preset "
+            "in the scenario",
+        )
+    if is_cycle:
+        # lazy: a command imports only what it runs (start-up time)
+        from evsim.inputs.starter import DEFAULT_PRESET, cycle_scenario
+
+        return cycle_scenario(scenario_file, args.vehicle or DEFAULT_PRESET)
     # lazy: a command imports only what it runs (start-up time)
     from evsim.inputs.scenario import load_scenario
+
+    return load_scenario(scenario_file)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    # lazy: a command imports only what it runs (start-up time)
     from evsim.output.artefacts import Staging, check_output_dir
     from evsim.pipeline import run_scenario
     from evsim.runs.results import results_document
@@ -467,9 +703,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     interactive = sys.stderr.isatty() and not args.quiet
     say = (lambda s: _echo(s, sys.stderr)) if interactive else (lambda s: None)
     scenario_file = _scenario_path(args.scenario)
-    sc = load_scenario(scenario_file)
+    sc = _load(args, scenario_file)
     out = _out_dir(args, sc, scenario_file)
-    check_output_dir(out)
+    check_output_dir(out, sc.file, force=args.force)
     if args.workers is not None and args.workers < 1:
         raise InputError(
             "--workers must be at least 1",
@@ -493,16 +729,47 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         sr = run_scenario(sc, log=say, command=command)
         t_sim = time.perf_counter() - t_start
-        timings = _write_outputs(args, sc, sr, stage, results_document)
+        timings = _write_outputs(args, sc, sr, stage, results_document, say)
         written = stage.commit()
     _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
     return 0
 
 
+class _ReportProgress(dict[str, float]):
+    """The timings dict render_report fills, saying each next stage as the last one ends.
+
+    render_report stores a stage's time when the stage ends (``context``, then
+    ``figures``, ``html``, ``pdf``); the next stage starts then, and is announced.
+    """
+
+    def __init__(self, say: Any, html: bool, pdf: bool) -> None:
+        super().__init__()
+        self._next = {
+            "context": "drawing the figures",
+            "figures": "writing report.html" if html else "writing report.pdf (Typst)",
+            "html": "writing report.pdf (Typst)" if pdf else "",
+        }
+        self._say = say
+
+    def __setitem__(self, key: str, value: float) -> None:
+        super().__setitem__(key, value)
+        if self._next.get(key):
+            self._say(f"  {self._next[key]}")
+
+
 def _write_outputs(
-    args: argparse.Namespace, sc: Any, sr: Any, stage: Any, results_document: Any
+    args: argparse.Namespace,
+    sc: Any,
+    sr: Any,
+    stage: Any,
+    results_document: Any,
+    say: Any = None,
 ) -> dict[str, float]:
-    """Write every requested artefact to the staging folder; return the time of each kind."""
+    """Write every requested artefact to the staging folder; return the time of each kind.
+
+    ``say`` (progress on a terminal) hears of each stage as it starts.
+    """
+    say = say or (lambda s: None)
     want = set(sc.artefacts)
     if args.no_rrd:
         want.discard("rrd")
@@ -512,6 +779,7 @@ def _write_outputs(
         want.discard("html")
     timings: dict[str, float] = {}
     if "results" in want:
+        say("  writing results.json")
         with stage.writing("results.json"):
             stage.write_json("results.json", results_document(sr))
     if "parquet" in want:
@@ -519,6 +787,7 @@ def _write_outputs(
         # lazy: a command imports only what it runs (start-up time)
         from evsim.output.tables import series_frame, write_parquet
 
+        say("  writing the time series (Parquet)")
         with stage.writing("the time series (Parquet)"):
             for o in [*sr.runs, *sr.variation_runs]:
                 if o.result.series is not None:
@@ -532,6 +801,7 @@ def _write_outputs(
             # lazy: a command imports only what it runs (start-up time)
             from evsim.output.recording import load_rerun, open_recording
 
+            say("  writing the Rerun recording (recording.rrd)")
             load_rerun()  # 0.5 s of imports, timed apart from writing
 
             timings["rerun import"] = time.perf_counter() - t
@@ -545,13 +815,17 @@ def _write_outputs(
             # lazy: a command imports only what it runs (start-up time)
             from evsim.output.report import render_report
 
+            say("  making the report: collecting its tables")
             with stage.writing("the report"):
                 render_report(
                     sr,
                     stage.path("report.html") if "html" in want else None,
                     stage.path("report.pdf") if "pdf" in want else None,
+                    timings=_ReportProgress(say, "html" in want, "pdf" in want),
                 )
             timings["report"] = time.perf_counter() - t
+        if "rrd" in want:
+            say("  finishing the Rerun recording")
         t = time.perf_counter()
     if "rrd" in want:
         timings["recording flush"] = time.perf_counter() - t
@@ -577,7 +851,110 @@ def _safe(run_id: str) -> str:
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
-    return "-" if x is None else format(x, spec)
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def _table(
+    headers: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    align: str,
+    *,
+    wrap: dict[int, int] | None = None,
+) -> list[str]:
+    """Lines of a table whose columns are as wide as their widest cell, two spaces apart.
+
+    ``align`` has one ``<`` (left) or ``>`` (right) per column. A cell of a column in
+    ``wrap`` (index -> width) longer than that width is wrapped onto continuation
+    lines, never cut.
+    """
+    wrap = wrap or {}
+    cells = [
+        [
+            (textwrap.wrap(c, wrap[i]) or [""]) if i in wrap and len(c) > wrap[i] else [c]
+            for i, c in enumerate(r)
+        ]
+        for r in rows
+    ]
+    widths = [
+        max([len(h)] + [len(line) for r in cells for line in r[i]]) for i, h in enumerate(headers)
+    ]
+
+    def line(values: Sequence[str]) -> str:
+        return "  ".join(
+            v.rjust(w) if a == ">" else v.ljust(w)
+            for v, w, a in zip(values, widths, align, strict=True)
+        ).rstrip()
+
+    out = [line(headers)]
+    for r in cells:
+        for k in range(max(len(c) for c in r)):
+            out.append(line([c[k] if k < len(c) else "" for c in r]))
+    return out
+
+
+def _threshold_keys(summaries: list[dict[str, Any]]) -> list[str]:
+    """The consumption labels ("80", "100") the runs report ranges at, in order of depth."""
+    keys: dict[str, None] = {}
+    for s in summaries:
+        for k in s["range_km"] or {}:
+            keys[k] = None
+        for k in s["reference_range_km"] or {}:
+            keys[k] = None
+
+    def depth(k: str) -> float:
+        try:
+            return float(k)
+        except ValueError:
+            return math.inf
+
+    return sorted(keys, key=depth)
+
+
+def _run_rows(sr: Any) -> list[str]:
+    """The run table: ranges (and the reference's, where a run has one) and both energies."""
+    summaries = [o.summary() for o in sr.runs]
+    keys = _threshold_keys(summaries)
+    with_ref = any(s["reference_range_km"] for s in summaries)
+    headers = ["run", "input"]
+    align = "<<"
+    for k in keys:
+        headers.append(f"range {k} %")
+        align += ">"
+        if with_ref:
+            headers += ["paper" if sr.claims else "ref.", "dev %"]
+            align += ">>"
+    # energy_wh_per_km is at the battery terminals, energy_cell_wh_per_km inside the cells
+    # (terminal energy + the pack's own I^2 R loss): results.json names them so too
+    headers += ["Wh/km terminals", "Wh/km cells"]
+    align += ">>"
+    rows: list[list[str]] = []
+    notes: dict[int, list[str]] = {}
+    for o, s in zip(sr.runs, summaries, strict=True):
+        rk = s["range_km"] or {}
+        ref = s["reference_range_km"] or {}
+        dev = s["range_deviation_pct"] or {}
+        row = [o.id, s["input"]["description"]]
+        for k in keys:
+            row.append(_fmt(rk.get(k)))
+            if with_ref:
+                row += [_fmt(ref.get(k)), _fmt(dev.get(k), "+.1f")]
+        row += [_fmt(s["energy_wh_per_km"], ".1f"), _fmt(s.get("energy_cell_wh_per_km"), ".1f")]
+        rows.append(row)
+        extra = [f"! {w}" for w in s.get("warnings") or []]  # as results.json has them
+        notes[len(rows) - 1] = extra
+    # the input column wraps beyond 40 characters (never cut); the rest widen to fit
+    lines = _table(headers, rows, align, wrap={1: 40})
+    out = [lines[0]]
+    # re-attach each run's warnings below its (possibly wrapped) lines
+    body = lines[1:]
+    pos = 0
+    indent = " " * (max(len(o.id) for o in sr.runs) + 2) if sr.runs else ""
+    for r_i, row in enumerate(rows):
+        height = max(1, len(textwrap.wrap(row[1], 40)) if len(row[1]) > 40 else 1)
+        out += body[pos : pos + height]
+        pos += height
+        out += [indent + n for n in notes[r_i]]
+    return out
 
 
 def _print_summary(
@@ -586,34 +963,45 @@ def _print_summary(
     _echo(f"\n{sr.scenario.title}")
     for w in sr.warnings:  # the scenario's own (results.json warnings)
         _echo(f"! {w}")
-    _echo(
-        f"{'run':<12}{'input':<34}{'range 80 %':>11}{'paper':>9}{'dev %':>8}{'range 100 %':>12}{'paper':>9}{'dev %':>8}{'Wh/km':>8}"
-    )
-    for o in sr.runs:
-        s = o.summary()
-        rk = s["range_km"]
-        ref = s["reference_range_km"] or {}
-        dev = s["range_deviation_pct"] or {}
-        _echo(
-            f"{o.id:<12}{s['input']['description'][:33]:<34}{_fmt(rk.get('80')):>11}{_fmt(ref.get('80')):>9}{_fmt(dev.get('80'), '+.1f'):>8}"
-            f"{_fmt(rk.get('100')):>12}{_fmt(ref.get('100')):>9}{_fmt(dev.get('100'), '+.1f'):>8}{s['energy_wh_per_km']:>8.1f}"
-        )
-        for w in s.get("warnings") or []:  # torque and battery limits, as results.json has them
-            _echo(f"{'':<12}! {w}")
+    if sr.runs:
+        for line in _run_rows(sr):
+            _echo(line)
     if sr.variations:
-        _echo(
-            f"\n{'parameter':<24}{'run':<8}{'from':>8}{'to':>8}{'before':>9}{'after':>9}{'paper':>9}{'change %':>9}{'paper %':>9}"
+        with_ref = any(
+            v["reference_after_km"] is not None or v["reference_change_pct"] is not None
+            for v in sr.variations
         )
+        ref = "paper" if sr.claims else "ref."
+        headers = ["parameter", "run", "from", "to", "before km", "after km"]
+        headers += [ref] if with_ref else []
+        headers += ["change %"] + ([f"{ref} %"] if with_ref else [])
+        rows = []
         for v in sr.variations:
-            _echo(
-                f"{v['parameter']:<24}{v['run']:<8}{v['from']:>8.4g}{v['to']:>8.4g}{_fmt(v['range_before_km']):>9}"
-                f"{_fmt(v['range_after_km']):>9}{_fmt(v['reference_after_km']):>9}{_fmt(v['change_pct'], '+.1f'):>9}"
-                f"{_fmt(v['reference_change_pct'], '+.1f'):>9}"
-            )
+            row = [
+                v["parameter"],
+                v["run"],
+                format(v["from"], ".4g"),
+                format(v["to"], ".4g"),
+                _fmt(v["range_before_km"]),
+                _fmt(v["range_after_km"]),
+            ]
+            row += [_fmt(v["reference_after_km"])] if with_ref else []
+            row += [_fmt(v["change_pct"], "+.1f")]
+            row += [_fmt(v["reference_change_pct"], "+.1f")] if with_ref else []
+            rows.append(row)
+        _echo()
+        for line in _table(headers, rows, "<<" + ">" * (len(headers) - 2)):
+            _echo(line)
     if sr.claims:
-        _echo("\nclaims of the paper:")
-        for c in sr.claims:
-            _echo(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evsim']}")
+        groups = (
+            ("claims of the paper:", [c for c in sr.claims if c.get("source", "paper") != "evsim"]),
+            ("evsim's own inferences:", [c for c in sr.claims if c.get("source") == "evsim"]),
+        )
+        for title, claims in groups:
+            if claims:
+                _echo(f"\n{title}")
+                for c in claims:
+                    _echo(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evsim']}")
     for st in sr.studies:
         st.print_summary()
     _echo(

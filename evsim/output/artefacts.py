@@ -97,12 +97,18 @@ def signal_message(signum: int) -> str:
     return f"{word}; earlier outputs are untouched"
 
 
-def check_output_dir(out: Path) -> None:
+def check_output_dir(out: Path, scenario_file: str | None = None, *, force: bool = False) -> None:
     """Fail early (exit 2, nothing written) if ``out`` cannot become an output folder.
 
     ``out`` itself must be writable if it exists (the staging folder goes inside
-    it), else the nearest existing ancestor (``out`` is created there).
+    it), else the nearest existing ancestor (``out`` is created there). With
+    ``scenario_file`` (the resolved path a run records in results.json), a folder
+    whose results.json came from another scenario file is refused unless ``force``:
+    a copied scenario that keeps its original's name would otherwise overwrite the
+    original's outputs without a word.
     """
+    if scenario_file is not None and not force:
+        _check_same_scenario(out, scenario_file)
     try:
         if out.exists() and not out.is_dir():
             raise OutputError(
@@ -131,6 +137,44 @@ def check_output_dir(out: Path) -> None:
             file=target,
             expected="a writable folder",
         )
+
+
+#: How much of an existing results.json is read to find the scenario file it came from:
+#: ``scenario.file`` is among its first keys, and a study's results.json can be large.
+_RESULTS_HEAD_BYTES = 65536
+_RECORDED_FILE = re.compile(r'"scenario"\s*:\s*\{[^{}]*?"file"\s*:\s*("(?:[^"\\]|\\.)*")')
+
+
+def recorded_scenario_file(out: Path) -> str | None:
+    """The scenario file an output folder's results.json records (None: none readable)."""
+    try:
+        with (out / "results.json").open("rb") as f:
+            head = f.read(_RESULTS_HEAD_BYTES).decode("utf-8", "replace")
+    except OSError:
+        return None
+    m = _RECORDED_FILE.search(head)
+    if m is None:
+        return None
+    try:
+        value = json.loads(m.group(1))
+    except ValueError:
+        return None
+    return value if isinstance(value, str) and value else None
+
+
+def _check_same_scenario(out: Path, scenario_file: str) -> None:
+    """Refuse ``out`` if its results.json came from a scenario file other than ``scenario_file``."""
+    recorded = recorded_scenario_file(out)
+    if recorded is None or recorded == scenario_file:
+        return
+    with contextlib.suppress(OSError, RuntimeError):
+        if Path(recorded).exists() and Path(recorded).samefile(scenario_file):
+            return  # the same file by another name (a symbolic link)
+    raise OutputError(
+        f"holds the results of another scenario file ({recorded}), not of {scenario_file}",
+        file=out,
+        expected="--force to overwrite them, or another folder (--out, or scenario.name)",
+    )
 
 
 def os_error_text(e: BaseException) -> str | None:
