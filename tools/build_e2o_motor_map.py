@@ -104,7 +104,8 @@ def main() -> None:
     emap_eta = emap.efficiency
     # peak inside the envelope
     N, T = np.meshgrid(emap.speed_rpm, emap.torque_nm, indexing="ij")
-    inside = (max_torque_nm(N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM) >= T) & (N > 0) & (T > 0)
+    t_env = elementwise(max_torque_nm, N, TORQUE_MAX_NM, POWER_MAX_W, SPEED_MAX_RPM)
+    inside = (t_env >= T) & (N > 0) & (T > 0)
     k = np.argmax(np.where(inside, emap_eta, 0))
     peak = (float(emap_eta.flat[k]), float(T.flat[k]), float(N.flat[k]))
     pts = "; ".join(
