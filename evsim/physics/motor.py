@@ -27,6 +27,7 @@ from evsim.physics.tables import axis_position
 Array = NDArray[np.float64]
 
 __all__ = [
+    "EFFICIENCY_FLOOR",
     "axis_position",
     "efficiency_from_loss",
     "electrical_power_w",
@@ -34,7 +35,13 @@ __all__ = [
     "is_uniform",
     "map_efficiency",
     "max_torque_nm",
+    "nearest_map_efficiency",
 ]
+
+#: The lowest efficiency a motoring drive is priced at [-]: the vehicle reader's floor
+#: (``evsim.inputs.vehicle.MIN_EFFICIENCY``), below which it refuses a constant efficiency
+#: or a map inside its envelope. No machine turns less than 0.1 % of its input into work.
+EFFICIENCY_FLOOR = 1e-3
 
 
 def is_uniform(grid: Array) -> bool:
@@ -85,13 +92,62 @@ def electrical_power_w(mech_power_w: float, efficiency: float) -> float:
 
     .. math:: P_{el} = P_m/\eta\ (P_m \ge 0),\qquad P_{el} = P_m \eta\ (P_m < 0)
 
-    An efficiency of 0 prices motoring power as if the drive were lossless
-    (the kernel's convention for a point a map leaves at 0; flagged upstream).
+    Motoring needs ``eta > 0``: the readers refuse a constant or a map inside
+    its envelope below :data:`EFFICIENCY_FLOOR`, and the kernel reads a map's 0
+    at a motoring point at the nearest point with data
+    (:func:`nearest_map_efficiency`). Should an efficiency of 0 reach this
+    equation anyway (a loss model whose loss overflows), the power is priced at
+    the floor, ``P_m / EFFICIENCY_FLOOR``, the dearest a machine can be; never
+    as a lossless drive. No shaft power costs nothing whatever the efficiency;
+    recuperation at eta = 0 returns nothing.
     Source: Bhatt (2016) eq. (12) (motoring) and Section III (recuperation).
     """
     if mech_power_w >= 0.0:
-        return mech_power_w / (efficiency if efficiency > 0 else 1.0)
+        return mech_power_w / (efficiency if efficiency > 0 else EFFICIENCY_FLOOR)
     return mech_power_w * efficiency
+
+
+@equation
+def nearest_map_efficiency(
+    speed_grid_rpm: Array,
+    torque_grid_nm: Array,
+    efficiency: Array,
+    speed_uniform: bool,
+    torque_uniform: bool,
+    speed_rpm: float,
+    torque_nm: float,
+    torque_max_nm: float,
+    power_max_w: float,
+    speed_max_rpm: float,
+) -> float:
+    r"""Motoring efficiency where the map reads 0 [-]: the map's value at the nearest point it describes.
+
+    A map's 0 at a motoring point is no efficiency data, not a lossless drive:
+    maps fill the region beyond the torque envelope, which no motor reaches,
+    with 0, and under ``trace_miss = "ignore"`` the backward model prices
+    demand beyond the envelope anyway. The operating point is clamped to the
+    envelope, where the vehicle reader holds the map to an efficiency of at
+    least :data:`EFFICIENCY_FLOOR`:
+
+    .. math:: n_c = \min(|n|, n_{max}),\qquad T_c = \min(|T|, T_{max}(n_c))
+
+    and the map read there (:func:`map_efficiency`). The kernel flags the step
+    ``outside_map``. Where the map reads 0 even there (a 0 between the points
+    the reader samples), :data:`EFFICIENCY_FLOOR` is returned.
+
+    Parameters
+    ----------
+    speed_grid_rpm, torque_grid_nm, efficiency, speed_uniform, torque_uniform :
+        the map, as :func:`map_efficiency`
+    speed_rpm, torque_nm : the operating point [rpm], [N m] (magnitudes are used)
+    torque_max_nm, power_max_w, speed_max_rpm : the envelope, as :func:`max_torque_nm`
+    """
+    n_c = min(abs(speed_rpm), speed_max_rpm)
+    t_c = min(abs(torque_nm), max_torque_nm(n_c, torque_max_nm, power_max_w, speed_max_rpm))
+    eta, _ = map_efficiency(
+        speed_grid_rpm, torque_grid_nm, efficiency, speed_uniform, torque_uniform, n_c, t_c
+    )
+    return eta if eta > 0.0 else EFFICIENCY_FLOOR
 
 
 @equation

@@ -44,7 +44,9 @@ What falls back
 Inputs the lap argument does not cover are evaluated variant by variant with
 :func:`evsim.sim.engine.simulate` (and logged, never silently): the ``follow``
 policy (the achieved speed depends on the vehicle), scheduled events, and
-distance, time or lap stops. Grade columns are covered (per-step slope).
+distance, time or lap stops; after the batch, the variants whose first lap
+met a full pack or the pack's power limit (see :func:`_battery_limited`).
+Grade columns are covered (per-step slope).
 A parameter the kernel only takes as a scalar (it branches on it in Python)
 splits the batch into groups of equal values; :func:`scalar_only_parameters`
 says which those are for the installed engine.
@@ -1300,6 +1302,7 @@ def run_batch(
     raw = _in_input_order(parts, order)
     if engine == "batch":
         _full_pack_at_start(vs, trace, settings, raw, say, label)
+        _battery_limited(vs, trace, settings, raw, say, label)
     df = _frame(vs, raw, settings, engine)
     if stats is not None:
         el = time.perf_counter() - t_start
@@ -1342,6 +1345,46 @@ def _full_pack_at_start(
         f"  {label}: {idx.size} variant(s) start with a full pack that refuses recuperation "
         "on the first lap only: run one by one with evsim.sim.engine.simulate"
     )
+    _rerun(vs, trace, settings, raw, idx)
+
+
+def _battery_limited(
+    vs: VariantSet,
+    trace: Trace,
+    settings: RunSettings,
+    raw: dict[str, NDArray[Any]],
+    say: Callable[[str], None],
+    label: str,
+) -> None:
+    """Re-run with :func:`evsim.sim.engine.simulate` the variants that met the pack's power limit.
+
+    Energy the pack could not deliver is paid back by later recuperation
+    before it charges the pack (:func:`evsim.sim.kernel.kernel`): a state the
+    lap sums do not keep, so those variants (rare: their results are flagged
+    as not those of the drive) are run step by step.
+    """
+    steps = raw.get("over_battery_steps")
+    if steps is None:
+        return
+    done = np.asarray(raw.get("full_pack_steps", np.zeros_like(steps))) > 0  # re-run already
+    idx = np.flatnonzero((np.asarray(steps) > 0) & ~done)
+    if idx.size == 0:
+        return
+    say(
+        f"  {label}: {idx.size} variant(s) meet the battery's power limit: "
+        "run one by one with evsim.sim.engine.simulate"
+    )
+    _rerun(vs, trace, settings, raw, idx)
+
+
+def _rerun(
+    vs: VariantSet,
+    trace: Trace,
+    settings: RunSettings,
+    raw: dict[str, NDArray[Any]],
+    idx: NDArray[np.intp],
+) -> None:
+    """Replace the rows ``idx`` of ``raw`` by :func:`evsim.sim.engine.simulate`'s results."""
     task = _SimTask(
         tuple(vs.vehicle(int(i)) for i in idx),
         tuple(vs.settings(int(i), settings) for i in idx),

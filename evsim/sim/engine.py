@@ -20,8 +20,10 @@ Energy balance, per step and so for every run (``E = P dt``)::
     E_cell = E_aero + E_rolling + E_bearing + E_grade + E_kinetic
            + E_brake + E_gearbox + E_motor + E_battery + E_aux + E_unmet
 
-(``E_unmet`` is demand the pack could not deliver past its power limit; zero
-unless flagged.) Tests hold it to 1e-9.
+(``E_unmet`` is demand the pack could not deliver past its power limit,
+negative, and its pay-back by later recuperation, positive: energy the pack
+never delivered is never recovered, see :func:`evsim.sim.kernel.kernel`; zero
+unless a step meets the limit.) Tests hold it to 1e-9.
 
 Structure
 ---------
@@ -99,6 +101,7 @@ def run_steps(
     ext: Array | None = None,
     q0: float = 0.0,
     independent: bool = False,
+    debt0: float = -1.0,
 ) -> tuple[dict[str, Array], Array, NDArray[np.bool_]]:
     """The backward model of 1-D steps ``v0 -> v1`` over ``dt`` for one vehicle.
 
@@ -110,7 +113,9 @@ def run_steps(
     :data:`evsim.sim.kernel.NO_EXT` or None for the vehicle's defaults); ``q0``
     is the charge drawn before the first step [C], which sets the SOC a
     state-dependent pack starts from; ``independent`` evaluates every step from
-    ``q0`` (alternatives for one step rather than a sequence).
+    ``q0`` (alternatives for one step rather than a sequence); ``debt0`` is the
+    energy the pack could not deliver and recuperation has not yet paid back
+    [J] (negative: none is kept; see :func:`evsim.sim.kernel.kernel`).
     """
     compiled_kernels()
     packed = _packed.get(veh)
@@ -127,6 +132,7 @@ def run_steps(
         _compiled.NO_EXT if ext is None else ext,
         q0,
         independent,
+        debt0,
     )
     k = dict(zip(_compiled.FLOAT_COLUMNS, f, strict=True))
     k["mode"] = mode
@@ -553,7 +559,11 @@ class _Walk:
         walk = cls(
             veh=veh,
             settings=settings,
-            st=_State(params=settings.params, soc=ba.initial_soc),
+            st=_State(
+                params=settings.params,
+                soc=ba.initial_soc,
+                debt=0.0 if settings.trace_miss == "ignore" else -1.0,
+            ),
             thresholds=thresholds,
             pending=pending,
             time_events=[e for e in sched if e.at in ("time", "lap")],
@@ -802,6 +812,9 @@ class _State:
     d: float = 0.0
     d_target: float = 0.0
     q: float = 0.0
+    #: energy the pack could not deliver, not yet paid back by recuperation [J]; negative
+    #: under ``follow``, which keeps none (see evsim.sim.kernel.kernel)
+    debt: float = 0.0
     e_terminal: float = 0.0
     e_cell: float = 0.0
     e_recovered: float = 0.0
@@ -903,7 +916,7 @@ def _run_segment(
     v1 = vt1.copy()
     ext = _ext(grade)
     k, rows, flags = run_steps(
-        veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w, ext=ext, q0=st.q
+        veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w, ext=ext, q0=st.q, debt0=st.debt
     )
     if s.trace_miss == "follow":
         k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k, ext)  # fixes rows in place
@@ -1185,8 +1198,9 @@ def _step_current_a(
     p: StepParams,
     ext: Array | None = None,
     q0: float = 0.0,
+    debt0: float = -1.0,
 ) -> float:
-    """The battery current of one step ``v0 -> v1`` over ``dt`` [A] (``q0`` drawn before it)."""
+    """The battery current of one step ``v0 -> v1`` over ``dt`` [A] (``q0`` drawn before it, ``debt0`` unpaid)."""
     kk, *_ = run_steps(
         veh,
         np.array([v0]),
@@ -1197,6 +1211,7 @@ def _step_current_a(
         p.auxiliary_w,
         ext=ext,
         q0=q0,
+        debt0=debt0,
     )
     return float(kk["battery_current_a"][0])
 
@@ -1277,11 +1292,13 @@ def _split_cut_time(veh: Vehicle, st: _State, seg: _Segment, j: int, need: float
     slope = _step_slope(st, seg, j)
     ext_j = _ext_step(_ext(seg.grade), j)
     q_before = st.q if j == 0 else float(seg.charge[j - 1])
+    debt = _debt_before(st, seg, j)
     p = st.params
 
     def charge(x: float) -> float:  # charge drawn over the sub-step [t0, t0 + x] [C]
         v_x = v0 + (v1 - v0) * x / dt
-        return _step_current_a(veh, v0, v_x, max(x, 1e-12), slope, p, ext_j, q_before) * x
+        h = max(x, 1e-12)
+        return _step_current_a(veh, v0, v_x, h, slope, p, ext_j, q_before, debt) * x
 
     lo, hi = 0.0, dt  # charge(lo) = 0 < need <= charge(hi): the whole step reaches it
     for _ in range(200):
@@ -1497,6 +1514,25 @@ def _series_columns(seg: _Segment, lap: int, deficit: Array) -> dict[str, Array]
     return cols
 
 
+def _debt_before(st: _State, seg: _Segment, j: int) -> float:
+    """The unpaid energy [J] before step ``j`` of ``seg`` (after it for ``j = seg.n``), as the kernel keeps it.
+
+    It starts from the segment's (``st.debt``), grows by the unmet energy of
+    each step (negative where recuperation pays it back) and is written off at
+    each step that ends at standstill; negative (none kept) stays so.
+    """
+    if st.debt < 0.0 or j <= 0:
+        return st.debt
+    unmet = seg.k["battery_unmet_w"][:j]
+    if st.debt == 0.0 and not unmet.any():
+        return 0.0
+    still = np.flatnonzero(seg.v1[:j] <= 0.0)
+    start = int(still[-1]) + 1 if still.size else 0
+    base = 0.0 if still.size else st.debt
+    dt = (seg.t1 - seg.t0)[start:j]
+    return max(base + float(np.sum(unmet[start:] * dt)), 0.0)
+
+
 def _advance(st: _State, seg: _Segment) -> None:
     """Move the run's state to the end of ``seg``."""
     cum = seg.cum
@@ -1505,6 +1541,7 @@ def _advance(st: _State, seg: _Segment) -> None:
     st.d_target = float(seg.target_distance[-1])
     st.q = float(seg.charge[-1])
     st.soc = float(seg.soc[-1])
+    st.debt = _debt_before(st, seg, seg.n)
     last = cum[:, -1].tolist()
     for row, kind in enumerate(ENERGY_KINDS):
         st.cum[kind] = last[row]

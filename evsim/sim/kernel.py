@@ -361,6 +361,7 @@ def run_kernel(
     ext: Array = NO_EXT,
     q0: float = 0.0,
     independent: bool = False,
+    debt0: float = -1.0,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """(floats[FLOAT_COLUMNS, n], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
     return kernel(
@@ -380,6 +381,7 @@ def run_kernel(
         float(auxiliary_w),
         float(q0),
         independent,
+        float(debt0),
     )
 
 
@@ -401,7 +403,7 @@ _F = types.float64
 
 @njit(
     types.Tuple((_F2, _B2, _I8))(
-        _F1, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F2, _F, _F, _F, types.boolean
+        _F1, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F2, _F, _F, _F, types.boolean, _F
     ),
     cache=True,
     error_model="numpy",
@@ -423,6 +425,7 @@ def kernel(
     auxiliary_w: float,
     q0: float,
     independent: bool,
+    debt0: float,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """Backward model of steps ``v0 -> v1`` over ``dt`` [m/s, s] on ``slope`` [%], one pass.
 
@@ -454,6 +457,20 @@ def kernel(
     every step starts from ``q0``: alternatives for one step, not a sequence),
     so a pack whose voltage, resistance or charge limit depends on it is
     evaluated step by step, and the current is constant inside a step.
+
+    Energy the pack could not deliver is never recovered. Under the ``ignore``
+    policy a step over the pack's discharge limit still follows the trace, so
+    the vehicle gains kinetic (or potential) energy the battery never paid for
+    (booked as unmet). ``debt0`` [J] is that energy not yet paid back at the
+    first step; recuperation pays it back before it charges the pack (the
+    repaid power is booked as negative unmet: the balance still closes), and
+    at standstill (a step ending at 0 m/s) the vehicle holds no kinetic energy,
+    so what is left is written off. Without this a vehicle whose every
+    acceleration is cut at the limit recovers the whole kinetic energy of the
+    trace when it brakes and draws less than nothing (a 1e300 kg car priced at
+    -17,956 Wh/km). A negative ``debt0`` keeps no debt: the ``follow`` policy,
+    where the vehicle only does what the pack allows, and the batch, which
+    hands battery-limited variants to the engine.
 
     Returns the rows of :data:`FLOAT_COLUMNS` and :data:`FLAG_COLUMNS` and the
     drive mode of each step. Scalars (payload, auxiliary load) hold for every
@@ -490,6 +507,7 @@ def kernel(
     radius = diameter / 2.0
     p_limit = bat.max_discharge_power_w(u0, r_batt)
     q = q0
+    debt = debt0
     slope_prev = math.nan
     cos_theta = sin_theta = 0.0
     for i in range(n):
@@ -552,6 +570,20 @@ def kernel(
             eta, outside = mot.map_efficiency(
                 speed_grid, torque_grid, tab, speed_uniform, torque_uniform, n_abs, t_motor
             )
+            if eta <= 0.0 and p_motor > 0.0:  # no data there: the nearest point with data
+                eta = mot.nearest_map_efficiency(
+                    speed_grid,
+                    torque_grid,
+                    tab,
+                    speed_uniform,
+                    torque_uniform,
+                    n_abs,
+                    t_motor,
+                    t_max,
+                    p_max,
+                    n_max,
+                )
+                outside = True
         else:
             loss = mot.induction_drive_loss_w(t_motor, n_abs, k_cu, k_fe, k_w, p_0, n_base)
             eta = mot.efficiency_from_loss(t_motor, n_abs, loss)
@@ -586,9 +618,14 @@ def kernel(
         demand = aux + p_elec
         over_battery = demand > p_limit
         p_batt = min(demand, p_limit)
+        if debt > 0.0 and p_batt < 0.0:
+            # recuperation first pays back the energy the pack never delivered
+            p_batt = 0.0 if debt >= -p_batt * h else p_batt + debt / h
         current = bat.battery_current_a(p_batt, u0, r_batt)
         if not independent:
             q += current * h
+            if debt >= 0.0:
+                debt = 0.0 if a1 <= 0.0 else max(debt + (demand - p_batt) * h, 0.0)
         # limits and mode
         over_torque = t_motor > t_env * (1 + 1e-12) and p_motor > 0
         n_peak = drv.motor_speed_rpm(drv.shaft_speed_rpm(max(a0, a1), diameter), ratio)
@@ -1035,6 +1072,7 @@ def lap_sums(
                 auxiliary_w[r],
                 q_run,
                 False,
+                -1.0,  # no debt: battery-limited variants are re-run by the engine
             )
             for i in range(b - a):
                 if every > 0 and (a + i) % every == 0:
@@ -1103,6 +1141,7 @@ def variant_steps(
             auxiliary_w[r],
             q0[r],
             True,
+            -1.0,
         )
         for q in range(N_FLOAT):
             out[q, r] = f[q, 0]
