@@ -66,6 +66,21 @@ PALETTE = (
     "#000000",
     "#F0E442",
 )
+#: One colour per run, the same in every figure (index = the run's place in the
+#: scenario). Okabe-Ito's most distinct hues first, then black, olive and wine
+#: (Tol's muted), so that six runs never give two blues or two oranges: the
+#: palette above puts NEDC (blue) beside const 81 (sky blue) and IDC
+#: (vermillion) beside const 50 (orange).
+RUN_COLOURS = (
+    "#0072B2",
+    "#D55E00",
+    "#009E73",
+    "#CC79A7",
+    "#000000",
+    "#999933",
+    "#882255",
+    "#56B4E9",
+)
 RC = {
     "svg.fonttype": "none",
     "font.family": "DejaVu Sans",
@@ -75,7 +90,10 @@ RC = {
     "xtick.labelsize": 7.5,
     "ytick.labelsize": 7.5,
     "legend.fontsize": 7.0,
-    "legend.frameon": False,
+    "legend.frameon": True,  # a legend over a grid or data must read as one block
+    "legend.framealpha": 0.92,
+    "legend.edgecolor": "#b0b0b0",
+    "legend.fancybox": False,
     "axes.grid": True,
     "grid.color": "#d0d0d0",
     "grid.linewidth": 0.5,
@@ -342,6 +360,23 @@ def _run_label(o: RunOutcome) -> str:
     return mpl_text(o.spec.name or o.id, MAX_LABEL)
 
 
+def run_colour(sr: ScenarioResult, o: RunOutcome) -> str:
+    """The run's colour in every figure (a variant takes its base run's)."""
+    rid = o.variant_of or o.id
+    ids = [r.id for r in sr.runs]
+    k = ids.index(rid) if rid in ids else len(ids)
+    return RUN_COLOURS[k % len(RUN_COLOURS)]
+
+
+def _headroom(ax: Axes, share: float) -> None:
+    """Raise the top of the y axis so that the top ``share`` of the panel holds no data.
+
+    A legend placed there (``loc="upper left"``) sits above the curves, not on them.
+    """
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, lo + (hi - lo) / (1.0 - share))
+
+
 def _cycle_runs(sr: ScenarioResult) -> list[RunOutcome]:
     return [o for o in sr.runs if o.spec.input.kind == "cycle" and _has_series(o)]
 
@@ -431,10 +466,19 @@ def _draw_map(ax: Axes, sr: ScenarioResult, t_lim: float, n_lim: float, filled: 
     return cs
 
 
+#: Grid on which operating points are de-duplicated [rpm], [N m]: about half a
+#: marker (2.4 pt) on the motor-map figure (10,000 rpm and +-60 N m over some
+#: 360 x 250 pt), so that no two drawn markers could be told apart anyway.
+POINT_GRID_RPM = 50.0
+POINT_GRID_NM = 0.5
+
+
 def _unique_points(n: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Operating points de-duplicated on a 25 rpm x 0.25 N m grid (the map's resolution or finer)."""
-    q = np.unique(np.stack((np.round(n / 25.0), np.round(t / 0.25)), axis=1), axis=0)
-    return q[:, 0] * 25.0, q[:, 1] * 0.25
+    """Operating points de-duplicated on a :data:`POINT_GRID_RPM` x :data:`POINT_GRID_NM` grid."""
+    q = np.unique(
+        np.stack((np.round(n / POINT_GRID_RPM), np.round(t / POINT_GRID_NM)), axis=1), axis=0
+    )
+    return q[:, 0] * POINT_GRID_RPM, q[:, 1] * POINT_GRID_NM
 
 
 def fig_motor_map(sr: ScenarioResult) -> ReportFigure | None:
@@ -472,7 +516,7 @@ def fig_motor_map(sr: ScenarioResult) -> ReportFigure | None:
                 ms=2.4,
                 mew=0,
                 alpha=0.7,
-                color=PALETTE[k % len(PALETTE)],
+                color=run_colour(sr, o),
                 label=f"{_run_label(o)} ({len(n)} points)",
             )
         else:
@@ -484,7 +528,7 @@ def fig_motor_map(sr: ScenarioResult) -> ReportFigure | None:
                 ms=9,
                 mec="black",
                 mew=0.5,
-                color=PALETTE[k % len(PALETTE)],
+                color=run_colour(sr, o),
                 label=_run_label(o),
             )
     paper_pt = _paper_map_point(sr)
@@ -517,7 +561,7 @@ def fig_motor_map(sr: ScenarioResult) -> ReportFigure | None:
         "Efficiency of the motor and inverter over speed and torque (contours; the same map mirrored "
         "into recuperation, as the model uses it), the torque envelope (black, closed at the speed "
         "limit; what lies outside is paled) and the operating points of the first lap of each run (de-duplicated on a "
-        "25 rpm x 0.25 N m grid). Points outside the envelope are demands the vehicle cannot "
+        f"{POINT_GRID_RPM:g} rpm x {POINT_GRID_NM:g} N m grid). Points outside the envelope are demands the vehicle cannot "
         "deliver; see Trace miss. The paper's Fig. 4."
         if _is_paper(sr)
         else "Efficiency of the motor and inverter over speed and torque with the torque envelope "
@@ -544,20 +588,30 @@ def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
     t = s["time_s"]
     t0 = float(t[0] - s["dt_s"][0])
     fig = _new_figure(7.0, f"ts-{o.id}", right=0.55, top=0.08, bottom=0.42, hspace=0.1)
-    axs = fig.subplots(4, 1, sharex=True, height_ratios=[1.0, 0.9, 1.0, 1.0])
+    # not sharex: matplotlib then measures every sibling's tick labels for each
+    # axis it draws (quadratic in panels); the same limits and hidden labels look the same
+    axs = fig.subplots(4, 1, height_ratios=[1.0, 0.9, 1.0, 1.0])
+    for ax in axs[:-1]:
+        ax.tick_params(labelbottom=False)
     a = axs[0]
+    # the vehicle wide and pale underneath, the target thin, dark and dashed on top:
+    # where the car follows the cycle both stay visible
+    a.plot(t, s["speed_mps"] * 3.6, color=PALETTE[5], lw=2.2, label="vehicle", zorder=2)
     a.plot(
         np.concatenate(([t0], t)),
         np.concatenate(([s["speed_target_mps"][0]], s["speed_target_mps"])) * 3.6,
-        color="#999999",
-        lw=1.6,
+        color="#222222",
+        lw=0.7,
+        ls=(0, (4.0, 2.0)),
         label="cycle (target)",
+        zorder=3,
     )
-    a.plot(t, s["speed_mps"] * 3.6, color=PALETTE[0], lw=0.9, label="vehicle")
     top = o.summary()["trace"]["top_speed_kmh"]
     if float(np.max(s["speed_target_mps"])) * 3.6 > top:
         a.axhline(top, color=PALETTE[1], lw=0.8, ls="--", label=f"top speed {top:.1f} km/h")
     a.set_ylabel("speed [km/h]")
+    a.set_ylim(bottom=0.0)
+    _headroom(a, 0.22)
     a.legend(loc="upper left", ncols=3)
     b = axs[1]
     _flow(b, t, s["force_shaft_n"] / 1000.0, t0, color=PALETTE[2], lw=0.8)
@@ -578,6 +632,7 @@ def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
     )
     c.axhline(0.0, color="black", lw=0.4)
     c.set_ylabel("power [kW]")
+    _headroom(c, 0.22)
     c.legend(loc="upper left", ncols=2)
     d = axs[3]
     _flow(d, t, s["battery_power_w"] / 1000.0, t0, color=PALETTE[3], lw=0.8, label="battery P_B")
@@ -589,7 +644,8 @@ def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
     e.grid(False)
     e.plot(t, s["soc"] * 100.0, color="black", lw=1.0)
     e.set_ylabel("SOC [%]")
-    d.set_xlim(t0, float(t[-1]))
+    for ax in axs:
+        ax.set_xlim(t0, float(t[-1]))
     paper = PAPER_TIME_FIGS.get(o.cycle.name) if _is_paper(sr) else None
     what = (
         f"; evsim's version of the paper's {paper}"
@@ -617,9 +673,9 @@ def fig_soc(sr: ScenarioResult) -> ReportFigure | None:
     ax = fig.add_subplot()
     thr: set[float] = set()
     any_ref = False
-    for k, o in enumerate(runs):
+    for o in runs:
         s = _series(o)
-        col = PALETTE[k % len(PALETTE)]
+        col = run_colour(sr, o)
         x = np.concatenate(([0.0], s["distance_m"] / 1000.0))
         y = np.concatenate(([o.vehicle.battery.initial_soc], s["soc"])) * 100.0
         _line(ax, x, y, color=col, lw=1.1, label=_run_label(o))
@@ -840,15 +896,21 @@ def fig_table3(sr: ScenarioResult) -> ReportFigure | None:
     rows = [v for v in sr.variations if v["change_pct"] is not None]
     if not rows:
         return None
+    # two lines per row (what changed; on which run) so that no label is cut
     labels = [
-        mpl_text(
-            f"{v['label']}: {v['from']:g} -> {v['to']:g}, {sr.outcome(v['run']).spec.name or v['run']}",
-            MAX_LABEL,
-        )
+        mpl_text(f"{v['label']}: {v['from']:g} -> {v['to']:g}", MAX_LABEL)
+        + "\n"
+        + mpl_text(sr.outcome(v["run"]).spec.name or v["run"], MAX_LABEL)
         for v in rows
     ]
+    lines = [ln for lab in labels for ln in lab.split("\n")]
     fig = _new_figure(
-        0.75 + 0.27 * len(rows), "table3", left=_label_width_in(labels), right=0.2, top=0.25
+        0.95 + 0.36 * len(rows),
+        "table3",
+        left=_label_width_in(lines),
+        right=0.2,
+        top=0.08,
+        bottom=0.75,
     )
     ax = fig.add_subplot()
     y = np.arange(len(rows))[::-1].astype(float)
@@ -870,7 +932,7 @@ def fig_table3(sr: ScenarioResult) -> ReportFigure | None:
     ax.set_yticks(y, labels)
     ax.set_xlabel("change of range at 80 % [%]")
     ax.grid(axis="y", visible=False)
-    fig.legend(loc="upper right", ncols=2, bbox_to_anchor=(1.0, 1.0))
+    fig.legend(loc="lower center", ncols=2, bbox_to_anchor=(0.5, 0.0))
     return ReportFigure(
         "table3",
         "figures",

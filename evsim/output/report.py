@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import math
 import platform
+import re
 import statistics
 import tempfile
 import time
@@ -215,7 +216,20 @@ def html_environment() -> jinja2.Environment:
         keep_trailing_newline=True,
     )
     env.filters["svg"] = _svg_markup
+    env.filters["breakable"] = breakable
     return env
+
+
+def breakable(text: object) -> Any:
+    """A name escaped for HTML, with a line-break opportunity after each ``.``, ``_`` and ``/``.
+
+    Parameter paths (``vehicle.rotating_mass_in_inertia``) then wrap between
+    their parts, never in the middle of a word.
+    """
+    import markupsafe
+
+    esc = str(markupsafe.escape(str(text)))
+    return markupsafe.Markup(re.sub(r"([._/])", r"\1<wbr>", esc))
 
 
 def _svg_markup(f: ReportFigure) -> Any:
