@@ -420,7 +420,9 @@ def read_cycle_csv(
     ``speed_kmh`` / ``speed_mps`` and optionally one of ``grade_pct`` /
     ``elevation_m``, in any order; then one row per sample. Times [s] start
     at 0 and increase strictly, by at most :data:`MAX_STEP_S` (3600 s) per
-    row; speeds are finite, >= 0 and <= :data:`MAX_SPEED_KMH` (500 km/h) and
+    row (a step longer than :data:`MAX_CYCLE_GAP_S`, 10 s, is kept and listed in
+    ``Cycle.gaps``: a warning of every run of the cycle); speeds are finite,
+    >= 0 and <= :data:`MAX_SPEED_KMH` (500 km/h) and
     change by at most :data:`MAX_ACCELERATION_MPS2` (15 m/s^2) times the step;
     grades lie within
     +-100 %. Numbers are ASCII decimals (``1.5``, ``-2e3``): other scripts'

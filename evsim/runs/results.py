@@ -6,12 +6,19 @@ distance), ``simulated`` (the same quantities of the run) and
 ``deviation_pct`` (simulated against measured), and the log's gaps as
 ``data_gap`` events. Runs of other inputs have none of these keys.
 
+Every run has ``warnings`` (:meth:`RunOutcome.warnings`: the limits and
+inputs that make its numbers doubtful); the scenario's own (implausible vehicle
+values, an analytic check beyond the top speed) are ``ScenarioResult.warnings``,
+``results.json``'s top-level ``warnings`` when there are any;
+:meth:`ScenarioResult.all_warnings` lists both for a report.
+
 Plain data and its serialisation. The runner (:mod:`evsim.runs.runner`) and the
 pipeline (:mod:`evsim.pipeline`) fill it; studies, claims and every output read it.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -304,6 +311,11 @@ def gap_warnings(cycle: Cycle, until_s: float = float("inf")) -> list[str]:
     ]
 
 
+def _shape(line: str) -> str:
+    """A warning with its numbers blanked: the same warning of another run or variant."""
+    return re.sub(r"\d[\d.,e+-]*", "#", line)
+
+
 @dataclass
 class ScenarioResult:
     scenario: Scenario
@@ -327,11 +339,19 @@ class ScenarioResult:
         """Every warning of the scenario for a report: ``(run id or None, line)``.
 
         The scenario's (:attr:`warnings`, run None) first, then each run's
-        (:meth:`RunOutcome.warnings`) in run order, Table III variant runs last.
+        (:meth:`RunOutcome.warnings`) in run order, Table III variant runs last
+        with only what their base run does not say already (a line that differs
+        from one of the base run's in its numbers alone is the base run's).
         """
         out: list[tuple[str | None, str]] = [(None, w) for w in self.warnings]
-        for o in [*self.runs, *self.variation_runs]:
-            out += [(o.id, w) for w in o.warnings()]
+        said: dict[str, set[str]] = {}
+        for o in self.runs:
+            lines = o.warnings()
+            said[o.id] = {_shape(w) for w in lines}
+            out += [(o.id, w) for w in lines]
+        for o in self.variation_runs:
+            base = said.get(o.variant_of or "", set())
+            out += [(o.id, w) for w in o.warnings() if _shape(w) not in base]
         return out
 
     def outcome(self, run_id: str) -> RunOutcome:

@@ -12,7 +12,7 @@ with the analyses, claims and studies.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -438,14 +438,28 @@ def run_one(
     )
 
 
-def run_variations(
-    sc: Scenario, runs: list[RunOutcome], vehicles: _VehicleCache
-) -> tuple[list[RunOutcome], list[dict[str, Any]]]:
-    """The paper's Table III form: one parameter from -> to on the listed runs (range at 80 %)."""
-    by_id = {o.id: o for o in runs}
-    outs: list[RunOutcome] = []
-    rows: list[dict[str, Any]] = []
-    ids: dict[str, str] = {o.id: f"runs ({o.id})" for o in runs}  # id -> where it was made
+@dataclass(frozen=True)
+class _VariantPair:
+    """One Table III row's runs: the base run, the 'before' spec (None: the base run) and 'after'."""
+
+    index: int
+    var: dict[str, Any]
+    base_id: str
+    before_value: float
+    before: RunSpec | None
+    after: RunSpec
+    to: float
+
+
+def _variant_pairs(
+    sc: Scenario, base_specs: dict[str, tuple[RunSpec, Vehicle]]
+) -> Iterator[_VariantPair]:
+    """Every variation's specs, each id checked unique (a lost Parquet file otherwise).
+
+    ``base_specs`` maps a run id to its spec and the vehicle its run uses (the
+    value a variation starts from is read there).
+    """
+    ids: dict[str, str] = {rid: f"runs ({rid})" for rid in base_specs}  # id -> where it was made
 
     def unique(run_id: str, where: str) -> str:
         """A variant's id, refused if another run has it (its Parquet file would be lost)."""
@@ -463,50 +477,85 @@ def run_variations(
         path = var["parameter"]
         node = all_parameter_paths()[path]
         for rid in var["runs"]:
-            base = by_id[rid]
+            spec, veh = base_specs[rid]
             key = f"variations[{i}]"
-            before_val = _current_value(base, path)
-            before = base
+            before_val = _current_value(spec, veh, path)
+            spec_b = None
             if var["from"] is not None and not math.isclose(
                 var["from"], before_val, rel_tol=1e-12, abs_tol=1e-12
             ):
                 frm = node.check(var["from"], f"{key}.from", sc.file)
                 run_b = unique(f"{rid}@{path}={_id_number(frm)}", f"{key}.from")
-                spec_b = _renamed(with_parameter(base.spec, path, frm), run_b)
-                before = run_one(sc, spec_b, vehicles)
-                before.variant_of, before.label = rid, f"{path} = {_id_number(var['from'])}"
-                outs.append(before)
+                spec_b = _renamed(with_parameter(spec, path, frm), run_b)
             to = node.check(var["to"], f"{key}.to", sc.file)
-            spec_a = with_parameter(base.spec, path, to)
+            spec_a = with_parameter(spec, path, to)
             spec_a = _renamed(spec_a, unique(f"{rid}@{path}={_id_number(to)}", f"{key}.to"))
-            after = run_one(sc, spec_a, vehicles)
-            after.variant_of, after.label = rid, f"{path} = {_id_number(to)}"
-            outs.append(after)
-            rb = before.result.range_km.get("80")
-            ra = after.result.range_km.get("80")
-            refb = (var["reference_before_km"] or {}).get(rid)
-            refa = (var["reference_after_km"] or {}).get(rid)
-            rows.append(
-                {
-                    "parameter": path,
-                    "label": var["label"] or path,
-                    "from": var["from"] if var["from"] is not None else before_val,
-                    "to": to,
-                    "run": rid,
-                    "variant_run": spec_a.id,
-                    "range_before_km": rb,
-                    "range_after_km": ra,
-                    "change_pct": pct_change(ra, rb),
-                    "reference_before_km": refb,
-                    "reference_after_km": refa,
-                    "reference_change_pct": pct_change(refa, refb),
-                    "deviation_before_pct": pct_change(rb, refb),
-                    "deviation_after_pct": pct_change(ra, refa),
-                    "energy_before_wh_per_km": before.result.energy_wh_per_km(),
-                    "energy_after_wh_per_km": after.result.energy_wh_per_km(),
-                    "source": var["source"],
-                }
-            )
+            yield _VariantPair(i, var, rid, before_val, spec_b, spec_a, to)
+
+
+def check_variations(sc: Scenario, vehicles: _VehicleCache) -> int:
+    """What :func:`run_variations` refuses before it runs a variant, without running any.
+
+    Each variant's id is checked unique and its run prepared (:func:`prepare_run`:
+    its vehicle built with the varied value, its input read, a ``follow`` run's
+    slope held to the gradeability), as ``evsim validate`` needs. Returns the
+    number of variant runs.
+    """
+    bases = {}
+    for r in sc.runs:
+        bases[r.id] = (r, prepare_run(sc, r, vehicles).veh)
+    n = 0
+    for pair in _variant_pairs(sc, bases):
+        for spec in (pair.before, pair.after):
+            if spec is not None:
+                prepare_run(sc, spec, vehicles)
+                n += 1
+    return n
+
+
+def run_variations(
+    sc: Scenario, runs: list[RunOutcome], vehicles: _VehicleCache
+) -> tuple[list[RunOutcome], list[dict[str, Any]]]:
+    """The paper's Table III form: one parameter from -> to on the listed runs (range at 80 %)."""
+    by_id = {o.id: o for o in runs}
+    outs: list[RunOutcome] = []
+    rows: list[dict[str, Any]] = []
+    for pair in _variant_pairs(sc, {o.id: (o.spec, o.vehicle) for o in runs}):
+        var, rid, path, to = pair.var, pair.base_id, pair.var["parameter"], pair.to
+        before = by_id[rid]
+        if pair.before is not None:
+            before = run_one(sc, pair.before, vehicles)
+            before.variant_of, before.label = rid, f"{path} = {_id_number(var['from'])}"
+            outs.append(before)
+        spec_a = pair.after
+        after = run_one(sc, spec_a, vehicles)
+        after.variant_of, after.label = rid, f"{path} = {_id_number(to)}"
+        outs.append(after)
+        rb = before.result.range_km.get("80")
+        ra = after.result.range_km.get("80")
+        refb = (var["reference_before_km"] or {}).get(rid)
+        refa = (var["reference_after_km"] or {}).get(rid)
+        rows.append(
+            {
+                "parameter": path,
+                "label": var["label"] or path,
+                "from": var["from"] if var["from"] is not None else pair.before_value,
+                "to": to,
+                "run": rid,
+                "variant_run": spec_a.id,
+                "range_before_km": rb,
+                "range_after_km": ra,
+                "change_pct": pct_change(ra, rb),
+                "reference_before_km": refb,
+                "reference_after_km": refa,
+                "reference_change_pct": pct_change(refa, refb),
+                "deviation_before_pct": pct_change(rb, refb),
+                "deviation_after_pct": pct_change(ra, refa),
+                "energy_before_wh_per_km": before.result.energy_wh_per_km(),
+                "energy_after_wh_per_km": after.result.energy_wh_per_km(),
+                "source": var["source"],
+            }
+        )
     return outs, rows
 
 
@@ -524,14 +573,14 @@ def _renamed(spec: RunSpec, new_id: str) -> RunSpec:
     return replace(spec, id=new_id, name=new_id, reference=None)
 
 
-def _current_value(o: RunOutcome, path: str) -> float:
+def _current_value(spec: RunSpec, veh: Vehicle, path: str) -> float:
     if path == "road.slope_pct":
-        return o.spec.slope_pct
+        return spec.slope_pct
     if path == "loads.payload_kg":
-        return o.spec.payload_kg
+        return spec.payload_kg
     if path == "loads.auxiliary_w":
-        return o.spec.auxiliary_w if o.spec.auxiliary_w is not None else o.vehicle.auxiliary_w
-    val = o.vehicle.parameters.get(path)
+        return spec.auxiliary_w if spec.auxiliary_w is not None else veh.auxiliary_w
+    val = veh.parameters.get(path)
     if val is None:
         return math.nan
     return float(val)

@@ -251,3 +251,25 @@ def test_first_laps_stop_after_two_laps():
     vehicles = preflight(sc)
     fl = first_laps(sc, sc.run("nedc"), vehicles)
     assert (fl.outcome, fl.laps_run, fl.skipped) == (None, 2, "")  # the range needs ~6 laps
+
+
+def test_all_warnings_lists_a_variant_only_for_what_its_base_does_not_say(paper_result):
+    listed = paper_result.all_warnings()
+    # the paper's 10 variant runs repeat their base runs' torque and speed warnings with
+    # other counts: a report lists the base runs' 4 lines only
+    assert sum(len(o.warnings()) for o in paper_result.variation_runs) == 10
+    assert [rid for rid, _ in listed] == ["nedc", "nedc", "japanese", "japanese"]
+
+
+def test_validate_prepares_the_variation_runs(tmp_path, capsys):
+    """A Table III slope beyond the gradeability under 'follow' is refused by validate, as by the run."""
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n[simulation]\ntrace_miss = "follow"\n'
+        '[[runs]]\nid = "c"\nconstant = { speed_kmh = 30, duration_s = 60 }\nrepeat = false\n'
+        '[[variations]]\nparameter = "road.slope_pct"\nfrom = 0.0\nto = 60.0\nruns = ["c"]\n',
+    )
+    assert cli.main(["validate", str(sc_file)]) == 2
+    err = capsys.readouterr().err
+    assert "road.slope_pct" in err
+    assert "cannot move on this slope" in err
