@@ -290,7 +290,7 @@ def cmd_validate(path: Path) -> int:
         sc = load_scenario(path)
         # lazy: a command imports only what it runs (start-up time)
         from evsim.analysis.check import check_warnings
-        from evsim.runs.runner import first_laps, preflight, vehicle_warnings
+        from evsim.runs.runner import check_variations, first_laps, preflight, vehicle_warnings
 
         vehicles = preflight(sc)
         warnings = vehicle_warnings(sc, vehicles)
@@ -301,6 +301,7 @@ def cmd_validate(path: Path) -> int:
             ]
         t0 = time.perf_counter()
         laps = [first_laps(sc, r, vehicles) for r in sc.runs]
+        check_variations(sc, vehicles)  # each variant's id and run, prepared, not run
         ms = (time.perf_counter() - t0) * 1000.0
         print(
             f"{path}: valid scenario '{sc.name}' with {len(sc.runs)} run(s), {len(sc.variations)} variation(s), {len(sc.studies)} stud(y/ies)"
@@ -348,7 +349,9 @@ def _full_run_checks(sc: Any, laps: list[Any]) -> list[str]:
         )
     n_var = sum(len(v["runs"]) for v in sc.variations)
     if n_var:
-        out.append(f"the {n_var} Table III variation pair(s), run from the finished runs")
+        out.append(
+            f"the {n_var} Table III variation pair(s)' runs (their inputs and vehicles are read)"
+        )
     if sc.studies:
         out.append(f"the variants of {len(sc.studies)} stud(y/ies)")
     return out
