@@ -83,3 +83,17 @@ def test_no_page_points_to_files_outside_the_repository(page: Path) -> None:
     """A path written in backticks may not leave the repository either (``../shared/...``)."""
     text = page.read_text(encoding="utf-8")
     assert "../shared/" not in text, page.name
+
+
+def test_the_readme_lists_every_command() -> None:
+    """The README's Commands block names each subcommand evsim has (``run`` as ``evsim SCENARIO.toml``)."""
+    from evsim import cli
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## Commands", 1)[1].split("```text\n", 1)[1].split("```", 1)[0]
+    listed = {line.split()[1] for line in block.splitlines() if line.startswith("evsim ")}
+    assert "SCENARIO.toml" in listed
+    assert "CYCLE.csv" in listed
+    for command in cli.SUBCOMMANDS:
+        if command != "run":
+            assert command in listed, f"README's Commands block does not list 'evsim {command}'"
