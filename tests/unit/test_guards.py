@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+import evsim.runs.runner as runner
 from evsim import cli
 from evsim.analysis.check import check_warnings
 from evsim.analysis.plausibility import BOUNDS, implausible_values
@@ -273,3 +274,13 @@ def test_validate_prepares_the_variation_runs(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "road.slope_pct" in err
     assert "cannot move on this slope" in err
+
+
+def test_first_laps_leave_a_long_lap_to_the_run(monkeypatch):
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper_e2o.toml")
+    vehicles = preflight(sc)
+    monkeypatch.setattr(runner, "VALIDATE_MAX_STEPS", 2 * 1180 - 1)  # NEDC: 1180 steps a lap
+    fl = first_laps(sc, sc.run("nedc"), vehicles)
+    assert (fl.outcome, fl.laps_run) == (None, 0)
+    assert fl.skipped == "not run: 2 lap(s) of 1180 steps are over validate's 2,359 steps"
+    assert any("120.0 km/h" in w for w in fl.warnings)  # what the input says without running
