@@ -771,10 +771,23 @@ class _Walk:
             expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
         )
 
+    def _no_steps(self) -> dict[str, Array]:
+        """The series of a run that stopped before its first step: every column, no rows.
+
+        (A stop at 1e-9 s, say.) The columns are those of any other run, with their
+        types, from a segment of zero steps, so its table and Parquet file have
+        the same schema as every other run's.
+        """
+        st = self.st
+        seg = _run_segment(self.veh, self.settings, st, np.array([st.t]), np.zeros(1), None)
+        return _series_columns(seg, self.lap, seg.v_target1 - seg.v1)
+
     def result(self, stop_reason: str) -> RunResult:
         """Assemble the run's result from its final state."""
         st = self.st
         series = self.acc.result()
+        if series is not None and not series:
+            series = self._no_steps()
         return RunResult(
             vehicle=self.veh,
             settings=self.settings,

@@ -18,9 +18,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import polars as pl
 import pytest
 
+from evsim.inputs.vehicle import load_vehicle
 from evsim.runs.results import BATTERY_WARNING_SHARE
+from evsim.sim.engine import MODE_NAMES, RunSettings, Trace, simulate
 
 CORPUS = Path(__file__).resolve().parents[1] / "data" / "bad_inputs"
 QUICK = ("--no-rrd", "--no-pdf", "--no-html")
@@ -91,6 +95,21 @@ def test_a_stop_before_the_first_step_is_a_run_of_zero_steps(corpus: Path) -> No
     assert run["steps"] == 0
     assert run["distance_km"] == 0.0
     assert run["energy_wh_per_km"] is None  # no distance: no energy per km (not nan)
+    # its Parquet file has every column a run of one step has, with its type, and no rows
+    zero = pl.read_parquet(corpus / "out" / "timeseries" / "base.parquet")
+    assert zero.height == 0
+    veh = load_vehicle(corpus / "vehicles" / "ok_map.toml")
+    t = np.array([0.0, 5.0])
+    one = simulate(
+        veh, Trace(t, np.array([0.0, 20.0 / 3.6]), name="one"), RunSettings(repeat=False)
+    )
+    assert one.series is not None
+    assert len(one.series["time_s"]) == 1
+    assert zero.columns == list(one.series)
+    assert zero.schema["lap"] == pl.Int32
+    assert zero.schema["mode"] == pl.Enum(list(MODE_NAMES))
+    assert zero.schema["over_battery"] == pl.Boolean
+    assert zero.schema["soc"] == pl.Float64
 
 
 def test_a_pack_that_cannot_drive_the_input_says_so(corpus: Path) -> None:
