@@ -292,7 +292,7 @@ def cmd_validate(path: Path) -> int:
         from evsim.analysis.check import check_warnings
         from evsim.runs.runner import check_variations, first_laps, preflight, vehicle_warnings
 
-        vehicles = preflight(sc)
+        vehicles = preflight(sc, keep_prepared=True)
         warnings = vehicle_warnings(sc, vehicles)
         if sc.analytic_check_kmh is not None:
             warnings += [
