@@ -37,6 +37,9 @@ class _VehicleCache:
     def __init__(self, sc: Scenario) -> None:
         self.sc = sc
         self.cache: dict[tuple[tuple[str, Any], ...], Vehicle] = {}
+        #: each run's :func:`prepare_run` as :func:`preflight` made it, when asked to keep
+        #: them (``evsim validate`` reuses them; a run does not hold its inputs twice)
+        self.prepared: dict[str, PreparedRun] = {}
 
     def get(self, overrides: dict[str, Any]) -> Vehicle:
         merged = {**self.sc.vehicle_overrides, **overrides}
@@ -231,12 +234,14 @@ def _modelled_heating(log: Any, t: np.ndarray, veh: Vehicle) -> np.ndarray:
     )
 
 
-def preflight(sc: Scenario) -> _VehicleCache:
+def preflight(sc: Scenario, *, keep_prepared: bool = False) -> _VehicleCache:
     """Read every vehicle, map and input file the scenario names, and cost it, before anything runs.
 
     Bad input then fails at once, with nothing printed or written; so does a
     scenario whose work or memory is over a limit (:mod:`evsim.runs.cost`:
     each run's steps, and the memory of its runs, variations and studies).
+    With ``keep_prepared`` each run's :class:`PreparedRun` is kept in the
+    returned cache (``.prepared``), for a caller that runs them next.
     """
     check_costs(sc, None)  # what is known before any input is read
     cache = _VehicleCache(sc)
@@ -247,6 +252,8 @@ def preflight(sc: Scenario) -> _VehicleCache:
     for r in sc.runs:
         cache.get(r.overrides)
         p = prepare_run(sc, r, cache)
+        if keep_prepared:
+            cache.prepared[r.id] = p
         where = _where(sc, r).split(": ", 1)[1]
         settings[r.id] = p.settings
         try:  # the costing may evaluate one lap: its input errors name the run, as run_one's
@@ -369,7 +376,7 @@ def first_laps(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> FirstLap
     there raises here, as :func:`run_one` raises it. A run of more than
     :data:`VALIDATE_MAX_STEPS` steps in those laps is not run (``skipped``).
     """
-    p = prepare_run(sc, spec, vehicles)
+    p = vehicles.prepared.get(spec.id) or prepare_run(sc, spec, vehicles)
     static = tuple(_input_warnings(p))
     per_lap = max(int(p.cyc.time_s.size) - 1, 1)
     laps = 2 if spec.repeat else 1
@@ -503,7 +510,7 @@ def check_variations(sc: Scenario, vehicles: _VehicleCache) -> int:
     """
     bases = {}
     for r in sc.runs:
-        bases[r.id] = (r, prepare_run(sc, r, vehicles).veh)
+        bases[r.id] = (r, (vehicles.prepared.get(r.id) or prepare_run(sc, r, vehicles)).veh)
     n = 0
     for pair in _variant_pairs(sc, bases):
         for spec in (pair.before, pair.after):
