@@ -14,8 +14,12 @@ efficiency ``map``), ``battery``, ``auxiliary``, ``energy`` (cumulative, by
 kind), ``solver`` (step times), ``state`` (the drive mode and the limit flags
 as state lanes) and ``events`` (a text log). A component's
 entity holds its flows as series, each named with its unit
-(``/runs/nedc/motor``: ``motor speed [rpm]``, ``motor mech power [W]``, ...);
+(``/runs/nedc/motor``: ``motor speed [rpm]``, ``motor mech power [kW]``, ...);
 its states are child entities, one per unit (``/runs/nedc/battery/soc``).
+Values are in the report's display units (km/h, kW, kN, km, kWh, SOC in %:
+:data:`DISPLAY`), the entity paths keep the columns' SI names; a ``_c`` column
+is a temperature [°C] when its name says so (``battery_temperature_c``), else a
+charge [C] (``charge_drawn_c``).
 :func:`signal_layout` is the mapping, column by column. A run whose input is
 a logged trip also gets the log's measured signals as logged (speed, battery
 power, current, voltage, SOC, HVAC power: :func:`measured_traces`) under
@@ -89,8 +93,26 @@ UNITS: dict[str, tuple[str, str]] = {
     "_v": ("V", "voltage_v"),
     "_a": ("A", "current_a"),
     "_c": ("C", "charge_c"),
+    #: not a name's suffix: what :func:`_suffix_of` gives a temperature's ``_c``
+    "_degc": ("°C", "temperature_c"),
 }
-_SUFFIXES = sorted(UNITS, key=len, reverse=True)
+_SUFFIXES = sorted((k for k in UNITS if k != "_degc"), key=len, reverse=True)
+#: Words that make a ``_c`` column a temperature [°C] rather than a charge [C]
+#: (``battery_temperature_c``, ``heating_threshold_c`` against ``charge_drawn_c``).
+_TEMPERATURE_WORDS = ("temperature", "threshold")
+
+#: Display units: the report's (km/h, kW, kN, km, kWh, SOC in %), not SI. Suffix ->
+#: (unit, factor from the SI value). Values are sent multiplied by the factor; the
+#: columns' names (and the entity paths made of them) keep their SI suffix.
+DISPLAY: dict[str, tuple[str, float]] = {
+    "_mps": ("km/h", 3.6),
+    "_w": ("kW", 1e-3),
+    "_n": ("kN", 1e-3),
+    "_m": ("km", 1e-3),
+    "_j": ("kWh", 1.0 / 3.6e6),
+}
+#: Dimensionless columns shown in per cent (the report's SOC axis).
+DISPLAY_PERCENT = frozenset({"soc"})
 
 #: Column -> component, where the name alone does not tell.
 _COMPONENT_OF: dict[str, str] = {
@@ -193,20 +215,45 @@ _COLORS: dict[str, tuple[int, int, int]] = {
 
 
 def _suffix_of(column: str) -> str:
-    return next((s for s in _SUFFIXES if column.endswith(s)), "")
+    """The unit key of a column: its suffix, except that a temperature's ``_c`` is ``_degc``."""
+    suffix = next((s for s in _SUFFIXES if column.endswith(s)), "")
+    if suffix == "_c" and any(w in column for w in _TEMPERATURE_WORDS):
+        return "_degc"
+    return suffix
 
 
 def unit_of(column: str) -> str | None:
-    """The unit a column's suffix names; None for dimensionless and coded columns."""
+    """The SI unit a column's suffix names; None for dimensionless and coded columns."""
     suffix = _suffix_of(column)
     return UNITS[suffix][0] if suffix else None
 
 
-def series_label(column: str) -> str:
-    """A series' name: the column's words and unit, ``battery_power_w`` -> ``battery power [W]``."""
+def display_unit(column: str) -> tuple[str | None, float]:
+    """The unit a column is shown in and the factor from its SI value.
+
+    Speed in km/h, power in kW, force in kN, distance in km, energy in kWh and
+    SOC in %, as the report shows them; everything else in its SI unit (factor 1).
+    """
+    if column in DISPLAY_PERCENT:
+        return "%", 100.0
     suffix = _suffix_of(column)
+    if suffix in DISPLAY:
+        return DISPLAY[suffix]
+    return (UNITS[suffix][0] if suffix else None), 1.0
+
+
+def display_values(column: str, values: Any) -> NDArray[np.float64]:
+    """A column's values in its display unit (:func:`display_unit`), as float64."""
+    v = np.asarray(values, dtype=np.float64)
+    factor = display_unit(column)[1]
+    return v if factor == 1.0 else v * factor
+
+
+def series_label(column: str) -> str:
+    """A series' name: the column's words and display unit, ``battery_power_w`` -> ``battery power [kW]``."""
+    suffix = next((s for s in _SUFFIXES if column.endswith(s)), "")
     stem = column[: -len(suffix)] if suffix else column
-    return f"{stem.replace('_', ' ')} [{UNITS[suffix][0] if suffix else '-'}]"
+    return f"{stem.replace('_', ' ')} [{display_unit(column)[0] or '-'}]"
 
 
 def component_of(column: str) -> str:
@@ -314,9 +361,14 @@ def distance_mm(distance_m: NDArray[np.float64] | Sequence[float]) -> NDArray[np
     return np.rint(np.asarray(distance_m, dtype=np.float64) * MM_PER_M).astype(np.int64)
 
 
-def event_text(kind: str, message: str, soc: float) -> str:
-    """The text of an event's log entry."""
-    return f"{kind}: {message} (SOC {soc:.4f})"
+def event_text(kind: str, message: str, soc: float, distance_m: float | None = None) -> str:
+    """The text of an event's log entry: what happened, the SOC and where (in km).
+
+    The distance is in the text because the log's timeline column would show
+    the ``distance_mm`` timeline's raw integer (``#8 017 784``).
+    """
+    where = "" if distance_m is None else f", at {distance_m / 1000.0:.3f} km"
+    return f"{kind}: {message} (SOC {soc:.4f}{where})"
 
 
 def lane_states(column: str, values: NDArray[Any]) -> tuple[NDArray[np.str_], list[str]]:
@@ -504,11 +556,11 @@ def _send_run(rec: rr.RecordingStream, o: RunOutcome, key: str) -> None:
             path = f"{base}/{sig.entity}"
             rec.log(path, _series_style(sig), static=True)
             if len(sig.columns) == 1:
-                values = np.asarray(s[sig.columns[0]], dtype=np.float64)
+                values = display_values(sig.columns[0], s[sig.columns[0]])
             else:
                 values = np.empty((len(t_end), len(sig.columns)), dtype=np.float64)
                 for i, c in enumerate(sig.columns):
-                    values[:, i] = s[c]
+                    values[:, i] = display_values(c, s[c])
             rec.send_columns(path, indexes=end, columns=rr.Scalars.columns(scalars=values))
         for lane in lay.lanes:
             _send_lane(rec, f"{base}/{lane.entity}", lane.column, s[lane.column], t_start, d_start)
@@ -558,7 +610,8 @@ def _send_lane(
     else:  # a flag: only its "true" stretches are drawn
         config = rr.StateConfiguration(
             values=possible,
-            labels=["", column.replace("_", " ")],
+            # both states named: an empty label is an empty legend entry
+            labels=[f"no {column.replace('_', ' ')}", column.replace("_", " ")],
             colors=np.array([0x00000000, FLAG_COLOR], dtype=np.uint32),
             visible=[False, True],
         )
@@ -589,7 +642,7 @@ def _send_events(rec: rr.RecordingStream, o: RunOutcome, base: str) -> None:
             rr.TimeColumn(DISTANCE_TIMELINE, sequence=distance_mm([e.distance_m for e in ev])),
         ],
         columns=rr.TextLog.columns(
-            text=[event_text(e.kind, e.message, e.soc) for e in ev],
+            text=[event_text(e.kind, e.message, e.soc, e.distance_m) for e in ev],
             level=[e.level for e in ev],
         ),
     )
@@ -777,22 +830,22 @@ PAPER_FIGURES: tuple[tuple[str, tuple[tuple[str, tuple[str, ...]], ...]], ...] =
     (
         "Speed & shaft force",
         (
-            ("Speed [m/s]", ("speed_target_mps", "speed_mps")),
-            ("Shaft force [N]", ("force_shaft_n",)),
+            ("Speed [km/h]", ("speed_target_mps", "speed_mps")),
+            ("Shaft force [kN]", ("force_shaft_n",)),
         ),
     ),
     (
         "Shaft & motor power",
         (
             (
-                "Shaft & motor power [W]",
+                "Shaft & motor power [kW]",
                 ("shaft_power_w", "motor_mech_power_w", "motor_elec_power_w"),
             ),
         ),
     ),
     (
         "Battery power & SOC",
-        (("Battery power [W]", ("battery_power_w",)), ("SOC [-]", ("soc",))),
+        (("Battery power [kW]", ("battery_power_w",)), ("SOC [%]", ("soc",))),
     ),
 )
 
@@ -855,8 +908,10 @@ def _series_view(
         fields: dict[str, Any] = {}
         if len(chosen) < len(sig.columns) or any(p.name for p in chosen.values()):
             fields["visible_series"] = [c in chosen for c in sig.columns]
+            # a hidden series keeps its name: an empty name is an empty legend entry
             fields["names"] = [
-                (chosen[c].name or series_label(c)) if c in chosen else "" for c in sig.columns
+                (chosen[c].name or series_label(c)) if c in chosen else series_label(c)
+                for c in sig.columns
             ]
         if any(p.color for p in chosen.values()):
             fields["colors"] = [
@@ -996,9 +1051,10 @@ def _events_view(name: str, origin: str) -> rrb.TextLogView:
         name=name,
         origin=origin,
         columns=rrb.TextLogColumns(
+            # the distance is in each entry's text, in km (the timeline is integer mm)
             timeline_columns=[
                 rrbe.TimelineColumn(TIME_TIMELINE),
-                rrbe.TimelineColumn(DISTANCE_TIMELINE),
+                rrbe.TimelineColumn(DISTANCE_TIMELINE, visible=False),
             ],
             text_log_columns=[
                 rrbe.TextLogColumn("LogLevel"),
@@ -1019,7 +1075,7 @@ def _signal_views(key: str, lay: Layout, layouts: Mapping[str, Layout]) -> list[
     for sig in lay.signals:
         comp = sig.entity.split("/")[0]
         for c in sig.columns:
-            title = f"{comp} [{unit_of(c) or '-'}]"
+            title = f"{comp} [{display_unit(c)[0] or '-'}]"
             order = COMPONENTS.index(comp) if comp in COMPONENTS else len(COMPONENTS)
             panels.setdefault((order, title), []).append(_Pick(key, c))
     views: list[rrb.View] = [
@@ -1050,10 +1106,10 @@ def _compare_tab(
         ]
 
     return rrb.Grid(
-        _series_view("SOC [-]", picks("soc"), layouts, _whole()),
-        _series_view("Distance [m]", picks("distance_m"), layouts, _whole()),
-        _series_view("Cell energy drawn [J]", picks("energy_cell_j"), layouts, _whole()),
-        _series_view("Energy recovered [J]", picks("energy_recovered_j"), layouts, _whole()),
+        _series_view("SOC [%]", picks("soc"), layouts, _whole()),
+        _series_view("Distance [km]", picks("distance_m"), layouts, _whole()),
+        _series_view("Cell energy drawn [kWh]", picks("energy_cell_j"), layouts, _whole()),
+        _series_view("Energy recovered [kWh]", picks("energy_recovered_j"), layouts, _whole()),
         name="compare runs",
     )
 
@@ -1082,7 +1138,7 @@ def _variations_tab(
         what = row.get("label") or row["parameter"]
         panels.append(
             _series_view(
-                f"SOC [-], {row['run']}: {what} {row['from']:g} → {row['to']:g}",
+                f"SOC [%], {row['run']}: {what} {row['from']:g} → {row['to']:g}",
                 [
                     _Pick(key_of[id(before)], "soc", f"{what} = {row['from']:g}", PALETTE[0]),
                     _Pick(key_of[id(after)], "soc", f"{what} = {row['to']:g}", PALETTE[1]),
@@ -1211,7 +1267,8 @@ def _send_measured(rec: rr.RecordingStream, o: RunOutcome, key: str) -> None:
                 rr.TimeColumn(TIME_TIMELINE, duration=time_ns(tr.time_s).view("timedelta64[ns]")),
                 rr.TimeColumn(DISTANCE_TIMELINE, sequence=distance_mm(tr.distance_m)),
             ],
-            columns=rr.Scalars.columns(scalars=tr.values),
+            # in the display unit of its simulated counterpart, so both share a plot
+            columns=rr.Scalars.columns(scalars=display_values(tr.column, tr.values)),
         )
 
 
@@ -1238,12 +1295,12 @@ def _picks_beside_measured(o: RunOutcome, key: str, columns: Sequence[str]) -> l
 
 #: The panels of a logged trip's "measured vs simulated" tab: title and simulated columns.
 MEASURED_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("Speed [m/s]", ("speed_mps",)),
-    ("Battery power [W]", ("battery_power_w",)),
+    ("Speed [km/h]", ("speed_mps",)),
+    ("Battery power [kW]", ("battery_power_w",)),
     ("Battery current [A]", ("battery_current_a",)),
     ("Battery voltage [V]", ("battery_voltage_v",)),
-    ("SOC [-]", ("soc",)),
-    ("HVAC power [W]", ("hvac_w",)),
+    ("SOC [%]", ("soc",)),
+    ("HVAC power [kW]", ("hvac_w",)),
 )
 
 

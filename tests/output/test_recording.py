@@ -84,13 +84,45 @@ def test_time_ns_rounds_instead_of_truncating() -> None:
 
 
 def test_series_names_carry_their_units() -> None:
-    assert R.series_label("battery_power_w") == "battery power [W]"
+    # display units are the report's: km/h, kW, kN, km, kWh, SOC in %
+    assert R.series_label("battery_power_w") == "battery power [kW]"
     assert R.series_label("acceleration_mps2") == "acceleration [m/s²]"
     assert R.series_label("motor_torque_nm") == "motor torque [N·m]"
-    assert R.series_label("speed_mps") == "speed [m/s]"
-    assert R.series_label("soc") == "soc [-]"
+    assert R.series_label("speed_mps") == "speed [km/h]"
+    assert R.series_label("force_shaft_n") == "force shaft [kN]"
+    assert R.series_label("distance_m") == "distance [km]"
+    assert R.series_label("energy_cell_j") == "energy cell [kWh]"
+    assert R.series_label("soc") == "soc [%]"
+    assert R.series_label("dt_s") == "dt [s]"
     assert R.unit_of("shaft_speed_rpm") == "rpm"
     assert R.unit_of("motor_efficiency") is None
+
+
+def test_a_c_suffix_is_a_temperature_only_where_the_name_says_so() -> None:
+    """``_c``: coulombs for a charge, degrees Celsius for a temperature (issue 14.10)."""
+    assert R.series_label("charge_drawn_c") == "charge drawn [C]"
+    assert R.series_label("battery_temperature_c") == "battery temperature [°C]"
+    assert R.series_label("ambient_temperature_c") == "ambient temperature [°C]"
+    assert R.unit_of("heating_threshold_c") == "°C"
+    assert R.unit_of("charge_drawn_c") == "C"
+
+
+def test_display_values_are_the_si_values_scaled() -> None:
+    # 25 m/s = 90 km/h; 1500 W = 1.5 kW; 3.6 MJ = 1 kWh; 12.5 km; SOC 0.8 = 80 %
+    assert R.display_values("speed_mps", [25.0])[0] == pytest.approx(90.0, rel=1e-15)
+    assert R.display_values("battery_power_w", [1500.0])[0] == pytest.approx(1.5, rel=1e-15)
+    assert R.display_values("energy_cell_j", [3.6e6])[0] == pytest.approx(1.0, rel=1e-15)
+    assert R.display_values("distance_m", [12500.0])[0] == pytest.approx(12.5, rel=1e-15)
+    assert R.display_values("soc", [0.8])[0] == pytest.approx(80.0, rel=1e-15)
+    v = np.array([1.0, 2.0])
+    assert R.display_values("motor_speed_rpm", v) is not None
+    assert np.array_equal(R.display_values("motor_speed_rpm", v), v)  # not scaled
+
+
+def test_event_text_gives_the_distance_in_km() -> None:
+    assert R.event_text("threshold", "SOC 80 % consumed", 0.2, 8017784.0 / 1000.0) == (
+        "threshold: SOC 80 % consumed (SOC 0.2000, at 8.018 km)"
+    )
 
 
 def test_run_keys_are_unique() -> None:
@@ -143,8 +175,10 @@ def test_every_signal_of_every_run_is_bit_exact_at_the_same_times(
             values = _lists(readback.column(entity, "Scalars:scalars"), len(sig.columns))
             for i, c in enumerate(sig.columns):
                 expected = np.asarray(s[c])
-                assert np.array_equal(_bits(values[:, i]), _bits(expected)), f"{o.id}: {c}"
-                if expected.dtype.kind in "iu":  # integers survive the float64 exactly
+                shown = R.display_values(c, expected)  # the display unit: one multiplication
+                assert np.array_equal(_bits(values[:, i]), _bits(shown)), f"{o.id}: {c}"
+                if expected.dtype.kind in "iu" and R.display_unit(c)[1] == 1.0:
+                    # integers survive the float64 exactly
                     assert np.array_equal(values[:, i].astype(expected.dtype), expected)
                 n_checked += 1
             # names (with units) and interpolation, logged once, static
@@ -202,7 +236,7 @@ def test_every_event_of_results_json_is_logged_with_its_level(
             (
                 int(R.time_ns([e["time_s"]])[0]),
                 e["level"],
-                R.event_text(e["kind"], e["message"], e["soc"]),
+                R.event_text(e["kind"], e["message"], e["soc"], e["distance_km"] * 1000.0),
                 int(R.distance_mm([e["distance_km"] * 1000.0])[0]),
             )
             for e in events
@@ -297,10 +331,15 @@ def test_blueprint_is_stored_and_mirrors_the_paper(
     assert names[: len(paper_result.runs)] == [o.id for o in paper_result.runs]
     assert names[-2:] == ["compare runs", "Table III"]
     views = {v.name: v for v in _views(bp.root_container)}
-    for title in ("Speed [m/s]", "Shaft force [N]", "Shaft & motor power [W]", "Battery power [W]"):
+    for title in (
+        "Speed [km/h]",
+        "Shaft force [kN]",
+        "Shaft & motor power [kW]",
+        "Battery power [kW]",
+    ):
         assert title in views
     # the paper's Table III comparison: NEDC's SOC at gear ratio 8.59 and 10.5 in one plot
-    gear = views["SOC [-], nedc: gear ratio i 8.59 → 10.5"]
+    gear = views["SOC [%], nedc: gear ratio i 8.59 → 10.5"]
     assert _contents(gear) == [
         "/runs/nedc/battery/soc",
         r"/runs/nedc\@drivetrain.gear_ratio\=10.5/battery/soc",
@@ -351,7 +390,14 @@ def _logged(log: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         "battery/soc": c["soc_pct"] / 100.0,
         "hvac/power_w": c["heating_power_w"] + c["aircon_power_w"],
     }
-    return {e: (log.time_s[np.isfinite(v)], v[np.isfinite(v)]) for e, v in want.items()}
+    # sent in the display unit of the simulated counterpart (km/h, kW, %)
+    return {
+        e: (
+            log.time_s[np.isfinite(v)],
+            R.display_values(R.MEASURED_COUNTERPART[e], v[np.isfinite(v)]),
+        )
+        for e, v in want.items()
+    }
 
 
 def test_a_trip_runs_measured_signals_are_the_logs_samples(
@@ -400,17 +446,17 @@ def test_measured_and_simulated_share_the_plots(trip_result: ScenarioResult) -> 
     assert list(tabs) == [o.spec.name or key, "measured vs simulated", "all signals"]
     panels = {v.name: _contents(v) for v in _views(tabs["measured vs simulated"])}
     assert panels == {
-        "Speed [m/s]": [f"{base}/vehicle/speed_mps", f"{base}/measured/vehicle/speed_mps"],
-        "Battery power [W]": [f"{base}/battery", f"{base}/measured/battery/power_w"],
+        "Speed [km/h]": [f"{base}/vehicle/speed_mps", f"{base}/measured/vehicle/speed_mps"],
+        "Battery power [kW]": [f"{base}/battery", f"{base}/measured/battery/power_w"],
         "Battery current [A]": [f"{base}/battery", f"{base}/measured/battery/current_a"],
         "Battery voltage [V]": [f"{base}/battery", f"{base}/measured/battery/voltage_v"],
-        "SOC [-]": [f"{base}/battery/soc", f"{base}/measured/battery/soc"],
-        "HVAC power [W]": [f"{base}/other", f"{base}/measured/hvac/power_w"],
+        "SOC [%]": [f"{base}/battery/soc", f"{base}/measured/battery/soc"],
+        "HVAC power [kW]": [f"{base}/other", f"{base}/measured/hvac/power_w"],
     }
     # the overview's paper panels carry the measured signal too
     overview = {v.name: _contents(v) for v in _views(tabs[o.spec.name or key])}
-    assert overview["Battery power [W]"] == panels["Battery power [W]"]
-    assert overview["SOC [-]"] == panels["SOC [-]"]
+    assert overview["Battery power [kW]"] == panels["Battery power [kW]"]
+    assert overview["SOC [%]"] == panels["SOC [%]"]
     # the simulated side is named "simulated" and coloured apart from "measured"
     picks = R._picks_beside_measured(o, key, ("speed_target_mps", "speed_mps"))
     assert [(p.column, p.name, p.color) for p in picks] == [

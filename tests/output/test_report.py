@@ -80,7 +80,7 @@ class _Text(HTMLParser):
 
 def html_text(doc: str) -> str:
     p = _Text()
-    p.feed(doc)
+    p.feed(doc.replace("<wbr>", ""))  # a line-break opportunity, no text: "a.<wbr>b" reads "a.b"
     return " ".join(" ".join(p.parts).split())
 
 
