@@ -10,7 +10,9 @@ refused at once with one line that names the key, the estimate and the limit:
 
 * a run needing more than the engine's ``max_steps`` steps (the runaway guard
   of :class:`evsim.sim.engine.RunSettings`): its stop lies too far away;
-* a scenario needing more memory than the budget (:func:`memory_budget`).
+* a scenario needing more memory than the budget (:func:`memory_budget`);
+* a study needing more than :data:`STUDY_MAX_STEPS` engine steps in all
+  (:func:`check_study_work`: its variants times each base run's steps).
 
 How a run is costed
 -------------------
@@ -72,6 +74,11 @@ STUDY_BYTES_PER_VARIANT = 8192
 DERIVED_PER_PARAMETER, DERIVED_BASE = 4, 1
 
 GB = 1e9
+#: Engine steps a study may take in all (variants x steps of each base run): about 2 h of
+#: one core at the batch's 1.5 M variant-steps a second. ``EVSIM_STUDY_MAX_STEPS`` sets it.
+STUDY_MAX_STEPS = 1e10
+#: The environment variable that sets :data:`STUDY_MAX_STEPS`.
+STUDY_STEPS_ENV = "EVSIM_STUDY_MAX_STEPS"
 
 
 @dataclass(frozen=True)
@@ -263,7 +270,66 @@ def check_costs(
             expected="fewer variants, runs or steps (a nearer stop, a larger dt_s, "
             "record = false), or a larger budget",
         )
+    if costs is not None and settings_of is not None:
+        check_study_work(sc, costs, settings_of)
     return total
+
+
+def check_study_work(
+    sc: Scenario, costs: dict[str, RunCost], settings_of: Callable[[str], RunSettings]
+) -> None:
+    """Refuse a study whose variants x steps exceed :data:`STUDY_MAX_STEPS` (the per-study time cap).
+
+    Each variant costs what its base run costs (:class:`RunCost`), except where
+    the batch solves the run from one lap (``ignore``, no events, a SOC stop or
+    none: :func:`evsim.sim.batch.needs_simulate`), where it costs one lap. The
+    base, elasticity and tornado variants of a sweep are counted as in
+    :func:`_parts`.
+    """
+    # lazy: the batch (and polars) only once a scenario with studies is costed
+    from evsim.sim.batch import needs_simulate
+
+    limit, limit_from = _study_limit()
+    for i, st in enumerate(sc.studies):
+        nv = variant_count(st)
+        if st["kind"] != "calibration":
+            nv += DERIVED_BASE + DERIVED_PER_PARAMETER * len(st["parameters"])
+        work, parts = 0.0, []
+        for rid in st["runs"]:
+            c = costs[rid]
+            one_lap = needs_simulate(settings_of(rid)) is None
+            per = float(c.steps_per_lap) if one_lap else c.steps
+            work += nv * per
+            parts.append(f"{rid}: {_num(per)} steps" + (" (one lap)" if one_lap else ""))
+        if work > limit:
+            raise ScenarioError(
+                f"this study needs about {_num(work)} engine steps ({_num(nv)} variants x "
+                f"{'; '.join(parts)}); the limit is {_num(limit)} steps a study ({limit_from})",
+                file=sc.file,
+                key=f"studies[{i}]",
+                value=st.get("name"),
+                expected="fewer variants or base runs, a nearer stop or a larger dt_s "
+                f"(or a larger {STUDY_STEPS_ENV})",
+            )
+
+
+def _study_limit() -> tuple[float, str]:
+    """:data:`STUDY_MAX_STEPS`, or ``EVSIM_STUDY_MAX_STEPS`` when set, and where it comes from."""
+    env = os.environ.get(STUDY_STEPS_ENV, "").strip()
+    if not env:
+        return STUDY_MAX_STEPS, "the default"
+    try:
+        value = float(env)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(
+            "not a positive number of steps",
+            key=STUDY_STEPS_ENV,
+            value=env,
+            expected="e.g. 1e11 (or unset: 1e10)",
+        )
+    return value, f"{STUDY_STEPS_ENV}={env}"
 
 
 def _parts(sc: Scenario, costs: dict[str, RunCost] | None) -> list[tuple[float, str, str]]:

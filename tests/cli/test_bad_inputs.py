@@ -15,7 +15,6 @@ Huge files are made at run time (sparse, so they cost no disk).
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import os
 import shutil
@@ -25,6 +24,7 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import evsim_process
 import pytest
 
 CORPUS = Path(__file__).resolve().parents[1] / "data" / "bad_inputs"
@@ -40,31 +40,12 @@ Setup = Callable[[Path], None]
 def run_evsim(
     cwd: Path, *args: str, unprivileged: bool = False, timeout: float = 60.0
 ) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m evsim ARGS`` in ``cwd``; ``unprivileged`` drops root's file-permission bypass."""
-    env = {k: v for k, v in os.environ.items() if k != "EVSIM_DEBUG"}
-    return subprocess.run(
-        [sys.executable, "-m", "evsim", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        preexec_fn=_drop_dac_override if unprivileged and os.geteuid() == 0 else None,
-    )
+    """Run ``python -m evsim ARGS`` in ``cwd``; ``unprivileged`` drops root's file-permission bypass.
 
-
-def _drop_dac_override() -> None:
-    """In the child, before exec: drop CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH.
-
-    Root ignores permission bits; without these two capabilities (dropped from the
-    bounding set, so the exec'd process cannot regain them) it obeys them like any
-    user, which makes "a folder that cannot be written" testable as root too.
+    The process is forked from one that has imported evsim already (tests/evsim_process.py):
+    the same process for every purpose here, without 1-3 s of imports per case.
     """
-    libc = ctypes.CDLL(None, use_errno=True)
-    pr_capbset_drop, cap_dac_override, cap_dac_read_search = 24, 1, 2
-    for cap in (cap_dac_override, cap_dac_read_search):
-        if libc.prctl(pr_capbset_drop, cap, 0, 0, 0) != 0:
-            raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP) failed")
+    return evsim_process.run_evsim(cwd, *args, unprivileged=unprivileged, timeout=timeout)
 
 
 def snapshot(root: Path) -> dict[str, tuple[object, ...]]:
@@ -466,6 +447,14 @@ CASES = [
         "studies[0]: this scenario needs about 8.19 GB",
         "the budget is 1 GB",
         "EVSIM_MEMORY_BUDGET_GB",
+    ),
+    run(
+        "cost_study_steps",
+        "scenarios/cost_study_steps.toml",
+        "studies[0]: this study needs about 3.6e+10 engine steps",
+        "100009 variants x base: 360000 steps",
+        "the limit is 1e+10 steps a study",
+        "EVSIM_STUDY_MAX_STEPS",
     ),
     run(
         "dt_too_many_samples",
@@ -1006,7 +995,7 @@ def _skip_unless_permissions_hold(root: Path) -> None:
         r = subprocess.run(
             [sys.executable, "-c", code],
             capture_output=True,
-            preexec_fn=_drop_dac_override if os.geteuid() == 0 else None,
+            preexec_fn=evsim_process._drop_dac_override if os.geteuid() == 0 else None,
         )
     except (OSError, subprocess.SubprocessError) as e:
         pytest.skip(f"cannot run a child without permission bypass: {e}")
