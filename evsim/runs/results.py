@@ -305,9 +305,10 @@ def gap_warnings(cycle: Cycle, until_s: float = float("inf")) -> list[str]:
         return [f"{src}: no samples for {at(g)} ({lim}): {tail}" for g in gaps]
     longest = max(gaps, key=lambda g: g.duration_s)
     first = "; ".join(at(g) for g in gaps[:3])
+    every = "; every one a data_gap event" if cycle.measured is not None else ""
     return [
-        f"{src}: {len(gaps)} gaps without samples {lim} (longest {at(longest)}; first {first}; "
-        f"every one in results.json events): the input is a straight line across each"
+        f"{src}: {len(gaps)} gaps without samples {lim} (longest {at(longest)}; first {first}"
+        f"{every}): the input is a straight line across each"
     ]
 
 
