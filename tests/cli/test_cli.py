@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import evsim_process
 import pytest
 
 from evsim import __version__, cli, pipeline
@@ -24,15 +25,8 @@ NO_EXTRAS = ("--no-rrd", "--no-pdf", "--no-html")
 
 
 def evsim(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k != "EVSIM_DEBUG"}
-    return subprocess.run(
-        [sys.executable, "-m", "evsim", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    """``python -m evsim ARGS`` in ``cwd``, forked from a warm process (tests/evsim_process.py)."""
+    return evsim_process.run_evsim(cwd, *args, timeout=120)
 
 
 def test_version_and_help(tmp_path: Path) -> None:
@@ -62,7 +56,8 @@ def test_a_run_prints_its_summary_on_stdout_and_progress_only_to_a_terminal(
     assert "wrote 2 file(s) to out/" in r.stdout
     # with stderr on a terminal, the header and one line per run
     progress = _stderr_on_a_terminal(tmp_path, scenario, "--out", "out2", *NO_EXTRAS)
-    assert progress.splitlines()[0].startswith(f"evsim {__version__}: ok")
+    assert progress.splitlines()[0] == f"evsim {__version__}: {scenario}"  # before the imports
+    assert "  ok: checking its inputs" in progress
     assert "  run base" in progress
     assert _stderr_on_a_terminal(tmp_path, scenario, "--out", "out3", "-q", *NO_EXTRAS) == ""
 

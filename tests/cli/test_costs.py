@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import evsim_process
 import numpy as np
 import pytest
 
@@ -73,15 +74,8 @@ def _limit_memory() -> None:
 def evsim(cwd: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     e = {k: v for k, v in os.environ.items() if k not in ("EVSIM_DEBUG", cost.BUDGET_ENV)}
     e.update(env or {})
-    return subprocess.run(
-        [sys.executable, "-m", "evsim", *args],
-        cwd=cwd,
-        env=e,
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT_S,
-        preexec_fn=_limit_memory,
-    )
+    # forked from a warm process (tests/evsim_process.py), its address space capped as before
+    return evsim_process.run_evsim(cwd, *args, env=e, timeout=TIMEOUT_S, rlimit_as=ADDRESS_SPACE)
 
 
 MASS_TINY_STEP = 'path = "vehicle.mass_kg"\nrange = { start = 900, stop = 1100, step = 1e-9 }'

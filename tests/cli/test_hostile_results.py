@@ -12,12 +12,12 @@ report, which draws every figure; the others skip it to save time.
 from __future__ import annotations
 
 import json
+import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
+import evsim_process
 import numpy as np
 import polars as pl
 import pytest
@@ -40,11 +40,14 @@ def corpus(tmp_path: Path) -> Path:
 def run_ok(root: Path, name: str, *, html: bool = False) -> dict[str, Any]:
     """Run ``results/NAME.toml``; assert exit 0 without a traceback; return results.json."""
     extras = ("--no-rrd", "--no-pdf") + (() if html else ("--no-html",))
-    r = subprocess.run(
-        [sys.executable, "-m", "evsim", f"results/{name}.toml", "--out", "out", "-q", *extras],
-        cwd=root,
-        capture_output=True,
-        text=True,
+    r = evsim_process.run_evsim(
+        root,
+        f"results/{name}.toml",
+        "--out",
+        "out",
+        "-q",
+        *extras,
+        env=dict(os.environ),
         timeout=180,
     )
     assert r.returncode == 0, f"exit {r.returncode}\n{r.stderr}"
@@ -64,12 +67,8 @@ def test_a_map_with_a_byte_order_mark_is_the_map_without_it(corpus: Path) -> Non
 
 
 def run_ok_base(root: Path) -> dict[str, Any]:
-    r = subprocess.run(
-        [sys.executable, "-m", "evsim", "scenarios/ok.toml", "--out", "out", "-q", *QUICK],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=180,
+    r = evsim_process.run_evsim(
+        root, "scenarios/ok.toml", "--out", "out", "-q", *QUICK, env=dict(os.environ), timeout=180
     )
     assert r.returncode == 0, r.stderr
     return json.loads((root / "out" / "results.json").read_text(encoding="utf-8"))["runs"][0]

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
-import sys
 from pathlib import Path
 
+import evsim_process
 import numpy as np
 import pytest
 
@@ -27,9 +28,8 @@ constant = {{ speed_kmh = 50.0 }}
 
 
 def _evsim(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "evsim", *args], cwd=cwd, capture_output=True, text=True, timeout=120
-    )
+    """``python -m evsim ARGS`` in ``cwd``, forked from a warm process (tests/evsim_process.py)."""
+    return evsim_process.run_evsim(cwd, *args, env=dict(os.environ), timeout=120)
 
 
 def test_a_rerun_removes_what_it_no_longer_writes_and_keeps_foreign_files(tmp_path: Path) -> None:
