@@ -583,69 +583,114 @@ def _paper_map_point(sr: ScenarioResult) -> tuple[float, float, float] | None:
     return float(n), float(t), float(eta)
 
 
-def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
-    s = _first_lap(o)
-    t = s["time_s"]
-    t0 = float(t[0] - s["dt_s"][0])
-    fig = _new_figure(7.0, f"ts-{o.id}", right=0.55, top=0.08, bottom=0.42, hspace=0.1)
-    # not sharex: matplotlib then measures every sibling's tick labels for each
-    # axis it draws (quadratic in panels); the same limits and hidden labels look the same
-    axs = fig.subplots(4, 1, height_ratios=[1.0, 0.9, 1.0, 1.0])
-    for ax in axs[:-1]:
-        ax.tick_params(labelbottom=False)
-    a = axs[0]
-    # the vehicle wide and pale underneath, the target thin, dark and dashed on top:
-    # where the car follows the cycle both stay visible
-    a.plot(t, s["speed_mps"] * 3.6, color=PALETTE[5], lw=2.2, label="vehicle", zorder=2)
-    a.plot(
-        np.concatenate(([t0], t)),
-        np.concatenate(([s["speed_target_mps"][0]], s["speed_target_mps"])) * 3.6,
-        color="#222222",
-        lw=0.7,
-        ls=(0, (4.0, 2.0)),
-        label="cycle (target)",
-        zorder=3,
-    )
-    top = o.summary()["trace"]["top_speed_kmh"]
-    if float(np.max(s["speed_target_mps"])) * 3.6 > top:
-        a.axhline(top, color=PALETTE[1], lw=0.8, ls="--", label=f"top speed {top:.1f} km/h")
-    a.set_ylabel("speed [km/h]")
-    a.set_ylim(bottom=0.0)
-    _headroom(a, 0.22)
-    a.legend(loc="upper left", ncols=3)
-    b = axs[1]
-    _flow(b, t, s["force_shaft_n"] / 1000.0, t0, color=PALETTE[2], lw=0.8)
-    b.axhline(0.0, color="black", lw=0.4)
-    b.set_ylabel("shaft force F_S [kN]")
-    c = axs[2]
-    _flow(
-        c, t, s["shaft_power_w"] / 1000.0, t0, color=PALETTE[2], lw=0.8, label="shaft (wheels) P_S"
-    )
-    _flow(
-        c,
-        t,
-        s["motor_elec_power_w"] / 1000.0,
-        t0,
-        color=PALETTE[1],
-        lw=0.8,
-        label="motor-inverter input (DC) P_m / eta_m",
-    )
-    c.axhline(0.0, color="black", lw=0.4)
-    c.set_ylabel("power [kW]")
-    _headroom(c, 0.22)
-    c.legend(loc="upper left", ncols=2)
-    d = axs[3]
-    _flow(d, t, s["battery_power_w"] / 1000.0, t0, color=PALETTE[3], lw=0.8, label="battery P_B")
-    d.axhline(0.0, color="black", lw=0.4)
-    d.set_ylabel("battery power P_B [kW]", color=PALETTE[3])
-    d.set_xlabel(f"time in the first lap [s]  (lap = {o.cycle.duration_s:g} s)")
-    e = d.twinx()
-    e.spines["right"].set_visible(True)
-    e.grid(False)
-    e.plot(t, s["soc"] * 100.0, color="black", lw=1.0)
-    e.set_ylabel("SOC [%]")
-    for ax in axs:
-        ax.set_xlim(t0, float(t[-1]))
+class _TimeSeriesCanvas:
+    """The time-series figure's frame (figure, five axes, their ticks), built once and
+    redrawn for each run: only the data, limits and labels change between runs.
+
+    Building a figure and its axes' ticks is about a third of drawing one; the
+    cycles' figures share the layout, so each after the first saves that. A
+    redrawn figure is the same drawing a fresh one would be (the tests compare
+    their SVG text).
+    """
+
+    def __init__(self) -> None:
+        self.fig = _new_figure(7.0, "ts", right=0.55, top=0.08, bottom=0.42, hspace=0.1)
+        # not sharex: matplotlib then measures every sibling's tick labels for each
+        # axis it draws (quadratic in panels); the same limits and hidden labels look the same
+        self.axs = list(self.fig.subplots(4, 1, height_ratios=[1.0, 0.9, 1.0, 1.0]))
+        for ax in self.axs[:-1]:
+            ax.tick_params(labelbottom=False)
+        d = self.axs[3]
+        self.twin = d.twinx()
+        self.twin.spines["right"].set_visible(True)
+        self.twin.grid(False)
+        self.axs[0].set_ylabel("speed [km/h]")
+        self.axs[1].set_ylabel("shaft force F_S [kN]")
+        self.axs[2].set_ylabel("power [kW]")
+        d.set_ylabel("battery power P_B [kW]", color=PALETTE[3])
+        self.twin.set_ylabel("SOC [%]")
+
+    def clear(self) -> None:
+        """Remove the previous run's lines and legends; autoscale again."""
+        for ax in [*self.axs, self.twin]:
+            for ln in list(ax.lines):
+                ln.remove()
+            if ax.legend_ is not None:
+                ax.legend_.remove()
+            ax.relim()
+            ax.set_autoscale_on(True)
+
+    def draw(self, sr: ScenarioResult, o: RunOutcome) -> str:
+        self.clear()
+        self.fig._evsim_salt = f"ts-{o.id}"  # type: ignore[attr-defined]
+        s = _first_lap(o)
+        t = s["time_s"]
+        t0 = float(t[0] - s["dt_s"][0])
+        a, b, c, d = self.axs
+        # the vehicle wide and pale underneath, the target thin, dark and dashed on top:
+        # where the car follows the cycle both stay visible
+        a.plot(t, s["speed_mps"] * 3.6, color=PALETTE[5], lw=2.2, label="vehicle", zorder=2)
+        a.plot(
+            np.concatenate(([t0], t)),
+            np.concatenate(([s["speed_target_mps"][0]], s["speed_target_mps"])) * 3.6,
+            color="#222222",
+            lw=0.7,
+            ls=(0, (4.0, 2.0)),
+            label="cycle (target)",
+            zorder=3,
+        )
+        top = o.summary()["trace"]["top_speed_kmh"]
+        if float(np.max(s["speed_target_mps"])) * 3.6 > top:
+            a.axhline(top, color=PALETTE[1], lw=0.8, ls="--", label=f"top speed {top:.1f} km/h")
+        a.autoscale_view()
+        a.set_ylim(bottom=0.0)
+        _headroom(a, 0.22)
+        a.legend(loc="upper left", ncols=3)
+        _flow(b, t, s["force_shaft_n"] / 1000.0, t0, color=PALETTE[2], lw=0.8)
+        b.axhline(0.0, color="black", lw=0.4)
+        _flow(
+            c,
+            t,
+            s["shaft_power_w"] / 1000.0,
+            t0,
+            color=PALETTE[2],
+            lw=0.8,
+            label="shaft (wheels) P_S",
+        )
+        _flow(
+            c,
+            t,
+            s["motor_elec_power_w"] / 1000.0,
+            t0,
+            color=PALETTE[1],
+            lw=0.8,
+            label="motor-inverter input (DC) P_m / eta_m",
+        )
+        c.axhline(0.0, color="black", lw=0.4)
+        c.autoscale_view()
+        _headroom(c, 0.22)
+        c.legend(loc="upper left", ncols=2)
+        _flow(
+            d, t, s["battery_power_w"] / 1000.0, t0, color=PALETTE[3], lw=0.8, label="battery P_B"
+        )
+        d.axhline(0.0, color="black", lw=0.4)
+        d.set_xlabel(f"time in the first lap [s]  (lap = {o.cycle.duration_s:g} s)")
+        self.twin.plot(t, s["soc"] * 100.0, color="black", lw=1.0)
+        for ax in [*self.axs, self.twin]:
+            ax.autoscale_view()
+        for ax in self.axs:
+            ax.set_xlim(t0, float(t[-1]))
+        return _svg(self.fig)
+
+
+def fig_time_series(
+    sr: ScenarioResult, o: RunOutcome, canvas: _TimeSeriesCanvas | None = None
+) -> ReportFigure:
+    """Speed, shaft force, powers, battery power and SOC of a run's first lap.
+
+    ``canvas``: a frame to draw on (shared by the cycles of one report); a new one if None.
+    """
+    svg = (canvas or _TimeSeriesCanvas()).draw(sr, o)
     paper = PAPER_TIME_FIGS.get(o.cycle.name) if _is_paper(sr) else None
     what = (
         f"; evsim's version of the paper's {paper}"
@@ -660,7 +705,7 @@ def fig_time_series(sr: ScenarioResult, o: RunOutcome) -> ReportFigure:
         f"{o.spec.name or o.id}: speed, shaft force, powers, battery power and SOC (first lap)",
         f"First lap: {o.cycle.name}, {o.cycle.duration_s:g} s, {o.cycle.distance_m / 1000:.2f} km, "
         f"{o.result.laps:.2f} laps in the whole run{what}.",
-        _svg(fig),
+        svg,
     )
 
 
@@ -1479,8 +1524,15 @@ def scenario_figures(
     makers: list[tuple[str, Callable[[], ReportFigure | None]]] = [
         ("motor_map", lambda: fig_motor_map(sr)),
     ]
+    canvas: list[_TimeSeriesCanvas] = []  # built on first use, under the report's rc
+
+    def time_series(o: RunOutcome) -> ReportFigure:
+        if not canvas:
+            canvas.append(_TimeSeriesCanvas())
+        return fig_time_series(sr, o, canvas[0])
+
     for o in _cycle_runs(sr):
-        makers.append((f"ts:{o.id}", lambda o=o: fig_time_series(sr, o)))
+        makers.append((f"ts:{o.id}", lambda o=o: time_series(o)))
     makers += [
         ("soc", lambda: fig_soc(sr)),
         ("gear", lambda: fig_gear_ratio(sr)),
