@@ -288,3 +288,31 @@ def test_implausible_summer_heater_is_reported(tmp_path):
     assert isinstance(note, str)
     assert "heating_power_w" in note
     assert "HVAC model" in note
+
+
+def test_real_trips_do_not_drown_in_warnings(two_trips):
+    """The logged trips carry no warning they do not deserve (issue 14, item 4).
+
+    The i3 preset is a road car (no implausible value), the trips stay below its
+    150 km/h top speed, they end with their input without a stop asked for, and
+    TripB37 and TripA22 have no hole longer than the 5 s gap limit.
+    """
+    _, rc, runs, _ = two_trips
+    assert rc == 0
+    for r in runs.values():
+        assert r["warnings"] == [], r["warnings"]
+        assert not [e for e in r["events"] if e["kind"] == "data_gap"]
+
+
+def test_no_bundled_trip_has_a_gap_to_warn_of():
+    """The 20 TUM trips are logged at 1 Hz with no hole over the 5 s limit: no gap warning."""
+    from evsim.inputs.cycles import bundled_trip_names, resolve_cycle
+    from evsim.inputs.trips import MAX_GAP_S
+    from evsim.runs.results import gap_warnings
+
+    names = bundled_trip_names()
+    assert len(names) == 20
+    for name in names:
+        c = resolve_cycle(name)
+        assert float(np.diff(c.time_s).max()) <= MAX_GAP_S, name  # this file's own count
+        assert (c.gaps, gap_warnings(c)) == ((), []), name

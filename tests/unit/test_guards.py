@@ -284,3 +284,23 @@ def test_first_laps_leave_a_long_lap_to_the_run(monkeypatch):
     assert (fl.outcome, fl.laps_run) == (None, 0)
     assert fl.skipped == "not run: 2 lap(s) of 1180 steps are over validate's 2,359 steps"
     assert any("120.0 km/h" in w for w in fl.warnings)  # what the input says without running
+
+
+def test_a_run_prints_each_warning_once(tmp_path, capsys):
+    sc_file = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
+        'overrides = { "vehicle.mass_kg" = 1.2 }\n[stop]\nsoc = [0.2]\n'
+        '[[runs]]\nid = "once"\ncycle = "nedc"\nrepeat = false\n',
+    )
+    out_dir = tmp_path / "out"
+    argv = [str(sc_file), "--out", str(out_dir), "--no-rrd", "--no-pdf", "--no-html", "-q"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("vehicle.mass_kg = 1.2 kg") == 1
+    assert out.count("120.0 km/h") == 1  # the speed beyond the top speed, once
+    assert "cannot reach this input" not in out  # the old second line for the same thing
+    assert out.count("the input ended after") == 1
+    doc = json.loads((out_dir / "results.json").read_text(encoding="utf-8"))
+    assert len(doc["warnings"]) == 1
+    assert len([w for w in doc["runs"][0]["warnings"] if "120.0 km/h" in w]) == 1
