@@ -696,15 +696,17 @@ def _load(args: argparse.Namespace, scenario_file: Path) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
+    # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
+    interactive = sys.stderr.isatty() and not args.quiet
+    say = (lambda s: _echo(s, sys.stderr)) if interactive else (lambda s: None)
+    # the first line before the imports (numba, polars: seconds on a cold start)
+    say(f"evsim {__version__}: {args.scenario}")
     # lazy: a command imports only what it runs (start-up time)
     from evsim.output.artefacts import Staging, check_output_dir
     from evsim.pipeline import run_scenario
     from evsim.runs.results import results_document
 
-    t_start = time.perf_counter()
-    # progress goes to a terminal only: piped or captured, stderr carries nothing but errors
-    interactive = sys.stderr.isatty() and not args.quiet
-    say = (lambda s: _echo(s, sys.stderr)) if interactive else (lambda s: None)
     scenario_file = _scenario_path(args.scenario)
     sc = _load(args, scenario_file)
     out = _out_dir(args, sc, scenario_file)
@@ -720,11 +722,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     # lazy: a command imports only what it runs (start-up time)
     from evsim.runs.runner import preflight
 
-    preflight(sc)  # every file read before the first line is printed
+    say(f"  {sc.title}: checking its inputs (vehicle, cycles, motor maps)")
+    preflight(sc)  # every file read before the first result is printed
     _warm_up_polars()
     # the output folder is locked from here on: a second run on it fails at once
     with Staging(out) as stage:
-        say(f"evsim {__version__}: {sc.title} ({args.scenario})")
+        extra = f" and {len(sc.variations)} variation(s)" if sc.variations else ""
+        say(f"  simulating {len(sc.runs)} run(s){extra}")
         command = (
             "evsim " + " ".join(sys.argv[1:])
             if sys.argv and sys.argv[0].endswith("evsim")
@@ -732,7 +736,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         sr = run_scenario(sc, log=say, command=command)
         t_sim = time.perf_counter() - t_start
-        timings = _write_outputs(args, sc, sr, stage, results_document, say)
+        timings = _write_outputs(
+            args, sc, sr, stage, results_document, say if interactive else None
+        )
         written = stage.commit()
     _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
     return 0
@@ -770,8 +776,9 @@ def _write_outputs(
 ) -> dict[str, float]:
     """Write every requested artefact to the staging folder; return the time of each kind.
 
-    ``say`` (progress on a terminal) hears of each stage as it starts.
+    ``say`` (progress on a terminal; None: none) hears of each stage as it starts.
     """
+    progress = say is not None
     say = say or (lambda s: None)
     want = set(sc.artefacts)
     if args.no_rrd:
@@ -819,12 +826,16 @@ def _write_outputs(
             from evsim.output.report import render_report
 
             say("  making the report: collecting its tables")
+            # the report's stages are told through the timings it records
+            stages = (
+                {"timings": _ReportProgress(say, "html" in want, "pdf" in want)} if progress else {}
+            )
             with stage.writing("the report"):
                 render_report(
                     sr,
                     stage.path("report.html") if "html" in want else None,
                     stage.path("report.pdf") if "pdf" in want else None,
-                    timings=_ReportProgress(say, "html" in want, "pdf" in want),
+                    **stages,
                 )
             timings["report"] = time.perf_counter() - t
         if "rrd" in want:
@@ -951,7 +962,7 @@ def _run_rows(sr: Any) -> list[str]:
     # re-attach each run's warnings below its (possibly wrapped) lines
     body = lines[1:]
     pos = 0
-    indent = " " * (max(len(o.id) for o in sr.runs) + 2) if sr.runs else ""
+    indent = " " * (max(len(headers[0]), *(len(o.id) for o in sr.runs)) + 2)  # the input column
     for r_i, row in enumerate(rows):
         height = max(1, len(textwrap.wrap(row[1], 40)) if len(row[1]) > 40 else 1)
         out += body[pos : pos + height]

@@ -61,9 +61,10 @@ def _kind(node: Node) -> tuple[str, str, str]:
     if isinstance(node, List):
         t, unit, bounds = _kind(node.item)
         if isinstance(node.item, List):  # a grid: list of lists
-            t = f"list of lists of {_kind(node.item.item)[0]}s"
-        else:
-            t = f"list of {t}s"
+            _, unit, bounds = _kind(node.item.item)
+            rows = f"at least {node.min_items} rows of at least {node.item.min_items} values"
+            return (f"list of lists of {_kind(node.item.item)[0]}s", unit, f"{bounds}; {rows}")
+        t = f"list of {t}s"
         size = f"at least {node.min_items} item{'s' if node.min_items > 1 else ''}"
         size = size if node.min_items else ""
         parts = [b for b in (bounds, size) if b]
@@ -212,7 +213,9 @@ def _emit(
         if full in notes:
             lines.append(f"{off}#   {notes[full]}")
         value = None if values is None else values.get(key)
-        if value is not None:
+        if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+            lines += [f"{key} = [", *(f"    {_toml(v)}," for v in value), "]"]  # a grid: by row
+        elif value is not None:
             lines.append(f"{key} = {_toml(value)}")
         else:
             ex = examples.get(full)

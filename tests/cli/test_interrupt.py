@@ -108,7 +108,11 @@ def staged(root: Path, name: str) -> bool:
 
 @pytest.fixture
 def previous(tmp_path: Path) -> Path:
-    """A working folder with the outputs of an earlier run in ``out/``."""
+    """A working folder with the outputs of an earlier run in ``out/``.
+
+    The tests write other scenarios (long.toml, big.toml) into it: with ``--force``,
+    as a folder holding another scenario file's results is otherwise refused.
+    """
     (tmp_path / "quick.toml").write_text(QUICK, encoding="utf-8")
     r = subprocess.run(
         evsim_cmd("quick.toml", "--out", "out", "-q", *NO_EXTRAS),
@@ -148,8 +152,8 @@ def _assert_interrupted(code: int, stderr: str, message: str = INTERRUPTED, stat
     assert "Traceback" not in stderr
     lines = stderr.splitlines()
     assert lines[-1] == message, stderr
-    # everything before the message is progress (the header and one line per run)
-    assert all(ln.startswith(("evsim ", "  run ")) for ln in lines[:-1]), stderr
+    # everything before the message is progress (the header, then indented stage and run lines)
+    assert all(ln.startswith(("evsim ", "  ")) for ln in lines[:-1]), stderr
 
 
 def test_ctrl_c_mid_run_leaves_the_previous_outputs_untouched(previous: Path) -> None:
@@ -161,7 +165,7 @@ def test_ctrl_c_mid_run_leaves_the_previous_outputs_untouched(previous: Path) ->
 
     master, slave = pty.openpty()
     proc = subprocess.Popen(
-        evsim_cmd("long.toml", "--out", "out", *NO_EXTRAS),
+        evsim_cmd("long.toml", "--out", "out", "--force", *NO_EXTRAS),
         cwd=previous,
         stdout=subprocess.PIPE,
         stderr=slave,
@@ -199,7 +203,7 @@ def test_ctrl_c_while_outputs_are_written_leaves_no_partial_files(previous: Path
     (previous / "big.toml").write_text(BIG_SERIES, encoding="utf-8")
     before = tree(previous)
     proc = subprocess.Popen(
-        evsim_cmd("big.toml", "--out", "out", "-q", *NO_EXTRAS),
+        evsim_cmd("big.toml", "--out", "out", "-q", "--force", *NO_EXTRAS),
         cwd=previous,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -219,7 +223,7 @@ def test_sigterm_is_handled_like_ctrl_c(previous: Path) -> None:
     (previous / "big.toml").write_text(BIG_SERIES, encoding="utf-8")
     before = tree(previous)
     proc = subprocess.Popen(
-        evsim_cmd("big.toml", "--out", "out", "-q", *NO_EXTRAS),
+        evsim_cmd("big.toml", "--out", "out", "-q", "--force", *NO_EXTRAS),
         cwd=previous,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
