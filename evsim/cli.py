@@ -607,19 +607,25 @@ def cmd_view(target: Path) -> int:
 
 
 def _scenario_path(arg: Path) -> Path:
-    """A scenario file, or the name of a bundled one (``evsim paper_e2o`` from any folder)."""
+    """A scenario file, or the name of a bundled scenario (``evsim paper_e2o`` from any
+    folder) or of a bundled cycle (``evsim nedc``: a first look, as ``evsim CYCLE.csv``)."""
     if arg.exists() or arg.suffix or len(arg.parts) > 1:
         return arg
 
     bundled = data_dir("scenarios") / f"{arg.name}.toml"
     if bundled.is_file():
         return bundled
+    cycle = data_dir("cycles") / f"{arg.name}.csv"  # 'evsim nedc': a first look at a cycle
+    if cycle.is_file():
+        return cycle
     names = sorted(q.stem for q in data_dir("scenarios").glob("*.toml"))
 
     raise InputError(
-        f"no scenario file or bundled scenario of that name{did_you_mean(arg.name, names)}",
+        "no scenario file, bundled scenario or bundled cycle of that name"
+        + did_you_mean(arg.name, [*names, *(q.stem for q in data_dir("cycles").glob("*.csv"))]),
         file=arg,
-        expected=f"a path to a .toml file or one of {', '.join(names)}",
+        expected=f"a path to a .toml or cycle .csv file, one of {', '.join(names)}, "
+        "or a bundled cycle (evsim cycles)",
     )
 
 
