@@ -920,12 +920,16 @@ def _series_view(
             ]
         if fields:
             overrides[path] = rr.SeriesLines.from_fields(**fields)
+    drawn = sum(len(chosen) for _, chosen in by_entity.values()) + len(extra)
     return rrb.TimeSeriesView(
         name=title,
         origin="/",
         contents=[*by_entity, *extra],
         overrides=overrides or None,
         axis_x=axis,
+        # one series: the title names it, and a legend would list the entity's hidden
+        # series over the data (the viewer lists every series of an entity)
+        plot_legend=rrb.PlotLegend(visible=False) if drawn == 1 else None,
     )
 
 
