@@ -114,6 +114,9 @@ def test_vehicles_lists_the_bundled_vehicles_and_maps(capsys: pytest.CaptureFixt
 # ------------------------------------------------------------------ evsim init
 
 
+_HEADER = re.compile(r"^(# )?\[[a-z_.0-9]+\]")  # a table header, live or commented out
+
+
 @pytest.mark.parametrize("preset", ["e2o", "bmw_i3_60ah"])
 def test_the_starter_vehicle_is_the_preset_with_every_key_present(
     tmp_path: Path, preset: str
@@ -127,7 +130,7 @@ def test_the_starter_vehicle_is_the_preset_with_every_key_present(
         header = f"[{'.'.join(tables)}]"
         start = next(i for i, ln in enumerate(lines) if ln.lstrip("# ").startswith(header))
         block = lines[start + 1 :]
-        end = next((i for i, ln in enumerate(block) if ln.lstrip("# ").startswith("[")), len(block))
+        end = next((i for i, ln in enumerate(block) if _HEADER.match(ln)), len(block))
         where = [i for i, ln in enumerate(block[:end]) if re.match(rf"^(# )?{key} =", ln)]
         assert where, f"{path} missing from the starter vehicle"
         comment = " ".join(block[max(0, where[0] - 2) : where[0]])  # the lines above say what
@@ -214,6 +217,15 @@ def test_a_cycle_file_runs_directly_on_a_preset(
     assert doc["vehicle"]["name"] == "BMW i3 (60 Ah)"
 
 
+def test_a_bundled_cycle_is_runnable_by_name(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli._scenario_path(Path("nedc")) == data_dir("cycles") / "nedc.csv"
+    assert cli._scenario_path(Path("paper_e2o")) == data_dir("scenarios") / "paper_e2o.toml"
+    assert cli.main(["nedcc", *NO_EXTRAS]) == 2
+    line = _one_error(capsys)
+    assert "no scenario file, bundled scenario or bundled cycle of that name" in line
+    assert 'did you mean "nedc"' in line
+
+
 def test_vehicle_option_needs_a_cycle_file(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main([str(CORPUS / "scenarios" / "ok.toml"), "--vehicle", "e2o", *NO_EXTRAS]) == 2
     assert "--vehicle drives a cycle file" in _one_error(capsys)
@@ -243,6 +255,20 @@ def test_another_scenario_files_outputs_need_force(
     doc = json.loads((tmp_path / "out" / "results.json").read_text("utf-8"))
     assert doc["scenario"]["file"] == str(copy.resolve())
     assert cli.main([str(copy), "--out", "out", "-q", *NO_EXTRAS]) == 0  # same file again: fine
+    capsys.readouterr()
+
+    # a project folder copied (or moved) whole keeps its outputs: the same file name and
+    # bytes, or the recorded file gone
+    shutil.copytree(tmp_path, tmp_path / "moved", ignore=shutil.ignore_patterns("moved"))
+    moved = tmp_path / "moved"
+    assert cli.main([str(moved / "copy.toml"), "--out", str(moved / "out"), "-q", *NO_EXTRAS]) == 0
+    # ... but a same-named file elsewhere with other content, its original still there, is not
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    shutil.copytree(tmp_path / "out", other / "out")
+    (other / "copy.toml").write_text(text.replace('name = "ok"', 'name = "ok"\ntitle = "x"'))
+    assert cli.main([str(other / "copy.toml"), "--out", str(other / "out"), "-q", *NO_EXTRAS]) == 2
+    assert str(copy.resolve()) in _one_error(capsys)
 
 
 # ------------------------------------------------------------------ evsim schema
