@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim.errors import MapError, ScenarioError, did_you_mean
-from evsim.inputs.motor_maps import grid_row, read_map_csv, resolve_map
+from evsim.inputs.motor_maps import grid_row, is_map_name, read_map_csv, resolve_map
 from evsim.inputs.spec import (
     MAX_NESTING,
     Bool,
@@ -847,6 +847,24 @@ def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> N
     )
 
 
+def _scenario_relative_map(
+    overrides: dict[str, Any] | None, base_dir: Path | None
+) -> dict[str, Any] | None:
+    """Overrides with a relative ``motor.map`` path made absolute from ``base_dir``.
+
+    A map path written in a scenario's overrides is relative to the scenario (the
+    file it is written in), as a map path in a vehicle file is relative to that file;
+    a bundled map's name stays a name.
+    """
+    value = (overrides or {}).get("motor.map")
+    if base_dir is None or not isinstance(value, str) or not value or is_map_name(value):
+        return overrides
+    mp = Path(value).expanduser()
+    if mp.is_absolute():
+        return overrides
+    return {**(overrides or {}), "motor.map": str(base_dir / mp)}
+
+
 def load_vehicle(
     spec: str | Path = "e2o",
     overrides: dict[str, Any] | None = None,
@@ -862,6 +880,7 @@ def load_vehicle(
         else spec
     )
     data = load_vehicle_data(path)
+    overrides = _scenario_relative_map(overrides, base_dir)
     if overrides:
         data = apply_overrides(
             data, overrides, file=file or str(path), key_prefix=f"{key}.overrides"

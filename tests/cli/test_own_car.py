@@ -52,6 +52,15 @@ def test_a_copied_bundled_vehicle_runs_from_any_folder(tmp_path: Path) -> None:
     assert load_vehicle("e2o").motor.map_file == str(E2O_MAP)
 
 
+def test_a_map_path_in_a_scenarios_overrides_is_relative_to_the_scenario(tmp_path: Path) -> None:
+    (tmp_path / "maps").mkdir()
+    shutil.copy(E2O_MAP, tmp_path / "maps" / "mine.csv")
+    v = load_vehicle("e2o", {"motor.map": "maps/mine.csv"}, base_dir=tmp_path)
+    assert v.motor.map_file == str(tmp_path / "maps" / "mine.csv")
+    v = load_vehicle("e2o", {"motor.map": "bmw_i3_psm"}, base_dir=tmp_path)  # a name stays one
+    assert v.motor.map_file == str((data_dir("motors") / "bmw_i3_psm.csv").resolve())
+
+
 def _vehicle_with_map(tmp_path: Path, value: str) -> Path:
     text = (data_dir("vehicles") / "e2o.toml").read_text("utf-8")
     text = text.replace('map = "e2o_asm"', f'map = "{value}"', 1)
