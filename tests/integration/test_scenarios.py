@@ -8,10 +8,10 @@ Each ``scenarios/*.toml`` runs as ``python -m evsim FILE --out TMP --no-rrd --no
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import os
 from pathlib import Path
 
+import evsim_process
 import numpy as np
 import polars as pl
 import pytest
@@ -29,24 +29,13 @@ def test_the_paper_scenario_is_bundled():
 @pytest.fixture(scope="module", params=SCENARIOS, ids=lambda p: p.stem)
 def scenario_out(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(request.param.stem) / "out"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "evsim",
-            str(request.param),
-            "--out",
-            str(out),
-            "--no-rrd",
-            "--no-pdf",
-            "--no-html",
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
+    # forked from a warm process (tests/evsim_process.py): python -m evsim without its imports
+    proc = evsim_process.run_evsim(
+        out.parent,
+        str(request.param),
+        *("--out", str(out), "--no-rrd", "--no-pdf", "--no-html", "-q"),
+        env=dict(os.environ),
         timeout=300,
-        check=False,
-        cwd=out.parent,
     )
     return request.param, out, proc
 
@@ -90,12 +79,6 @@ def test_scenario_time_series_hold_the_invariants(scenario_out):
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_scenario_validates(path):
-    proc = subprocess.run(
-        [sys.executable, "-m", "evsim", "validate", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    proc = evsim_process.run_evsim(REPO, "validate", str(path), env=dict(os.environ), timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "valid scenario" in proc.stdout
