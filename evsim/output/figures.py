@@ -17,7 +17,18 @@ Choices that keep the report small and fast:
 * a fixed ``svg.hashsalt`` per figure and no date: identical inputs give
   byte-identical SVGs, and element ids are unique across the inline figures of
   one HTML page;
-* nothing is rasterised.
+* nothing is rasterised;
+* the cycles' time-series figures share one frame (:class:`_TimeSeriesCanvas`:
+  figure, axes and ticks built once, only the data redrawn), whose SVG is byte
+  for byte a fresh figure's.
+
+What a reader sees (issue 14.10, checked on the rendered pages): every run has
+one colour in every figure (:func:`run_colour`, :data:`RUN_COLOURS`), legends
+have a frame and sit in head room above the data or below the axes, the
+cycle's target is drawn dashed on top of the wider vehicle line, and labels
+are whole (Table III's on two lines). Only a scenario that reproduces the
+paper (:func:`is_paper`) gets the paper's words ("paper's range", its figure
+numbers); a legend entry appears only for what is drawn.
 
 Logged trips (runs with a measured log) also get the validation figures
 (:func:`validation_figures`). These are a parity plot of simulated against measured pack

@@ -17,6 +17,14 @@ unescaped unless the template marks it as code) in Typst.
 Deviations are coloured by one rule in both outputs (:func:`tolerance_class`):
 |dev| <= 1 % green, <= 5 % amber, above red.
 
+The report fits its scenario (:func:`_refs`): reference and deviation columns,
+the deviation legend and the paper's section names ("Table II", "Claims of the
+paper", "Assumptions where the paper is silent") appear only where the scenario
+has references, claims or reproduces the paper; a user's own scenario gets
+"Driving range", "Assumptions and modelling choices" and no empty column. The
+claims are shown and counted by ``source``: the paper's apart from evsim's
+inferences.
+
 A scenario with runs of logged trips (``measured`` in ``results.json``) gets a
 section "Validation against measured trips" (:func:`_validation`): a table per
 trip run, summary lines by HVAC mode and season, and the figures of
