@@ -25,6 +25,7 @@ the cache.
 
 from __future__ import annotations
 
+import inspect
 import os
 import shutil
 import subprocess
@@ -48,8 +49,27 @@ for argv in (["check"], ["paper_e2o", "--out", out, "--no-rrd", "--no-pdf", "-q"
 """
 
 
+#: Runtime dependencies the first session does not import (the recording, the PDF).
+_NOT_FOR_THE_SESSION = ("rerun-sdk", "typst")
+
+
 class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
     PLUGIN_NAME = "custom"
+
+    def dependencies(self) -> list[str]:
+        """evsim's own dependencies in the build environment, for a standard wheel only.
+
+        hatchling asks the same question for an editable install, which compiles
+        nothing here; its PEP 517 entry point is then on the stack, and the build
+        environment stays as small as before.
+        """
+        if any(f.function == "get_requires_for_build_editable" for f in inspect.stack()):
+            return []
+        return [
+            d
+            for d in self.metadata.core.dependencies
+            if not d.lower().startswith(_NOT_FOR_THE_SESSION)
+        ]
 
     def initialize(self, version: str, build_data: dict[str, Any]) -> None:
         self._scratch: str | None = None
