@@ -172,7 +172,7 @@ def run_cost(
     if spec.max_time_s and dur > 0:
         bounds.append(
             (
-                math.ceil(spec.max_time_s / dur),
+                _ceil(spec.max_time_s / dur),
                 "stop.time_s",
                 f"stop.time_s = {spec.max_time_s:g} s at {dur:g} s a lap",
             )
@@ -180,7 +180,7 @@ def run_cost(
     if spec.max_distance_km and lap_m > 0:
         bounds.append(
             (
-                math.ceil(spec.max_distance_km * 1000.0 / lap_m),
+                _ceil(spec.max_distance_km * 1000.0 / lap_m),
                 "stop.distance_km",
                 f"stop.distance_km = {spec.max_distance_km:g} at {lap_m / 1000:.3g} km a lap",
             )
@@ -194,6 +194,11 @@ def run_cost(
     if math.isinf(best[0]):  # no stop it can reach: the engine says so after the first lap
         return cost(1.0, "stop", "the first lap")
     return cost(*best)
+
+
+def _ceil(laps: float) -> float:
+    """Whole laps; inf stays inf (a lap of 1e-320 m: math.ceil raises on it)."""
+    return float(math.ceil(laps)) if math.isfinite(laps) else math.inf
 
 
 def _within(c: RunCost, settings: RunSettings, budget_bytes: float) -> bool:

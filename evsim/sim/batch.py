@@ -923,6 +923,9 @@ class _ChunkLap:
         out["capacity_c"] = self.cap
         out["lap_duration_s"] = np.full(nv, self.dur)
         out["lap_charge_c"] = self.q_lap
+        # the lap's steps over the pack's limit, whatever the stop (a lap whose braking returns
+        # energy the pack never delivered may even seem to draw no net charge)
+        out["lap_over_battery_steps"] = self.lap["over_battery"].astype(np.int64)
         out["cells"] = np.full(nv, self.m, dtype=np.int64)
         return out
 
@@ -1363,7 +1366,7 @@ def _battery_limited(
     lap sums do not keep, so those variants (rare: their results are flagged
     as not those of the drive) are run step by step.
     """
-    steps = raw.get("over_battery_steps")
+    steps = raw.get("lap_over_battery_steps", raw.get("over_battery_steps"))
     if steps is None:
         return
     done = np.asarray(raw.get("full_pack_steps", np.zeros_like(steps))) > 0  # re-run already

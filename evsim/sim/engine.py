@@ -667,8 +667,11 @@ class _Walk:
         if math.isfinite(s.max_distance_m) and st.d > 0.0:
             laps.append((s.max_distance_m - st.d) / st.d)
         drawn = self.veh.battery.initial_soc - st.soc
-        if self.pending and drawn > 0.0:
-            laps.append((st.soc - self.pending[-1].soc) / drawn)
+        if drawn > 0.0:
+            # the lowest threshold, or an empty pack, which ends any run (a distance stop a lap
+            # of 1e-320 m never reaches is still bounded by the charge it draws)
+            lowest = self.pending[-1].soc if self.pending else 0.0
+            laps.append((st.soc - lowest) / drawn)
         more = max(min(laps), 0.0)
         if math.isinf(more):  # no stop it makes progress to: check_reachable's verdict
             return

@@ -169,6 +169,12 @@ def _fmt(x: Any, spec: str = ".2f") -> str:
     return format(x, spec)
 
 
+def _study_key(sc: Scenario, spec: dict[str, Any], leaf: str) -> str:
+    """The key path of ``spec``'s ``leaf`` in the scenario file, e.g. ``studies[0].record``."""
+    i = next((i for i, st in enumerate(sc.studies) if st is spec), None)
+    return leaf if i is None else f"studies[{i}].{leaf}"
+
+
 def _write_parquet(df: pl.DataFrame, path: Path) -> None:
     """As evsim.output.tables.write_parquet (byte-identical files for identical inputs)."""
     df.write_parquet(path, compression="zstd", statistics=False, row_group_size=max(df.height, 1))
@@ -395,9 +401,12 @@ class SweepStudy:
     ) -> list[dict[str, Any]]:
         """Each parameter's range at its low and high value, ranked by swing (largest first).
 
-        At the study's ``threshold``, or the first one the runs report.
+        At the study's ``threshold``, or the first one the runs report; none for
+        runs that report no range (a distance or time stop without a SOC threshold).
         """
         thr = self.spec["threshold"]
+        if f"range_{thr}_km" not in df.columns and not labels:
+            return []
         col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
         bars = []
         for p in params:
@@ -442,7 +451,7 @@ class SweepStudy:
                     raise ScenarioError(
                         f"study {self.name!r}: record index {r} beyond its {n_main} variants",
                         file=sc.file,
-                        key="record",
+                        key=_study_key(sc, self.spec, "record"),
                         value=r,
                         expected=f"0 .. {n_main - 1}",
                     )
@@ -863,7 +872,7 @@ class CalibrationStudy:
             raise ScenarioError(
                 f"study {self.name!r}: no targets",
                 file=sc.file,
-                key="targets",
+                key=_study_key(sc, self.spec, "targets"),
                 expected="references on the runs, variations with references, or targets = [...]",
             )
         freep = {p.path for p in free}

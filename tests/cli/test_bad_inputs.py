@@ -463,6 +463,389 @@ CASES = [
         "got 0.001",
         "at most 10000000 samples",
     ),
+    # --- hostile-but-fair inputs of issue 16's second round (each one value broken)
+    run(
+        "constant_duration_negative",
+        "scenarios/constant_duration_negative.toml",
+        "runs[0].constant.duration_s",
+        "got -100.0",
+        "expected a number [s] >",
+    ),
+    run(
+        "constant_speed_zero",
+        "scenarios/constant_speed_zero.toml",
+        "runs[0].constant.speed_kmh",
+        "got 0.0",
+        "expected a number [km/h] >",
+    ),
+    run(
+        "cost_speed_subnormal_big_pack",
+        "scenarios/cost_speed_subnormal_big_pack.toml",
+        "runs[0] (base)",
+        "stop",
+        "about 1.1e+11 steps",
+        "the limit is 50000000 steps",
+        "expected a nearer stop (laps,",
+    ),
+    run(
+        "cycle_dt_tiny",
+        "scenarios/cycle_dt_tiny.toml",
+        "runs[0] (base)",
+        "input",
+        "got 'dt_tiny'",
+        "expected samples at least a",
+    ),
+    run(
+        "cycle_dup_header",
+        "scenarios/cycle_dup_header.toml",
+        "runs[0] (base).cycle",
+        "cycles/dup_header.csv",
+        "expected each column once",
+    ),
+    run(
+        "cycle_grade_nan",
+        "scenarios/cycle_grade_nan.toml",
+        "runs[0] (base).cycle",
+        "cycles/grade_nan.csv",
+        "got 'nan'",
+        "expected a finite number (nan",
+    ),
+    run(
+        "cycle_nul_byte",
+        "scenarios/cycle_nul_byte.toml",
+        "runs[0] (base).cycle",
+        "cycles/nul_byte.csv",
+        "expected a UTF-8 text CSV",
+    ),
+    run(
+        "cycle_time_huge",
+        "scenarios/cycle_time_huge.toml",
+        "runs[0] (base).cycle",
+        "cycles/time_huge.csv",
+        "got '1e15'",
+        "expected a step of at",
+    ),
+    run(
+        "dt_nan",
+        "scenarios/dt_nan.toml",
+        "runs[0].dt_s",
+        "got nan",
+        "expected a number [s] >=",
+    ),
+    run(
+        "dt_zero",
+        "scenarios/dt_zero.toml",
+        "runs[0].dt_s",
+        "got 0.0",
+        "expected a number [s] >=",
+    ),
+    run(
+        "event_set_empty",
+        "scenarios/event_set_empty.toml",
+        "runs[0].events[0].set",
+        "expected slope_pct, payload_kg or auxiliary_w",
+    ),
+    run(
+        "event_time_inf",
+        "scenarios/event_time_inf.toml",
+        "runs[0].events[0].at_time_s",
+        "got inf",
+        "expected a number [s] >=",
+    ),
+    run(
+        "event_time_negative",
+        "scenarios/event_time_negative.toml",
+        "runs[0].events[0].at_time_s",
+        "got -5.0",
+        "expected a number [s] >=",
+    ),
+    run(
+        "map_extra_column",
+        "vehicles/map_extra_column.toml",
+        "motor.map",
+        "maps/extra_column.csv",
+        "got 'speed_rpm,torque_nm,efficiency,note'",
+        "expected speed_rpm,torque_nm,efficiency",
+    ),
+    run(
+        "map_header_only",
+        "vehicles/map_header_only.toml",
+        "motor.map",
+        "maps/header_only.csv",
+        "expected at least a 2",
+    ),
+    run(
+        "map_inf",
+        "vehicles/map_inf.toml",
+        "motor.map",
+        "maps/inf.csv",
+        "got 'inf'",
+        "expected a finite number (nan",
+    ),
+    run(
+        "map_one_torque",
+        "vehicles/map_one_torque.toml",
+        "motor.map",
+        "maps/one_torque.csv",
+        "expected at least 2 speeds",
+    ),
+    run(
+        "name_nul",
+        "scenarios/name_nul.toml",
+        "scenario.name",
+        "got 'a\\x00b'",
+        "expected e.g. paper_e2o",
+    ),
+    run(
+        "override_unknown_path",
+        "scenarios/override_unknown_path.toml",
+        "runs[0].overrides.vehicle.nope",
+        "expected a vehicle parameter path",
+    ),
+    run(
+        "payload_negative_huge",
+        "scenarios/payload_negative_huge.toml",
+        "loads.payload_kg",
+        "got -1e+300",
+        "expected a number [kg] >=",
+    ),
+    run(
+        "slope_nan",
+        "scenarios/slope_nan.toml",
+        "road.slope_pct",
+        "got nan",
+        "expected a number [%] >=",
+    ),
+    run(
+        "soc_empty",
+        "scenarios/soc_empty.toml",
+        "stop.soc",
+        "got []",
+        "expected a list of at",
+    ),
+    run(
+        "stop_distance_inf",
+        "scenarios/stop_distance_inf.toml",
+        "stop.distance_km",
+        "got inf",
+        "expected a number [km] >",
+    ),
+    run(
+        "stop_distance_nan",
+        "scenarios/stop_distance_nan.toml",
+        "stop.distance_km",
+        "got nan",
+        "expected a number [km] >",
+    ),
+    run(
+        "stop_distance_negative",
+        "scenarios/stop_distance_negative.toml",
+        "stop.distance_km",
+        "got -1.0",
+        "expected a number [km] >",
+    ),
+    run(
+        "stop_laps_zero",
+        "scenarios/stop_laps_zero.toml",
+        "stop.laps",
+        "got 0",
+        "expected an integer >= 1",
+    ),
+    run(
+        "study_calibration_no_targets",
+        "scenarios/study_calibration_no_targets.toml",
+        "studies[0].targets",
+        "expected references on the runs,",
+    ),
+    run(
+        "study_oat_mass_zero",
+        "scenarios/study_oat_mass_zero.toml",
+        "studies[0].parameters[0].values",
+        "got 0.0",
+        "expected a number [kg] >",
+    ),
+    run(
+        "study_path_twice",
+        "scenarios/study_path_twice.toml",
+        "studies[0].parameters[1].path",
+        "got 'vehicle.mass_kg'",
+        "expected each path once",
+    ),
+    run(
+        "study_random_bounds_reversed",
+        "scenarios/study_random_bounds_reversed.toml",
+        "studies[0].parameters[0]",
+        "got (1100.0, 900.0)",
+        "expected low < high",
+    ),
+    run(
+        "study_random_zero_samples",
+        "scenarios/study_random_zero_samples.toml",
+        "studies[0].samples",
+        "got 0",
+        "expected an integer >= 1",
+    ),
+    run(
+        "study_record_out_of_range",
+        "scenarios/study_record_out_of_range.toml",
+        "studies[0].record",
+        "got 99",
+        "expected 0 .. 4",
+    ),
+    run(
+        "variation_unknown_run",
+        "scenarios/variation_unknown_run.toml",
+        "variations[0].runs[0]",
+        "got 'nope'",
+        "expected one of base",
+    ),
+    run(
+        "vehicle_air_density_negative",
+        "vehicles/air_density_negative.toml",
+        "environment.air_density_kgpm3",
+        "got -1.2",
+        "expected a number [kg/m^3] >",
+    ),
+    run(
+        "vehicle_auxiliary_huge",
+        "vehicles/auxiliary_huge.toml",
+        "auxiliary.power_w",
+        "got 1e+300",
+        "expected a number [W] >=",
+    ),
+    run(
+        "vehicle_bearing_huge",
+        "vehicles/bearing_huge.toml",
+        "tyres.bearing_k_b",
+        "got 1e+300",
+        "expected a number >= 0",
+    ),
+    run(
+        "vehicle_capacity_zero",
+        "vehicles/capacity_zero.toml",
+        "battery.capacity_ah",
+        "got 0.0",
+        "expected a number [Ah] >",
+    ),
+    run(
+        "vehicle_drag_negative",
+        "vehicles/drag_negative.toml",
+        "vehicle.drag_coefficient",
+        "got -0.3",
+        "expected a number > 0",
+    ),
+    run(
+        "vehicle_gravity_zero",
+        "vehicles/gravity_zero.toml",
+        "environment.gravity_mps2",
+        "got 0.0",
+        "expected a number [m/s^2] >",
+    ),
+    run(
+        "vehicle_initial_soc_above_1",
+        "vehicles/initial_soc_above_1.toml",
+        "battery.initial_soc",
+        "got 1.5",
+        "expected a number > 0",
+    ),
+    run(
+        "vehicle_mass_bool",
+        "vehicles/mass_bool.toml",
+        "vehicle.mass_kg",
+        "got True",
+        "expected a number [kg] >",
+    ),
+    run(
+        "vehicle_mass_inf",
+        "vehicles/mass_inf.toml",
+        "vehicle.mass_kg",
+        "got inf",
+        "expected a number [kg] >",
+    ),
+    run(
+        "vehicle_mass_nan",
+        "vehicles/mass_nan.toml",
+        "vehicle.mass_kg",
+        "got nan",
+        "expected a number [kg] >",
+    ),
+    run(
+        "vehicle_ocv_one_point",
+        "vehicles/ocv_one_point.toml",
+        "battery.ocv_table.soc",
+        "got [0.5]",
+        "expected a list of at",
+    ),
+    run(
+        "vehicle_ocv_unsorted",
+        "vehicles/ocv_unsorted.toml",
+        "battery.ocv_table.soc[2]",
+        "got 0.5",
+        "expected a value > 1",
+    ),
+    run(
+        "vehicle_regen_fraction_2",
+        "vehicles/regen_fraction_2.toml",
+        "regen.fraction",
+        "got 2.0",
+        "expected a number >= 0",
+    ),
+    run(
+        "vehicle_resistance_negative",
+        "vehicles/resistance_negative.toml",
+        "battery.resistance_ohm",
+        "got -0.008",
+        "expected a number [ohm] >=",
+    ),
+    run(
+        "vehicle_rolling_negative",
+        "vehicles/rolling_negative.toml",
+        "tyres.rolling_f0",
+        "got -0.5",
+        "expected a number >= 0",
+    ),
+    run(
+        "vehicle_rotating_factor_half",
+        "vehicles/rotating_factor_half.toml",
+        "vehicle.rotating_mass_factor",
+        "got 0.5",
+        "expected a number >= 1",
+    ),
+    run(
+        "vehicle_speed_max_inf",
+        "vehicles/speed_max_inf.toml",
+        "motor.speed_max_rpm",
+        "got inf",
+        "expected a number [rpm] >",
+    ),
+    run(
+        "vehicle_torque_zero",
+        "vehicles/torque_zero.toml",
+        "motor.torque_max_nm",
+        "got 0.0",
+        "expected a number [N m]",
+    ),
+    run(
+        "vehicle_tyre_size_rim_zero",
+        "vehicles/tyre_size_rim_zero.toml",
+        "tyres.size",
+        "got '999/99 R0'",
+        "expected e.g. '155/70 R13'",
+    ),
+    run(
+        "vehicle_voltage_zero",
+        "vehicles/voltage_zero.toml",
+        "battery.open_circuit_voltage_v",
+        "got 0.0",
+        "expected a number [V] >",
+    ),
+    run(
+        "vehicle_wind_huge",
+        "vehicles/wind_huge.toml",
+        "environment.wind_mps",
+        "got 1000000.0",
+        "expected a number [m/s] >=",
+    ),
     # --- missing, empty, binary, huge files
     run("scenario_missing", "missing.toml", "scenario file not found", args=("missing.toml",)),
     run("scenario_is_folder", "scenarios", "is a folder", args=("scenarios", *NO_EXTRAS)),
@@ -976,6 +1359,43 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert snapshot(corpus) == before, "the failed run wrote or changed files"
 
 
+#: cases that set an environment variable: (scenario, variables, fragments)
+ENV_CASES = [
+    (
+        "env_study_steps_abc",
+        {"EVSIM_STUDY_MAX_STEPS": "abc"},
+        ("EVSIM_STUDY_MAX_STEPS", "not a positive number of steps", "got 'abc'", "expected e.g."),
+    ),
+    (
+        "env_memory_budget_tiny",
+        {"EVSIM_MEMORY_BUDGET_GB": "1e-300"},
+        (
+            "scenarios/env_memory_budget_tiny.toml",
+            "the budget is 1e-300 GB",
+            "EVSIM_MEMORY_BUDGET_GB=1e-300",
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize(("name", "env", "fragments"), ENV_CASES, ids=[c[0] for c in ENV_CASES])
+def test_a_bad_environment_variable_exits_2_with_one_line_and_writes_nothing(
+    corpus: Path, name: str, env: dict[str, str], fragments: tuple[str, ...]
+) -> None:
+    before = snapshot(corpus)
+    whole = {k: v for k, v in os.environ.items() if k != "EVSIM_DEBUG"} | env
+    r = evsim_process.run_evsim(
+        corpus, f"scenarios/{name}.toml", "--out", "out", *NO_EXTRAS, env=whole
+    )
+    assert r.returncode == 2, f"exit {r.returncode}\n{r.stderr}"
+    assert "Traceback" not in r.stderr + r.stdout
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1, r.stderr
+    missing = [f for f in fragments if f not in lines[0]]
+    assert not missing, f"message lacks {missing}:\n{lines[0]}"
+    assert snapshot(corpus) == before
+
+
 @pytest.mark.parametrize("name", ["map_not_csv", "cycle_not_csv", "vehicle_not_toml"])
 def test_a_file_not_of_our_formats_is_not_quoted(corpus: Path, name: str) -> None:
     """A scenario may name any file (``/etc/shadow``): its error locates, never echoes, it."""
@@ -1018,7 +1438,7 @@ def test_the_base_files_are_valid(corpus: Path) -> None:
 def test_every_corpus_file_is_used_by_a_case() -> None:
     """No orphans: every scenario is run by a case, every other file is named by one."""
     argv = {a for param in CASES for a in param.values[0]}
-    ids = {param.id for param in CASES}
+    ids = {param.id for param in CASES} | {name for name, _, _ in ENV_CASES}
     scenarios = sorted((CORPUS / "scenarios").glob("*.toml"))
     unused = [p.name for p in scenarios if p.stem not in ids and f"scenarios/{p.name}" not in argv]
     assert unused == [], "scenarios no case runs"

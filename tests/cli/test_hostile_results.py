@@ -141,3 +141,45 @@ def test_variation_values_that_round_alike_get_their_own_runs(corpus: Path) -> N
         "base_drivetrain.gear_ratio=10.5.parquet",
         "base_drivetrain.gear_ratio=10.5000001.parquet",
     ]
+
+
+def test_a_1e300_kg_car_draws_the_pack_limit_and_recovers_nothing_it_never_had(
+    corpus: Path,
+) -> None:
+    """It once got -17,956 Wh/km: braking returned kinetic energy the pack never delivered."""
+    run = run_ok(corpus, "mass_1e300")["runs"][0]
+    # the pack's limit U0^2/(4R) = 53.6^2 / 0.032 W while it accelerates and cruises (15 s of
+    # each 20 s lap of 83.3 m), nothing back from braking: 89.78 kW * 15 s / 83.3 m
+    expected = 53.6**2 / 0.032 * 15.0 / 3600.0 / (250.0 / 3.0 / 1000.0)  # 4489.0 Wh/km
+    assert run["energy_wh_per_km"] == pytest.approx(expected, rel=1e-9)
+    assert any("battery can deliver" in w for w in run["warnings"])
+
+
+def test_a_map_zero_beyond_the_envelope_is_never_a_lossless_drive(corpus: Path) -> None:
+    run = run_ok(corpus, "map_zero_beyond")["runs"][0]
+    # 0 -> 50 km/h in 2 s demands far more than 60 N m: the map's 0 there is read at the envelope
+    assert run["flags"]["outside_map_steps"] == 1
+    assert run["flags"]["over_torque_steps"] == 1
+    series = pl.read_parquet(corpus / "out" / "timeseries" / "base.parquet")
+    first = series.row(0, named=True)
+    assert first["outside_map"]
+    assert 0.18 < first["motor_efficiency"] < 0.8  # between the 30 and 60 N m rows at T_max(n)
+    assert first["motor_elec_power_w"] == pytest.approx(
+        first["motor_mech_power_w"] / first["motor_efficiency"], rel=1e-12
+    )
+
+
+def test_a_study_of_a_run_without_a_range_is_a_result(corpus: Path) -> None:
+    doc = run_ok(corpus, "study_distance_stop")
+    table = pl.read_parquet(corpus / "out" / "studies" / "o.parquet")
+    assert sorted(table["vehicle.mass_kg"].unique().to_list())[:1] == [900.0]
+    assert doc["runs"][0]["stop_reason"] == "distance 1 km"
+
+
+def test_a_study_variant_of_1e300_kg_gets_the_engines_result(corpus: Path) -> None:
+    run_ok(corpus, "study_mass_1e300")
+    table = pl.read_parquet(corpus / "out" / "studies" / "o.parquet")
+    heavy = table.filter((pl.col("vehicle.mass_kg") == 1e300) & (pl.col("role") == "oat"))
+    assert heavy["stop_reason"].to_list() == ["lowest SOC threshold"]
+    assert heavy["energy_wh_per_km"][0] > 0.0
+    assert heavy["over_battery_steps"][0] > 0

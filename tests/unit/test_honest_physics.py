@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from evsim.inputs.vehicle import MIN_EFFICIENCY, load_vehicle
 from evsim.model.components import Regen, Vehicle
 from evsim.physics.motor import EFFICIENCY_FLOOR, electrical_power_w
+from evsim.sim.batch import run_batch
 from evsim.sim.engine import RunResult, RunSettings, StepParams, Trace, run_steps, simulate
 
 CORPUS = Path(__file__).resolve().parents[1] / "data" / "bad_inputs"
@@ -200,3 +201,22 @@ def test_an_efficiency_of_zero_is_never_priced_as_a_lossless_drive() -> None:
     assert electrical_power_w(1000.0, 0.5) == 2000.0
     assert electrical_power_w(0.0, 0.0) == 0.0  # no shaft power costs nothing
     assert electrical_power_w(-1000.0, 0.0) == 0.0  # recuperation at eta 0 returns nothing
+
+
+def test_the_batch_gives_a_battery_limited_variant_the_engines_honest_result() -> None:
+    # the lap sums keep no debt: a 1e300 kg variant's lap seemed to draw no net charge
+    # ("never reached"); it is handed to the engine and gets the engine's range
+    t = np.arange(0.0, 21.0)
+    v = np.interp(t, [0.0, 5.0, 15.0, 20.0], np.array([0.0, 20.0, 20.0, 0.0]) / 3.6)
+    trace = Trace(t, v, name="ok")
+    base = replace(SMALL, battery=replace(SMALL.battery, initial_soc=0.9))
+    s = RunSettings(soc_thresholds=(0.8,), keep_series=False)
+    df = run_batch({"vehicle.mass_kg": [1000.0, 1e300]}, trace, s, vehicle=base, workers=1)
+    for row, mass in zip(df.iter_rows(named=True), (1000.0, 1e300), strict=True):
+        r = simulate(heavy(base, mass, base.regen.fraction), trace, s)
+        assert row["stop_reason"] == r.stop_reason == "lowest SOC threshold"
+        expected = r.range_km["20"]
+        assert expected is not None
+        assert abs(row["range_20_km"] - expected) <= 1e-9 * expected  # SOC 0.8: 20 % drawn
+    assert df["over_battery_steps"].to_list()[0] == 0
+    assert df["over_battery_steps"].to_list()[1] > 0
