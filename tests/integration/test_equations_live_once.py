@@ -1,8 +1,9 @@
 """Each equation lives once: editing it in evsim/physics/ changes what evsim computes.
 
-A copy of the package runs NEDC in a fresh process with a numba cache of its
-own; then one equation is edited in its source (the drag of eq. (1) doubled)
-and a second process runs it with the same cache. numba keys a cached function
+A copy of the package runs NEDC in a fresh process, with the numba cache this
+checkout has already compiled copied beside its sources (warm, as a user's
+cache is); then one equation is edited in its source (the drag of eq. (1)
+doubled) and a second process runs it with the same cache. numba keys a cached function
 on its own file only; evsim's kernel cache also keys on the equations it
 inlines (evsim.sim._cache), so the edit must recompile the kernel. The compiled kernel, the only implementation of the model, must
 pick the edit up: the drag energy doubles exactly (the speeds are given), and
@@ -35,9 +36,10 @@ print(json.dumps({k: r.totals_j[k] for k in ("aero", "rolling", "bearing", "kine
 """
 
 
-def _run(root: Path, cache: Path) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_CACHE_DIR": str(cache)}
+def _run(root: Path) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(root)}
     env.pop("NUMBA_DISABLE_JIT", None)
+    env.pop("NUMBA_CACHE_DIR", None)  # the cache beside the copy's sources
     out = subprocess.run(
         [sys.executable, "-c", CODE],
         env=env,
@@ -65,7 +67,8 @@ def _in_process() -> str:
 def test_editing_an_equation_changes_the_compiled_run(tmp_path: Path) -> None:
     pkg = Path(evsim.__file__).resolve().parent
     copy = tmp_path / "src"
-    shutil.copytree(pkg, copy / "evsim", ignore=shutil.ignore_patterns("__pycache__", "*.nbi"))
+    # the compiled cache comes along (its index keys on the sources' content, not their path)
+    shutil.copytree(pkg, copy / "evsim", ignore=shutil.ignore_patterns("*.pyc"))
     for extra in ("cycles", "scenarios"):  # the bundled data a source checkout keeps at the top
         if (pkg.parent / extra).is_dir() and not (copy / "evsim" / "_bundled" / extra).exists():
             shutil.copytree(pkg.parent / extra, copy / extra)
@@ -73,11 +76,10 @@ def test_editing_an_equation_changes_the_compiled_run(tmp_path: Path) -> None:
     text = road.read_text(encoding="utf-8")
     old = "return 0.5 * air_density_kgpm3 * frontal_area_m2 * drag_coefficient * v_air * abs(v_air)"
     assert text.count(old) == 1, "the drag equation is written once, in road_load.py"
-    cache = tmp_path / "cache"  # one cache for both: the edit must invalidate the compiled kernel
-    base = _run(copy, cache)
+    base = _run(copy)  # one cache for both: the edit must invalidate the compiled kernel
     assert base == pytest.approx(json.loads(_in_process()), rel=1e-12)  # the copy is evsim
     road.write_text(text.replace(old, "return 2.0 * (" + old.removeprefix("return ") + ")"))
-    edited = _run(copy, cache)
+    edited = _run(copy)
     assert edited["aero"] == pytest.approx(2.0 * base["aero"], rel=1e-12)
     for kind in ("rolling", "bearing", "kinetic"):
         assert edited[kind] == pytest.approx(base[kind], rel=1e-12), kind
