@@ -1195,6 +1195,8 @@ def report_context(sr: ScenarioResult) -> dict[str, Any]:
         else "Every drive cycle"
     )
     ctx["findings"] = _findings(ctx, sr)
+    # every warning results.json carries, scenario's first (issue 14: never only in the JSON)
+    ctx["warnings"] = [{"run": run or "scenario", "text": line} for run, line in sr.all_warnings()]
     if ctx["validation"] is not None:
         ctx["findings"].append(_validation_finding(ctx["validation"]))
     return ctx

@@ -166,7 +166,7 @@ class RunOutcome:
                 f"{over} of {steps} steps demand more torque than the motor has "
                 f"(slope {self.spec.slope_pct:g} %); policy '{self.spec.trace_miss}'"
                 + (
-                    ": computed anyway, as the paper's backward model does"
+                    ": computed anyway (a backward model: the input's speeds are driven as given)"
                     if self.spec.trace_miss == "ignore"
                     else ""
                 )

@@ -153,3 +153,26 @@ def test_pdf_speaks_no_paper(own: dict[str, Any]) -> None:
     assert "paper" not in text.lower()
     assert "Table II" not in text
     assert "Assumptions and modelling choices" in text
+
+
+def test_every_warning_is_in_both_reports(tmp_path: Any) -> None:
+    """Issue 14.4: a warning is in results.json, the summary and the report, never only one."""
+    (tmp_path / "mycar.toml").write_text(
+        VEHICLE.replace("mass_kg = 1100.0", "mass_kg = 1.2"), encoding="utf-8"
+    )
+    once = SCENARIO.replace('cycle = "nedc"', 'cycle = "nedc"\nrepeat = false')
+    (tmp_path / "commute.toml").write_text(once, encoding="utf-8")
+    sr = run_scenario(load_scenario(tmp_path / "commute.toml"))
+    lines = [w for _, w in sr.all_warnings()]
+    assert any("mass_kg = 1.2" in w for w in lines), lines  # the tonnes slip
+    assert any("input ended" in w for w in lines), lines  # the range never reached
+    render_report(sr, tmp_path / "report.html", tmp_path / "report.pdf")
+    text = _visible_text((tmp_path / "report.html").read_text(encoding="utf-8"))
+    from pypdf import PdfReader
+
+    pdf = " ".join(
+        " ".join(p.extract_text().split()) for p in PdfReader(tmp_path / "report.pdf").pages
+    )
+    for w in lines:
+        assert " ".join(w.split()) in text, w
+        assert " ".join(w.split())[:40] in pdf, w
