@@ -996,6 +996,18 @@ def _follow(
             ext_i = _ext_step(ext, i)
             q_i = st.q + float(np.dot(k["battery_current_a"][:i], dt[:i]))
             cand = _best_reachable(veh, v_start, target, dt[i], slope_arr[i], p, ext_i, q_i)
+            if v_start <= 0.0 < target and cand <= 0.0 and slope_arr[i] <= 0.0:
+                # not even on the flat or downhill: the vehicle, not the road, is at fault
+                raise InputError(
+                    "under trace_miss = 'follow' the vehicle cannot move from rest even on a "
+                    f"slope of {float(slope_arr[i]):g} %: its drive (torque or battery power) is "
+                    "below the road load",
+                    key="vehicle",
+                    value=veh.name,
+                    expected="a vehicle whose motor and pack can move it (check mass_kg, "
+                    "frontal_area_m2, torque_max_nm, power_max_w and the battery), or "
+                    "trace_miss = 'ignore' to price the demand anyway",
+                )
             if v_start <= 0.0 < target and cand <= 0.0:
                 # the runner rejects a constant slope beyond the gradeability up front; this
                 # catches the rest (a cycle's grade column, a slope set by an event)

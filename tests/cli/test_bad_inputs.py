@@ -846,6 +846,14 @@ CASES = [
         "got 1000000.0",
         "expected a number [m/s] >=",
     ),
+    run(
+        "follow_power_tiny",
+        "scenarios/follow_power_tiny.toml",
+        "runs[0] (base): vehicle",
+        "cannot move from rest even on a slope of 0 %",
+        "got 'corpus base vehicle'",
+        "check mass_kg, frontal_area_m2",
+    ),
     # --- missing, empty, binary, huge files
     run("scenario_missing", "missing.toml", "scenario file not found", args=("missing.toml",)),
     run("scenario_is_folder", "scenarios", "is a folder", args=("scenarios", *NO_EXTRAS)),
