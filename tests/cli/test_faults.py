@@ -107,7 +107,7 @@ def fake_recording(sr: Any, path: Path) -> Iterator[None]:
     yield
 
 
-def fake_report(sr: Any, html: Path | None, pdf: Path | None) -> None:
+def fake_report(sr: Any, html: Path | None, pdf: Path | None, **_: Any) -> None:
     _fakes["n"] += 1
     for p in (html, pdf):
         if p is not None:
@@ -122,7 +122,9 @@ def use_fakes(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def run(cwd: Path, monkeypatch: pytest.MonkeyPatch, *args: str) -> int:
     monkeypatch.chdir(cwd)
-    return cli.main(["s.toml", "--out", "out", "-q", *args])
+    # --force: each test's folder is a copy of the previous run's, whose results.json names
+    # the template's s.toml (another file to the same-scenario check of check_output_dir)
+    return cli.main(["s.toml", "--out", "out", "-q", "--force", *args])
 
 
 @pytest.fixture(scope="module")
