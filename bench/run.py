@@ -1,9 +1,15 @@
-"""evsim's benchmark: one command, every figure of issue 8, FASTSim 3 side by side.
+"""evsim's benchmark: one command, the figures of issues 8 and 15, FASTSim 3 side by side.
 
     python bench/run.py              # everything (creates bench/.venv-fastsim on first use)
     python bench/run.py --no-fastsim # evsim only
     python bench/run.py --quick      # fewer repeats and variants (a smoke run)
+    python bench/run.py --first-run  # only 8: the first run after install, and the summary
+    python bench/run.py --no-first-run  # everything but 8 (it takes 4-6 minutes)
     python bench/run.py --trips [--cv-json FILE]  # also 7: the BMW i3 trips (bench/i3_trips.py)
+
+The run ends with one table: each issue-15 target, the figure measured, met or not.
+The machine is shared; its load average is printed at the start and the end, beside
+the number of cores, because the figures move with it.
 
 Figures are medians of repeated runs after a warm-up. FASTSim runs in its own
 venv (fastsim 3.1.0 pins polars < 2) with RUST_BACKTRACE=0 (with 1 it is
@@ -278,6 +284,35 @@ def compiled_startup() -> dict[str, float]:
     return d
 
 
+def state_battery_runs(repeats: int) -> dict[str, dict[str, float]]:
+    """One run of the BMW i3 preset (OCV over SOC, resistance over temperature, the charge
+    limit: the state-dependent battery of the i3 issue) on NEDC, UDDS and HWFET, series kept."""
+    from evsim.inputs.cycles import load_bundled
+    from evsim.inputs.vehicle import load_vehicle
+    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
+
+    veh = load_vehicle("bmw_i3_60ah")
+    settings = RunSettings(
+        params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(), repeat=False
+    )
+    out = {}
+    for name in ("nedc", "udds", "hwfet"):
+        cyc = load_bundled(name)
+        tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
+        ts: list[float] = []
+        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats, times=ts)
+        out[name] = {"steps": cyc.n_samples - 1, "time_s": t, "time_min_s": min(ts)}
+    return out
+
+
+def i3_trips_time(repeats: int = 5) -> dict[str, object]:
+    """The 20 development trips of the i3, simulation only (bench/i3_trips.py's timing)."""
+    sys.path.insert(0, str(BENCH))
+    import i3_trips
+
+    return i3_trips.time_evsim(i3_trips.evsim_runs(), repeats)
+
+
 # ----------------------------------------------------------------------------- FASTSim
 
 
@@ -328,6 +363,125 @@ def fastsim_long() -> dict[str, float]:
     return json.loads(r.stdout)["long"]
 
 
+# ----------------------------------------------------------------------------- issue 15 targets
+
+#: issue 15: the ratio targets (evsim over FASTSim)
+TARGET_BATCH_RATIO = 30.0
+TARGET_STATE_BATTERY_RATIO = 5.0
+TARGET_E2E_S = 3.0
+TARGET_E2E_RSS_MB = 1024.0
+
+
+def _row(figure: str, target: str, value: float | None, fmt: str, ok: bool | None, note: str = ""):
+    measured = "not measured" if value is None else format(value, fmt) + note
+    met = "-" if value is None or ok is None else ("yes" if ok else "NO")
+    return (figure, target, measured, met)
+
+
+def summary_rows(f: dict[str, object]) -> list[tuple[str, str, str, str]]:
+    """(figure, target, measured, met) for each issue-15 target; ``f`` holds what was measured
+    (a missing key: "not measured", e.g. FASTSim skipped or --quick)."""
+    from first_run import TARGET_FIRST_CHECK_S, TARGET_FIRST_PAPER_S, TARGET_LATER_START_S
+
+    def le(key: str, bound: float) -> bool | None:
+        return None if f.get(key) is None else f[key] <= bound
+
+    def ge(key: str, bound: float) -> bool | None:
+        return None if f.get(key) is None else f[key] >= bound
+
+    rows = [
+        _row(
+            "1 first `evsim paper_e2o` after pip install (fresh venv, wall)",
+            f"<= {TARGET_FIRST_PAPER_S:g} s",
+            f.get("first_paper_s"),
+            ".2f",
+            le("first_paper_s", TARGET_FIRST_PAPER_S),
+            " s",
+        ),
+        _row(
+            "1 first `evsim check` after pip install (wall)",
+            f"<= {TARGET_FIRST_CHECK_S:g} s",
+            f.get("first_check_s"),
+            ".2f",
+            le("first_check_s", TARGET_FIRST_CHECK_S),
+            " s",
+        ),
+        _row(
+            "1 later process: start to first kernel return (median of 3)",
+            f"<= {TARGET_LATER_START_S:g} s",
+            f.get("later_start_s"),
+            ".2f",
+            le("later_start_s", TARGET_LATER_START_S),
+            " s",
+        ),
+        _row(
+            "2 paper scenario end to end, warm, all artefacts (wall)",
+            f"<= {TARGET_E2E_S:g} s",
+            f.get("e2e_s"),
+            ".2f",
+            le("e2e_s", TARGET_E2E_S),
+            " s",
+        ),
+        _row(
+            "2 its peak RSS",
+            "< 1 GB",
+            f.get("e2e_rss_mb"),
+            ".0f",
+            None if f.get("e2e_rss_mb") is None else f["e2e_rss_mb"] < TARGET_E2E_RSS_MB,
+            " MB",
+        ),
+    ]
+    for n in (10_000, 100_000):
+        k = f"batch_cells_ratio_{n}"
+        rows.append(
+            _row(
+                f"3 batch kernel cells/s over FASTSim's loop, {n:,} variants",
+                f">= {TARGET_BATCH_RATIO:g}x",
+                f.get(k),
+                ".1f",
+                ge(k, TARGET_BATCH_RATIO),
+                "x",
+            )
+        )
+    for c in ("nedc", "udds", "hwfet"):
+        k = f"state_battery_ratio_{c}"
+        rows.append(
+            _row(
+                f"4 one {c.upper()} run, i3 state-dependent battery, vs FASTSim",
+                f">= {TARGET_STATE_BATTERY_RATIO:g}x faster",
+                f.get(k),
+                ".2f",
+                ge(k, TARGET_STATE_BATTERY_RATIO),
+                "x",
+            )
+        )
+    rows.append(
+        _row(
+            "4 the i3's 20 development trips, simulation only (series kept)",
+            "< 1 s",
+            f.get("i3_trips_s"),
+            ".2f",
+            None if f.get("i3_trips_s") is None else f["i3_trips_s"] < 1.0,
+            " s",
+        )
+    )
+    return rows
+
+
+def print_summary(f: dict[str, object]) -> None:
+    rows = [("figure", "target", "measured", "met"), *summary_rows(f)]
+    w = [max(len(r[i]) for r in rows) for i in range(4)]
+    print("\nissue 15 targets")
+    for i, r in enumerate(rows):
+        print("   " + "  ".join(x.ljust(w[j]) for j, x in enumerate(r)).rstrip())
+        if i == 0:
+            print("   " + "  ".join("-" * n for n in w))
+
+
+def _load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 # ----------------------------------------------------------------------------- report
 
 
@@ -335,19 +489,51 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-fastsim", action="store_true")
+    ap.add_argument("--first-run", action="store_true", help="only 8 (fresh venv) and the summary")
+    ap.add_argument("--no-first-run", action="store_true", help="everything but 8")
     ap.add_argument("--trips", action="store_true", help="also the BMW i3 trips (minutes)")
     ap.add_argument("--cv-json", help="with --trips: tools/fit_bmw_i3.py --json output to use")
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(BENCH))
     repeats = 5 if a.quick else 30
     print(
         f"evsim benchmark on {platform.node()}: {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"numpy {np.__version__}, {platform.machine()}"
+        f"numpy {np.__version__}, {platform.machine()}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
+    print(f"load average (1, 5, 15 min) at the start: {_load()} on {os.cpu_count()} cores")
     print(
         f"RUST_BACKTRACE in this shell: {os.environ.get('RUST_BACKTRACE', '(unset)')} (FASTSim is run with 0)\n"
     )
+    figures: dict[str, object] = {}
+    if not a.no_first_run:
+        first_run_section(figures)
+    rc = 0 if a.first_run else _sections(a, repeats, figures)
+    print_summary(figures)
+    print(f"\nload average (1, 5, 15 min) at the end: {_load()} on {os.cpu_count()} cores")
+    return rc
 
+
+def first_run_section(figures: dict[str, object]) -> None:
+    """8. The first run after install: bench/first_run.py (fresh clone, venv, pip install .)."""
+    import first_run
+
+    print(
+        "8. first run after install: fresh clone of HEAD, fresh venv, pip install . (bench/first_run.py)"
+    )
+    fr = first_run.first_run()
+    first_run.print_first_run(fr)
+    figures["first_paper_s"] = fr["first_paper"]["wall_s"]
+    figures["first_check_s"] = fr["first_check"]["wall_s"]
+    figures["later_start_s"] = statistics.median(
+        d["start_to_first_kernel_s"] for d in fr["later_process"]
+    )
+    figures["first_run"] = fr
+    print()
+
+
+def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -> int:
+    """Sections 0-7 (issue 8's figures and issue 15's items 2-4); ``figures`` gains the targets'."""
     cs = compiled_startup()  # also compiles and caches the kernel if nothing is cached yet
     cs = compiled_startup()
     print(
@@ -378,6 +564,7 @@ def main() -> int:
 
     print("\n4. evsim scenarios/paper_e2o.toml end to end")
     e2e = end_to_end()
+    figures["e2e_s"], figures["e2e_rss_mb"] = e2e["wall_s"], e2e["peak_rss_mb"]
     print(f"   wall {e2e['wall_s']:.2f} s, peak RSS {e2e['peak_rss_mb']:.0f} MB")
     print(f"   {e2e['summary']}")
     for name, size in sorted(e2e["sizes"].items()):
@@ -398,6 +585,20 @@ def main() -> int:
     print(
         f"   {li['time_s']:.2f} s, {li['steps_per_s'] / 1e6:.2f} M steps/s, peak RSS {li['peak_rss_mb']:.0f} MB, "
         f"energy balance {li['balance_rel']:.1e}"
+    )
+
+    print("\n5b. the i3's state-dependent battery (issue 15 item 4; evsim side, median)")
+    sb = state_battery_runs(repeats)
+    for k, v in sb.items():
+        print(
+            f"   {k:<7}{v['steps']:>6.0f} steps {v['time_s'] * 1e3:8.3f} ms (best {v['time_min_s'] * 1e3:.3f})"
+        )
+    it = i3_trips_time()
+    figures["i3_trips_s"] = it["keep_series"]["median_s"]
+    print(
+        f"   the 20 development trips ({it['steps']:,} steps), simulation only: "
+        f"{it['keep_series']['median_s']:.2f} s series kept, {it['no_series']['median_s']:.2f} s without "
+        "(median of 5)"
     )
 
     if a.no_fastsim:
@@ -429,6 +630,14 @@ def main() -> int:
             f"{best:>18}{f['time_per_run_min_s'] / e['time_min_s']:>9.1f}x"
             f"{e['wh_per_km']:>13.3f}{f['battery_wh_per_km']:>15.3f}{e['wh_per_km'] / f['battery_wh_per_km']:>9.5f}"
         )
+    print("   the i3 preset (state-dependent battery) against FASTSim's alike e2o:")
+    for c in ("nedc", "udds", "hwfet"):
+        ratio = fs["cycles"][c]["time_per_run_s"] / sb[c]["time_s"]
+        figures[f"state_battery_ratio_{c}"] = ratio
+        print(
+            f"   {c:<7} evsim {sb[c]['time_s'] * 1e3:.3f} ms, FASTSim {fs['cycles'][c]['time_per_run_s'] * 1e3:.3f} ms: "
+            f"{ratio:.2f}x"
+        )
     fl = fastsim_long()
     el = long_input(str(BENCH / "e2o_fastsim_alike.toml"), 20000.0, None)
     print(
@@ -443,6 +652,9 @@ def main() -> int:
     if fb:
         # FASTSim's best batch figure: a Python loop keeping no history (it has no batch API)
         fsps = fb["no_history"]["steps_per_s"]
+        for k in single:
+            if k.startswith("batch_"):
+                figures[f"batch_cells_ratio_{k.split('_')[1]}"] = single[k]["cells_per_s"] / fsps
         print(
             f"   FASTSim batch loop: {fsps / 1e6:.2f} M steps/s; evsim batch / FASTSim: "
             + ", ".join(
