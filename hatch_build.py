@@ -90,7 +90,11 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
             for k, v in os.environ.items()
             if not k.startswith("NUMBA_") and k not in ("PYTHONPATH", "EVSIM_DEBUG")
         }
-        env["PYTHONPATH"] = str(scratch)
+        # pip's isolated build environment reaches its packages (numba, numpy, ...) through
+        # PYTHONPATH (a sitecustomize there adds them): keep it after the scratch copy, or a
+        # fresh venv's first session cannot import them and the wheel ships no cache
+        pip_path = os.environ.get("PYTHONPATH", "")
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(scratch), pip_path) if p)
         env["MPLBACKEND"] = "Agg"
         t = time.perf_counter()
         r = subprocess.run(
