@@ -174,10 +174,15 @@ def first_run(keep: bool = False, log=print) -> dict[str, Any]:
             out[label] = {"wall_s": r["wall_s"], "peak_rss_mb": r["peak_rss_mb"]}
             if label.endswith("paper"):
                 out[label]["files"] = len(_artefacts(cwd))
+                # the command's own itemisation: "wrote N file(s) to ... (simulation x s, ...)"
+                wrote = [ln for ln in r["output"].splitlines() if ln.startswith("wrote ")]
+                out[label]["itemised"] = wrote[-1] if wrote else ""
             log(
                 f"   {label.replace('_', ' ')}: evsim {' '.join(argv)} {r['wall_s']:.2f} s, "
                 f"{r['peak_rss_mb']:.0f} MB"
             )
+            if out[label].get("itemised"):
+                log(f"      {out[label]['itemised']}")
         out["later_process"] = [
             later_process(venv / "bin" / "python", scratch, env) for _ in range(3)
         ]
