@@ -163,13 +163,26 @@ def recorded_scenario_file(out: Path) -> str | None:
 
 
 def _check_same_scenario(out: Path, scenario_file: str) -> None:
-    """Refuse ``out`` if its results.json came from a scenario file other than ``scenario_file``."""
+    """Refuse ``out`` if its results.json came from a scenario file other than ``scenario_file``.
+
+    Another file is one of another name (``my_car.toml`` copied from
+    ``paper_e2o.toml``, keeping its ``scenario.name``), or of the same name elsewhere
+    whose recorded original still exists with other content. A project folder that
+    was moved or copied whole (the recorded file gone, or the same bytes) is the
+    same scenario: its outputs are its own.
+    """
     recorded = recorded_scenario_file(out)
     if recorded is None or recorded == scenario_file:
         return
-    with contextlib.suppress(OSError, RuntimeError):
-        if Path(recorded).exists() and Path(recorded).samefile(scenario_file):
-            return  # the same file by another name (a symbolic link)
+    rec, cur = Path(recorded), Path(scenario_file)
+    if rec.name == cur.name:
+        try:
+            if not rec.is_file() or rec.samefile(cur):
+                return
+            if rec.stat().st_size == cur.stat().st_size and rec.read_bytes() == cur.read_bytes():
+                return
+        except (OSError, RuntimeError):  # unreadable, a link loop: nothing to protect there
+            return
     raise OutputError(
         f"holds the results of another scenario file ({recorded}), not of {scenario_file}",
         file=out,
