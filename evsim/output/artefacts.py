@@ -379,6 +379,10 @@ class Staging:
                     expected="nothing at that path (remove or rename it); nothing was written",
                 )
         try:
+            # durable before anything moves: a power cut after the commit point finds the new
+            # files whole (a rename can reach the disk before the data it names)
+            for f in [*files, manifest]:
+                _fsync(f)
             plan = self._plan([*rels, MANIFEST], _stale(self.out, set(rels)))
         except OSError as e:
             raise OutputError(
@@ -479,6 +483,13 @@ class Staging:
             self._at = out / m.dst
             _move(out / m.dst, out / m.backup)
         self._at = None
+        # the renames durable: every folder an entry moved into or out of (out last)
+        folders = {(out / m.dst).parent for m in [*plan.moves, *plan.stale]}
+        folders |= {
+            (out / x).parent for m in [*plan.moves, *plan.stale] for x in (m.src, m.backup) if x
+        }
+        for d in sorted(folders - {out}, key=lambda d: -len(d.parts)):
+            _fsync_dir(d)
         _fsync_dir(out)
 
     # ----------------------------------------------------------------- leave

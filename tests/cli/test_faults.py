@@ -362,6 +362,59 @@ def test_a_complete_run_replaces_every_artefact(
     assert leftovers(previous) == []
 
 
+# --------------------------------------------------------------------------- durable on disk
+
+
+def test_every_staged_file_is_on_disk_before_the_first_rename_and_every_folder_after(
+    previous: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A power cut after the commit point cannot lose the new set: data first, then the names."""
+    use_fakes(monkeypatch)
+    out = (previous / "out").resolve()
+    log: list[tuple[str, Path]] = []
+    real_fsync, real_move = artefacts._fsync, artefacts._move
+
+    def fsync(path: Path) -> None:
+        log.append(("fsync", Path(os.path.abspath(path))))
+        real_fsync(path)
+
+    def move(src: Path, dst: Path) -> None:
+        log.append(("move", Path(os.path.abspath(dst))))
+        real_move(src, dst)
+
+    monkeypatch.setattr(artefacts, "_fsync", fsync)
+    monkeypatch.setattr(artefacts, "_move", move)
+    assert run(previous, monkeypatch) == 0
+    first_move = next(i for i, (what, _) in enumerate(log) if what == "move")
+    synced_before = {p.name for what, p in log[:first_move] if what == "fsync"}
+    # the seven staged artefacts (the manifest among them) and the journal
+    assert {Path(a).name for a in ARTEFACTS} | {artefacts.JOURNAL} <= synced_before
+    last_move = max(i for i, (what, _) in enumerate(log) if what == "move")
+    synced_after = [p for what, p in log[last_move:] if what == "fsync"]
+    assert out / "timeseries" in synced_after  # where c1.parquet and c2.parquet were renamed in
+    assert synced_after[-1] == out  # the journal's removal, the commit point, last
+
+
+@pytest.mark.parametrize("code", [errno.EIO, errno.ENOSPC])
+def test_a_failed_flush_of_a_staged_file_leaves_the_previous_outputs(
+    previous: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], code: int
+) -> None:
+    use_fakes(monkeypatch)
+    real, seen = artefacts._fsync, []
+
+    def fsync(path: Path) -> None:
+        if Path(path).name == "c2.parquet" and not seen:
+            seen.append(path)
+            raise oserror(code, path)
+        real(path)
+
+    monkeypatch.setattr(artefacts, "_fsync", fsync)
+    before = tree(previous)
+    status = run(previous, monkeypatch)
+    assert seen, "the fault was never injected"
+    assert_failed_cleanly(status, capsys.readouterr().err, previous, before, os.strerror(code))
+
+
 # --------------------------------------------------------------------------- lock and leftovers
 
 
