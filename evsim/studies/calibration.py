@@ -42,6 +42,7 @@ import polars as pl
 from numpy.typing import NDArray
 
 from evsim.errors import InputError
+from evsim.inputs.motor_maps import is_map_name
 from evsim.inputs.parameters import all_parameter_paths
 from evsim.inputs.vehicle import VEHICLE_SPEC, apply_overrides, load_vehicle_data
 from evsim.model.components import Vehicle
@@ -603,7 +604,8 @@ def vehicle_toml(
     src.update(sources or {})
     com = {**src, **(comments or {})}
     mp = data["motor"].get("map")
-    if mp is not None and not Path(mp).is_absolute():
+    # a bundled map's name ("e2o_asm") is no path: it stays a name wherever the file goes
+    if mp is not None and not is_map_name(mp) and not Path(mp).is_absolute():
         full = (base_file.parent / mp).resolve()
         if out_dir is not None:
             import os
