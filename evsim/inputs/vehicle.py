@@ -179,7 +179,7 @@ VEHICLE_SPEC = Table(
                 ),
                 "rolling_temperature_coefficient_per_k": Num(
                     unit="1/K",
-                    doc="ISO 28580 temperature coefficient K_t: f_r(T) = f_r / (1 + K_t (T - 25 °C)) "
+                    doc="temperature coefficient K_t (ISO 28580): f_r(T) = f_r e^(K_t (25 °C - T)) "
                     "(0.008 for passenger-car tyres; 0 = none)",
                     default=0.0,
                     minimum=0.0,

@@ -218,12 +218,18 @@ def air_density_kgpm3(ambient_c: float) -> float:
 def rolling_temperature_factor(ambient_c: float, coefficient_per_k: float) -> float:
     r"""Factor on the rolling coefficient at the ambient temperature (ISO 28580 correction).
 
-    .. math:: \frac{f_r(\vartheta_a)}{f_r(25\,°C)} = \frac{1}{1 + K_t(\vartheta_a - 25\,°C)}
+    .. math:: \frac{f_r(\vartheta_a)}{f_r(25\,°C)} = e^{K_t (25\,°C - \vartheta_a)}
 
     ISO 28580 (and SAE J1269) correct a tyre's measured rolling resistance to
     25 °C with :math:`F_{r,25} = F_r [1 + K_t(\vartheta - 25)]`, K_t = 0.008 /K
-    for passenger-car tyres: a cold tyre rolls harder (about +25 % at 0 °C).
-    The standard covers drum tests between 20 and 30 °C; below that the same
-    law is an extrapolation. ``coefficient_per_k`` = 0 leaves f_r as it is.
+    for passenger-car tyres: a cold tyre rolls harder. The exponential is that
+    law to first order about 25 °C (+22 % at 0 °C for 0.008, where inverting the
+    linear form gives +25 %), and it stays finite and positive at any
+    temperature: the inverted linear form diverges at 25 °C - 1/K_t, which is
+    -25 °C for the schema's largest K_t of 0.02. The standard covers drum tests
+    between 20 and 30 °C; below that either law is an extrapolation, and a K_t
+    fitted to road data (the BMW i3 preset) lumps in what else a cold drive
+    loses (thicker gear oil and bearing grease). ``coefficient_per_k`` = 0 gives
+    exactly 1.
     """
-    return 1.0 / (1.0 + coefficient_per_k * (ambient_c - 25.0))
+    return math.exp(coefficient_per_k * (25.0 - ambient_c))

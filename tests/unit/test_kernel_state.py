@@ -341,12 +341,12 @@ def test_air_density_and_rolling_factor_from_the_ambient_temperature(e2o_const):
     ref = steps(e2o_const, np.full(4, V50), np.zeros(4))  # 1.2 kg/m^3, no temperature factor
     rho = 101325.0 / (287.05 * (amb + 273.15))
     np.testing.assert_allclose(k["force_aero_n"], ref["force_aero_n"] * rho / 1.2, rtol=HAND)
-    factor = 1.0 / (1.0 + 0.008 * (amb - 25.0))  # 1.25 at 0 °C, 1 at 25 °C
+    factor = np.exp(0.008 * (25.0 - amb))  # e^0.2 = 1.2214 at 0 °C, 1 at 25 °C
     np.testing.assert_allclose(
         k["rolling_coefficient"], ref["rolling_coefficient"] * factor, rtol=HAND
     )
     assert k["rolling_coefficient"][0] == pytest.approx(
-        1.25 * ref["rolling_coefficient"][0], rel=HAND
+        1.2214027581601699 * ref["rolling_coefficient"][0], rel=HAND
     )
 
 

@@ -245,9 +245,14 @@ def test_air_density_matches_the_tabulated_values(celsius, rho):
 
 def test_rolling_temperature_factor():
     assert rl.rolling_temperature_factor(25.0, 0.008) == 1.0
-    assert rl.rolling_temperature_factor(0.0, 0.008) == pytest.approx(1.0 / (1.0 - 0.2), rel=HAND)
-    assert rl.rolling_temperature_factor(0.0, 0.008) == pytest.approx(1.25, rel=HAND)
-    assert rl.rolling_temperature_factor(35.0, 0.008) == pytest.approx(1.0 / 1.08, rel=HAND)
+    # e^{K_t (25 - T)}: e^0.2 = 1.2214 at 0 °C (the inverted linear ISO form: 1.25)
+    assert rl.rolling_temperature_factor(0.0, 0.008) == pytest.approx(1.2214027581601699, rel=HAND)
+    assert rl.rolling_temperature_factor(35.0, 0.008) == pytest.approx(0.9231163463866358, rel=HAND)
+    # to first order it is ISO 28580's correction: near 25 °C the two agree to K_t^2 dT^2 / 2
+    assert rl.rolling_temperature_factor(24.0, 0.008) == pytest.approx(1.0 + 0.008, abs=4e-5)
+    # finite and positive where the inverted linear form diverges (25 - 1/0.02 = -25 °C) and beyond
+    assert rl.rolling_temperature_factor(-25.0, 0.02) == pytest.approx(math.e, rel=HAND)
+    assert rl.rolling_temperature_factor(-40.0, 0.02) == pytest.approx(math.exp(1.3), rel=HAND)
     # no coefficient: the rolling coefficient is left as it is at any temperature
     for celsius in (-30.0, 0.0, 50.0):
         assert rl.rolling_temperature_factor(celsius, 0.0) == 1.0
