@@ -14,7 +14,10 @@ one, each trip run as ``scenarios/bmw_i3_trips.toml`` runs it with measured HVAC
 Free parameters (:data:`FREE`): the rolling coefficient ``tyres.rolling_f0``
 (lumping bearing drag), the drivetrain efficiency ``drivetrain.gearbox_efficiency``
 (gearbox, and what the map's constant inverter efficiency leaves), and the
-recuperation share ``regen.fraction``. The mass is not fitted: it trades
+recuperation share ``regen.fraction``, and the rolling coefficient's temperature
+coefficient ``tyres.rolling_temperature_coefficient_per_k`` (winter trips drew
+about 3 % more than a fixed ISO 28580 K_t of 0.008 predicts, summer trips about 3 %
+less: fitted, it lumps the cold drivetrain's losses with the tyre's). The mass is not fitted: it trades
 against the rolling coefficient on these mostly flat trips; it stays at TUM's
 1443.3 kg for the car as tested plus each trip's noted extra load.
 
@@ -54,6 +57,8 @@ FREE = (
     ("tyres.rolling_f0", 0.004, 0.020, 0.0065),
     ("drivetrain.gearbox_efficiency", 0.75, 0.99, 0.97),
     ("regen.fraction", 0.3, 1.0, 1.0),
+    # ISO 28580's 0.008 is the tyre on a drum; the road fit lumps the other cold losses
+    ("tyres.rolling_temperature_coefficient_per_k", 0.0, 0.02, 0.008),
 )
 
 

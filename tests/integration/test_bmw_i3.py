@@ -138,6 +138,7 @@ FITTED = (
     "auxiliary.power_w",
     "auxiliary.hvac_model",
     "tyres.rolling_f0",
+    "tyres.rolling_temperature_coefficient_per_k",
     "drivetrain.gearbox_efficiency",
     "regen.fraction",
 )
