@@ -143,8 +143,10 @@ def test_electrical_power_both_directions():
     )
     np.testing.assert_allclose(p, [3222.0 / 0.854, 0.0, -4000.0 * 0.8], rtol=HAND)
     assert float(mot.electrical_power_w(1000.0, 0.5)) == pytest.approx(2000.0, rel=HAND)
-    # an efficiency of 0 (a map point left at 0) prices motoring as lossless, recuperation as 0
-    assert float(mot.electrical_power_w(1000.0, 0.0)) == 1000.0
+    # an efficiency of 0 that reaches the equation prices motoring at the 0.1 % floor (the
+    # dearest a machine can be, never lossless, issue 16), recuperation as 0
+    assert mot.EFFICIENCY_FLOOR == 0.001
+    assert float(mot.electrical_power_w(1000.0, 0.0)) == pytest.approx(1.0e6, rel=HAND)
     assert float(mot.electrical_power_w(-1000.0, 0.0)) == 0.0
 
 
