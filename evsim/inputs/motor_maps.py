@@ -135,6 +135,57 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
     except UnicodeDecodeError as e:
         raise MapError(f"not UTF-8 text (byte {e.start})", file=p, expected="a text CSV") from None
     text = text.removeprefix("\ufeff")  # a byte-order mark, as spreadsheets save UTF-8 CSV
+    fast = _fast_rows(text)
+    if fast is None:  # something to report: the line-by-line reader names the row
+        rows = _checked_rows(p, text)
+        arr = np.array([r[1:] for r in rows])
+    else:
+        rows, arr = fast
+    return _assemble(p, raw, arr, rows)
+
+
+def _fast_rows(
+    text: str,
+) -> tuple[list[tuple[int, float, float, float]], np.ndarray] | None:
+    """A well-formed map's rows and their values (n x 3) at C speed, or None where
+    :func:`_checked_rows` must look.
+
+    A map is 16,000 rows; checking each cell in Python took 0.3 s of every
+    process that loads the bundled e2o (issue 15). Here the whole text is
+    checked at once (ASCII, no ``_`` that ``float`` would read; comments may hold
+    anything), each data line
+    must have three fields, and the values are checked as arrays (finite,
+    speed >= 0, 0 <= eta <= 1). Any doubt returns None, and the row-by-row reader
+    runs instead to name the row and the value: the same map or the same error.
+    """
+    lines = [
+        (i, s)
+        for i, line in enumerate(text.splitlines(), start=1)
+        if (s := line.strip()) and not s.startswith("#")
+    ]
+    if len(lines) < 2 or tuple(c.strip() for c in lines[0][1].split(",")) != HEADER:
+        return None
+    body = lines[1:]
+    joined = ",".join(s for _, s in body)
+    if not joined.isascii() or "_" in joined:  # float() reads "1_0", "١٢" and "１２"
+        return None
+    cells = joined.split(",")
+    if len(cells) != 3 * len(body):
+        return None
+    try:
+        values = np.array([float(c) for c in cells]).reshape(-1, 3)
+    except ValueError:
+        return None
+    n, eta = values[:, 0], values[:, 2]
+    if not (np.isfinite(values).all() and (n >= 0).all() and ((eta >= 0) & (eta <= 1)).all()):
+        return None
+    linenos = [i for i, _ in body]
+    cols = (values[:, 0].tolist(), values[:, 1].tolist(), values[:, 2].tolist())
+    return list(zip(linenos, *cols, strict=True)), values
+
+
+def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
+    """Every grid row of the map, each cell checked; the first fault is a MapError naming it."""
     rows: list[tuple[int, float, float, float]] = []
     header_seen = False
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -203,7 +254,13 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
         raise MapError("no header row", file=p, expected=",".join(HEADER))
     if not rows:
         raise MapError("no grid rows", file=p, expected="at least a 2 x 2 grid")
-    arr = np.array([r[1:] for r in rows])
+    return rows
+
+
+def _assemble(
+    p: Path, raw: bytes, arr: np.ndarray, rows: list[tuple[int, float, float, float]]
+) -> EfficiencyMap:
+    """The map from its checked rows: the motoring grid, and the mirrored recuperation one."""
     motoring = arr[arr[:, 1] >= 0]
     regen = arr[arr[:, 1] < 0]
     eff, speeds, torques = _grid(p, motoring, rows)

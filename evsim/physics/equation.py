@@ -26,6 +26,37 @@ from evsim.errors import no_kernel_cache_error
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _numba_array_support_without_blas() -> None:
+    """Load numba's numpy support without it importing SciPy's BLAS (0.3-0.8 s a process).
+
+    The first compiled function a process loads, even from the cache, makes numba
+    import ``numba.np.arraymath``, which probes for BLAS by importing
+    ``scipy.linalg.cython_blas``: all of ``scipy.linalg``, 0.3 s on a quiet 2-core
+    machine and 0.8 s on a busy one, in every evsim command (issue 15: a process
+    should start simulating at once). evsim's compiled code uses no BLAS (no
+    ``np.dot``, ``@`` or ``np.linalg``), so the probe is answered "absent" for
+    that one import: numba then leaves only its BLAS-backed functions unavailable
+    in compiled code, and SciPy imports normally afterwards for whoever needs it
+    (the calibration). numba's registries are loaded here once, as numba would.
+    """
+    import sys
+
+    if "numba.np.arraymath" in sys.modules:
+        return
+    blas = "scipy.linalg.cython_blas"
+    if blas in sys.modules:  # already paid for: nothing to save
+        import numba.np.arraymath
+        return
+    sys.modules[blas] = None  # type: ignore[assignment]  # "import blas" raises ImportError
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules[blas]
+
+
+_numba_array_support_without_blas()
+
+
 def equation(fn: F) -> F:
     """Compile ``fn``, a scalar equation, with numba (cached); see the module docstring.
 

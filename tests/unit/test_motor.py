@@ -316,3 +316,30 @@ def test_uniform_axes_are_found_once_and_give_the_searched_result(e2o):
     searched = lookup(m.speed_rpm, m.torque_nm, m.efficiency, n, t, (False, False))
     np.testing.assert_allclose(fast[0], searched[0], rtol=1e-14)
     np.testing.assert_array_equal(fast[1], searched[1])
+
+
+@pytest.mark.parametrize("name", ["e2o_asm", "bmw_i3_psm"])
+def test_the_fast_map_reader_reads_what_the_checked_one_reads(name):
+    """The array reader (issue 15) and the row-by-row one agree on every bundled map, row for row."""
+    from evsim.inputs.motor_maps import _checked_rows, _fast_rows
+    from evsim.resources import data_dir
+
+    p = data_dir("motors") / f"{name}.csv"
+    text = p.read_text(encoding="utf-8")
+    fast = _fast_rows(text)
+    assert fast is not None
+    rows, values = fast
+    assert rows == _checked_rows(p, text)
+    np.testing.assert_array_equal(values, np.array([r[1:] for r in rows]))
+
+
+@pytest.mark.parametrize(
+    "bad", ["1_0,5,0.9", "١,5,0.9", "10,5", "10,5,nan", "-1,5,0.9", "10,5,1.2", "10,x,0.9"]
+)
+def test_the_fast_map_reader_leaves_every_fault_to_the_checked_one(bad):
+    """Any row the checked reader would refuse makes the fast one step aside (None)."""
+    from evsim.inputs.motor_maps import _fast_rows
+
+    text = "# a comment with ü and _\nspeed_rpm,torque_nm,efficiency\n0,0,0.5\n" + bad + "\n"
+    assert _fast_rows(text) is None
+    assert _fast_rows(text.replace(bad, "10,5,0.9")) is not None
