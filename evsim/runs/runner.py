@@ -404,15 +404,7 @@ def first_laps(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> FirstLap
         return FirstLaps(spec, None, walked, "", static)
     except InputError as e:
         raise type(e)(f"{_where(sc, spec)}: {e}") from None
-    outcome = RunOutcome(
-        spec,
-        p.veh,
-        p.cyc,
-        res,
-        initial_soc_from=p.soc_from,
-        hvac=p.hvac,
-        hvac_note=p.hvac_note,
-    )
+    outcome = _outcome(spec, p, res)
     return FirstLaps(spec, outcome, walked, "", tuple(outcome.warnings()))
 
 
@@ -434,6 +426,11 @@ def run_one(
         if isinstance(e, InputError):
             raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
+    return _outcome(spec, p, res)
+
+
+def _outcome(spec: RunSpec, p: PreparedRun, res: Any) -> RunOutcome:
+    """The outcome of a prepared run: its spec, inputs and the engine's result."""
     return RunOutcome(
         spec,
         p.veh,
