@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,13 @@ from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.pipeline import run_scenario
 from evsim.runs.results import ScenarioResult
+
+# A suite started as a background job (`cmd &` in a script) inherits SIGINT ignored, and
+# so would every evsim process a test starts: the Ctrl-C tests would see a run that cannot
+# be interrupted. A handler here is reset to the default in each exec'd child, which then
+# receives Ctrl-C as a user's terminal delivers it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_SCENARIO = REPO / "scenarios" / "paper_e2o.toml"
