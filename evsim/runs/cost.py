@@ -110,17 +110,9 @@ def memory_budget(sc: Scenario) -> tuple[float, str]:
     """The memory budget [bytes] and where it comes from (for the refusal's message)."""
     env = os.environ.get(BUDGET_ENV, "").strip()
     if env:
-        try:
-            gb = float(env)
-        except ValueError:
-            gb = math.nan
-        if not (math.isfinite(gb) and gb > 0):
-            raise InputError(
-                "not a positive number of gigabytes",
-                key=BUDGET_ENV,
-                value=env,
-                expected="e.g. 8 (or unset: half the machine's memory)",
-            )
+        gb = _positive_env(
+            BUDGET_ENV, env, "gigabytes", "e.g. 8 (or unset: half the machine's memory)"
+        )
         return gb * GB, f"{BUDGET_ENV}={env}"
     gb_key = (sc.raw.get("simulation") or {}).get("memory_budget_gb")
     if gb_key is not None:
@@ -323,18 +315,21 @@ def _study_limit() -> tuple[float, str]:
     env = os.environ.get(STUDY_STEPS_ENV, "").strip()
     if not env:
         return STUDY_MAX_STEPS, "the default"
+    value = _positive_env(STUDY_STEPS_ENV, env, "steps", "e.g. 1e11 (or unset: 1e10)")
+    return value, f"{STUDY_STEPS_ENV}={env}"
+
+
+def _positive_env(name: str, text: str, unit: str, expected: str) -> float:
+    """The environment variable ``name``'s value ``text`` as a finite number > 0, or an input error."""
     try:
-        value = float(env)
+        value = float(text)
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
         raise InputError(
-            "not a positive number of steps",
-            key=STUDY_STEPS_ENV,
-            value=env,
-            expected="e.g. 1e11 (or unset: 1e10)",
+            f"not a positive number of {unit}", key=name, value=text, expected=expected
         )
-    return value, f"{STUDY_STEPS_ENV}={env}"
+    return value
 
 
 def _parts(sc: Scenario, costs: dict[str, RunCost] | None) -> list[tuple[float, str, str]]:
