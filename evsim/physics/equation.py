@@ -46,6 +46,7 @@ def _numba_array_support_without_blas() -> None:
     blas = "scipy.linalg.cython_blas"
     if blas in sys.modules:  # already paid for: nothing to save
         import numba.np.arraymath
+
         return
     sys.modules[blas] = None  # type: ignore[assignment]  # "import blas" raises ImportError
     try:
