@@ -100,11 +100,23 @@ def acceleration_time_s(
     return t
 
 
-def top_speed_kmh(veh: Vehicle, slope_pct: float = 0.0) -> tuple[float, str]:
-    """Highest steady speed on a slope [km/h] and what limits it ("motor speed" or "power")."""
+def _top_speed_grid(veh: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """The speeds a top speed is bracketed on [m/s] and the tractive force at each [N]."""
+    vs = np.linspace(0.05, veh.top_speed_from_motor_mps, 4000)
+    return vs, tractive_force_max_n(veh, vs)
+
+
+def top_speed_kmh(
+    veh: Vehicle, slope_pct: float = 0.0, grid: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[float, str]:
+    """Highest steady speed on a slope [km/h] and what limits it ("motor speed" or "power").
+
+    ``grid``: :func:`_top_speed_grid` of ``veh``, for several slopes of one vehicle
+    (the tractive force does not depend on the slope).
+    """
     v_lim = veh.top_speed_from_motor_mps
-    vs = np.linspace(0.05, v_lim, 4000)
-    surplus = tractive_force_max_n(veh, vs) - resistance_n(veh, vs, slope_pct)
+    vs, f_tr = _top_speed_grid(veh) if grid is None else grid
+    surplus = f_tr - resistance_n(veh, vs, slope_pct)
     if surplus[-1] >= 0:
         return v_lim * 3.6, "motor speed limit"
     ok = np.flatnonzero(surplus >= 0)
@@ -140,8 +152,9 @@ def performance(
 ) -> dict[str, Any]:
     t_acc = acceleration_time_s(veh, accel_to_kmh)
     tops = []
+    grid = _top_speed_grid(veh)
     for s in slopes_pct:
-        v, why = top_speed_kmh(veh, s)
+        v, why = top_speed_kmh(veh, s, grid)
         tops.append({"slope_pct": s, "top_speed_kmh": v, "limited_by": why})
     return {
         "accel_to_kmh": accel_to_kmh,

@@ -72,6 +72,10 @@ def equation(fn: F) -> F:
         raise no_kernel_cache_error() from None
 
 
+#: what :func:`elementwise` takes as one point (numpy's 0-d arrays go the array way)
+_SCALARS = (float, int, np.floating, np.integer)
+
+
 def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
     """``eq`` applied to every element of ``args`` broadcast together (numpy rules).
 
@@ -80,6 +84,10 @@ def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
     Scalars in give 0-d arrays out. Cost: about a microsecond per element, for
     the figures, tables and checks that want arrays; runs use the kernel.
     """
+    if all(isinstance(a, _SCALARS) for a in args):  # one point: no arrays to broadcast
+        if outputs == 1:
+            return np.asarray(float(eq(*(float(a) for a in args))))
+        return tuple(np.asarray(v) for v in eq(*(float(a) for a in args)))
     arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in args))
     shape = arrays[0].shape if arrays else ()
     flat = [a.ravel() for a in arrays]
