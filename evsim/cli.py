@@ -812,20 +812,17 @@ def _write_outputs(
                 st.write(stage)
         timings["parquet"] = time.perf_counter() - t
     with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
+        waited: dict[str, float] = {}
         if "rrd" in want:
             t = time.perf_counter()
             # lazy: a command imports only what it runs (start-up time)
-            from evsim.output.recording import load_rerun, open_recording
+            from evsim.output.recording import recording_alongside
 
-            say("  writing the Rerun recording (recording.rrd)")
-            load_rerun()  # 0.5 s of imports, timed apart from writing
-
-            timings["rerun import"] = time.perf_counter() - t
-            t = time.perf_counter()
-            # Rerun compresses and writes in its own thread: the report is made meanwhile,
-            # and the recording is finalised when this block ends
-            recording.enter_context(open_recording(sr, stage.path("recording.rrd")))
-            timings["recording"] = time.perf_counter() - t
+            say("  writing the Rerun recording (recording.rrd), alongside the report")
+            # a child process writes it while this one makes the report (two cores, half the
+            # time); leaving this block waits for it and raises what it failed with
+            waited = recording.enter_context(recording_alongside(sr, stage.path("recording.rrd")))
+            timings["recording start"] = time.perf_counter() - t
         if "html" in want or "pdf" in want:
             t = time.perf_counter()
             # lazy: a command imports only what it runs (start-up time)
@@ -846,9 +843,8 @@ def _write_outputs(
             timings["report"] = time.perf_counter() - t
         if "rrd" in want:
             say("  finishing the Rerun recording")
-        t = time.perf_counter()
     if "rrd" in want:
-        timings["recording flush"] = time.perf_counter() - t
+        timings["recording wait"] = waited.get("recording wait", 0.0)
     return timings
 
 

@@ -46,6 +46,10 @@ import contextlib
 import functools
 import math
 import os
+import pickle
+import signal
+import sys
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -438,6 +442,94 @@ def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
     rec.flush()
     rec.disconnect()  # ends the stream in memory (the footer); cannot block on the disk
     _write_rrd(target, stream.read(flush=True) or b"")
+
+
+@contextlib.contextmanager
+def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[str, float]]:
+    """Write the recording in a forked child process while this one goes on (the report).
+
+    The recording costs some 4 s of CPU for the paper scenario (sending 14 M
+    values, Rerun's encoder, the file) and the report about as much, all of it
+    in Python or under the GIL; on two cores they take half as long side by
+    side. The child is a copy of this process (the results need no pickling);
+    it imports rerun, writes the file exactly as :func:`write_recording` would
+    and ends with ``os._exit``. The file is created here first, so that an
+    unwritable target fails at once, as before. Leaving the block waits for
+    the child; an exception it raised (an ``OSError`` of a full disk, ...) is
+    raised here, so the caller's error handling sees what it would inline. If
+    the block is left by an exception (Ctrl-C, a failed report), the child is
+    killed and reaped: nothing writes to the output once the caller cleans up.
+
+    Where ``os.fork`` is missing (Windows), ``EVSIM_RECORDING_INLINE=1``, or Rerun
+    is already loaded in this process (its threads do not survive a fork: a
+    child would wait for them; rerun-io/rerun#6223), the recording is written in
+    this process, the way :func:`open_recording` does. ``evsim`` itself never
+    loads Rerun before this point, so its runs always take the child.
+    The dict yielded receives ``"recording wait"``: the seconds spent waiting.
+    """
+    timings: dict[str, float] = {}
+    if (
+        not hasattr(os, "fork")
+        or os.environ.get("EVSIM_RECORDING_INLINE") == "1"
+        or "rerun_bindings" in sys.modules
+    ):
+        load_rerun()
+        with open_recording(sr, path):
+            yield timings
+            t = time.perf_counter()
+        timings["recording wait"] = time.perf_counter() - t
+        return
+    target = Path(path)
+    _create(target)  # a file that cannot be created fails here, before any work
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        _record_and_exit(r, w, sr, target)
+    os.close(w)
+    reaped = False
+    try:
+        yield timings
+        t = time.perf_counter()
+        with os.fdopen(r, "rb") as pipe:
+            r = -1
+            failure = pipe.read()  # until the child exits (its end closes)
+        _, status = os.waitpid(pid, 0)
+        reaped = True
+        timings["recording wait"] = time.perf_counter() - t
+        if failure:
+            raise pickle.loads(failure)
+        if status != 0:
+            raise RuntimeError(f"the recording's process ended with wait status {status}")
+    finally:
+        if r >= 0:
+            os.close(r)
+        if not reaped:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+
+def _record_and_exit(r: int, w: int, sr: ScenarioResult, target: Path) -> None:
+    """The child of :func:`recording_alongside`: write the file, report a failure, exit."""
+    code = 1
+    try:
+        os.close(r)
+        # a Ctrl-C or a SIGTERM ends the child at once; the parent cleans up
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_DFL)
+        load_rerun()
+        write_recording(sr, target)
+        code = 0
+    except BaseException as e:
+        try:
+            data = pickle.dumps(e)
+            pickle.loads(data)  # an exception that cannot travel back is told as text
+        except Exception:
+            data = pickle.dumps(RuntimeError(f"writing the recording: {type(e).__name__}: {e}"))
+        with contextlib.suppress(OSError), os.fdopen(w, "wb") as pipe:
+            pipe.write(data)
+    finally:
+        os._exit(code)
 
 
 def _create(path: Path) -> None:
