@@ -482,9 +482,10 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
     target = Path(path)
     _create(target)  # a file that cannot be created fails here, before any work
     r, w = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: never returns
-        _record_and_exit(r, w, sr, target)
+        _record_and_exit(r, w, sr, target, parent)
     os.close(w)
     reaped = False
     try:
@@ -509,11 +510,12 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
             os.waitpid(pid, 0)
 
 
-def _record_and_exit(r: int, w: int, sr: ScenarioResult, target: Path) -> None:
+def _record_and_exit(r: int, w: int, sr: ScenarioResult, target: Path, parent: int) -> None:
     """The child of :func:`recording_alongside`: write the file, report a failure, exit."""
     code = 1
     try:
         os.close(r)
+        _end_with(parent)
         # a Ctrl-C or a SIGTERM ends the child at once; the parent cleans up
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             signal.signal(sig, signal.SIG_DFL)
@@ -530,6 +532,23 @@ def _record_and_exit(r: int, w: int, sr: ScenarioResult, target: Path) -> None:
             pipe.write(data)
     finally:
         os._exit(code)
+
+
+def _end_with(parent: int) -> None:
+    """Be killed when ``parent`` ends (Linux: PR_SET_PDEATHSIG), even by SIGKILL.
+
+    A parent killed outright cannot reap its child; without this the child would go on
+    writing into a staging folder nobody owns. Elsewhere the parent's cleanup is all.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:  # it ended before the request took effect
+        os._exit(1)
 
 
 def _create(path: Path) -> None:

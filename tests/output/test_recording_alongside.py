@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -158,6 +159,54 @@ def test_a_failure_in_the_child_is_raised_here_as_itself(got: dict, tmp_path: Pa
 def test_leaving_by_an_exception_kills_and_reaps_the_child(got: dict) -> None:
     assert got["forks_3"] == 3
     assert got["reaped"]
+
+
+KILLED = r"""
+import os, signal, sys, time
+from pathlib import Path
+from evsim.inputs.scenario import load_scenario
+from evsim.pipeline import run_scenario
+from evsim.output import recording as R
+
+out = Path(sys.argv[1])
+sr = run_scenario(load_scenario(out / "s.toml"))
+def slow_import():  # runs in the child, after it asked to end with its parent
+    (out / "child.pid").write_text(str(os.getpid()))
+    time.sleep(60)
+R.load_rerun = slow_import
+with R.recording_alongside(sr, out / "r.rrd"):
+    while not (out / "child.pid").exists():
+        time.sleep(0.01)
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_parent_killed_outright_takes_the_child_with_it(tmp_path: Path) -> None:
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    (tmp_path / "s.toml").write_text(SCENARIO, encoding="utf-8")
+    with (tmp_path / "stderr").open("wb") as err:  # a file: nothing waits for the child's end
+        p = subprocess.run(
+            [sys.executable, "-c", KILLED, str(tmp_path)],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            timeout=300,
+            check=False,
+        )
+    assert p.returncode == -9, (tmp_path / "stderr").read_text()
+    pid = int((tmp_path / "child.pid").read_text())
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        stat = Path(f"/proc/{pid}/stat")
+        if stat.exists() and stat.read_text().split()[2] == "Z":
+            break  # dead, waiting for init to reap it
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"the recording's child {pid} outlived its killed parent")
 
 
 def test_with_rerun_loaded_the_recording_is_written_inline(got: dict) -> None:
