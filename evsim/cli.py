@@ -798,19 +798,6 @@ def _write_outputs(
         say("  writing results.json")
         with stage.writing("results.json"):
             stage.write_json("results.json", results_document(sr))
-    if "parquet" in want:
-        t = time.perf_counter()
-        # lazy: a command imports only what it runs (start-up time)
-        from evsim.output.tables import series_frame, write_parquet
-
-        say("  writing the time series (Parquet)")
-        with stage.writing("the time series (Parquet)"):
-            for o in [*sr.runs, *sr.variation_runs]:
-                if o.result.series is not None:
-                    write_parquet(series_frame(o), stage.path(f"timeseries/{_safe(o.id)}.parquet"))
-            for st in sr.studies:
-                st.write(stage)
-        timings["parquet"] = time.perf_counter() - t
     with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
         waited: dict[str, float] = {}
         if "rrd" in want:
@@ -823,6 +810,21 @@ def _write_outputs(
             # time); leaving this block waits for it and raises what it failed with
             waited = recording.enter_context(recording_alongside(sr, stage.path("recording.rrd")))
             timings["recording start"] = time.perf_counter() - t
+        if "parquet" in want:
+            t = time.perf_counter()
+            # lazy: a command imports only what it runs (start-up time)
+            from evsim.output.tables import series_frame, write_parquet
+
+            say("  writing the time series (Parquet)")
+            with stage.writing("the time series (Parquet)"):
+                for o in [*sr.runs, *sr.variation_runs]:
+                    if o.result.series is not None:
+                        write_parquet(
+                            series_frame(o), stage.path(f"timeseries/{_safe(o.id)}.parquet")
+                        )
+                for st in sr.studies:
+                    st.write(stage)
+            timings["parquet"] = time.perf_counter() - t
         if "html" in want or "pdf" in want:
             t = time.perf_counter()
             # lazy: a command imports only what it runs (start-up time)
