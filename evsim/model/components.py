@@ -75,23 +75,26 @@ class EfficiencyMap:
         self, speed_rpm: ArrayLike, torque_nm: ArrayLike, regen: bool = False
     ) -> tuple[Array, NDArray[np.bool_]]:
         """(efficiency, outside-grid mask) at each (speed, torque): :func:`~evsim.physics.motor.map_efficiency`."""
-        table = (
-            self.regen_efficiency
-            if (regen and self.regen_efficiency is not None)
-            else self.efficiency
-        )
-        grids = (
-            np.ascontiguousarray(self.speed_rpm, dtype=float),
-            np.ascontiguousarray(self.torque_nm, dtype=float),
-        )
-        tab = np.ascontiguousarray(table, dtype=float)
+        speeds, torques, motoring, recuperation = self._contiguous
+        tab = recuperation if (regen and recuperation is not None) else motoring
         su, tu = self.uniform
 
         def at(n: float, t: float) -> tuple[float, bool]:
-            return motor_physics.map_efficiency(grids[0], grids[1], tab, su, tu, n, t)
+            return motor_physics.map_efficiency(speeds, torques, tab, su, tu, n, t)
 
         eta, outside = elementwise(at, speed_rpm, torque_nm, outputs=2)
         return eta.astype(float), outside.astype(bool)
+
+    @functools.cached_property
+    def _contiguous(self) -> tuple[Array, Array, Array, Array | None]:
+        """The axes and tables as the compiled lookup takes them (made once, not per call)."""
+        regen = self.regen_efficiency
+        return (
+            np.ascontiguousarray(self.speed_rpm, dtype=float),
+            np.ascontiguousarray(self.torque_nm, dtype=float),
+            np.ascontiguousarray(self.efficiency, dtype=float),
+            None if regen is None else np.ascontiguousarray(regen, dtype=float),
+        )
 
     @functools.cached_property
     def uniform(self) -> tuple[bool, bool]:
