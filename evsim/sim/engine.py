@@ -117,27 +117,40 @@ def run_steps(
     energy the pack could not deliver and recuperation has not yet paid back
     [J] (negative: none is kept; see :func:`evsim.sim.kernel.kernel`).
     """
-    compiled_kernels()
+    kern = _compiled or compiled_kernels()
     packed = _packed.get(veh)
     if packed is None:
-        packed = _packed[veh] = _compiled.Packed(veh)
-    f, flags, mode = _compiled.run_kernel(
+        packed = _packed[veh] = kern.Packed(veh)
+    if isinstance(slope_pct, np.ndarray) and slope_pct.ndim:
+        slope = _plain(slope_pct)
+    else:  # one slope for every step (np.full's array, filled without its overhead)
+        slope = np.empty(v0.shape)
+        slope.fill(float(slope_pct))
+    f, flags, mode = kern.run_kernel(
         packed,
         _plain(v0),
         _plain(v1),
         _plain(dt),
-        np.full(v0.shape, float(slope_pct)) if np.ndim(slope_pct) == 0 else _plain(slope_pct),
+        slope,
         payload_kg,
         auxiliary_w,
-        _compiled.NO_EXT if ext is None else ext,
+        kern.NO_EXT if ext is None else ext,
         q0,
         independent,
         debt0,
     )
-    k = dict(zip(_compiled.FLOAT_COLUMNS, f, strict=True))
-    k["mode"] = mode
-    k.update(zip(_compiled.FLAG_COLUMNS, flags, strict=True))
-    return k, f, flags
+    return _columns(f, flags, mode), f, flags
+
+
+def _columns(f: Array, flags: NDArray[np.bool_], mode: NDArray[np.int8]) -> dict[str, Array]:
+    """The kernel's columns by name: views of its rows (FLOAT_COLUMNS, ``mode``, FLAG_COLUMNS)."""
+    return dict(zip(_column_names(), [*f, mode, *flags], strict=True))
+
+
+@functools.cache
+def _column_names() -> tuple[str, ...]:
+    k = compiled_kernels()
+    return (*k.FLOAT_COLUMNS, "mode", *k.FLAG_COLUMNS)
 
 
 def compiled_kernels() -> Any:
@@ -380,15 +393,33 @@ class Trace:
         return float(self.time_s[-1] - self.time_s[0])
 
 
-def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array | None]]:
-    """Yield (lap index, times, speeds, grades) of consecutive laps (absolute times)."""
+def _laps(
+    trace: Trace, repeat: bool, dur: float | None = None
+) -> Iterator[tuple[int, Array, Array, Array | None, Array]]:
+    """Yield (lap index, times, speeds, grades, time steps) of consecutive laps (absolute times).
+
+    ``dur`` is ``trace.duration_s`` when the caller has it. Float speeds are one writable
+    contiguous array for every lap (a copy only where the trace's is read-only or strided),
+    so the walk's slices go to the kernels as they are.
+    """
     lap = 0
-    dur = trace.duration_s
+    if dur is None:
+        dur = trace.duration_s
+    speed = trace.speed_mps
+    if speed.dtype == np.float64:
+        speed = _plain(speed)
+    inputs = _sample_inputs(trace)
     while True:
-        t = trace.time_s - trace.time_s[0] + lap * dur
-        same = np.flatnonzero(np.diff(t) <= 0.0)
-        if same.size:  # two samples closer than the float spacing at this lap's times
-            i = int(same[0])
+        t = trace.time_s - trace.time_s[0]
+        # lap 0 adds 0.0: a no-op, unless the duration is not finite (0 * inf is NaN)
+        if lap or not math.isfinite(dur):
+            t = t + lap * dur
+        dt = t[1:] - t[:-1]  # np.diff(t), and the first block's step durations
+        # any dt <= 0 (two samples closer than the float spacing at this lap's times)? The
+        # smallest step answers it, unless it is NaN (argmin's first NaN): then every step does
+        shortest = dt[dt.argmin()] if dt.size else 1.0
+        if not shortest > 0.0 and np.count_nonzero(same := dt <= 0.0):
+            i = int(np.flatnonzero(same)[0])
             raise InputError(
                 f"samples {trace.time_s[i + 1] - trace.time_s[i]:.3g} s apart (at t = "
                 f"{trace.time_s[i]:g} s) fall on the same instant in lap {lap + 1}, where times "
@@ -397,7 +428,7 @@ def _laps(trace: Trace, repeat: bool) -> Iterator[tuple[int, Array, Array, Array
                 value=trace.name,
                 expected="samples at least a microsecond apart",
             )
-        yield lap, t, trace.speed_mps, _sample_inputs(trace)
+        yield lap, t, speed, inputs, dt
         lap += 1
         if not repeat:
             return
@@ -487,12 +518,12 @@ def simulate(
     """
     walk = _Walk.start(veh, trace, settings)
     stop_reason = "end of input"
-    for lap, t_lap, v_lap, g_lap in _laps(trace, settings.repeat):
+    for lap, t_lap, v_lap, g_lap, dt_lap in _laps(trace, settings.repeat, walk.lap_duration):
         if lap >= settings.max_laps:
             stop_reason = f"{settings.max_laps:g} laps"
             break
         walk.lap = lap
-        reason = walk.walk_lap(t_lap, v_lap, g_lap)
+        reason = walk.walk_lap(t_lap, v_lap, g_lap, dt_lap)
         if progress is not None:
             progress(walk.st.t)
         if reason is not None:
@@ -555,7 +586,11 @@ class _Walk:
         for t in thresholds:
             if t.soc >= ba.initial_soc:
                 t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
-        sched = sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
+        sched = (
+            sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
+            if settings.events
+            else []
+        )
         walk = cls(
             veh=veh,
             settings=settings,
@@ -595,16 +630,23 @@ class _Walk:
             )
         return walk
 
-    def walk_lap(self, t_lap: Array, v_lap: Array, g_lap: Array | None) -> str | None:
+    def walk_lap(
+        self, t_lap: Array, v_lap: Array, g_lap: Array | None, dt_lap: Array | None = None
+    ) -> str | None:
         """Walk one lap block by block; the reason the run stops inside it, or None.
 
         Time-based and lap events that fall inside the lap split it at their
         instant; a block is at most ``block_steps`` steps and ends at the next
-        such event.
+        such event. ``dt_lap`` is ``np.diff(t_lap)`` when the caller has it.
         """
         s, st = self.settings, self.st
-        cuts = self._time_cuts(float(t_lap[0]), float(t_lap[-1]))
-        t_arr, v_arr, g_arr = _insert_samples(t_lap, v_lap, g_lap, [c[0] for c in cuts])
+        cuts = self._time_cuts(float(t_lap[0]), float(t_lap[-1])) if self.time_events else []
+        if cuts:
+            t_arr, v_arr, g_arr = _insert_samples(t_lap, v_lap, g_lap, [c[0] for c in cuts])
+            if t_arr is not t_lap:
+                dt_lap = None  # samples inserted: the steps are not the lap's
+        else:
+            t_arr, v_arr, g_arr = t_lap, v_lap, g_lap
         idx0 = 0
         cut_iter = iter(sorted(cuts, key=lambda c: c[0]))
         next_cut = next(cut_iter, None)
@@ -622,7 +664,9 @@ class _Walk:
                 v_arr[idx0 : idx1 + 1],
                 None if g_arr is None else g_arr[idx0 : idx1 + 1],
             )
-            seg = _run_segment(self.veh, s, st, *block)
+            seg = _run_segment(
+                self.veh, s, st, *block, dt=None if dt_lap is None else dt_lap[idx0:idx1]
+            )
             if self.dist_events and seg.n:
                 e = self.dist_events[0]
                 if e.value <= float(seg.distance[-1]) and e.value > st.d:
@@ -631,6 +675,7 @@ class _Walk:
                         return reason
                     # resume from the cut: rebuild the remaining samples of this lap
                     t_arr, v_arr, g_arr = _remaining(t_arr, v_arr, g_arr, st.t)
+                    dt_lap = None
                     idx0 = 0
                     continue
             # stop conditions inside the segment
@@ -862,28 +907,22 @@ class _Segment:
     #: distance, target distance, charge, SOC); ``sums`` the segment's own sum of each row.
     cum: Array
     sums: Array
+    #: the number of steps
+    n: int = field(init=False)
+    #: rows of ``cum``: the run's distance [m], target distance [m], drawn charge [C] and
+    #: SOC at each step's end
+    distance: Array = field(init=False, repr=False)
+    target_distance: Array = field(init=False, repr=False)
+    charge: Array = field(init=False, repr=False)
+    soc: Array = field(init=False, repr=False)
 
-    @property
-    def n(self) -> int:
-        return int(self.t1.size)
-
-    @property
-    def distance(self) -> Array:
-        """The run's distance at each step's end [m]."""
-        return self.cum[_compiled.CUM_DISTANCE]
-
-    @property
-    def target_distance(self) -> Array:
-        return self.cum[_compiled.CUM_TARGET_DISTANCE]
-
-    @property
-    def charge(self) -> Array:
-        """The run's drawn charge at each step's end [C]."""
-        return self.cum[_compiled.CUM_CHARGE]
-
-    @property
-    def soc(self) -> Array:
-        return self.cum[_compiled.CUM_SOC]
+    def __post_init__(self) -> None:
+        self.n = int(self.t1.size)
+        cum, k = self.cum, _compiled
+        self.distance = cum[k.CUM_DISTANCE]
+        self.target_distance = cum[k.CUM_TARGET_DISTANCE]
+        self.charge = cum[k.CUM_CHARGE]
+        self.soc = cum[k.CUM_SOC]
 
 
 def _insert_samples(
@@ -919,17 +958,34 @@ def _segment_slope(st: _State, grade: Array | None) -> Array | float:
 
 
 def _run_segment(
-    veh: Vehicle, s: RunSettings, st: _State, t: Array, v_target: Array, grade: Array | None
+    veh: Vehicle,
+    s: RunSettings,
+    st: _State,
+    t: Array,
+    v_target: Array,
+    grade: Array | None,
+    dt: Array | None = None,
 ) -> _Segment:
+    """Evaluate the steps between the samples ``t`` from the run's state ``st`` (not advanced).
+
+    ``dt`` is ``np.diff(t)`` when the caller has it.
+    """
     t0, t1 = t[:-1], t[1:]
-    dt = t1 - t0
+    if dt is None:
+        dt = t1 - t0
     vt0, vt1 = v_target[:-1], v_target[1:]
     slope = _segment_slope(st, grade)
     p = st.params
-    v0 = vt0.copy()
-    if s.trace_miss == "follow" and st.v_actual is not None and v0.size:
-        v0[0] = st.v_actual
-    v1 = vt1.copy()
+    if s.trace_miss == "follow" or vt0.dtype != np.float64:
+        v0 = vt0.copy()
+        if s.trace_miss == "follow" and st.v_actual is not None and v0.size:
+            v0[0] = st.v_actual
+        v1 = vt1.copy()
+        a0, a1 = _plain(vt0), _plain(vt1)
+    else:
+        # only follow writes the actual speeds: under ignore they are the targets themselves
+        vt0, vt1 = _plain(vt0), _plain(vt1)
+        v0, v1, a0, a1 = vt0, vt1, vt0, vt1
     ext = _ext(grade)
     k, rows, flags = run_steps(
         veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w, ext=ext, q0=st.q, debt0=st.debt
@@ -949,9 +1005,7 @@ def _run_segment(
         ]
     )
     ba = veh.battery
-    cum, sums = _compiled.accumulate(
-        rows, _plain(vt0), _plain(vt1), offsets, ba.initial_soc, ba.capacity_c
-    )
+    cum, sums = _compiled.accumulate(rows, a0, a1, offsets, ba.initial_soc, ba.capacity_c)
     return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, rows, flags, cum, sums)
 
 
@@ -1149,9 +1203,11 @@ def _apply_limits(
         return seg, False, ""
     cap = veh.battery.capacity_c
     candidates: list[tuple[float, str]] = []
+    charge = seg.charge
+    q_max = charge[charge.argmax()]  # charge.max(), without the reduction's overhead
     if pending:
         q_stop = (veh.battery.initial_soc - pending[-1].soc) * cap
-        if seg.charge.max() >= q_stop - 1e-9 * cap:
+        if q_max >= q_stop - 1e-9 * cap:
             candidates.append(
                 (
                     _time_at_charge(veh, s, st, seg, q_stop, t, v_target, grade),
@@ -1162,7 +1218,7 @@ def _apply_limits(
     if not pending or pending[-1].soc > 0.0:
         # an empty pack ends any run, whatever else its stop asks for (SOC never goes below 0)
         q_empty = soc0 * cap
-        if seg.charge.max() >= q_empty - 1e-9 * cap:
+        if q_max >= q_empty - 1e-9 * cap:
             candidates.append(
                 (
                     _time_at_charge(veh, s, st, seg, q_empty, t, v_target, grade),
@@ -1374,15 +1430,17 @@ def _commit(
     if seg.n == 0:
         return False
     had_pending = bool(pending)
-    sums = seg.sums.tolist()
-    for row, kind in enumerate(ENERGY_KINDS):
-        totals[kind] += sums[row]
-    deficit = seg.v_target1 - seg.v1
-    _cross_thresholds(veh, st, seg, pending, events, lap)
+    for kind, x in zip(ENERGY_KINDS, seg.sums.tolist(), strict=False):  # its first N_KINDS rows
+        totals[kind] += x
+    vt1 = seg.v_target1
+    deficit = vt1 - seg.v1
+    if pending:
+        _cross_thresholds(veh, st, seg, pending, events, lap)
     _mode_and_limit_events(s, st, seg, events, flags, prev, v_top)
     if s.trace_miss == "follow":
         _track_trace_miss(s, st, seg, events, deficit)
-    st.v_target_max = max(st.v_target_max, float(seg.v_target1.max()))
+    # vt1.max(), without the reduction's overhead
+    st.v_target_max = max(st.v_target_max, float(vt1[vt1.argmax()]))
     if acc.keep:
         acc.add(_series_columns(seg, lap, deficit))
     _advance(st, seg)
@@ -1468,10 +1526,8 @@ def _mode_and_limit_events(
         s.record_mode_events,
     )
     st.last_mode = int(k["mode"][-1])
-    counts = counts.tolist()
-    flags["limited_steps"] += counts[0]
-    for r, (name, *_) in enumerate(_LIMIT_FLAGS):
-        flags[f"{name}_steps"] += counts[r + 1]
+    for key, c in zip(_FLAG_COUNTS, counts.tolist(), strict=False):
+        flags[key] += c
     if codes.size:
         ignored = " [trace miss: ignored]" if s.trace_miss == "ignore" else ""
         events.add_coded(values, codes, ignored, v_top)
@@ -1517,11 +1573,12 @@ def _track_trace_miss(
 
 def _series_columns(seg: _Segment, lap: int, deficit: Array) -> dict[str, Array]:
     """The rows ``seg`` adds to the run's series: targets, states at each step's end, the kernel's columns."""
-    n = seg.n
     cum = seg.cum
+    laps = np.empty(seg.n, dtype=np.int32)  # np.full's array, without its overhead
+    laps.fill(lap + 1)
     cols: dict[str, Array] = {
         "time_s": seg.t1.copy(),
-        "lap": np.full(n, lap + 1, dtype=np.int32),
+        "lap": laps,
         "speed_target_mps": seg.v_target1.copy(),
         "speed_mps": seg.v1.copy(),
         "speed_deficit_mps": deficit,
@@ -1529,17 +1586,24 @@ def _series_columns(seg: _Segment, lap: int, deficit: Array) -> dict[str, Array]
         "distance_target_m": seg.target_distance,
     }
     cols.update(seg.k)  # the kernel's arrays are fresh: no copies needed
-    cols.update(
-        charge_drawn_c=seg.charge,
-        soc=seg.soc,
-        energy_terminal_j=cum[_compiled.CUM_TERMINAL],
-        energy_cell_j=cum[_compiled.CUM_CELL],
-        energy_recovered_j=cum[_compiled.CUM_RECOVERED],
-        energy_traction_j=cum[_compiled.CUM_TRACTION],
-    )
-    for row, kind in enumerate(ENERGY_KINDS):
-        cols[f"energy_{kind}_j"] = cum[row]
+    cols["charge_drawn_c"] = seg.charge
+    cols["soc"] = seg.soc
+    for name, row in _cum_columns():
+        cols[name] = cum[row]
     return cols
+
+
+@functools.cache
+def _cum_columns() -> tuple[tuple[str, int], ...]:
+    """The series' energy columns and their rows of evsim.sim.kernel.accumulate's ``cum``."""
+    k = compiled_kernels()
+    return (
+        ("energy_terminal_j", k.CUM_TERMINAL),
+        ("energy_cell_j", k.CUM_CELL),
+        ("energy_recovered_j", k.CUM_RECOVERED),
+        ("energy_traction_j", k.CUM_TRACTION),
+        *((f"energy_{kind}_j", row) for row, kind in enumerate(ENERGY_KINDS)),
+    )
 
 
 def _debt_before(st: _State, seg: _Segment, j: int) -> float:
@@ -1552,7 +1616,7 @@ def _debt_before(st: _State, seg: _Segment, j: int) -> float:
     if st.debt < 0.0 or j <= 0:
         return st.debt
     unmet = seg.k["battery_unmet_w"][:j]
-    if st.debt == 0.0 and not unmet.any():
+    if st.debt == 0.0 and not np.count_nonzero(unmet):  # not unmet.any(), without its overhead
         return 0.0
     still = np.flatnonzero(seg.v1[:j] <= 0.0)
     start = int(still[-1]) + 1 if still.size else 0
@@ -1563,20 +1627,21 @@ def _debt_before(st: _State, seg: _Segment, j: int) -> float:
 
 def _advance(st: _State, seg: _Segment) -> None:
     """Move the run's state to the end of ``seg``."""
-    cum = seg.cum
+    k = _compiled
+    last = seg.cum[:, -1].tolist()
     st.t = float(seg.t1[-1])
-    st.d = float(seg.distance[-1])
-    st.d_target = float(seg.target_distance[-1])
-    st.q = float(seg.charge[-1])
-    st.soc = float(seg.soc[-1])
+    st.d = last[k.CUM_DISTANCE]
+    st.d_target = last[k.CUM_TARGET_DISTANCE]
+    st.q = last[k.CUM_CHARGE]
+    st.soc = last[k.CUM_SOC]
     st.debt = _debt_before(st, seg, seg.n)
-    last = cum[:, -1].tolist()
-    for row, kind in enumerate(ENERGY_KINDS):
-        st.cum[kind] = last[row]
-    st.e_terminal = last[_compiled.CUM_TERMINAL]
-    st.e_cell = last[_compiled.CUM_CELL]
-    st.e_recovered = last[_compiled.CUM_RECOVERED]
-    st.e_traction = last[_compiled.CUM_TRACTION]
+    cum = st.cum
+    for kind, x in zip(ENERGY_KINDS, last, strict=False):  # its first N_KINDS rows
+        cum[kind] = x
+    st.e_terminal = last[k.CUM_TERMINAL]
+    st.e_cell = last[k.CUM_CELL]
+    st.e_recovered = last[k.CUM_RECOVERED]
+    st.e_traction = last[k.CUM_TRACTION]
     st.steps += seg.n
     st.v_actual = float(seg.v1[-1])
 
@@ -1616,3 +1681,5 @@ _LIMIT_FLAGS = (
         "charging back within the battery's limit",
     ),
 )
+#: the run's step counts of each flag, in the order of segment_events' counts
+_FLAG_COUNTS = ("limited_steps", *(f"{name}_steps" for name, *_ in _LIMIT_FLAGS))
