@@ -175,9 +175,13 @@ def compiled_kernels() -> Any:
 
 def _plain(x: Array) -> Array:
     """A writable, contiguous float64 1-D array (the one signature the compiled kernel is built for)."""
-    if x.dtype == np.float64 and x.flags.c_contiguous and x.flags.writeable:
+    flags = x.flags  # a new object at each access
+    if x.dtype == _FLOAT64 and flags.c_contiguous and flags.writeable:
         return x
     return np.array(x, dtype=np.float64)
+
+
+_FLOAT64 = np.dtype(np.float64)
 
 
 def step_energies_j(k: dict[str, Array]) -> dict[str, Array]:
@@ -586,11 +590,12 @@ class _Walk:
         for t in thresholds:
             if t.soc >= ba.initial_soc:
                 t.time_s, t.distance_m, t.lap = 0.0, 0.0, 0
-        sched = (
-            sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
-            if settings.events
-            else []
-        )
+        time_events: list[ScheduledEvent] = []
+        dist_events: list[ScheduledEvent] = []
+        if settings.events:
+            sched = sorted(settings.events, key=lambda e: (e.at != "lap", e.value))
+            time_events = [e for e in sched if e.at in ("time", "lap")]
+            dist_events = sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value)
         walk = cls(
             veh=veh,
             settings=settings,
@@ -601,9 +606,9 @@ class _Walk:
             ),
             thresholds=thresholds,
             pending=pending,
-            time_events=[e for e in sched if e.at in ("time", "lap")],
-            dist_events=sorted((e for e in sched if e.at == "distance"), key=lambda e: e.value),
-            has_events=bool(sched),
+            time_events=time_events,
+            dist_events=dist_events,
+            has_events=bool(settings.events),
             lap_duration=trace.duration_s,
             v_top=veh.top_speed_from_motor_mps,
             acc=_Acc(settings.keep_series),
@@ -648,7 +653,7 @@ class _Walk:
         else:
             t_arr, v_arr, g_arr = t_lap, v_lap, g_lap
         idx0 = 0
-        cut_iter = iter(sorted(cuts, key=lambda c: c[0]))
+        cut_iter = iter(sorted(cuts, key=lambda c: c[0]) if cuts else ())
         next_cut = next(cut_iter, None)
         while idx0 < len(t_arr) - 1:
             # apply the time events that are due at this sample
@@ -1588,21 +1593,20 @@ def _series_columns(seg: _Segment, lap: int, deficit: Array) -> dict[str, Array]
     cols.update(seg.k)  # the kernel's arrays are fresh: no copies needed
     cols["charge_drawn_c"] = seg.charge
     cols["soc"] = seg.soc
-    for name, row in _cum_columns():
-        cols[name] = cum[row]
+    names, rows = _cum_columns()
+    cols.update(zip(names, map(cum.__getitem__, rows), strict=True))
     return cols
 
 
 @functools.cache
-def _cum_columns() -> tuple[tuple[str, int], ...]:
+def _cum_columns() -> tuple[tuple[str, ...], tuple[int, ...]]:
     """The series' energy columns and their rows of evsim.sim.kernel.accumulate's ``cum``."""
     k = compiled_kernels()
+    names = ("energy_terminal_j", "energy_cell_j", "energy_recovered_j", "energy_traction_j")
+    rows = (k.CUM_TERMINAL, k.CUM_CELL, k.CUM_RECOVERED, k.CUM_TRACTION)
     return (
-        ("energy_terminal_j", k.CUM_TERMINAL),
-        ("energy_cell_j", k.CUM_CELL),
-        ("energy_recovered_j", k.CUM_RECOVERED),
-        ("energy_traction_j", k.CUM_TRACTION),
-        *((f"energy_{kind}_j", row) for row, kind in enumerate(ENERGY_KINDS)),
+        (*names, *(f"energy_{kind}_j" for kind in ENERGY_KINDS)),
+        (*rows, *range(len(ENERGY_KINDS))),
     )
 
 
