@@ -38,6 +38,21 @@ Chunks run in this process, in a pool of local processes, or on a Dask
 cluster; chunk boundaries depend only on
 ``chunk_cells``, never on the number of workers, so every way of running
 gives bit-identical results. Each chunk returns only its variants' summaries.
+In this process (a batch too small for the pool, or ``workers=1``) the
+compiled passes of a chunk split its variants over ``NUMBA_NUM_THREADS``
+threads (:func:`_by_rows`; plain threads joined inside each call, so no
+threading layer is started and a later ``fork`` is safe); pool and Dask
+workers run one thread each, the pool's processes already using the cores.
+Every variant is evaluated on its own, so the split changes nothing in the
+results either.
+
+Where the time goes (issue 15, e2o on NEDC): nearly all of it is the
+kernel's per-step work; what is around it is kept small. Chunks are large
+(:data:`CHUNK_CELLS`), so their fixed cost in numpy is a few per cent; the
+threshold search scans each variant's cumulative charge only up to its
+crossing, compiled (:func:`evsim.sim.kernel.first_reaching`), without
+``(variants, steps)`` temporaries; the split step's fixed point re-evaluates
+only the variants still iterating.
 
 What falls back
 ---------------
@@ -90,14 +105,18 @@ from evsim.sim.engine import (
 Array = NDArray[np.float64]
 
 #: Default bound on the kernel cells (variants x steps) of one chunk: each cell keeps its
-#: step's charge and the cumulative charge (two float64), so a few MB per worker.
-CHUNK_CELLS = 131_072
+#: step's charge and the cumulative charge (two float64) and 1/CHECKPOINT_STEPS of the
+#: running sums, about 10 MB per worker. Large enough that a chunk's fixed cost (the
+#: threshold search, the split step, in numpy over the chunk's variants) is a few per cent
+#: of its kernel time: at 131,072 cells (111 NEDC variants) it was about a third.
+CHUNK_CELLS = 524_288
 #: Longest run of steps the compiled kernel evaluates at once for one variant (its working
 #: memory: about 40 rows of this length).
 KERNEL_BLOCK_STEPS = 65_536
 #: Running sums are kept every this many steps of the first pass, so the second (the partial
-#: lap before a stop) evaluates at most this many steps per variant.
-CHECKPOINT_STEPS = 64
+#: lap before a stop) evaluates at most this many steps per variant (half on average: with
+#: 32, about 1.4 % of a NEDC lap on top of the first pass).
+CHECKPOINT_STEPS = 32
 
 #: Below this many kernel cells a batch runs in this process unless workers are asked for.
 SMALL_BATCH_CELLS = 2_000_000
@@ -518,6 +537,8 @@ class _Task:
     payload_kg: Array
     auxiliary_w: Array
     chunk_cells: int
+    #: threads the compiled passes split the chunk's variants over (1 in pool and Dask workers)
+    threads: int = 1
 
 
 _SUM_KEYS = (*ENERGY_KINDS, "terminal", "recovered", "traction")
@@ -548,6 +569,65 @@ def _plain(x: Any) -> Array:
 def _col(x: Any, n: int) -> Array:
     """A vehicle field (scalar or (n, 1)) as a length-n vector."""
     return np.broadcast_to(np.asarray(x, dtype=float).reshape(-1), (n,)).astype(float)
+
+
+#: Fewest variants a thread of :func:`_by_rows` is given: a lap pass (about a millisecond a
+#: variant on NEDC), and a single step per variant (about a microsecond each).
+_ROWS_PER_THREAD_LAP = 4
+_ROWS_PER_THREAD_STEP = 512
+
+
+def kernel_threads() -> int:
+    """Threads a batch run in this process uses for its compiled passes: ``NUMBA_NUM_THREADS``.
+
+    numba's own setting (default: the machine's cores), read from its
+    configuration without starting numba's threading layer; 1 where numba
+    runs as plain Python (``NUMBA_DISABLE_JIT=1``: the GIL would serialise them).
+    """
+    from numba import config
+
+    if config.DISABLE_JIT:
+        return 1
+    return max(1, int(config.NUMBA_NUM_THREADS))
+
+
+def _by_rows(threads: int, nv: int, per_thread: int, call: Callable[[int, int], Any]) -> list[Any]:
+    """``call(a, b)`` over contiguous ranges of the ``nv`` variants, in ``threads`` threads; results in order.
+
+    The compiled passes release the GIL (``nogil``), so the ranges run at once.
+    Every variant is evaluated on its own, so the results do not depend on the
+    split (bit for bit, whatever the number of threads). Plain Python threads,
+    started and joined inside the call: no thread outlives it (nothing to break
+    in a process forked later, unlike a started numba threading layer), and
+    this thread takes the first range itself.
+    """
+    n = min(threads, nv // max(per_thread, 1))
+    if n <= 1:
+        return [call(0, nv)]
+    edges = [nv * i // n for i in range(n + 1)]
+    results: list[Any] = [None] * n
+    errors: list[BaseException] = []
+
+    def run(i: int) -> None:
+        try:
+            results[i] = call(edges[i], edges[i + 1])
+        except BaseException as e:  # handed to the calling thread
+            errors.append(e)
+
+    others = [
+        threading.Thread(target=run, args=(i,), name="evsim-batch-rows", daemon=True)
+        for i in range(1, n)
+    ]
+    for t in others:
+        t.start()
+    try:
+        run(0)
+    finally:
+        for t in others:
+            t.join()
+    if errors:
+        raise errors[0]
+    return results
 
 
 def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
@@ -608,6 +688,7 @@ class _ChunkLap:
         )
         self.no_grade = np.zeros(0)
         self.block_steps = max(1, min(task.chunk_cells, KERNEL_BLOCK_STEPS))
+        self.threads = task.threads
         # pass 1
         zeros = np.zeros((compiled.N_CELL, nv))
         dq, lap_tot, self.checkpoints = self.lap_sums(
@@ -637,30 +718,47 @@ class _ChunkLap:
     def lap_sums(
         self, start: NDArray[np.int64], upto: NDArray[np.int64], init: Array, first: bool
     ) -> tuple[Array, Array, Array]:
-        """evsim.sim.kernel.lap_sums over this chunk's variants (steps start..upto-1)."""
+        """evsim.sim.kernel.lap_sums over this chunk's variants (steps start..upto-1), split over the chunk's threads."""
         grade = self.grade
-        return self.compiled.lap_sums(
-            self.packed.params,
-            *self.maps,
-            self.packed.tables1,
-            self.packed.tables2,
-            _plain(self.v0s),
-            _plain(self.v1s),
-            _plain(self.dt),
-            self.no_grade if grade is None else _plain(grade),
-            grade is not None,
-            self.sl_v,
-            self.pay_v,
-            self.aux_v,
-            np.require(start, dtype=np.int64, requirements=["C", "W"]),
-            np.require(upto, dtype=np.int64, requirements=["C", "W"]),
-            init,
-            # the first pass runs from the start; later passes sum inside a run, where a pack
-            # is below full (variants whose first lap met a full pack are re-run by simulate)
-            np.zeros(len(start)) if first else np.full(len(start), np.inf),
-            first,
-            CHECKPOINT_STEPS if first else 0,
-            self.block_steps,
+        v0, v1, dt = _plain(self.v0s), _plain(self.v1s), _plain(self.dt)
+        gr = self.no_grade if grade is None else _plain(grade)
+        start = np.require(start, dtype=np.int64, requirements=["C", "W"])
+        upto = np.require(upto, dtype=np.int64, requirements=["C", "W"])
+        # the first pass runs from the start; later passes sum inside a run, where a pack
+        # is below full (variants whose first lap met a full pack are re-run by simulate)
+        q_start = np.zeros(len(start)) if first else np.full(len(start), np.inf)
+
+        def rows(a: int, b: int) -> tuple[Array, Array, Array]:
+            return self.compiled.lap_sums(  # type: ignore[no-any-return]
+                self.packed.params[a:b],
+                *self.maps,
+                self.packed.tables1,
+                self.packed.tables2,
+                v0,
+                v1,
+                dt,
+                gr,
+                grade is not None,
+                self.sl_v[a:b],
+                self.pay_v[a:b],
+                self.aux_v[a:b],
+                start[a:b],
+                upto[a:b],
+                init if b - a == self.nv else np.ascontiguousarray(init[:, a:b]),
+                q_start[a:b],
+                first,
+                CHECKPOINT_STEPS if first else 0,
+                self.block_steps,
+            )
+
+        parts = _by_rows(self.threads, self.nv, _ROWS_PER_THREAD_LAP, rows)
+        if len(parts) == 1:
+            return parts[0]  # type: ignore[no-any-return]
+        dq, sums, ck = zip(*parts, strict=True)
+        return (
+            np.concatenate(dq, axis=0),
+            np.concatenate(sums, axis=1),
+            np.concatenate(ck, axis=1),
         )
 
     def partial_sums(self, kk: NDArray[np.intp]) -> dict[str, Array]:
@@ -711,27 +809,54 @@ class _ChunkLap:
             j = np.where(later, j + 1, j)
         return j
 
-    def step_of(self, q_prev: Array, q_thr: Array, band: Array | float) -> Array:
-        """The first step of the lap at whose end ``q_prev + q_k`` reaches ``q_thr - band``."""
-        hit = (q_prev[:, None] + self.cumq) >= (q_thr - band)[:, None]
-        return np.argmax(hit, axis=1)
+    def step_of(
+        self, q_prev: Array, q_thr: Array, band: Array | float
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """The first step of the lap at whose end ``q_prev + q_k`` reaches ``q_thr - band`` (0 if none), and whether one does.
 
-    def kernel_at(self, idx: Array, v0: Array, v1: Array, dtt: Array) -> dict[str, Array]:
-        """One step per variant (step ``idx[r]`` of variant r), as step_kernel's (nv, 1) columns."""
+        Compiled (:func:`evsim.sim.kernel.first_reaching`): each variant's row
+        is scanned up to its crossing, with no ``(variants, steps)`` temporaries.
+        """
+        target = np.ascontiguousarray(q_thr - band, dtype=np.float64)
+        return self.compiled.first_reaching(self.cumq, _plain(q_prev), target)  # type: ignore[no-any-return]
+
+    def kernel_at(
+        self, idx: Array, v0: Array, v1: Array, dtt: Array, sub: NDArray[np.intp] | None = None
+    ) -> dict[str, Array]:
+        """One step per variant (step ``idx[r]`` of variant r), as step_kernel's (nv, 1) columns.
+
+        With ``sub``, only the variants ``sub`` (``idx``, ``v0``, ... then have one
+        entry per variant of ``sub``): each variant's step is evaluated on its own,
+        so a subset's values are those of the whole.
+        """
         compiled = self.compiled
-        slope = self.sl_v if self.grade is None else self.grade[idx] + self.sl_v
+        params, sl, pay, aux = self.packed.params, self.sl_v, self.pay_v, self.aux_v
+        if sub is not None:
+            params, sl, pay, aux = params[sub], sl[sub], pay[sub], aux[sub]
+        slope = sl if self.grade is None else self.grade[idx] + sl
         # steps inside a run, past its start: the pack is below full there (q0 > 0 stands for
         # that; no other state enters, as state-dependent batteries take the per-variant path)
-        rows, fl = compiled.variant_steps(
-            self.packed.params,
-            *self.maps,
-            self.packed.tables1,
-            self.packed.tables2,
-            *(_plain(x) for x in (v0, v1, dtt, slope)),
-            self.pay_v,
-            self.aux_v,
-            np.full(self.pay_v.size, np.inf),
-        )
+        steps = [_plain(x) for x in (v0, v1, dtt, slope)]
+        q0 = np.full(pay.size, np.inf)
+
+        def part(a: int, b: int) -> tuple[Array, NDArray[np.bool_]]:
+            return compiled.variant_steps(  # type: ignore[no-any-return]
+                params[a:b],
+                *self.maps,
+                self.packed.tables1,
+                self.packed.tables2,
+                *(x[a:b] for x in steps),
+                pay[a:b],
+                aux[a:b],
+                q0[a:b],
+            )
+
+        parts = _by_rows(self.threads, pay.size, _ROWS_PER_THREAD_STEP, part)
+        if len(parts) == 1:
+            rows, fl = parts[0]
+        else:
+            rows = np.concatenate([p[0] for p in parts], axis=1)
+            fl = np.concatenate([p[1] for p in parts], axis=1)
         k = {name: row[:, None] for name, row in zip(compiled.FLOAT_COLUMNS, rows, strict=True)}
         k.update((name, row[:, None]) for name, row in zip(compiled.FLAG_COLUMNS, fl, strict=True))
         return k
@@ -754,7 +879,7 @@ class _ChunkLap:
             j = self.first_lap(q_thr)
             ok = (j >= 0) & ~at_start
             qp = self.fold(self.q_lap, j)
-            kk = self.step_of(qp, q_thr, self.tol)
+            kk, _ = self.step_of(qp, q_thr, self.tol)
             qb = np.where(kk > 0, qp + self.cumq[self.rows, np.maximum(kk - 1, 0)], qp)
             cur = self.kernel_at(kk, v0s[kk], v1s[kk], dt[kk])["battery_current_a"][:, 0]
             dtk = dt[kk]
@@ -809,27 +934,30 @@ class _ChunkLap:
         ok = (j >= 0) & (lowest < self.soc0)
         jj = np.where(ok, j, 0)
         qp = self.fold(self.q_lap, jj)
-        kk = self.step_of(qp, q_stop, 1e-12)
-        none = ~((qp[:, None] + self.cumq) >= (q_stop - 1e-12)[:, None]).any(axis=1)
-        kk = np.where(none, self.step_of(qp, q_stop, self.tol), kk)
+        kk, reached = self.step_of(qp, q_stop, 1e-12)
+        if not reached.all():
+            kk = np.where(reached, kk, self.step_of(qp, q_stop, self.tol)[0])
         qb = np.where(kk > 0, qp + self.cumq[self.rows, np.maximum(kk - 1, 0)], qp)
         v0k, v1k, dtk = self.v0s[kk], self.v1s[kk], self.dt[kk]
         cur = self.kernel_at(kk, v0k, v1k, dtk)["battery_current_a"][:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
             tau = np.where(cur > 0, np.clip((q_stop - qb) / cur, 0.0, dtk), dtk)
-        active = ok.copy()
+        # the fixed point, for the variants still iterating only (each converges on its own)
+        act = np.flatnonzero(ok)
         for _ in range(_SPLIT_ITERATIONS):
-            if not active.any():
+            if act.size == 0:
                 break
-            vtau = v0k + (v1k - v0k) * tau / dtk
-            i_sub = self.kernel_at(kk, v0k, vtau, np.maximum(tau, 1e-12))["battery_current_a"][:, 0]
-            stop_now = active & (i_sub <= 0)
-            active &= ~stop_now
+            k_a, v0_a, v1_a, dt_a, tau_a = kk[act], v0k[act], v1k[act], dtk[act], tau[act]
+            vtau = v0_a + (v1_a - v0_a) * tau_a / dt_a
+            i_sub = self.kernel_at(k_a, v0_a, vtau, np.maximum(tau_a, 1e-12), act)[
+                "battery_current_a"
+            ][:, 0]
+            go = ~(i_sub <= 0)  # a step that draws no current stops where it is (NaN goes on)
             with np.errstate(divide="ignore", invalid="ignore"):
-                new = np.clip((q_stop - qb) / i_sub, 0.0, dtk)
-            conv = active & (np.abs(new - tau) < 1e-13 * np.maximum(1.0, dtk))
-            tau = np.where(active, new, tau)
-            active &= ~conv
+                new = np.clip((q_stop[act] - qb[act]) / i_sub, 0.0, dt_a)
+            conv = np.abs(new - tau_a) < 1e-13 * np.maximum(1.0, dt_a)
+            tau[act[go]] = new[go]
+            act = act[go & ~conv]
         return ok, jj, qp, kk, qb, tau
 
     def _split_stop(
@@ -1285,6 +1413,7 @@ def run_batch(
     if progress is None and n * m < 5_000_000:
         prog.enabled = False
     fn: Callable[[Any], dict[str, NDArray[Any]]]
+    threads = 1
     if why is not None:
         say(
             f"  {label}: {why} is beyond the batch: {n} variant(s) run one by one with evsim.sim.engine.simulate"
@@ -1300,6 +1429,11 @@ def run_batch(
             )
         tasks, sizes, order = _chunk_tasks(vs, groups, trace, settings, (sl, pay, aux), chunk_cells)
         fn, engine = _eval_chunk, "batch"
+        # chunks run here (no pool, no cluster): their compiled passes use numba's threads
+        here = scheduler is None and (nw <= 1 or len(tasks) <= 1)
+        threads = kernel_threads() if here else 1
+        if threads > 1:
+            tasks = [replace(t, threads=threads) for t in tasks]
     parts = _run_tasks(fn, tasks, sizes, workers=nw, scheduler=scheduler, progress=prog)
     prog.close()
     raw = _in_input_order(parts, order)
@@ -1318,6 +1452,7 @@ def run_batch(
             tasks=len(tasks),
             workers=1 if scheduler is None and (nw <= 1 or len(tasks) <= 1) else nw,
             scheduler=None if scheduler is None else str(scheduler),
+            threads=threads,
         )
     return df
 

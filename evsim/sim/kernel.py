@@ -990,6 +990,7 @@ _F3 = types.float64[:, :, ::1]
     ),
     cache=True,
     error_model="numpy",
+    nogil=True,
 )
 def lap_sums(
     params: Array,
@@ -1033,6 +1034,14 @@ def lap_sums(
       sums before steps ``0, every, 2 every, ...``, from which a later call
       sums a partial lap in at most ``every`` steps (bit for bit the same
       as from the start).
+
+    Each variant is summed on its own (in a running-sum vector of its own;
+    the next checkpoint is a counter, not a division per step), so a call on
+    a range of the rows gives those rows' values of the whole: compiled
+    ``nogil``, the batch engine runs ranges of a chunk's variants in threads
+    at once (:func:`evsim.sim.batch._by_rows`), with results that do not
+    depend on the number of threads. Nearly all of the time is :func:`kernel`'s
+    own (about 90 % on NEDC).
     """
     nv = params.shape[0]
     m = v0.size
@@ -1041,11 +1050,14 @@ def lap_sums(
     n_ck = (m + every - 1) // every if every > 0 else 0
     ck = np.empty((N_CELL, nv, n_ck))
     e = np.empty(N_CUM)
+    run = np.empty(N_CELL)  # the variant's running sums (contiguous, not a strided column)
     no_ext = np.zeros((N_EXT, 0))  # (a global array is read-only to numba: a local one)
     for r in range(nv):
         for q in range(N_CELL):
-            sums[q, r] = init[q, r]
+            run[q] = init[q, r]
         q_run = q_start[r]
+        # the next step whose running sums are kept: a counter, not a division per step
+        next_ck = (start[r] + every - 1) // every * every if every > 0 else -1
         for a in range(start[r], upto[r], block):
             b = min(a + block, upto[r])
             whole = a == 0 and b == m
@@ -1075,18 +1087,21 @@ def lap_sums(
                 -1.0,  # no debt: battery-limited variants are re-run by the engine
             )
             for i in range(b - a):
-                if every > 0 and (a + i) % every == 0:
+                if a + i == next_ck:
                     for q in range(N_CELL):
-                        ck[q, r, (a + i) // every] = sums[q, r]
+                        ck[q, r, next_ck // every] = run[q]
+                    next_ck += every
                 _step_energies(f, i, va[i], vb[i], e)
                 for q in range(N_CELL_ENERGY):
-                    sums[q, r] += e[q]
+                    run[q] += e[q]
                 for q in range(N_FLAG):
                     if flags[q, i]:
-                        sums[N_CELL_ENERGY + q, r] += 1.0
+                        run[N_CELL_ENERGY + q] += 1.0
                 q_run += e[CUM_CHARGE]
                 if want_charge:
                     dq[r, a + i] = e[CUM_CHARGE]
+        for q in range(N_CELL):
+            sums[q, r] = run[q]
     return dq, sums, ck
 
 
@@ -1094,6 +1109,7 @@ def lap_sums(
     types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F1, _F1, _F1),
     cache=True,
     error_model="numpy",
+    nogil=True,
 )
 def variant_steps(
     params: Array,
@@ -1113,7 +1129,9 @@ def variant_steps(
 ) -> tuple[Array, NDArray[np.bool_]]:
     """One step per variant (row ``r`` of ``params`` steps ``v0[r] -> v1[r]``, ``q0[r]`` drawn
     before it): the kernel's float rows and flags as ``(N_FLOAT, variants)`` and
-    ``(N_FLAG, variants)``."""
+    ``(N_FLAG, variants)``. Compiled ``nogil``: the batch engine evaluates ranges
+    of the variants in threads at once (each row on its own, so bit for bit the
+    same as in one call)."""
     nv = params.shape[0]
     out = np.empty((N_FLOAT, nv))
     fl = np.empty((N_FLAG, nv), dtype=np.bool_)
@@ -1148,3 +1166,32 @@ def variant_steps(
         for q in range(N_FLAG):
             fl[q, r] = flags[q, 0]
     return out, fl
+
+
+@njit(
+    types.Tuple((_I64, _B1))(_F2, _F1, _F1),
+    cache=True,
+    error_model="numpy",
+)
+def first_reaching(
+    cum: Array, offset: Array, target: Array
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Per row ``r``: the first ``k`` with ``offset[r] + cum[r, k] >= target[r]``, and whether there is one.
+
+    Where a row never reaches its target ``k`` is 0 (as ``np.argmax`` of a row
+    of False). The batch engine's threshold search: the same comparison as
+    ``np.argmax(offset[:, None] + cum >= target[:, None], axis=1)``, bit for
+    bit, but each row is scanned only up to its crossing and no
+    ``(rows, steps)`` temporaries are made.
+    """
+    nv, m = cum.shape
+    k = np.zeros(nv, dtype=np.int64)
+    hit = np.zeros(nv, dtype=np.bool_)
+    for r in range(nv):
+        q, t = offset[r], target[r]
+        for i in range(m):
+            if q + cum[r, i] >= t:
+                k[r] = i
+                hit[r] = True
+                break
+    return k, hit
