@@ -141,6 +141,11 @@ VEHICLE_SPEC = Table(
                     "instead of air_density_kgpm3",
                     default=False,
                 ),
+                "road_wet": Bool(
+                    doc="The road is wet (a run's input, e.g. from a trip's weather notes): "
+                    "tyres.rolling_wet_factor applies",
+                    default=False,
+                ),
             },
         ),
         "tyres": Table(
@@ -184,6 +189,13 @@ VEHICLE_SPEC = Table(
                     default=0.0,
                     minimum=0.0,
                     maximum=0.02,
+                ),
+                "rolling_wet_factor": Num(
+                    doc="Factor on the rolling coefficient on a wet road (environment.road_wet): "
+                    "water displaced by the tread; 1 = none",
+                    default=1.0,
+                    minimum=0.5,
+                    maximum=3.0,
                 ),
             },
         ),
@@ -316,6 +328,22 @@ VEHICLE_SPEC = Table(
             fields={
                 "power_w": Num(
                     unit="W", doc="Auxiliary power P_aux", default=0.0, minimum=0.0, maximum=1e6
+                ),
+                "cold_w_per_k": Num(
+                    unit="W/K",
+                    doc="Base-load growth in the cold (unlogged seat, window and mirror "
+                    "heating, blower, lights), added whether HVAC is measured or modelled: "
+                    "cold_w_per_k max(0, cold_threshold_c - T_amb) (evsim.physics.hvac)",
+                    default=0.0,
+                    minimum=0.0,
+                    maximum=1e4,
+                ),
+                "cold_threshold_c": Num(
+                    unit="°C",
+                    doc="Ambient below which the base load grows (with cold_w_per_k)",
+                    default=20.0,
+                    minimum=-60.0,
+                    maximum=60.0,
                 ),
                 "hvac_model": Table(
                     doc="HVAC power from the ambient temperature (evsim.physics.hvac), used by "
@@ -724,6 +752,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             ty["rolling_f4"],
             ty["bearing_k_b"],
             ty["rolling_temperature_coefficient_per_k"],
+            ty["rolling_wet_factor"],
         ),
         gearbox=Gearbox(dr["gear_ratio"], dr["gearbox_efficiency"]),
         motor=motor,
@@ -743,6 +772,8 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             temperature_c=ba["temperature_c"],
         ),
         auxiliary_w=aux["power_w"],
+        auxiliary_cold_w_per_k=aux["cold_w_per_k"],
+        auxiliary_cold_threshold_c=aux["cold_threshold_c"],
         regen=Regen(
             rg["fraction"],
             rg["max_torque_nm"],
@@ -756,6 +787,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             env["wind_mps"],
             env["ambient_temperature_c"],
             env["air_density_from_temperature"],
+            env["road_wet"],
         ),
         hvac_model=_hvac(aux["hvac_model"]),
         coastdown=None

@@ -44,6 +44,8 @@ class Tyres:
     k_b: float
     #: ISO 28580 temperature coefficient K_t of the rolling resistance [1/K] (0: none).
     rolling_temperature_coefficient_per_k: float = 0.0
+    #: Factor on the rolling coefficient on a wet road (Environment.road_wet); 1: none.
+    rolling_wet_factor: float = 1.0
 
     @property
     def radius_m(self) -> float:
@@ -266,6 +268,8 @@ class Environment:
     ambient_temperature_c: float = 20.0
     #: Air density from the ambient temperature (ideal gas) instead of air_density_kgpm3.
     air_density_from_temperature: bool = False
+    #: The road is wet (a run's input, from its weather notes): Tyres.rolling_wet_factor applies.
+    road_wet: bool = False
 
 
 @dataclass(frozen=True)
@@ -302,6 +306,10 @@ class Vehicle:
     battery: Battery
     auxiliary_w: float
     regen: Regen = field(default_factory=Regen)
+    #: The base load's growth in the cold (:func:`evsim.physics.hvac.cold_base_load_w`):
+    #: W per kelvin of ambient below the threshold [°C]; 0: a base load independent of it.
+    auxiliary_cold_w_per_k: float = 0.0
+    auxiliary_cold_threshold_c: float = 20.0
     environment: Environment = field(default_factory=Environment)
     #: HVAC power modelled from the ambient temperature (None: no HVAC load modelled).
     hvac_model: HvacModel | None = None

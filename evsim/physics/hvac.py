@@ -10,9 +10,19 @@ comfort band, each side capped by its unit's maximum:
 
 A steady-state cabin heat balance: the losses through the body and the fresh
 air grow with the temperature difference, and a heater (resistive, COP 1) or
-a compressor supplies them. The coefficients of the bundled BMW i3 are fitted
-to its measured trips (``docs/bmw_i3.md``). Scalar equations
-(:mod:`evsim.physics.equation`).
+a compressor supplies them.
+
+The comfort loads that no heater or compressor signal logs -- seat, steering
+wheel, mirror and rear-window heating, the blower, and the lights of a dark
+winter day -- grow in the cold too. They are an addition to the base auxiliary
+load, linear below a threshold, and apply whether the HVAC power is measured
+or modelled:
+
+.. math::
+    P_{aux,cold} = k_{cold} \\max(0, \\vartheta_{cold} - \\vartheta_a)
+
+The coefficients of the bundled BMW i3 are fitted to its measured trips
+(``docs/bmw_i3.md``). Scalar equations (:mod:`evsim.physics.equation`).
 """
 
 from __future__ import annotations
@@ -39,3 +49,12 @@ def hvac_power_w(
     heat = min(heating_max_w, heating_w_per_k * max(0.0, heating_threshold_c - ambient_c))
     cool = min(cooling_max_w, cooling_w_per_k * max(0.0, ambient_c - cooling_threshold_c))
     return heat + cool
+
+
+@equation
+def cold_base_load_w(ambient_c: float, threshold_c: float, w_per_k: float) -> float:
+    """Base auxiliary load added in the cold [W] at the ambient ``ambient_c`` [°C] (equation above).
+
+    ``w_per_k`` [W/K] for each kelvin below ``threshold_c`` [°C]; 0 at or above it.
+    """
+    return w_per_k * max(0.0, threshold_c - ambient_c)

@@ -209,6 +209,9 @@ _PARAM_NAMES = (
     "capacity_c",
     "air_density_from_temperature",
     "rolling_temperature_coefficient_per_k",
+    "aux_cold_threshold_c",
+    "aux_cold_w_per_k",
+    "rolling_wet_factor",
 )
 _P = {name: i for i, name in enumerate(_PARAM_NAMES)}
 
@@ -273,6 +276,9 @@ class Packed:
             "rolling_temperature_coefficient_per_k": ty.rolling_temperature_coefficient_per_k,
             "battery_temperature_c": ba.temperature_c,
             "ambient_temperature_c": env.ambient_temperature_c,
+            "aux_cold_threshold_c": veh.auxiliary_cold_threshold_c,
+            "aux_cold_w_per_k": veh.auxiliary_cold_w_per_k,
+            "rolling_wet_factor": np.where(env.road_wet, ty.rolling_wet_factor, 1.0),
         }
         self.tables1, self.tables2 = _battery_tables(ba, values)
         hv = veh.hvac_model
@@ -443,8 +449,9 @@ def kernel(
        (:mod:`~evsim.physics.drivetrain`);
     4. motor torque envelope, efficiency (map, loss model or constant) and DC
        power, eq. (12) (:mod:`~evsim.physics.motor`);
-    5. battery: auxiliary load (base, plus HVAC measured in ``ext`` or modelled
-       from the ambient temperature, :mod:`~evsim.physics.hvac`) plus drive;
+    5. battery: auxiliary load (base, plus the base load's growth in the cold,
+       plus HVAC measured in ``ext`` or modelled from the ambient temperature,
+       :mod:`~evsim.physics.hvac`) plus drive;
        charging limited by a full pack and the battery management's charge
        limit (the curtailed recuperation goes to the friction brakes, flagged);
        discharge clipped at the pack's limit U0^2/(4R) (the rest booked as unmet
@@ -500,6 +507,8 @@ def kernel(
     has_cd, cd_a, cd_b, cd_c = p[47] > 0, p[48], p[49], p[50]
     soc_initial, capacity_c = p[51], p[52]
     rho_from_t, k_t = p[53] > 0, p[54]
+    aux_cold_c, aux_cold_k = p[55], p[56]
+    wet = p[57]
     ocv_soc, ocv_tab, r_soc, r_temp, ch_soc, ch_temp = tables1
     r_tab, ch_tab = tables2
     has_ext = ext.shape[1] > 0
@@ -535,6 +544,8 @@ def kernel(
             f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
             if k_t != 0.0:
                 f_r = f_r * rl.rolling_temperature_factor(t_a, k_t)
+            if wet != 1.0:
+                f_r = f_r * wet
             f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
             f_bear = rl.bearing_friction_n(v, mass, g, k_b)
         f_grade = rl.grade_force_n(mass, g, sin_theta) if moving else 0.0
@@ -592,6 +603,8 @@ def kernel(
         if hvac_on:
             hvac += hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
         aux = auxiliary_w + hvac
+        if aux_cold_k != 0.0:
+            aux += hvac_mod.cold_base_load_w(t_a, aux_cold_c, aux_cold_k)
         full_pack = charge_limited = False
         curtailed = 0.0
         # the pack's state at the step's start (eq. 14)

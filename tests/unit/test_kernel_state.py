@@ -300,6 +300,39 @@ def test_hvac_model_from_the_ambient_temperature(e2o_const):
     np.testing.assert_array_equal(k["ambient_temperature_c"], amb)
 
 
+def test_cold_base_load_grows_below_its_threshold_whatever_the_hvac(e2o_const):
+    veh = e2o_const.with_(auxiliary_cold_w_per_k=8.0, auxiliary_cold_threshold_c=20.0)
+    amb = np.array([-5.0, 0.0, 19.5, 20.0, 30.0])
+    extra = np.array([0.0, 1000.0, 0.0, 0.0, 250.0])  # measured HVAC on top
+    ext = np.ascontiguousarray(np.vstack([extra, np.full(amb.size, 25.0), amb]))
+    v = np.array([0.0, V50, V50, 0.0, 5.0])
+    k = steps(veh, v, np.zeros(amb.size), ext=ext)
+    cold = np.array([25 * 8.0, 20 * 8.0, 0.5 * 8.0, 0.0, 0.0])  # by hand; none at or above 20 °C
+    np.testing.assert_allclose(k["auxiliary_w"], AUX + extra + cold, rtol=HAND)
+    np.testing.assert_array_equal(k["hvac_w"], extra)  # not HVAC: the base load's part
+    # the vehicle's ambient without per-step inputs; 0 W/K (the default) adds nothing
+    k = steps(
+        veh.with_(environment=replace(veh.environment, ambient_temperature_c=10.0)), v, np.zeros(5)
+    )
+    np.testing.assert_allclose(k["auxiliary_w"], AUX + 80.0, rtol=HAND)
+    np.testing.assert_array_equal(steps(e2o_const, v, np.zeros(5))["auxiliary_w"], AUX)
+
+
+def test_wet_road_scales_the_rolling_coefficient_only_when_wet(e2o_const):
+    v = np.array([0.0, 5.0, V50])
+    ref = steps(e2o_const, v, np.zeros(3))
+    dry = e2o_const.with_(tyres=replace(e2o_const.tyres, rolling_wet_factor=1.4))
+    np.testing.assert_array_equal(
+        steps(dry, v, np.zeros(3))["rolling_coefficient"], ref["rolling_coefficient"]
+    )
+    wet = dry.with_(environment=replace(dry.environment, road_wet=True))
+    k = steps(wet, v, np.zeros(3))
+    np.testing.assert_allclose(
+        k["rolling_coefficient"], 1.4 * ref["rolling_coefficient"], rtol=HAND
+    )
+    np.testing.assert_allclose(k["force_rolling_n"], 1.4 * ref["force_rolling_n"], rtol=HAND)
+
+
 # --------------------------------------------------------------------------- (f) coast-down
 
 

@@ -202,6 +202,13 @@ def test_hvac_power_overlapping_bands_add_both_sides():
     )
 
 
+def test_cold_base_load_linear_below_the_threshold_and_zero_above():
+    assert hvac.cold_base_load_w(5.0, 19.75, 7.0) == pytest.approx(14.75 * 7.0, rel=HAND)
+    assert hvac.cold_base_load_w(19.75, 19.75, 7.0) == 0.0
+    assert hvac.cold_base_load_w(30.0, 19.75, 7.0) == 0.0
+    assert hvac.cold_base_load_w(-20.0, 19.75, 0.0) == 0.0
+
+
 # --------------------------------------------------------------------------- road load
 
 A, B, C = 150.0, 2.0, 0.4  # N, N/(m/s), N/(m/s)^2
