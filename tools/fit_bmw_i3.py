@@ -22,7 +22,11 @@ against the rolling coefficient on these mostly flat trips; it stays at TUM's
 1443.3 kg for the car as tested plus each trip's noted extra load.
 
 Cross-validation: for each trip, the parameters are fitted on the other 19 and
-the trip is predicted with them, with measured HVAC and with the HVAC model.
+the trip is predicted with them, with measured HVAC and with the HVAC model. The
+base auxiliary load and its growth in the cold (``auxiliary.power_w``,
+``auxiliary.cold_w_per_k``: the standstill regression of ``tools/fit_i3_submodels.py``)
+are refitted without the trip too, so its own standstill power never enters its
+prediction.
 The accuracy to claim is these held-out errors, not the errors of the fit on
 all trips (which are printed apart, labelled as training errors).
 """
@@ -38,8 +42,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from fit_i3_submodels import aux_rows, fit_base_load, load_trips  # noqa: E402
 
 from evsim.inputs.scenario import Scenario, load_scenario  # noqa: E402
 from evsim.runs.results import RunOutcome  # noqa: E402
@@ -111,6 +120,31 @@ def _fit(cases: list[Case], info: dict[str, dict[str, Any]], keys: list[str]) ->
     return dict(res.values)
 
 
+def _base_load_fits(threshold_c: float) -> dict[str, tuple[float, float]]:
+    """Held-out trip -> (auxiliary.power_w, auxiliary.cold_w_per_k) fitted without it (the
+    standstill regression of tools/fit_i3_submodels.py; a trip without a usable standstill
+    is not in that fit, so the fit on all trips stands for it)."""
+    rows = aux_rows(load_trips())
+    base = np.array([r[1] for r in rows])
+    amb = np.array([r[2] for r in rows])
+    names = [r[0].removeprefix("Trip") for r in rows]
+    out = {"": fit_base_load(base, amb, threshold_c)}
+    for k, name in enumerate(names):
+        keep = np.arange(len(rows)) != k
+        out[name] = fit_base_load(base[keep], amb[keep], threshold_c)
+    return out
+
+
+def _with_base_load(cases: list[Case], power_w: float, cold_w_per_k: float) -> list[Case]:
+    """The cases with another base load (the engine takes it from the settings) and cold term."""
+    out = []
+    for c in cases:
+        veh = with_values(c.vehicle, {"auxiliary.cold_w_per_k": cold_w_per_k})
+        params = replace(c.settings.params, auxiliary_w=power_w)
+        out.append(replace(c, vehicle=veh, settings=replace(c.settings, params=params)))
+    return out
+
+
 def _predict(case: Case, values: dict[str, float]) -> tuple[float, float]:
     """(pack energy [Wh], end SOC) of a case with the fitted values."""
     veh = with_values(case.vehicle, values)
@@ -163,13 +197,16 @@ def main(argv: list[str] | None = None) -> int:
     out["training"] = _stats(train, info)
     print(f"  training error (not the accuracy): {out['training']['all']}")
     if not args.no_cv:
-        by_m = {c.key: c for c in cases_model}
+        base_fits = _base_load_fits(cases[0].vehicle.auxiliary_cold_threshold_c)
         rows = []
         for k in keys:
-            vals = _fit(cases, info, [x for x in keys if x != k])
-            case = next(c for c in cases if c.key == k)
+            power_w, cold_w_per_k = base_fits.get(k, base_fits[""])
+            fold = _with_base_load(cases, power_w, cold_w_per_k)
+            fold_m = {c.key: c for c in _with_base_load(cases_model, power_w, cold_w_per_k)}
+            vals = _fit(fold, info, [x for x in keys if x != k])
+            case = next(c for c in fold if c.key == k)
             wh, soc = _predict(case, vals)
-            wh_m, _ = _predict(by_m[k], vals)
+            wh_m, _ = _predict(fold_m[k], vals)
             m = info[k]
             rows.append(
                 {
@@ -186,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
                     if m["soc_end_measured"] is None
                     else (soc - m["soc_end_measured"]) * 100,
                     "fitted": vals,
+                    "base_load_fitted": {
+                        "auxiliary.power_w": power_w,
+                        "auxiliary.cold_w_per_k": cold_w_per_k,
+                    },
                     "hvac_note": m["hvac_note"],
                 }
             )

@@ -58,6 +58,7 @@ RECUP_WARM_W = 50_000.0  # i3 60 Ah published peak recuperation ~50 kW (press); 
 HEATER_TRUST_FRAC = 0.90  # summer trip's heater trusted if heater+aircon <= pack power ...
 HEATER_TRUST_TOL_W = 200.0  # ... (+ this tolerance) on this fraction of standstill samples
 AUX_MIN_STANDSTILL_S = 30  # a trip's standstill median needs this many samples [s]
+AUX_LAD_ITERATIONS = 200  # reweighting steps of the base load's median regression
 SOC_BAD = {"TripB02": "Ah/SOC inconsistent (~80 Ah per 100 %)", "TripB34": "SOC mostly missing"}
 
 
@@ -397,20 +398,62 @@ def recup_section(trips: list[Trip]) -> dict:
 # ---------------------------------------------------------------- auxiliary base load
 
 
-def aux_section(trips: list[Trip]) -> dict:
+def aux_rows(trips: list[Trip]) -> list[tuple[str, float, float, int]]:
+    """(trip, median standstill pack power - heater - aircon [W], median standstill ambient [°C],
+    standstill samples) of the trips with >= AUX_MIN_STANDSTILL_S standstill and a trusted heater."""
     rows = []
     for t in trips:
         s = t.standstill
         if s.sum() < AUX_MIN_STANDSTILL_S or not t.heater_trusted:
             continue
-        rows.append((t.name, float(np.median(t.p[s] - t.heat[s] - t.ac[s])), t, s, int(s.sum())))
-    base = float(np.median([r[1] for r in rows]))
-    cv = []
-    for name, own, t, s, n in rows:
-        b = float(np.median([r[1] for r in rows if r[0] != name]))
-        pred = b + np.median(t.heat[s] + t.ac[s])
-        cv.append((name, n, own, b, float(pred - np.median(t.p[s]))))
-    return {"base": base, "rows": [(r[0], r[1], r[4]) for r in rows], "cv": cv}
+        base = float(np.median(t.p[s] - t.heat[s] - t.ac[s]))
+        rows.append((t.name, base, float(np.median(t.ta[s])), int(s.sum())))
+    return rows
+
+
+def fit_base_load(
+    base_w: np.ndarray, ambient_c: np.ndarray, threshold_c: float
+) -> tuple[float, float]:
+    """(b0 [W], b1 [W/K]) of base = b0 + b1 max(0, threshold_c - T_amb), by least absolute
+    deviations (a median regression: one trip with an overstated heater signal, such as
+    TripA18's 84 W, does not pull it), iteratively reweighted least squares; b1 >= 0."""
+    x = np.column_stack([np.ones_like(ambient_c), np.maximum(0.0, threshold_c - ambient_c)])
+    w = np.ones_like(base_w)
+    c = np.array([float(np.median(base_w)), 0.0])
+    for _ in range(AUX_LAD_ITERATIONS):
+        c, *_ = np.linalg.lstsq(x * w[:, None], base_w * w, rcond=None)
+        w = 1.0 / np.sqrt(np.maximum(np.abs(base_w - x @ c), 1.0))  # |r|^-1/2 weights: L1
+    if c[1] < 0.0:  # a base load that falls in the cold: no cold term, the median
+        return float(np.median(base_w)), 0.0
+    return float(c[0]), float(c[1])
+
+
+def aux_section(trips: list[Trip], threshold_c: float) -> dict:
+    """Base load and its growth below ``threshold_c`` (the HVAC model's heating threshold)."""
+    rows = aux_rows(trips)
+    base_w = np.array([r[1] for r in rows])
+    amb = np.array([r[2] for r in rows])
+    b0, b1 = fit_base_load(base_w, amb, threshold_c)
+    cv, cv_const = [], []
+    for k, (name, own, ta, n) in enumerate(rows):
+        keep = np.arange(len(rows)) != k
+        c0, c1 = fit_base_load(base_w[keep], amb[keep], threshold_c)
+        t = next(x for x in trips if x.name == name)
+        s = t.standstill
+        hvac, pack = np.median(t.heat[s] + t.ac[s]), np.median(t.p[s])
+        pred = c0 + c1 * max(0.0, threshold_c - ta)
+        cv.append((name, n, own, pred, float(pred + hvac - pack)))
+        # the constant base load (the median over the other trips), for comparison
+        cv_const.append(float(np.median(base_w[keep]) + hvac - pack))
+    return {
+        "base": b0,
+        "cold_w_per_k": b1,
+        "cold_threshold_c": threshold_c,
+        "median": float(np.median(base_w)),
+        "rows": [(r[0], r[1], r[3], r[2]) for r in rows],
+        "cv": cv,
+        "cv_const": cv_const,
+    }
 
 
 # ---------------------------------------------------------------- HVAC from ambient
@@ -584,20 +627,6 @@ def report(trips: list[Trip]) -> dict:
         f"  LOO pooled: {tot_ex:.1f} Wh above limit of {tot_rg:.0f} Wh regen ({100 * tot_ex / tot_rg:.2f} %)"
     )
 
-    a = aux_section(trips)
-    out["aux"] = a
-    print("\n== 4. Base auxiliary load: median standstill (P - heater - aircon)")
-    for name, v, n in a["rows"]:
-        print(f"    {name}: {v:.0f} W ({n} s)")
-    print(f"  pooled median: {a['base']:.0f} W")
-    errs = np.array([c[4] for c in a["cv"]])
-    print(
-        f"  training: median |own - pooled| {np.median([abs(v - a['base']) for _, v, _ in a['rows']]):.0f} W"
-    )
-    print(
-        f"  LOO standstill-power error: RMS {rms(errs):.0f} W, median |err| {np.median(np.abs(errs)):.0f} W"
-    )
-
     h = hvac_section(trips)
     out["hvac"] = h
     print("\n== 5. HVAC from ambient")
@@ -623,6 +652,25 @@ def report(trips: list[Trip]) -> dict:
     print(
         f"  LOO pooled: RMS trip-mean {rms(cv[:, 1] - cv[:, 0]):.0f} W, RMS energy {rms(cv[:, 2]):.0f} Wh, "
         f"RMS {rms(100 * cv[:, 2] / cv[:, 3]):.1f} % of trip energy"
+    )
+
+    a = aux_section(trips, h["heating_threshold_c"])
+    out["aux"] = a
+    print(
+        "\n== 4. Base auxiliary load: median standstill (P - heater - aircon) = "
+        "b0 + b1 max(0, T_th - T_amb), T_th = the heating threshold (section 5)"
+    )
+    for name, v, n, ta in a["rows"]:
+        print(f"    {name}: {v:.0f} W ({n} s, ambient {ta:.1f} °C)")
+    print(
+        f"  median regression: b0 = {a['base']:.1f} W, b1 = {a['cold_w_per_k']:.2f} W/K below "
+        f"{a['cold_threshold_c']:.2f} °C (constant: the median {a['median']:.0f} W)"
+    )
+    errs = np.array([c[4] for c in a["cv"]])
+    const = np.array(a["cv_const"])
+    print(
+        f"  LOO standstill-power error: RMS {rms(errs):.0f} W, median |err| {np.median(np.abs(errs)):.0f} W "
+        f"(constant median base load: RMS {rms(const):.0f} W, median |err| {np.median(np.abs(const)):.0f} W)"
     )
 
     c = capacity_section(trips)
@@ -786,8 +834,10 @@ def toml_fragment(out: dict) -> str:
         f"CV: {ex:.0f} Wh of {rg:.0f} Wh held-out regen above the limit ({100 * ex / rg:.2f} %)",
         "",
         "[auxiliary]",
-        f"power_w = {a['base']:.1f}  # median over {len(a['rows'])} trips (>= 30 s standstill, trusted heater) of the median standstill pack power - heater - aircon; "
-        f"LOO error of a trip's standstill power: median |err| {np.median(np.abs(aux_err)):.0f} W, RMS {rms(aux_err):.0f} W",
+        f"power_w = {a['base']:.1f}  # b0 of the median regression over {len(a['rows'])} trips (>= 30 s standstill, trusted heater) of the median standstill pack power - heater - aircon "
+        f"= b0 + b1 max(0, T_th - T_amb); LOO error of a trip's standstill power: median |err| {np.median(np.abs(aux_err)):.0f} W, RMS {rms(aux_err):.0f} W",
+        f"cold_w_per_k = {a['cold_w_per_k']:.2f}  # b1 of the same regression (unlogged seat, window, mirror heating, blower, lights)",
+        f"cold_threshold_c = {a['cold_threshold_c']:.2f}  # T_th: the HVAC model's heating threshold (not fitted apart)",
         "",
         "[auxiliary.hvac_model]  # P = min(hmax, hk max(0, Th - T_amb)) + min(cmax, ck max(0, T_amb - Tc))",
         f"heating_w_per_k = {h['heating_w_per_k']:.1f}  # trip-mean heater power of 9 winter + {len(h['cv']) - 9} trusted summer trips",
@@ -803,7 +853,9 @@ def toml_fragment(out: dict) -> str:
         '"battery.ocv_table" = "TUM i3 trips, Rint fit 0.3-0.9; extension: typical NMC cell OCV (not measured)"',
         '"battery.resistance_table" = "TUM i3 trips, Arrhenius Rint fit at 4-28 °C (tools/fit_i3_submodels.py)"',
         '"battery.recuperation_limit" = "TUM i3 trips, charge-power envelope; warm 50 kW published i3 figure"',
-        '"auxiliary.power_w" = "TUM i3 trips, standstill power minus HVAC (tools/fit_i3_submodels.py)"',
+        '"auxiliary.power_w" = "TUM i3 trips, standstill power minus HVAC, median regression on the ambient (tools/fit_i3_submodels.py)"',
+        '"auxiliary.cold_w_per_k" = "TUM i3 trips, standstill power minus HVAC, median regression on the ambient (tools/fit_i3_submodels.py)"',
+        '"auxiliary.cold_threshold_c" = "the HVAC model\'s heating threshold (TUM i3 trips, tools/fit_i3_submodels.py)"',
         '"auxiliary.hvac_model" = "TUM i3 trips, trip-mean heater/aircon vs ambient (tools/fit_i3_submodels.py)"',
         "",
     ]

@@ -136,6 +136,7 @@ FITTED = (
     "battery.resistance_table",
     "battery.charge_limit",
     "auxiliary.power_w",
+    "auxiliary.cold_w_per_k",
     "auxiliary.hvac_model",
     "tyres.rolling_f0",
     "tyres.rolling_temperature_coefficient_per_k",
