@@ -14,7 +14,9 @@ one, each trip run as ``scenarios/bmw_i3_trips.toml`` runs it with measured HVAC
 Free parameters (:data:`FREE`): the rolling coefficient ``tyres.rolling_f0``
 (lumping bearing drag), the drivetrain efficiency ``drivetrain.gearbox_efficiency``
 (gearbox, and what the map's constant inverter efficiency leaves), and the
-recuperation share ``regen.fraction``, and the rolling coefficient's temperature
+recuperation share ``regen.fraction``, the rolling coefficient's factor on a wet road
+``tyres.rolling_wet_factor`` (it acts only on the runs whose trip's weather note says
+rain, ``environment.road_wet``: A16 and B02), and the rolling coefficient's temperature
 coefficient ``tyres.rolling_temperature_coefficient_per_k`` (winter trips drew
 about 3 % more than a fixed ISO 28580 K_t of 0.008 predicts, summer trips about 3 %
 less: fitted, it lumps the cold drivetrain's losses with the tyre's). The mass is not fitted: it trades
@@ -68,6 +70,8 @@ FREE = (
     ("regen.fraction", 0.3, 1.0, 1.0),
     # ISO 28580's 0.008 is the tyre on a drum; the road fit lumps the other cold losses
     ("tyres.rolling_temperature_coefficient_per_k", 0.0, 0.02, 0.008),
+    # only the runs whose trip notes say rain set environment.road_wet (A16, B02): 1 = none
+    ("tyres.rolling_wet_factor", 0.8, 2.0, 1.0),
 )
 
 

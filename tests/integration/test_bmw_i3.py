@@ -140,6 +140,7 @@ FITTED = (
     "auxiliary.hvac_model",
     "tyres.rolling_f0",
     "tyres.rolling_temperature_coefficient_per_k",
+    "tyres.rolling_wet_factor",
     "drivetrain.gearbox_efficiency",
     "regen.fraction",
 )
