@@ -577,15 +577,27 @@ def kernel(
         if eff_model == EFF_CONSTANT:
             eta = eta_const
         elif eff_model == EFF_MAP:
-            tab = regen_table if (has_regen_map and p_motor < 0.0) else table
-            eta, outside = mot.map_efficiency(
-                speed_grid, torque_grid, tab, speed_uniform, torque_uniform, n_abs, t_motor
-            )
-            if eta <= 0.0 and p_motor > 0.0:  # no data there: the nearest point with data
+            # each table passed as itself: binding the chosen one to a name costs two atomic
+            # reference-count updates per step, a quarter of the kernel's time (perf, issue 15)
+            if has_regen_map and p_motor < 0.0:
+                eta, outside = mot.map_efficiency(
+                    speed_grid,
+                    torque_grid,
+                    regen_table,
+                    speed_uniform,
+                    torque_uniform,
+                    n_abs,
+                    t_motor,
+                )
+            else:
+                eta, outside = mot.map_efficiency(
+                    speed_grid, torque_grid, table, speed_uniform, torque_uniform, n_abs, t_motor
+                )
+            if eta <= 0.0 and p_motor > 0.0:  # no data there (motoring: the motoring table)
                 eta = mot.nearest_map_efficiency(
                     speed_grid,
                     torque_grid,
-                    tab,
+                    table,
                     speed_uniform,
                     torque_uniform,
                     n_abs,
