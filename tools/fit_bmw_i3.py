@@ -211,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
             case = next(c for c in fold if c.key == k)
             wh, soc = _predict(case, vals)
             wh_m, _ = _predict(fold_m[k], vals)
+            # as a scenario that does not flag rain predicts it (the factor acts on nothing)
+            wh_dry, _ = _predict(case, {**vals, "tyres.rolling_wet_factor": 1.0})
             m = info[k]
             rows.append(
                 {
@@ -219,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
                     "measured_wh": m["measured_wh"],
                     "cv_wh_measured_hvac": wh,
                     "cv_err_pct_measured_hvac": (wh / m["measured_wh"] - 1) * 100,
+                    "cv_err_pct_measured_hvac_rain_unflagged": (wh_dry / m["measured_wh"] - 1)
+                    * 100,
                     "cv_wh_model_hvac": wh_m,
                     "cv_err_pct_model_hvac": (wh_m / m["measured_wh"] - 1) * 100,
                     "soc_end_measured": m["soc_end_measured"],
@@ -244,10 +248,17 @@ def main(argv: list[str] | None = None) -> int:
             {r["trip"]: r["cv_err_pct_measured_hvac"] for r in rows}, info
         )
         out["cv_model_hvac"] = _stats({r["trip"]: r["cv_err_pct_model_hvac"] for r in rows}, info)
+        out["cv_measured_hvac_rain_unflagged"] = _stats(
+            {r["trip"]: r["cv_err_pct_measured_hvac_rain_unflagged"] for r in rows}, info
+        )
         soc_pts = [abs(r["cv_soc_points"]) for r in rows if r["cv_soc_points"] is not None]
         out["cv_soc_points_median_abs"] = statistics.median(soc_pts)
         print("leave-one-trip-out, measured HVAC:", json.dumps(out["cv_measured_hvac"], indent=1))
         print("leave-one-trip-out, HVAC model:", json.dumps(out["cv_model_hvac"], indent=1))
+        print(
+            "leave-one-trip-out, measured HVAC, rain not flagged on the held-out trip:",
+            json.dumps(out["cv_measured_hvac_rain_unflagged"], indent=1),
+        )
         print(f"end SOC, median |error|: {out['cv_soc_points_median_abs']:.2f} SOC points")
     out["seconds"] = time.perf_counter() - t0
     print(f"({out['seconds']:.0f} s)")
