@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -190,9 +191,12 @@ def end_to_end() -> dict[str, object]:
         "--out",
         str(out_dir),
     ]
-    wall, rss, text = measure_isolated(cmd, cwd=out_dir)
-    line = [ln for ln in text.splitlines() if ln.startswith("wrote ")]
-    sizes = {p.name: p.stat().st_size for p in out_dir.iterdir() if p.is_file()}
+    try:
+        wall, rss, text = measure_isolated(cmd, cwd=out_dir)
+        line = [ln for ln in text.splitlines() if ln.startswith("wrote ")]
+        sizes = {p.name: p.stat().st_size for p in out_dir.iterdir() if p.is_file()}
+    finally:  # about 110 MB (the recording): not left in /tmp on every bench run
+        shutil.rmtree(out_dir, ignore_errors=True)
     return {"wall_s": wall, "peak_rss_mb": rss, "summary": line[-1] if line else "", "sizes": sizes}
 
 
@@ -258,6 +262,8 @@ from evsim.output.report import render_report
 sr = run_scenario(load_scenario({str(ROOT / "scenarios" / "paper_e2o.toml")!r}))
 load_rerun()
 out = Path(tempfile.mkdtemp(prefix="evsim-bench-out-"))
+import atexit, shutil
+atexit.register(shutil.rmtree, out, True)  # about 110 MB: not left in /tmp
 t = time.perf_counter()
 write_recording(sr, out / "recording.rrd")
 rec = time.perf_counter() - t
