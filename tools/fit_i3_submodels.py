@@ -14,7 +14,7 @@ Sub-models (the simulator's parameter forms; docs/bmw_i3.md has the detail):
    R(T) = R_ref exp(E (1/T - 1/T_ref)) (Arrhenius, T in K), fitted jointly by
    least squares on quasi-steady samples (current changed < 10 A over the
    preceding 5 s); E by a 1-D bounded search, OCV knots and R_ref linear.
-2. ``battery.recuperation_limit``: the envelope of the charge power seen vs
+2. ``battery.charge_limit``: the envelope of the charge power seen vs
    battery temperature and SOC (the data's ceiling), min of the two.
 3. ``auxiliary.power_w``: median over trips of the standstill pack power minus
    heater minus air conditioning.
@@ -825,7 +825,7 @@ def toml_fragment(out: dict) -> str:
         *[f"    {_row(row, 4)}," for row in rt["resistance_ohm"]],
         f"]  # R_ref = {r['r_ref'] * 1e3:.1f} mOhm at {T_REF_C:.0f} °C, E = {r['e']:.0f} K; {cv_v}; {cv_e}",
         "",
-        "[battery.recuperation_limit]  # largest charge power the BMS allows: envelope of -battery_power_mean_w",
+        "[battery.charge_limit]  # largest charge power the BMS allows: envelope of -battery_power_mean_w",
         f"soc = {_row(recup['soc'], 3)}  # warm-trip SOC bins 0.70-0.90 measured; 0 and 1.0 assumed",
         f"temperature_c = {_row(recup['temperature_c'], 2)}  # ramp 0 at T0 to 50 kW at T1, the lowest above every sample (4-28 °C data); below 4 °C not measured",
         "max_charge_power_w = [",
@@ -852,7 +852,7 @@ def toml_fragment(out: dict) -> str:
         '"battery.capacity_ah" = "TUM i3 trips: integrated current per BMS soc (tools/fit_i3_submodels.py)"',
         '"battery.ocv_table" = "TUM i3 trips, Rint fit 0.3-0.9; extension: typical NMC cell OCV (not measured)"',
         '"battery.resistance_table" = "TUM i3 trips, Arrhenius Rint fit at 4-28 °C (tools/fit_i3_submodels.py)"',
-        '"battery.recuperation_limit" = "TUM i3 trips, charge-power envelope; warm 50 kW published i3 figure"',
+        '"battery.charge_limit" = "TUM i3 trips, charge-power envelope; warm 50 kW published i3 figure"',
         '"auxiliary.power_w" = "TUM i3 trips, standstill power minus HVAC, median regression on the ambient (tools/fit_i3_submodels.py)"',
         '"auxiliary.cold_w_per_k" = "TUM i3 trips, standstill power minus HVAC, median regression on the ambient (tools/fit_i3_submodels.py)"',
         '"auxiliary.cold_threshold_c" = "the HVAC model\'s heating threshold (TUM i3 trips, tools/fit_i3_submodels.py)"',

@@ -120,7 +120,7 @@ def test_bundled_fragment_has_the_simulator_shapes():
     assert 4.1 < ocv["ocv_v"][-1] / 96 < 4.25
     for key, value in (
         ("resistance_table", "resistance_ohm"),
-        ("recuperation_limit", "max_charge_power_w"),
+        ("charge_limit", "max_charge_power_w"),
     ):
         tab = ba[key]
         grid = np.array(tab[value])
