@@ -233,3 +233,17 @@ def rolling_temperature_factor(ambient_c: float, coefficient_per_k: float) -> fl
     exactly 1.
     """
     return math.exp(coefficient_per_k * (25.0 - ambient_c))
+
+
+@equation
+def rolling_coefficient_wet(f_r: float, wet_factor: float) -> float:
+    r"""The rolling coefficient on a wet road [-].
+
+    .. math:: f_{r,wet} = k_{wet}\, f_r
+
+    The tread displaces the water film, which costs rolling work on top of the
+    dry road's. ``wet_factor`` is ``tyres.rolling_wet_factor`` on a run with
+    ``environment.road_wet`` and 1 on a dry road. No standard gives it; the BMW
+    i3 preset's 1.42 is fitted to its two rain trips (``docs/bmw_i3.md``).
+    """
+    return wet_factor * f_r

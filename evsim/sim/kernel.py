@@ -545,7 +545,7 @@ def kernel(
             if k_t != 0.0:
                 f_r = f_r * rl.rolling_temperature_factor(t_a, k_t)
             if wet != 1.0:
-                f_r = f_r * wet
+                f_r = rl.rolling_coefficient_wet(f_r, wet)
             f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
             f_bear = rl.bearing_friction_n(v, mass, g, k_b)
         f_grade = rl.grade_force_n(mass, g, sin_theta) if moving else 0.0
