@@ -1433,9 +1433,11 @@ def run_batch(
             )
         tasks, sizes, order = _chunk_tasks(vs, groups, trace, settings, (sl, pay, aux), chunk_cells)
         fn, engine = _eval_chunk, "batch"
-        # chunks run here (no pool, no cluster): their compiled passes use numba's threads
-        here = scheduler is None and (nw <= 1 or len(tasks) <= 1)
-        threads = kernel_threads() if here else 1
+    # the tasks run here, one after the other, without a pool or a cluster (_run_tasks' rule)
+    here = scheduler is None and (nw <= 1 or len(tasks) <= 1)
+    if engine == "batch" and here:
+        # chunks run here: their compiled passes use numba's threads
+        threads = kernel_threads()
         if threads > 1:
             tasks = [replace(t, threads=threads) for t in tasks]
     parts = _run_tasks(fn, tasks, sizes, workers=nw, scheduler=scheduler, progress=prog)
@@ -1454,7 +1456,7 @@ def run_batch(
             engine=engine,
             variants=n,
             tasks=len(tasks),
-            workers=1 if scheduler is None and (nw <= 1 or len(tasks) <= 1) else nw,
+            workers=1 if here else nw,
             scheduler=None if scheduler is None else str(scheduler),
             threads=threads,
         )
