@@ -100,23 +100,23 @@ def single_runs(repeats: int) -> dict[str, dict[str, float]]:
     return out
 
 
-def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
-    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals."""
+def _cycle_runs(veh: object, repeats: int) -> dict[str, dict[str, float]]:
+    """One run of ``veh`` on NEDC, UDDS and HWFET, series kept: median and best time, Wh/km."""
     from evsim.inputs.cycles import load_bundled
-    from evsim.inputs.vehicle import load_vehicle
     from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
-    veh = load_vehicle(BENCH / "e2o_fastsim_alike.toml")
     settings = RunSettings(
-        params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(), repeat=False
+        params=StepParams(auxiliary_w=veh.auxiliary_w),  # type: ignore[attr-defined]
+        soc_thresholds=(),
+        repeat=False,
     )
     out = {}
     for name in ("nedc", "udds", "hwfet"):
         cyc = load_bundled(name)
         tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
-        res = simulate(veh, tr, settings)
-        ts = []
-        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats, times=ts)
+        res = simulate(veh, tr, settings)  # type: ignore[arg-type]
+        ts: list[float] = []
+        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats, times=ts)  # type: ignore[arg-type]
         out[name] = {
             "steps": cyc.n_samples - 1,
             "time_s": t,
@@ -124,6 +124,13 @@ def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
             "wh_per_km": res.energy_wh_per_km("terminal"),
         }
     return out
+
+
+def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
+    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals."""
+    from evsim.inputs.vehicle import load_vehicle
+
+    return _cycle_runs(load_vehicle(BENCH / "e2o_fastsim_alike.toml"), repeats)
 
 
 def paper_range_runs(repeats: int) -> dict[str, float]:
@@ -293,22 +300,9 @@ def compiled_startup() -> dict[str, float]:
 def state_battery_runs(repeats: int) -> dict[str, dict[str, float]]:
     """One run of the BMW i3 preset (OCV over SOC, resistance over temperature, the charge
     limit: the state-dependent battery of the i3 issue) on NEDC, UDDS and HWFET, series kept."""
-    from evsim.inputs.cycles import load_bundled
     from evsim.inputs.vehicle import load_vehicle
-    from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 
-    veh = load_vehicle("bmw_i3_60ah")
-    settings = RunSettings(
-        params=StepParams(auxiliary_w=veh.auxiliary_w), soc_thresholds=(), repeat=False
-    )
-    out = {}
-    for name in ("nedc", "udds", "hwfet"):
-        cyc = load_bundled(name)
-        tr = Trace(cyc.time_s, cyc.speed_mps, None, name)
-        ts: list[float] = []
-        t = median_time(lambda tr=tr: simulate(veh, tr, settings), repeats, times=ts)
-        out[name] = {"steps": cyc.n_samples - 1, "time_s": t, "time_min_s": min(ts)}
-    return out
+    return _cycle_runs(load_vehicle("bmw_i3_60ah"), repeats)
 
 
 def i3_trips_time(repeats: int = 5) -> dict[str, object]:
