@@ -958,7 +958,8 @@ def _run_rows(sr: Any) -> list[str]:
                 row += [_fmt(ref.get(k)), _fmt(dev.get(k), "+.1f")]
         row += [_fmt(s["energy_wh_per_km"], ".1f"), _fmt(s.get("energy_cell_wh_per_km"), ".1f")]
         rows.append(row)
-        extra = [f"! {w}" for w in s.get("warnings") or []]  # as results.json has them
+        extra = [f"note: {n}" for n in o.notes()]  # what the run took from a trip's notes
+        extra += [f"! {w}" for w in s.get("warnings") or []]  # as results.json has them
         notes[len(rows) - 1] = extra
     # the input column wraps beyond 40 characters (never cut); the rest widen to fit
     lines = _table(headers, rows, align, wrap={1: 40})

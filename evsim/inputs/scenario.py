@@ -73,6 +73,8 @@ ROAD_SPEC = Table(
 )
 #: What a run's ``loads.hvac`` may say (see LOADS_SPEC).
 HVAC_MODES = ("auto", "measured", "model", "none")
+#: What a run's ``loads.trip_notes`` may say (see LOADS_SPEC).
+TRIP_NOTES_MODES = ("use", "ignore")
 LOADS_SPEC = Table(
     doc="Loads",
     fields={
@@ -97,6 +99,15 @@ LOADS_SPEC = Table(
             "columns, else the model where the vehicle has one, else none)",
             default=None,
             choices=HVAC_MODES,
+        ),
+        "trip_notes": Str(
+            doc="A logged trip's notes from the trips.csv index its dataset keeps beside it "
+            "(the trip's folder or the one above, the TUM dataset's layout): 'use' takes its "
+            "weather (rain, drizzle, showers, sleet, snow: environment.road_wet) and its "
+            "extra load ('+ 160 kg': payload_kg) where the scenario does not set them; "
+            "'ignore' reads nothing (default 'use'; evsim.inputs.trip_notes)",
+            default=None,
+            choices=TRIP_NOTES_MODES,
         ),
     },
 )
@@ -365,6 +376,11 @@ class RunSpec:
     note: str = ""
     #: HVAC load mode (HVAC_MODES): resolved against the input and vehicle by the runner
     hvac: str = "auto"
+    #: whether the scenario sets the payload (the run's or the scenario's [loads]):
+    #: a logged trip's notes then leave it alone (evsim.runs.runner.apply_trip_notes)
+    payload_set: bool = False
+    #: a logged trip's notes: TRIP_NOTES_MODES
+    trip_notes: str = "use"
 
     def settings(self, auxiliary_w: float, tolerance_mps: float) -> RunSettings:
         return RunSettings(
@@ -505,11 +521,14 @@ def load_scenario(path: str | Path) -> Scenario:
             slope = data["road"]["slope_pct"] or 0.0
         payload = loads.get("payload_kg")
         if payload is None:
-            payload = data["loads"]["payload_kg"] or 0.0
+            payload = data["loads"]["payload_kg"]
+        payload_set = payload is not None
+        payload = payload or 0.0
         aux = loads.get("auxiliary_w")
         if aux is None:
             aux = data["loads"]["auxiliary_w"]
         hvac = loads.get("hvac") or data["loads"]["hvac"] or "auto"
+        notes = loads.get("trip_notes") or data["loads"]["trip_notes"] or "use"
         over = flatten(r["overrides"] or {})
         _check_overrides(over, f, f"{key}.overrides")
         if r["initial_soc"] is not None:
@@ -562,8 +581,10 @@ def load_scenario(path: str | Path) -> Scenario:
                 dt_s=r["dt_s"] or sim["dt_s"],
                 slope_pct=slope,
                 payload_kg=payload,
+                payload_set=payload_set,
                 auxiliary_w=aux,
                 hvac=hvac,
+                trip_notes=notes,
                 overrides=over,
                 events=tuple(events),
                 reference=r["reference"],
@@ -669,7 +690,7 @@ def with_parameter(run: RunSpec, path: str, value: float) -> RunSpec:
     if path == "road.slope_pct":
         return replace(run, slope_pct=float(value))
     if path == "loads.payload_kg":
-        return replace(run, payload_kg=float(value))
+        return replace(run, payload_kg=float(value), payload_set=True)
     if path == "loads.auxiliary_w":
         return replace(run, auxiliary_w=float(value))
     return replace(run, overrides={**run.overrides, path: value})

@@ -56,6 +56,9 @@ class RunOutcome:
     hvac: str = "none"
     #: why part of a measured HVAC signal was replaced (None: used as logged)
     hvac_note: str | None = None
+    #: a logged trip's notes from its dataset's index, what was applied and what not
+    #: (evsim.runs.runner.apply_trip_notes); None: no index lists the trip
+    trip_notes: dict[str, Any] | None = None
 
     @property
     def id(self) -> str:
@@ -134,6 +137,20 @@ class RunOutcome:
         if self.cycle.measured is not None:
             out.update(self._against_log(self.cycle.measured, out["events"]))
         return out
+
+    def notes(self) -> list[str]:
+        """What the run took from outside the scenario, one line each (a logged trip's notes)."""
+        tn = self.trip_notes
+        if not tn or not tn["applied"]:
+            return []
+        what = ", ".join(
+            f"{k} = {'true' if v is True else f'{v:g}'}" for k, v in tn["applied"].items()
+        )
+        said = ", ".join(f"{k} {tn[k]!r}" for k in ("weather", "note") if tn[k])
+        return [
+            f"{what}: from the trip's notes in {tn['index']} line {tn['line']} ({said}); "
+            "loads.trip_notes = 'ignore' leaves them out"
+        ]
 
     def warnings(self) -> list[str]:
         """One line per limit that makes the run's numbers doubtful (results.json ``warnings``).
@@ -231,6 +248,7 @@ class RunOutcome:
             "duration_s": r.duration_s,
             "hvac": self.hvac,
             "hvac_note": self.hvac_note,
+            "trip_notes": self.trip_notes,
             "hvac_wh": float(np.sum(r.series["hvac_w"] * r.series["dt_s"])) / 3600.0
             if r.series is not None and "hvac_w" in r.series
             else None,

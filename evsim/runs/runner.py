@@ -24,6 +24,7 @@ from evsim.errors import CycleError, InputError, ScenarioError
 from evsim.inputs.cycles import Cycle, constant_speed, resample, resolve_cycle
 from evsim.inputs.parameters import all_parameter_paths
 from evsim.inputs.scenario import INITIAL_SOC, RunSpec, Scenario, with_parameter
+from evsim.inputs.trip_notes import trip_notes
 from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
@@ -264,9 +265,53 @@ def preflight(sc: Scenario, *, keep_prepared: bool = False) -> _VehicleCache:
     return cache
 
 
+#: The vehicle parameter a wet road sets (a run's overrides, or a logged trip's notes).
+ROAD_WET = "environment.road_wet"
+
+
+def apply_trip_notes(
+    sc: Scenario, spec: RunSpec, cyc: Cycle
+) -> tuple[RunSpec, dict[str, Any] | None]:
+    """The run as a logged trip's notes make it; and what was read and applied (None: no notes).
+
+    A logged trip listed in its dataset's ``trips.csv``
+    (:func:`evsim.inputs.trip_notes.trip_notes`) gets the wet road its weather
+    says (``environment.road_wet = true``) unless the scenario sets
+    ``environment.road_wet`` (the run's or the vehicle's overrides), and the
+    extra load its note gives (``payload_kg``) unless the scenario sets the
+    payload (the run's or the scenario's ``[loads]``). ``loads.trip_notes =
+    'ignore'`` reads nothing. A dry weather sets nothing: the road is dry by
+    default, and a scenario's wet road stands.
+    """
+    if cyc.measured is None or spec.trip_notes == "ignore" or not cyc.source:
+        return spec, None
+    notes = trip_notes(cyc.source)
+    if notes is None:
+        return spec, None
+    applied: dict[str, Any] = {}
+    kept: dict[str, str] = {}
+    if notes.road_wet:
+        if ROAD_WET in spec.overrides or ROAD_WET in sc.vehicle_overrides:
+            kept[ROAD_WET] = "set by the run"
+        else:
+            applied[ROAD_WET] = True
+            spec = replace(spec, overrides={**spec.overrides, ROAD_WET: True})
+    if notes.payload_kg is not None:
+        if spec.payload_set:
+            kept["loads.payload_kg"] = "set by the run"
+        else:
+            applied["loads.payload_kg"] = notes.payload_kg
+            spec = replace(spec, payload_kg=notes.payload_kg, payload_set=True)
+    return spec, {**notes.to_dict(), "applied": applied, "not_applied": kept}
+
+
 @dataclass(frozen=True)
 class PreparedRun:
-    """A run ready for the engine: its input, vehicle, trace and settings (:func:`prepare_run`)."""
+    """A run ready for the engine: its input, vehicle, trace and settings (:func:`prepare_run`).
+
+    ``spec`` is the run as it runs: the scenario's, with a logged trip's notes
+    applied (:func:`apply_trip_notes`; ``notes`` says what they were).
+    """
 
     cyc: Cycle
     veh: Vehicle
@@ -275,6 +320,8 @@ class PreparedRun:
     soc_from: str | None
     hvac: str
     hvac_note: str | None
+    spec: RunSpec
+    notes: dict[str, Any] | None = None
 
 
 def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> PreparedRun:
@@ -285,6 +332,10 @@ def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> Prepare
     they run exactly what ``evsim`` runs.
     """
     cyc = make_input(sc, spec)
+    try:
+        spec, notes = apply_trip_notes(sc, spec, cyc)
+    except InputError as e:
+        raise type(e)(f"{_where(sc, spec)}: {e}") from None
     overrides, soc_from = initial_soc_overrides(sc, spec, cyc)
     veh = vehicles.get(overrides)
     hvac = hvac_mode(sc, spec, cyc, veh)
@@ -312,7 +363,7 @@ def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> Prepare
                 "(or trace_miss = 'ignore' to price the demand anyway)",
             )
     settings = spec.settings(aux, sc.tolerance_mps)
-    return PreparedRun(cyc, veh, trace, settings, soc_from, hvac, hvac_note)
+    return PreparedRun(cyc, veh, trace, settings, soc_from, hvac, hvac_note, spec, notes)
 
 
 def vehicle_warnings(sc: Scenario, vehicles: _VehicleCache) -> list[str]:
@@ -404,7 +455,7 @@ def first_laps(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> FirstLap
         return FirstLaps(spec, None, walked, "", static)
     except InputError as e:
         raise type(e)(f"{_where(sc, spec)}: {e}") from None
-    outcome = _outcome(spec, p, res)
+    outcome = _outcome(p, res)
     return FirstLaps(spec, outcome, walked, "", tuple(outcome.warnings()))
 
 
@@ -426,19 +477,20 @@ def run_one(
         if isinstance(e, InputError):
             raise type(e)(f"{_where(sc, spec)}: {e}") from None
         raise
-    return _outcome(spec, p, res)
+    return _outcome(p, res)
 
 
-def _outcome(spec: RunSpec, p: PreparedRun, res: Any) -> RunOutcome:
-    """The outcome of a prepared run: its spec, inputs and the engine's result."""
+def _outcome(p: PreparedRun, res: Any) -> RunOutcome:
+    """The outcome of a prepared run: its spec (as it ran), inputs and the engine's result."""
     return RunOutcome(
-        spec,
+        p.spec,
         p.veh,
         p.cyc,
         res,
         initial_soc_from=p.soc_from,
         hvac=p.hvac,
         hvac_note=p.hvac_note,
+        trip_notes=p.notes,
     )
 
 
@@ -507,7 +559,8 @@ def check_variations(sc: Scenario, vehicles: _VehicleCache) -> int:
     """
     bases = {}
     for r in sc.runs:
-        bases[r.id] = (r, (vehicles.prepared.get(r.id) or prepare_run(sc, r, vehicles)).veh)
+        p = vehicles.prepared.get(r.id) or prepare_run(sc, r, vehicles)
+        bases[r.id] = (p.spec, p.veh)
     n = 0
     for pair in _variant_pairs(sc, bases):
         for spec in (pair.before, pair.after):

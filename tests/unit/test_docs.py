@@ -102,19 +102,24 @@ def test_the_readme_lists_every_command() -> None:
 def test_the_scenario_readme_examples_are_scenarios_evsim_reads(tmp_path: Path) -> None:
     """Every key the scenario reference shows is one the reader knows, with a valid value.
 
-    The top-level block and the ``[[runs]]`` block form one scenario; the logged-trip
-    and the HVAC examples are scenarios of their own. (The ``[[variations]]`` example
+    The top-level block and the ``[[runs]]`` block form one scenario; the logged-trip,
+    the HVAC and the trip-notes examples are scenarios of their own. (The ``[[variations]]`` example
     names runs the others do not define, so it is not read here.)
     """
     from evsim.inputs.scenario import load_scenario
 
     text = (ROOT / "scenarios" / "README.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```toml\n(.*?)```", text, re.DOTALL)
-    assert len(blocks) == 5, "the page's TOML examples changed: update this test"
-    cases = {"top_and_runs": blocks[0] + "\n" + blocks[1], "trip": blocks[2], "hvac": blocks[3]}
+    assert len(blocks) == 6, "the page's TOML examples changed: update this test"
+    cases = {
+        "top_and_runs": blocks[0] + "\n" + blocks[1],
+        "trip": blocks[2],
+        "hvac": blocks[3],
+        "trip_notes": blocks[4],
+    }
     for name, toml in cases.items():
         path = tmp_path / f"{name}.toml"
         path.write_text(toml, encoding="utf-8")
         sc = load_scenario(path)
         assert len(sc.runs) == 1, name
-    assert "[[variations]]" in blocks[4]
+    assert "[[variations]]" in blocks[5]
