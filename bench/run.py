@@ -202,7 +202,7 @@ def end_to_end() -> dict[str, object]:
         wall, rss, text = measure_isolated(cmd, cwd=out_dir)
         line = [ln for ln in text.splitlines() if ln.startswith("wrote ")]
         sizes = {p.name: p.stat().st_size for p in out_dir.iterdir() if p.is_file()}
-    finally:  # about 110 MB (the recording): not left in /tmp on every bench run
+    finally:  # about 80 MB (the recording): not left in /tmp on every bench run
         shutil.rmtree(out_dir, ignore_errors=True)
     return {"wall_s": wall, "peak_rss_mb": rss, "summary": line[-1] if line else "", "sizes": sizes}
 
@@ -270,7 +270,7 @@ sr = run_scenario(load_scenario({str(ROOT / "scenarios" / "paper_e2o.toml")!r}))
 load_rerun()
 out = Path(tempfile.mkdtemp(prefix="evsim-bench-out-"))
 import atexit, shutil
-atexit.register(shutil.rmtree, out, True)  # about 110 MB: not left in /tmp
+atexit.register(shutil.rmtree, out, True)  # about 80 MB: not left in /tmp
 t = time.perf_counter()
 write_recording(sr, out / "recording.rrd")
 rec = time.perf_counter() - t

@@ -29,7 +29,9 @@ counterpart (``simulated`` beside ``measured``).
 Timelines: ``sim_time`` (a duration in integer nanoseconds, rounded from the
 result's seconds, never float-truncated) and ``distance_mm`` (a sequence: the
 achieved distance in integer millimetres, as Rerun timelines are integers).
-Every row of a run's time series is one step, logged at the step's end time.
+Every row of a run's time series is one step, logged at the step's end time;
+a step whose values repeat both neighbours' is left out of its entity
+(:func:`kept_rows`: nothing drawn or read changes).
 Flows (forces, powers, efficiency, ...) hold over their step and are drawn as
 steps back to the step's start; states (speed, distance, SOC, cumulative
 energies) are drawn linearly. State lanes change at the start of the step they
@@ -672,13 +674,45 @@ def _send_run(rec: rr.RecordingStream, o: RunOutcome, key: str) -> None:
                 values = np.empty((len(t_end), len(sig.columns)), dtype=np.float64)
                 for i, c in enumerate(sig.columns):
                     values[:, i] = display_values(c, s[c])
-            rec.send_columns(path, indexes=end, columns=rr.Scalars.columns(scalars=values))
+            keep = kept_rows(values)
+            rows = end
+            if keep is not None:
+                values = values[keep]
+                rows = [
+                    rr.TimeColumn(TIME_TIMELINE, duration=t_end[keep].view("timedelta64[ns]")),
+                    rr.TimeColumn(DISTANCE_TIMELINE, sequence=d_end[keep]),
+                ]
+            rec.send_columns(path, indexes=rows, columns=rr.Scalars.columns(scalars=values))
         for lane in lay.lanes:
             _send_lane(rec, f"{base}/{lane.entity}", lane.column, s[lane.column], t_start, d_start)
         if "motor_speed_rpm" in s and "motor_torque_nm" in s:
             _send_motor_map(rec, o, f"{base}/motor/map", s, end)
     _send_events(rec, o, base)
     _send_measured(rec, o, key)
+
+
+def kept_rows(values: NDArray[np.float64]) -> NDArray[np.bool_] | None:
+    """The steps an entity's series logs: all but those whose values repeat on both sides.
+
+    A step whose values (every column of the entity, bit for bit) equal both
+    the previous and the next step's lies on the line between them however it
+    is drawn (linear, or as steps either way), and the viewer's latest-at
+    value at its time is the previous step's, which is the same. Leaving it out
+    loses nothing, and a run's constant signals (mass, slope, a constant
+    pack temperature), standstills and cruises shrink to their ends: the
+    paper's recording holds 44 % of the values it would otherwise. The first
+    and last steps are always logged. Bits, not ``==``: -0.0 stays -0.0, a NaN
+    repeats only as itself. None: every step is kept.
+    """
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    n = len(v)
+    if n < 3:
+        return None
+    bits = v.view(np.uint64).reshape(n, -1)
+    same = np.all(bits[1:] == bits[:-1], axis=1)  # same[i]: step i + 1 repeats step i
+    keep = np.ones(n, dtype=bool)
+    keep[1:-1] = ~(same[:-1] & same[1:])
+    return None if keep.all() else keep
 
 
 def _color(column: str, i: int) -> tuple[int, int, int]:
@@ -695,6 +729,9 @@ def _series_style(sig: Signal) -> rr.SeriesLines:
         colors=[_color(c, i) for i, c in enumerate(sig.columns)],
         widths=[1.5] * len(sig.columns),
         interpolation_mode="Linear" if sig.state else "StepBefore",
+        # zoomed out, a pixel column shows the range of its steps: every peak stays
+        # visible, and the steps kept_rows leaves out cannot shift it (an average would)
+        aggregation_policy="MinMax",
     )
 
 

@@ -158,10 +158,14 @@ def test_every_column_has_one_place(paper_result: ScenarioResult) -> None:
 # --------------------------------------------------------------------------- read back
 
 
-def test_every_signal_of_every_run_is_bit_exact_at_the_same_times(
+def test_every_signal_of_every_run_is_bit_exact_at_every_step(
     paper_result: ScenarioResult, readback: Readback
 ) -> None:
+    """Each entity logs a subset of the steps (first and last always), and at every step
+    the viewer's latest-at value is the step's, bit for bit; a step left out repeats both
+    neighbours (every column of the entity), so every way of drawing it is unchanged."""
     n_checked = 0
+    logged = total = 0
     for o, key in _outcomes(paper_result):
         s = o.result.series
         assert s is not None
@@ -170,23 +174,70 @@ def test_every_signal_of_every_run_is_bit_exact_at_the_same_times(
         for sig in R.signal_layout(s).signals:
             entity = f"{R.run_path(key)}/{sig.entity}"
             assert len(readback.temporal[entity]) == 1, f"{entity}: one chunk, one send_columns"
-            assert np.array_equal(readback.times(entity, R.TIME_TIMELINE), t_ns), entity
-            assert np.array_equal(readback.times(entity, R.DISTANCE_TIMELINE), d_mm), entity
+            t_log = readback.times(entity, R.TIME_TIMELINE)
+            rows = np.searchsorted(t_ns, t_log)
+            assert np.array_equal(t_ns[rows], t_log), f"{entity}: logged at step ends only"
+            assert np.all(np.diff(rows) > 0), entity
+            assert rows[0] == 0, entity
+            assert rows[-1] == len(t_ns) - 1, entity
+            assert np.array_equal(readback.times(entity, R.DISTANCE_TIMELINE), d_mm[rows]), entity
+            logged += len(rows)
+            total += len(t_ns)
+            # the latest-at row of every step: the last logged at or before it
+            at = np.searchsorted(t_log, t_ns, side="right") - 1
             values = _lists(readback.column(entity, "Scalars:scalars"), len(sig.columns))
+            left_out = np.setdiff1d(np.arange(len(t_ns)), rows)
+            shown_all = []
             for i, c in enumerate(sig.columns):
                 expected = np.asarray(s[c])
                 shown = R.display_values(c, expected)  # the display unit: one multiplication
-                assert np.array_equal(_bits(values[:, i]), _bits(shown)), f"{o.id}: {c}"
+                shown_all.append(_bits(shown))
+                assert np.array_equal(_bits(values[at, i]), _bits(shown)), f"{o.id}: {c}"
                 if expected.dtype.kind in "iu" and R.display_unit(c)[1] == 1.0:
                     # integers survive the float64 exactly
-                    assert np.array_equal(values[:, i].astype(expected.dtype), expected)
+                    assert np.array_equal(values[at, i].astype(expected.dtype), expected)
                 n_checked += 1
+            bits = np.column_stack(shown_all)
+            assert np.array_equal(bits[left_out], bits[left_out - 1]), entity
+            assert np.array_equal(bits[left_out], bits[left_out + 1]), entity
             # names (with units) and interpolation, logged once, static
             (style,) = readback.static[entity]
             names = style.column("SeriesLines:names").to_pylist()[0]
             assert names == [R.series_label(c) for c in sig.columns]
     series = [o.result.series for o, _ in _outcomes(paper_result) if o.result.series]
     assert n_checked == sum(len(s) - len(R.signal_layout(s).lanes) for s in series)
+    # the paper's standstills, cruises and constant signals: well under the full rows
+    assert logged < 0.75 * total, (logged, total)
+
+
+def test_a_constant_speed_run_logs_its_constant_signals_at_their_ends(
+    paper_result: ScenarioResult, readback: Readback
+) -> None:
+    (o, key), *_ = [(o, k) for o, k in _outcomes(paper_result) if o.id == "const50"]
+    s = o.result.series
+    assert s is not None
+    lay = R.signal_layout(s)
+    # the constant speed is held from the first step on: mean speed, acceleration and
+    # mass (the vehicle entity) never change, and the entity logs the run's two ends
+    (veh,) = [g for g in lay.signals if "mass_kg" in g.columns]
+    assert all(len(np.unique(s[c])) == 1 for c in veh.columns), veh.columns
+    t_log = readback.times(f"{R.run_path(key)}/{veh.entity}", R.TIME_TIMELINE)
+    assert t_log.tolist() == [R.time_ns(s["time_s"])[0], R.time_ns(s["time_s"])[-1]]
+    assert len(s["time_s"]) > 9000
+
+
+def test_kept_rows_keeps_the_ends_changes_and_signed_zeros() -> None:
+    v = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, -0.0, 0.0, 0.0, 0.0])
+    keep = R.kept_rows(v)
+    assert keep is not None
+    assert np.flatnonzero(keep).tolist() == [0, 2, 3, 6, 7, 8, 10]
+    # two columns: a row goes only where both repeat
+    two = np.column_stack([v, np.arange(len(v), dtype=np.float64) // 5])
+    keep2 = R.kept_rows(two)
+    assert keep2 is not None
+    assert np.flatnonzero(keep2).tolist() == [0, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    assert R.kept_rows(np.arange(5.0)) is None  # nothing repeats: every row
+    assert R.kept_rows(np.ones(2)) is None
 
 
 def test_mode_and_flags_are_lanes_that_change_at_step_starts(
