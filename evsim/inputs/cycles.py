@@ -64,6 +64,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Cycle",
     "bundled_cycle_names",
+    "bundled_trip_file",
     "bundled_trip_names",
     "constant_speed",
     "cycle_table",
@@ -317,6 +318,12 @@ def bundled_trip_names() -> list[str]:
     )
 
 
+def bundled_trip_file(name: str) -> Path:
+    """The file of the bundled trip ``name`` (``"tum_i3/TripA03"``: set, then trip)."""
+    group, trip = name.split("/")
+    return data_dir("cycles") / _MEASURED_DIR / group / "trips" / f"{trip}.csv"
+
+
 def load_bundled(name: str) -> Cycle:
     """Load a bundled cycle or logged trip by name.
 
@@ -347,8 +354,8 @@ def load_bundled(name: str) -> Cycle:
                 value=name,
                 expected=f"one of {', '.join(trips) or '(none bundled)'}, or a path to a CSV file",
             )
-        group, trip = name.split("/")
-        path = data_dir("cycles") / _MEASURED_DIR / group / "trips" / f"{trip}.csv"
+        trip = name.split("/")[1]
+        path = bundled_trip_file(name)
         return _read(path, name=trip, source=f"bundled:{name}", max_bytes=_DEFAULT_MAX_BYTES)
     names = bundled_cycle_names()
     if name not in names:

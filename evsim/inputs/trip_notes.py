@@ -42,8 +42,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from evsim.errors import CycleError
+from evsim.inputs.cycles import bundled_trip_file
 
-__all__ = ["EXTRA_LOAD", "TRIP_INDEX", "WET_WEATHER", "TripNotes", "trip_notes"]
+__all__ = ["EXTRA_LOAD", "TRIP_INDEX", "WET_WEATHER", "TripNotes", "trip_file", "trip_notes"]
 
 #: The file name of a dataset's trip index (the TUM dataset's).
 TRIP_INDEX = "trips.csv"
@@ -64,6 +65,7 @@ class TripNotes:
     index : the ``trips.csv`` the row is in.
     line : the row's (last) line in that file (1 = the header).
     weather, note : the row's cells as written ("" where absent).
+    season : the ``season`` cell in lower case ("" where absent): the report groups by it.
     road_wet : True or False from ``weather``; None when it is empty.
     payload_kg : the extra load from ``note`` [kg]; None when it names none.
     """
@@ -72,6 +74,7 @@ class TripNotes:
     line: int
     weather: str
     note: str
+    season: str
     road_wet: bool | None
     payload_kg: float | None
 
@@ -81,9 +84,22 @@ class TripNotes:
             "line": self.line,
             "weather": self.weather,
             "note": self.note,
+            "season": self.season,
             "road_wet": self.road_wet,
             "payload_kg": self.payload_kg,
         }
+
+
+def trip_file(source: str | Path) -> Path | None:
+    """The file of a cycle's ``source``: a path as it is, a bundled trip's file in the
+    package (``bundled:tum_i3/TripA16``), None for a bundled cycle or a constant speed."""
+    src = str(source)
+    if src.startswith("bundled:"):
+        name = src.removeprefix("bundled:")
+        return bundled_trip_file(name) if name.count("/") == 1 else None
+    if src.startswith("constant:") or not src:
+        return None
+    return Path(src)
 
 
 def _index_for(trip_file: Path) -> Path | None:
@@ -94,9 +110,14 @@ def _index_for(trip_file: Path) -> Path | None:
     return None
 
 
-def trip_notes(trip_file: Path | str) -> TripNotes | None:
-    """The notes of the logged trip in ``trip_file`` from its dataset's index; None if none."""
-    trip = Path(trip_file)
+def trip_notes(source: Path | str) -> TripNotes | None:
+    """The notes of a logged trip from its dataset's index; None if none lists it.
+
+    ``source``: the trip file, or a cycle's ``source`` (:func:`trip_file`).
+    """
+    trip = trip_file(source)
+    if trip is None:
+        return None
     index = _index_for(trip)
     if index is None:
         return None
@@ -138,13 +159,14 @@ def _notes(index: Path, line: int, row: list[str], col: dict[str, int]) -> TripN
         i = col.get(name)
         return row[i].strip() if i is not None and i < len(row) else ""
 
-    weather, note = cell("weather"), cell("note")
+    weather, note, season = cell("weather"), cell("note"), cell("season").lower()
     loads = [float(m) for m in EXTRA_LOAD.findall(note)]
     return TripNotes(
         index=index,
         line=line,
         weather=weather,
         note=note,
+        season=season,
         road_wet=bool(WET_WEATHER.search(weather)) if weather else None,
         payload_kg=sum(loads) if loads else None,
     )

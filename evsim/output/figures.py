@@ -42,18 +42,17 @@ which disables mathtext (``$``) so that a name can never be parsed as markup.
 
 from __future__ import annotations
 
-import functools
 import io
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from evsim.resources import data_dir
+from evsim.errors import CycleError
+from evsim.inputs.trip_notes import trip_notes
 from evsim.sim.engine import ENERGY_KINDS, MODE_NAMES
 
 if TYPE_CHECKING:
@@ -1156,8 +1155,6 @@ MEASURED_COLOUR = PALETTE[1]
 SEASON_COLOURS = {"summer": "#E69F00", "winter": "#56B4E9", None: "#555555"}
 #: Marker per HVAC mode of the run.
 HVAC_MARKERS = {"measured": "o", "model": "s", "none": "^"}
-#: Where a set of logged trips keeps its index (``trips.csv``, a ``season`` column).
-TRIP_INDEX = "trips.csv"
 
 
 @dataclass(frozen=True)
@@ -1184,44 +1181,21 @@ class TripRow:
         return (self.soc_end_simulated - self.soc_end_measured) * 100.0
 
 
-@functools.cache
-def _seasons(index: Path) -> dict[str, str]:
-    """trip -> season of a trip set's ``trips.csv`` (empty when it has no such column)."""
-    import csv
-
-    try:
-        with index.open(encoding="utf-8", newline="") as f:
-            return {
-                r["trip"]: r["season"].strip().lower()
-                for r in csv.DictReader(f)
-                if r.get("trip") and (r.get("season") or "").strip()
-            }
-    except (OSError, KeyError, csv.Error, UnicodeDecodeError):
-        return {}
-
-
 def trip_season(o: RunOutcome) -> str | None:
     """The season of a logged trip, where its set's index (``trips.csv``, column
-    ``season``) says: beside the trip files, or one folder up. None when unknown.
+    ``season``) says: beside the trip file, or one folder up
+    (:func:`evsim.inputs.trip_notes.trip_notes`). None when unknown.
 
     For the bundled sets the index is ``cycles/measured/<set>/trips.csv``
-    (``tum_i3``: ``TripA*`` summer, ``TripB*`` winter).
+    (``tum_i3``: ``TripA*`` summer, ``TripB*`` winter). An index that cannot
+    be read gives no season: a run that read its notes has already failed on
+    it, and one told ``loads.trip_notes = 'ignore'`` is not held to it.
     """
-
-    src = o.cycle.source
-    if src.startswith("bundled:") and "/" in src:
-        group = src.removeprefix("bundled:").split("/")[0]
-        places = [data_dir("cycles") / "measured" / group / TRIP_INDEX]
-    elif src.startswith(("bundled:", "constant:")):
+    try:
+        notes = trip_notes(o.cycle.source)
+    except CycleError:
         return None
-    else:
-        p = Path(src)
-        places = [p.parent / TRIP_INDEX, p.parent.parent / TRIP_INDEX]
-    for index in places:
-        season = _seasons(index).get(o.cycle.name)
-        if season:
-            return season
-    return None
+    return (notes.season or None) if notes is not None else None
 
 
 def validation_rows(sr: ScenarioResult) -> list[TripRow]:

@@ -283,7 +283,7 @@ def apply_trip_notes(
     'ignore'`` reads nothing. A dry weather sets nothing: the road is dry by
     default, and a scenario's wet road stands.
     """
-    if cyc.measured is None or spec.trip_notes == "ignore" or not cyc.source:
+    if cyc.measured is None or spec.trip_notes == "ignore":
         return spec, None
     notes = trip_notes(cyc.source)
     if notes is None:

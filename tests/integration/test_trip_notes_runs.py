@@ -152,3 +152,11 @@ def test_a_payload_variation_starts_from_the_notes_value(data, tmp_path):
     assert np.array_equal(
         var["rolling_coefficient"].to_numpy(), base["rolling_coefficient"].to_numpy()
     )
+
+
+def test_a_bundled_trip_named_in_a_scenario_takes_its_notes(tmp_path):
+    got = run(tmp_path, one("a16", "tum_i3/TripA16"))
+    tn = got["a16"]["simulated"]["trip_notes"]
+    assert tn["weather"] == "rainy"
+    assert tn["applied"] == {"environment.road_wet": True}
+    assert got["a16"]["overrides"] == {"environment.road_wet": True}

@@ -178,8 +178,10 @@ def test_seasons_come_from_the_trip_sets_index(trip_result: ScenarioResult, tmp_
     mine = type(o)(o.spec, o.vehicle, other, o.result)
     assert F.trip_season(mine) is None
     (tmp_path / "trips.csv").write_text("trip,season\nMyTrip,Winter\n", encoding="utf-8")
-    F._seasons.cache_clear()
     assert F.trip_season(mine) == "winter"
+    # an index that cannot be read gives no season (the run that reads it fails on it)
+    (tmp_path / "trips.csv").write_bytes(b"trip,season\nMyTrip,\xe9t\xe9\n")
+    assert F.trip_season(mine) is None
 
 
 def test_no_season_no_split(trip_result: ScenarioResult) -> None:

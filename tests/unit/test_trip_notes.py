@@ -137,3 +137,11 @@ def test_an_index_with_a_broken_quote_names_itself(tmp_path):
         trip_notes(trip)
     assert str(tmp_path / "trips.csv") in str(e.value)
     assert "not valid CSV" in str(e.value)
+
+
+def test_a_bundled_trip_by_its_source_and_cycles_without_notes():
+    n = trip_notes("bundled:tum_i3/TripB33")
+    assert n is not None
+    assert (n.payload_kg, n.season, n.index) == (160.0, "winter", BUNDLED / "trips.csv")
+    assert trip_notes("bundled:nedc") is None  # a drive cycle: no index
+    assert trip_notes("constant:50") is None
