@@ -200,7 +200,11 @@ def table_float(row: dict[str, str], key: str) -> float | None:
 
 
 def extra_load_kg(note: str) -> float:
-    """Extra load named in a trips.csv note ("+70 kg", "+ 160 kg"), else 0."""
+    """Extra load named in a trips.csv note ("+70 kg", "+ 160 kg"), else 0.
+
+    The same reading as evsim's ``evsim.inputs.trip_notes.EXTRA_LOAD``, written here
+    because this venv cannot import evsim (every development trip names one load at most).
+    """
     m = re.search(r"\+\s*(\d+(?:\.\d+)?)\s*kg", note or "")
     return float(m.group(1)) if m else 0.0
 
