@@ -1063,6 +1063,16 @@ def _pct(x: float | None) -> str:
     return DASH if x is None or not math.isfinite(x) else f"{x:.2f} %"
 
 
+def _trip_conditions(o: RunOutcome) -> str:
+    """The road and the extra load a trip's run had ("wet road, +160 kg"); a dagger where
+    the trip's notes set them (:func:`evsim.runs.runner.apply_trip_notes`)."""
+    parts = ["wet road" if o.vehicle.environment.road_wet else "dry road"]
+    if o.spec.payload_kg:
+        parts.append(f"+{o.spec.payload_kg:g} kg")
+    from_notes = bool(o.trip_notes and o.trip_notes["applied"])
+    return ", ".join(parts) + (" \u2020" if from_notes else "")
+
+
 def _validation(sr: ScenarioResult) -> dict[str, Any] | None:
     """The section "Validation against measured trips": None unless some run has a log.
 
@@ -1091,6 +1101,7 @@ def _validation(sr: ScenarioResult) -> dict[str, Any] | None:
                 "soc_simulated": fmt(r.soc_end_simulated * 100.0, ".1f"),
                 "soc_diff": DASH if d is None else f"{d:+.1f}",
                 "hvac": r.hvac,
+                "conditions": _trip_conditions(r.outcome),
             }
         )
     rated = [r for r in rows if r.deviation_pct is not None]

@@ -99,14 +99,21 @@ def test_the_per_trip_table_holds_results_json(trip_report: Any) -> None:
     # the bundled set's index: TripA* summer, TripB* winter (cycles/measured/tum_i3/README.md)
     want_season = {"TripA24": "summer", "TripB33": "winter", "TripB19": "winter"}
     assert set(by_trip) == set(want_season)
+    # the fixture's scenario sets no payload: B33 carries the 160 kg of its note
+    assert by_trip["TripB33"][3] == "dry road, +160 kg \u2020"
+    assert by_trip["TripA24"][3] == "dry road"
     for run_id, run in trip_report["runs"].items():
         m, s, d = run["measured"], run["simulated"], run["deviation_pct"]
         trip = run["input"]["cycle"]
         soc_diff = (s["soc_end"] - m["soc_end"]) * 100.0
+        wet = run["overrides"].get("environment.road_wet", False)
+        load = f", +{run['payload_kg']:g} kg" if run["payload_kg"] else ""
+        dagger = " \u2020" if s["trip_notes"] and s["trip_notes"]["applied"] else ""
         assert by_trip[trip] == [
             trip,
             run_id,
             want_season[trip],
+            ("wet road" if wet else "dry road") + load + dagger,
             f"{m['distance_km']:.2f}",
             f"{m['energy_wh']:.0f}",
             f"{s['energy_wh']:.0f}",
