@@ -800,6 +800,22 @@ def _write_outputs(
             stage.write_json("results.json", results_document(sr))
     with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
         waited: dict[str, float] = {}
+        figures = None
+        if "html" in want or "pdf" in want:
+            # lazy: a command imports only what it runs (start-up time)
+            from evsim.output.alongside import alongside
+            from evsim.output.report import draw_scenario_figures
+
+            # another child draws the figures (matplotlib, all under the GIL) while this
+            # process writes the Parquet files and the report's tables, and the recording's
+            # child encodes; the report asks for them when it places them
+            figures = recording.enter_context(
+                alongside(
+                    lambda: draw_scenario_figures(sr),
+                    "drawing the report's figures",
+                    inline=os.environ.get("EVSIM_FIGURES_INLINE") == "1",
+                )
+            ).result
         if "rrd" in want:
             t = time.perf_counter()
             # lazy: a command imports only what it runs (start-up time)
@@ -840,6 +856,7 @@ def _write_outputs(
                     sr,
                     stage.path("report.html") if "html" in want else None,
                     stage.path("report.pdf") if "pdf" in want else None,
+                    figures=figures,
                     **stages,
                 )
             timings["report"] = time.perf_counter() - t

@@ -48,8 +48,6 @@ import contextlib
 import functools
 import math
 import os
-import pickle
-import signal
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -61,6 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim import __version__
+from evsim.output.alongside import alongside, can_fork
 from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
@@ -450,17 +449,18 @@ def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
 def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[str, float]]:
     """Write the recording in a forked child process while this one goes on (the report).
 
-    The recording costs some 4 s of CPU for the paper scenario (sending 14 M
+    The recording costs some 4 s of CPU for the paper scenario (sending 6 M
     values, Rerun's encoder, the file) and the report about as much, all of it
     in Python or under the GIL; on two cores they take half as long side by
-    side. The child is a copy of this process (the results need no pickling);
-    it imports rerun, writes the file exactly as :func:`write_recording` would
-    and ends with ``os._exit``. The file is created here first, so that an
-    unwritable target fails at once, as before. Leaving the block waits for
-    the child; an exception it raised (an ``OSError`` of a full disk, ...) is
-    raised here, so the caller's error handling sees what it would inline. If
-    the block is left by an exception (Ctrl-C, a failed report), the child is
-    killed and reaped: nothing writes to the output once the caller cleans up.
+    side. The child (:func:`evsim.output.alongside.alongside`) is a copy of
+    this process (the results need no pickling); it imports rerun and writes
+    the file exactly as :func:`write_recording` would. The file is created
+    here first, so that an unwritable target fails at once. Leaving the block
+    waits for the child; an exception it raised (an ``OSError`` of a full
+    disk, ...) is raised here, so the caller's error handling sees what it
+    would inline. If the block is left by an exception (Ctrl-C, a failed
+    report), the child is killed and reaped: nothing writes to the output once
+    the caller cleans up.
 
     Where ``os.fork`` is missing (Windows), ``EVSIM_RECORDING_INLINE=1``, or Rerun
     is already loaded in this process (its threads do not survive a fork: a
@@ -471,7 +471,7 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
     """
     timings: dict[str, float] = {}
     if (
-        not hasattr(os, "fork")
+        not can_fork()
         or os.environ.get("EVSIM_RECORDING_INLINE") == "1"
         or "rerun_bindings" in sys.modules
     ):
@@ -483,74 +483,16 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
         return
     target = Path(path)
     _create(target)  # a file that cannot be created fails here, before any work
-    r, w = os.pipe()
-    parent = os.getpid()
-    pid = os.fork()
-    if pid == 0:  # the child: never returns
-        _record_and_exit(r, w, sr, target, parent)
-    os.close(w)
-    reaped = False
-    try:
+    with alongside(lambda: _write_in_child(sr, target), "writing the recording") as job:
         yield timings
-        t = time.perf_counter()
-        with os.fdopen(r, "rb") as pipe:
-            r = -1
-            failure = pipe.read()  # until the child exits (its end closes)
-        _, status = os.waitpid(pid, 0)
-        reaped = True
-        timings["recording wait"] = time.perf_counter() - t
-        if failure:
-            raise pickle.loads(failure)
-        if status != 0:
-            raise RuntimeError(f"the recording's process ended with wait status {status}")
-    finally:
-        if r >= 0:
-            os.close(r)
-        if not reaped:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+        job.result()
+        timings["recording wait"] = job.waited_s
 
 
-def _record_and_exit(r: int, w: int, sr: ScenarioResult, target: Path, parent: int) -> None:
-    """The child of :func:`recording_alongside`: write the file, report a failure, exit."""
-    code = 1
-    try:
-        os.close(r)
-        _end_with(parent)
-        # a Ctrl-C or a SIGTERM ends the child at once; the parent cleans up
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, signal.SIG_DFL)
-        load_rerun()
-        write_recording(sr, target)
-        code = 0
-    except BaseException as e:
-        try:
-            data = pickle.dumps(e)
-            pickle.loads(data)  # an exception that cannot travel back is told as text
-        except Exception:
-            data = pickle.dumps(RuntimeError(f"writing the recording: {type(e).__name__}: {e}"))
-        with contextlib.suppress(OSError), os.fdopen(w, "wb") as pipe:
-            pipe.write(data)
-    finally:
-        os._exit(code)
-
-
-def _end_with(parent: int) -> None:
-    """Be killed when ``parent`` ends (Linux: PR_SET_PDEATHSIG), even by SIGKILL.
-
-    A parent killed outright cannot reap its child; without this the child would go on
-    writing into a staging folder nobody owns. Elsewhere the parent's cleanup is all.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
-    if os.getppid() != parent:  # it ended before the request took effect
-        os._exit(1)
+def _write_in_child(sr: ScenarioResult, target: Path) -> None:
+    """The child of :func:`recording_alongside`: Rerun is loaded here, never in the parent."""
+    load_rerun()
+    write_recording(sr, target)
 
 
 def _create(path: Path) -> None:

@@ -42,7 +42,7 @@ import statistics
 import tempfile
 import time
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -1255,12 +1255,30 @@ def _energy(sr: ScenarioResult) -> dict[str, Any]:
 FIGURE_SECTIONS = ("vehicle", "table2", "validation", "timeseries", "table3", "other")
 
 
-def report_figures(
-    sr: ScenarioResult, ctx: dict[str, Any], timings: dict[str, float] | None = None
-) -> dict[str, list[ReportFigure]]:
-    """The figures of each section: ``{"vehicle": [...], "table2": [...], ...}``."""
+def draw_scenario_figures(sr: ScenarioResult) -> tuple[list[ReportFigure], dict[str, float]]:
+    """The scenario's figures (:func:`evsim.output.figures.scenario_figures`) and the time
+    each took [s]: what a process drawing them for :func:`render_report` hands back."""
+    timings: dict[str, float] = {}
+    return F.scenario_figures(sr, timings), timings
 
-    figs = F.scenario_figures(sr, timings)
+
+def report_figures(
+    sr: ScenarioResult,
+    ctx: dict[str, Any],
+    timings: dict[str, float] | None = None,
+    drawn: Callable[[], tuple[list[ReportFigure], dict[str, float]]] | None = None,
+) -> dict[str, list[ReportFigure]]:
+    """The figures of each section: ``{"vehicle": [...], "table2": [...], ...}``.
+
+    ``drawn``: where the scenario's figures come from when another process draws
+    them (it returns :func:`draw_scenario_figures`'s pair); None: drawn here.
+    """
+    if drawn is None:
+        figs = F.scenario_figures(sr, timings)
+    else:
+        figs, drawn_times = drawn()
+        if timings is not None:
+            timings.update(drawn_times)
     by: dict[str, list[ReportFigure]] = {k: [] for k in FIGURE_SECTIONS}
     place = {
         "motor_map": "vehicle",
@@ -1362,11 +1380,14 @@ def render_report(
     pdf_path: Path | str | None,
     *,
     timings: dict[str, float] | None = None,
+    figures: Callable[[], tuple[list[ReportFigure], dict[str, float]]] | None = None,
 ) -> dict[str, float]:
     """Write ``report.html`` and/or ``report.pdf`` for ``sr``; return the time of each stage [s].
 
     Either path may be ``None`` to skip that file. Figures are drawn once and
-    shared by both.
+    shared by both: here, or by ``figures`` (a process drawing them alongside,
+    see :func:`draw_scenario_figures`), asked for once the tables are made.
+    ``timings["figures"]`` is then the wait for them.
     """
     tm: dict[str, float] = {} if timings is None else timings
     if html_path is None and pdf_path is None:
@@ -1376,7 +1397,7 @@ def render_report(
     tm["context"] = time.perf_counter() - t0
     t = time.perf_counter()
     ftimes: dict[str, float] = {}
-    figs = report_figures(sr, ctx, ftimes)
+    figs = report_figures(sr, ctx, ftimes, figures)
     nums = _numbered(ctx, figs)
     tm["figures"] = time.perf_counter() - t
     tm.update(ftimes)

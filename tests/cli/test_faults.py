@@ -212,7 +212,7 @@ def _fail_rrd_write(mp: pytest.MonkeyPatch, e: BaseException) -> None:
 
 
 def _fail_report(mp: pytest.MonkeyPatch, e: BaseException) -> None:
-    def render(sr: Any, html: Path | None, pdf: Path | None) -> None:
+    def render(sr: Any, html: Path | None, pdf: Path | None, **kw: Any) -> None:
         assert html is not None
         html.write_text("half", encoding="utf-8")
         raise e  # the PDF cannot be written
