@@ -12,6 +12,7 @@ import copy
 import math
 import re
 import tomllib
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -827,6 +828,15 @@ def _check_efficiencies(data: dict[str, Any], file: str) -> None:
             )
 
 
+#: The torque envelopes (T_max, P_max, n_max) each map has passed
+#: :func:`_check_map_efficiency` with: the maps are shared (``read_map_csv``
+#: returns an unchanged file's map again), and a scenario's variations of the
+#: mass or the gear ratio build the same motor over and over (about 12 ms each).
+_MAP_CHECKED: weakref.WeakKeyDictionary[EfficiencyMap, set[tuple[float, float, float]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
 def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> None:
     """Refuse a map whose motoring efficiency is 0 (or tiny) where the motor delivers power.
 
@@ -840,6 +850,15 @@ def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> N
     is allowed (maps often hold 0 there); the recuperation map may hold 0 (nothing
     recovered is a possible answer).
     """
+    envelope = (motor.torque_max_nm, motor.power_max_w, motor.speed_max_rpm)
+    if envelope in _MAP_CHECKED.get(emap, ()):
+        return
+    _check_map_on_envelope(motor, emap, map_file)
+    _MAP_CHECKED.setdefault(emap, set()).add(envelope)
+
+
+def _check_map_on_envelope(motor: Motor, emap: EfficiencyMap, map_file: str) -> None:
+    """:func:`_check_map_efficiency`'s check itself, on the 40 x 40 grid over the envelope."""
     k = np.arange(1, 41) / 40.0
     n = np.repeat(k * motor.speed_max_rpm, k.size)
     t = np.tile(k, k.size) * motor.max_torque_nm(n)

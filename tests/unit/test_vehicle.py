@@ -7,10 +7,15 @@ except the computed tyre diameter (1e-12 relative) and the derived top speed
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import pytest
 
 from evsim.errors import InputError, ScenarioError
 from evsim.inputs.vehicle import bundled_vehicle_names, load_vehicle, parameter_paths
+
+REPO = Path(__file__).resolve().parents[2]
 
 # PAPER.md "Vehicle" table: file path -> value
 PAPER_TABLE_I = {
@@ -154,3 +159,29 @@ capacity_ah = 100.0
     )
     with pytest.raises(ScenarioError, match="exactly one"):
         load_vehicle(str(two))
+
+
+def test_a_shared_map_is_checked_again_for_a_motor_that_reaches_further(tmp_path):
+    """The map check is remembered per map and torque envelope, never across envelopes.
+
+    The map holds eta 0.9 up to 40 N m and 0 at 60 N m: a 40 N m motor never
+    reaches the zero, a 60 N m one does. The same map file (one shared map object)
+    must pass for the first, fail for the second, and fail again when asked again.
+    """
+    (tmp_path / "m.csv").write_text(
+        "speed_rpm,torque_nm,efficiency\n"
+        + "".join(
+            f"{n},{t},{0.0 if t == 60 else 0.9}\n" for n in (0, 4000, 8000) for t in (0, 40, 60)
+        ),
+        encoding="utf-8",
+    )
+    with open(REPO / "evsim" / "data" / "vehicles" / "e2o.toml", encoding="utf-8") as f:
+        text = f.read()
+    vehicle = tmp_path / "v.toml"
+    vehicle.write_text(re.sub(r"(?m)^map = .*$", 'map = "m.csv"', text, count=1), encoding="utf-8")
+    small = {"motor.torque_max_nm": 40.0, "motor.speed_max_rpm": 8000.0}
+    for _ in range(2):
+        assert load_vehicle(str(vehicle), small).motor.torque_max_nm == 40.0
+    for _ in range(2):
+        with pytest.raises(ScenarioError, match="infinite electrical power"):
+            load_vehicle(str(vehicle), {**small, "motor.torque_max_nm": 60.0})
