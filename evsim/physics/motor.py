@@ -79,9 +79,8 @@ def map_efficiency(
     """
     ix, fx, ox = axis_position(speed_grid_rpm, speed_uniform, abs(speed_rpm))
     iy, fy, oy = axis_position(torque_grid_nm, torque_uniform, abs(torque_nm))
-    tab = efficiency
-    eta = (tab[ix, iy] * (1 - fx) + tab[ix + 1, iy] * fx) * (1 - fy) + (
-        tab[ix, iy + 1] * (1 - fx) + tab[ix + 1, iy + 1] * fx
+    eta = (efficiency[ix, iy] * (1 - fx) + efficiency[ix + 1, iy] * fx) * (1 - fy) + (
+        efficiency[ix, iy + 1] * (1 - fx) + efficiency[ix + 1, iy + 1] * fx
     ) * fy
     return eta, ox or oy
 

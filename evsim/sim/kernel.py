@@ -519,6 +519,11 @@ def kernel(
     debt = debt0
     slope_prev = math.nan
     cos_theta = sin_theta = 0.0
+    # what depends on the ambient temperature alone, evaluated where it changes (once per run
+    # without per-step inputs): air density, the tyres' temperature factor, HVAC, cold base load
+    t_a_prev = math.nan
+    rho_i = rho
+    roll_t = hvac_t = cold_t = 0.0
     for i in range(n):
         s = slope[i]
         if s != slope_prev:  # slopes are mostly constant: the trigonometry once per value
@@ -532,7 +537,15 @@ def kernel(
         if has_ext:
             hvac = ext[EXT_AUX, i]
             t_b, t_a = ext[EXT_TBATT, i], ext[EXT_TAMB, i]
-        rho_i = rl.air_density_kgpm3(t_a) if rho_from_t else rho
+        if t_a != t_a_prev:
+            t_a_prev = t_a
+            rho_i = rl.air_density_kgpm3(t_a) if rho_from_t else rho
+            if k_t != 0.0:
+                roll_t = rl.rolling_temperature_factor(t_a, k_t)
+            if hvac_on:
+                hvac_t = hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
+            if aux_cold_k != 0.0:
+                cold_t = hvac_mod.cold_base_load_w(t_a, aux_cold_c, aux_cold_k)
         # 1. road load
         if has_cd:
             f_r = 0.0
@@ -543,7 +556,7 @@ def kernel(
             f_aero = rl.aero_drag_n(v, rho_i, area, cw, wind) if moving else 0.0
             f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
             if k_t != 0.0:
-                f_r = f_r * rl.rolling_temperature_factor(t_a, k_t)
+                f_r = f_r * roll_t
             if wet != 1.0:
                 f_r = rl.rolling_coefficient_wet(f_r, wet)
             f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
@@ -613,10 +626,10 @@ def kernel(
         p_elec = mot.electrical_power_w(p_motor, eta) if moving else 0.0
         # 5. battery, at the step's start state
         if hvac_on:
-            hvac += hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
+            hvac += hvac_t
         aux = auxiliary_w + hvac
         if aux_cold_k != 0.0:
-            aux += hvac_mod.cold_base_load_w(t_a, aux_cold_c, aux_cold_k)
+            aux += cold_t
         full_pack = charge_limited = False
         curtailed = 0.0
         # the pack's state at the step's start (eq. 14)
