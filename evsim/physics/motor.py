@@ -69,7 +69,8 @@ def map_efficiency(
     ----------
     speed_grid_rpm, torque_grid_nm : the map's axes (strictly increasing) [rpm], [N m]
     efficiency : table of shape (speeds, torques) [-]
-    speed_uniform, torque_uniform : whether each axis is evenly spaced (:func:`is_uniform`)
+    speed_uniform, torque_uniform : how each axis finds its cell
+        (:func:`evsim.physics.tables.axis_mode`: 1 evenly spaced, 0 any)
     speed_rpm, torque_nm : the operating point (magnitudes are used: recuperation
         reads the map at |T|, the paper's choice)
 

@@ -36,6 +36,7 @@ from evsim.physics import drivetrain as drv
 from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
+from evsim.physics import tables
 from evsim.sim import _cache
 
 Array = NDArray[np.float64]
@@ -312,7 +313,10 @@ class Packed:
             if m.regen_efficiency is not None:
                 values["map_has_regen"] = 1.0
                 self.regen_table = np.ascontiguousarray(m.regen_efficiency, dtype=float)
-            values["map_speed_uniform"], values["map_torque_uniform"] = m.uniform
+            values["map_speed_uniform"], values["map_torque_uniform"] = (
+                tables.axis_mode(grid, u)
+                for grid, u in zip((self.speed_grid, self.torque_grid), m.uniform, strict=True)
+            )
         elif mo.loss_model is not None:
             lm = mo.loss_model
             values["efficiency_model"] = EFF_LOSS
@@ -500,7 +504,7 @@ def kernel(
     eff_model, eta_const = int(p[22]), p[23]
     k_cu, k_fe, k_w, p_0, n_base = p[24], p[25], p[26], p[27], p[28]
     u0, r_batt = p[29], p[30]
-    has_regen_map, speed_uniform, torque_uniform = p[31] > 0, p[32] > 0, p[33] > 0
+    has_regen_map, speed_uniform, torque_uniform = p[31] > 0, int(p[32]), int(p[33])
     soc_max, has_ocv, has_r, has_ch = p[34], p[35] > 0, p[36] > 0, p[37] > 0
     t_batt_default, t_amb_default, hvac_on = p[38], p[39], p[40] > 0
     hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax = p[41], p[42], p[43], p[44], p[45], p[46]

@@ -263,3 +263,16 @@ def test_rolling_temperature_factor():
     # no coefficient: the rolling coefficient is left as it is at any temperature
     for celsius in (-30.0, 0.0, 50.0):
         assert rl.rolling_temperature_factor(celsius, 0.0) == 1.0
+
+
+def test_a_nearly_uniform_axis_finds_the_cells_of_the_search():
+    # a map's speeds rounded to 4 decimals: not evenly spaced to 1e-12, each node within a
+    # hair of its even place; the even guess and one comparison find the search's cell
+    g = np.round(np.linspace(0.0, 11400.0, 81), 4)
+    assert tables.axis_mode(g, False) == tables.NEARLY_UNIFORM
+    assert tables.axis_mode(g, True) == 1
+    assert tables.axis_mode(np.array([0.0, 1.0, 5.0, 6.0]), False) == 0
+    xs = np.concatenate([g, np.nextafter(g, np.inf), np.nextafter(g, -np.inf)])
+    xs = np.concatenate([xs, np.linspace(-100.0, 11500.0, 997)])
+    for x in xs:
+        assert tables.axis_position(g, tables.NEARLY_UNIFORM, x) == tables.axis_position(g, 0, x)
