@@ -906,10 +906,18 @@ def segment_events(
     prev_mode = last_mode if last_mode >= 0 else (int(mode[0]) if n else 0)
     times = np.empty(N_FLAG * 2)
     ecodes = np.empty(N_FLAG * 2, dtype=np.int64)
+    # whether the step before has a limit flag (prev_flags before the first): steps with none,
+    # before or now, have no limit event (most steps; their flags are only counted)
+    any_before = False
+    for r in range(N_FLAG - 1):
+        any_before = any_before or prev_flags[r]
     for j in range(n):
+        any_now = False
         for r in range(N_FLAG):
-            if flags[r, j]:
-                counts[r] += 1
+            flag = flags[r, j]
+            counts[r] += flag
+            if r > 0:
+                any_now = any_now or flag
         found = 0
         m0 = prev_mode
         m1 = int(mode[j])
@@ -936,7 +944,7 @@ def segment_events(
             times[found] = tt
             ecodes[found] = EV_MODE
             found += 1
-        for r in range(N_FLAG - 1):
+        for r in range(N_FLAG - 1 if any_now or any_before else 0):
             now = flags[r + 1, j]
             before = prev_flags[r] if j == 0 else flags[r + 1, j - 1]
             if now and not before:
@@ -959,6 +967,7 @@ def segment_events(
                 ecodes[found] = EV_END[r]
                 found += 1
         prev_mode = m1
+        any_before = any_now
         for e in range(found):
             if k == cap:  # grow (element by element: numba's slice assignment is slow to compile)
                 cap *= 2
