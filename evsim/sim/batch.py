@@ -695,12 +695,11 @@ class _ChunkLap:
         self.threads = task.threads
         # pass 1
         zeros = np.zeros((compiled.N_CELL, nv))
-        dq, lap_tot, self.checkpoints = self.lap_sums(
+        # the cumulative charge of each step (np.cumsum's, summed in the kernel's pass)
+        self.cumq, lap_tot, self.checkpoints = self.lap_sums(
             np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True
         )
         self.lap = dict(zip(_CELL_KEYS, lap_tot, strict=True))
-        self.cumq = np.cumsum(dq, axis=1)
-        del dq
         self.cumd = np.cumsum(0.5 * (self.v0s + self.v1s) * self.dt)
         self.q_lap = self.cumq[:, -1]
         self.q_max = self.cumq.max(axis=1)

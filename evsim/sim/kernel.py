@@ -1077,8 +1077,9 @@ def lap_sums(
     is the charge drawn before step ``start[r]`` (it sets the SOC the kernel
     starts from; only a full pack depends on it here). Returns
 
-    * the charge of each step ``I dt`` [C] as ``(variants, steps)`` when
-      ``want_charge`` (else an empty array);
+    * the charge drawn by the end of each step, from step 0, ``cumsum(I dt)``
+      [C] as ``(variants, steps)`` when ``want_charge`` (else an empty array;
+      summed as ``np.cumsum`` sums, so bit for bit its result);
     * ``(N_CELL, variants)`` sums: the energies of each kind [J], then the
       count of steps with each flag;
     * with ``every > 0``, checkpoints ``(N_CELL, variants, n)``: the running
@@ -1107,6 +1108,7 @@ def lap_sums(
         for q in range(N_CELL):
             run[q] = init[q, r]
         q_run = q_start[r]
+        cq = 0.0
         # the next step whose running sums are kept: a counter, not a division per step
         next_ck = (start[r] + every - 1) // every * every if every > 0 else -1
         for a in range(start[r], upto[r], block):
@@ -1149,8 +1151,9 @@ def lap_sums(
                     if flags[q, i]:
                         run[N_CELL_ENERGY + q] += 1.0
                 q_run += e[CUM_CHARGE]
-                if want_charge:
-                    dq[r, a + i] = e[CUM_CHARGE]
+                if want_charge:  # np.cumsum's sums: the first step's charge, then each added
+                    cq = e[CUM_CHARGE] if a + i == 0 else cq + e[CUM_CHARGE]
+                    dq[r, a + i] = cq
         for q in range(N_CELL):
             sums[q, r] = run[q]
     return dq, sums, ck

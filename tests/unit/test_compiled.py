@@ -377,8 +377,8 @@ def test_partial_laps_from_checkpoints_equal_the_sums_from_the_start(e2o):
             97,
         )
 
-    dq, total, ck = sums(np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True)
-    np.testing.assert_array_equal(dq.sum(axis=1) > 0, True)
+    cq, total, ck = sums(np.zeros(nv, dtype=np.int64), np.full(nv, m, dtype=np.int64), zeros, True)
+    np.testing.assert_array_equal(cq[:, -1] > 0, True)  # the charge drawn by each step's end
     kk = np.array([0, 1, 64, 500, m - 1], dtype=np.int64)
     c = kk // every
     _, part, _ = sums(c * every, kk, np.ascontiguousarray(ck[:, np.arange(nv), c]), False)
