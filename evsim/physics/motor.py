@@ -69,7 +69,8 @@ def map_efficiency(
     ----------
     speed_grid_rpm, torque_grid_nm : the map's axes (strictly increasing) [rpm], [N m]
     efficiency : table of shape (speeds, torques) [-]
-    speed_uniform, torque_uniform : whether each axis is evenly spaced (:func:`is_uniform`)
+    speed_uniform, torque_uniform : how each axis finds its cell
+        (:func:`evsim.physics.tables.axis_mode`: 1 evenly spaced, 0 any)
     speed_rpm, torque_nm : the operating point (magnitudes are used: recuperation
         reads the map at |T|, the paper's choice)
 
@@ -79,9 +80,8 @@ def map_efficiency(
     """
     ix, fx, ox = axis_position(speed_grid_rpm, speed_uniform, abs(speed_rpm))
     iy, fy, oy = axis_position(torque_grid_nm, torque_uniform, abs(torque_nm))
-    tab = efficiency
-    eta = (tab[ix, iy] * (1 - fx) + tab[ix + 1, iy] * fx) * (1 - fy) + (
-        tab[ix, iy + 1] * (1 - fx) + tab[ix + 1, iy + 1] * fx
+    eta = (efficiency[ix, iy] * (1 - fx) + efficiency[ix + 1, iy] * fx) * (1 - fy) + (
+        efficiency[ix, iy + 1] * (1 - fx) + efficiency[ix + 1, iy + 1] * fx
     ) * fy
     return eta, ox or oy
 

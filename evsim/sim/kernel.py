@@ -36,6 +36,7 @@ from evsim.physics import drivetrain as drv
 from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
+from evsim.physics import tables
 from evsim.sim import _cache
 
 Array = NDArray[np.float64]
@@ -312,7 +313,10 @@ class Packed:
             if m.regen_efficiency is not None:
                 values["map_has_regen"] = 1.0
                 self.regen_table = np.ascontiguousarray(m.regen_efficiency, dtype=float)
-            values["map_speed_uniform"], values["map_torque_uniform"] = m.uniform
+            values["map_speed_uniform"], values["map_torque_uniform"] = (
+                tables.axis_mode(grid, u)
+                for grid, u in zip((self.speed_grid, self.torque_grid), m.uniform, strict=True)
+            )
         elif mo.loss_model is not None:
             lm = mo.loss_model
             values["efficiency_model"] = EFF_LOSS
@@ -500,7 +504,7 @@ def kernel(
     eff_model, eta_const = int(p[22]), p[23]
     k_cu, k_fe, k_w, p_0, n_base = p[24], p[25], p[26], p[27], p[28]
     u0, r_batt = p[29], p[30]
-    has_regen_map, speed_uniform, torque_uniform = p[31] > 0, p[32] > 0, p[33] > 0
+    has_regen_map, speed_uniform, torque_uniform = p[31] > 0, int(p[32]), int(p[33])
     soc_max, has_ocv, has_r, has_ch = p[34], p[35] > 0, p[36] > 0, p[37] > 0
     t_batt_default, t_amb_default, hvac_on = p[38], p[39], p[40] > 0
     hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax = p[41], p[42], p[43], p[44], p[45], p[46]
@@ -519,6 +523,11 @@ def kernel(
     debt = debt0
     slope_prev = math.nan
     cos_theta = sin_theta = 0.0
+    # what depends on the ambient temperature alone, evaluated where it changes (once per run
+    # without per-step inputs): air density, the tyres' temperature factor, HVAC, cold base load
+    t_a_prev = math.nan
+    rho_i = rho
+    roll_t = hvac_t = cold_t = 0.0
     for i in range(n):
         s = slope[i]
         if s != slope_prev:  # slopes are mostly constant: the trigonometry once per value
@@ -532,7 +541,15 @@ def kernel(
         if has_ext:
             hvac = ext[EXT_AUX, i]
             t_b, t_a = ext[EXT_TBATT, i], ext[EXT_TAMB, i]
-        rho_i = rl.air_density_kgpm3(t_a) if rho_from_t else rho
+        if t_a != t_a_prev:
+            t_a_prev = t_a
+            rho_i = rl.air_density_kgpm3(t_a) if rho_from_t else rho
+            if k_t != 0.0:
+                roll_t = rl.rolling_temperature_factor(t_a, k_t)
+            if hvac_on:
+                hvac_t = hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
+            if aux_cold_k != 0.0:
+                cold_t = hvac_mod.cold_base_load_w(t_a, aux_cold_c, aux_cold_k)
         # 1. road load
         if has_cd:
             f_r = 0.0
@@ -543,7 +560,7 @@ def kernel(
             f_aero = rl.aero_drag_n(v, rho_i, area, cw, wind) if moving else 0.0
             f_r = rl.rolling_coefficient(v, f_r0, f_r1, f_r4)
             if k_t != 0.0:
-                f_r = f_r * rl.rolling_temperature_factor(t_a, k_t)
+                f_r = f_r * roll_t
             if wet != 1.0:
                 f_r = rl.rolling_coefficient_wet(f_r, wet)
             f_roll = rl.rolling_resistance_n(v, mass, g, f_r, cos_theta)
@@ -613,10 +630,10 @@ def kernel(
         p_elec = mot.electrical_power_w(p_motor, eta) if moving else 0.0
         # 5. battery, at the step's start state
         if hvac_on:
-            hvac += hvac_mod.hvac_power_w(t_a, hv_h0, hv_hk, hv_hmax, hv_c0, hv_ck, hv_cmax)
+            hvac += hvac_t
         aux = auxiliary_w + hvac
         if aux_cold_k != 0.0:
-            aux += hvac_mod.cold_base_load_w(t_a, aux_cold_c, aux_cold_k)
+            aux += cold_t
         full_pack = charge_limited = False
         curtailed = 0.0
         # the pack's state at the step's start (eq. 14)
@@ -889,10 +906,18 @@ def segment_events(
     prev_mode = last_mode if last_mode >= 0 else (int(mode[0]) if n else 0)
     times = np.empty(N_FLAG * 2)
     ecodes = np.empty(N_FLAG * 2, dtype=np.int64)
+    # whether the step before has a limit flag (prev_flags before the first): steps with none,
+    # before or now, have no limit event (most steps; their flags are only counted)
+    any_before = False
+    for r in range(N_FLAG - 1):
+        any_before = any_before or prev_flags[r]
     for j in range(n):
+        any_now = False
         for r in range(N_FLAG):
-            if flags[r, j]:
-                counts[r] += 1
+            flag = flags[r, j]
+            counts[r] += flag
+            if r > 0:
+                any_now = any_now or flag
         found = 0
         m0 = prev_mode
         m1 = int(mode[j])
@@ -919,7 +944,7 @@ def segment_events(
             times[found] = tt
             ecodes[found] = EV_MODE
             found += 1
-        for r in range(N_FLAG - 1):
+        for r in range(N_FLAG - 1 if any_now or any_before else 0):
             now = flags[r + 1, j]
             before = prev_flags[r] if j == 0 else flags[r + 1, j - 1]
             if now and not before:
@@ -942,6 +967,7 @@ def segment_events(
                 ecodes[found] = EV_END[r]
                 found += 1
         prev_mode = m1
+        any_before = any_now
         for e in range(found):
             if k == cap:  # grow (element by element: numba's slice assignment is slow to compile)
                 cap *= 2
@@ -1051,8 +1077,9 @@ def lap_sums(
     is the charge drawn before step ``start[r]`` (it sets the SOC the kernel
     starts from; only a full pack depends on it here). Returns
 
-    * the charge of each step ``I dt`` [C] as ``(variants, steps)`` when
-      ``want_charge`` (else an empty array);
+    * the charge drawn by the end of each step, from step 0, ``cumsum(I dt)``
+      [C] as ``(variants, steps)`` when ``want_charge`` (else an empty array;
+      summed as ``np.cumsum`` sums, so bit for bit its result);
     * ``(N_CELL, variants)`` sums: the energies of each kind [J], then the
       count of steps with each flag;
     * with ``every > 0``, checkpoints ``(N_CELL, variants, n)``: the running
@@ -1081,6 +1108,7 @@ def lap_sums(
         for q in range(N_CELL):
             run[q] = init[q, r]
         q_run = q_start[r]
+        cq = 0.0
         # the next step whose running sums are kept: a counter, not a division per step
         next_ck = (start[r] + every - 1) // every * every if every > 0 else -1
         for a in range(start[r], upto[r], block):
@@ -1123,8 +1151,9 @@ def lap_sums(
                     if flags[q, i]:
                         run[N_CELL_ENERGY + q] += 1.0
                 q_run += e[CUM_CHARGE]
-                if want_charge:
-                    dq[r, a + i] = e[CUM_CHARGE]
+                if want_charge:  # np.cumsum's sums: the first step's charge, then each added
+                    cq = e[CUM_CHARGE] if a + i == 0 else cq + e[CUM_CHARGE]
+                    dq[r, a + i] = cq
         for q in range(N_CELL):
             sums[q, r] = run[q]
     return dq, sums, ck
