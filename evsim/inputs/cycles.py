@@ -49,6 +49,7 @@ from evsim.errors import CycleError, did_you_mean
 from evsim.inputs.motor_maps import HEADER as MAP_HEADER
 from evsim.inputs.spec import quotable, resolve_path
 from evsim.inputs.trips import (
+    ELEVATION_RANGE_M,
     MAX_GAP_S,
     MEASURED_COLUMNS,
     Gap,
@@ -535,24 +536,23 @@ def _measured_log(
             missing[col] = int(empty[:, c].sum())
         else:
             missing[col] = 0
-        if col in MEASURED_COLUMNS:
-            unit, _, lo, hi = MEASURED_COLUMNS[col]
-            bad = np.flatnonzero((values < lo) | (values > hi))
-            if bad.size:
-                k = int(bad[0])
-                line_no, fields = locate(k)
-                expected = (
-                    f"a value >= {lo:g} {unit}"
-                    if math.isinf(hi)
-                    else f"a value between {lo:g} and {hi:g} {unit}"
-                )
-                raise CycleError(
-                    "value out of range",
-                    file=path,
-                    key=f"row {line_no}, column {col}",
-                    value=fields[c],
-                    expected=expected,
-                )
+        unit, _, lo, hi = MEASURED_COLUMNS.get(col, ("m", "GPS elevation", *ELEVATION_RANGE_M))
+        bad = np.flatnonzero((values < lo) | (values > hi))
+        if bad.size:
+            k = int(bad[0])
+            line_no, fields = locate(k)
+            expected = (
+                f"a value >= {lo:g} {unit}"
+                if math.isinf(hi)
+                else f"a value between {lo:g} and {hi:g} {unit}"
+            )
+            raise CycleError(
+                "value out of range",
+                file=path,
+                key=f"row {line_no}, column {col}",
+                value=fields[c],
+                expected=expected,
+            )
         kept[col] = values
     elevation = None
     if _ELEVATION in kept:

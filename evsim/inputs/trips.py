@@ -34,6 +34,7 @@ __all__ = [
     "ELEVATION_AVERAGE_M",
     "ELEVATION_GRID_M",
     "ELEVATION_MEDIAN_M",
+    "ELEVATION_RANGE_M",
     "ELEVATION_STEP_GRADE",
     "ELEVATION_STEP_M",
     "MAX_GAP_S",
@@ -63,27 +64,43 @@ MAX_GAP_S = 5.0
 #: lowest valid value, highest valid value). Empty cells are missing samples
 #: (counted per column, see :attr:`MeasuredLog.missing`); ``nan`` written out
 #: is an error, as in every evsim CSV. Current and power are positive when the
-#: pack discharges.
+#: pack discharges. The ranges hold what a road vehicle's logger can measure,
+#: wide of the TUM trips' extremes (323-395 V, -140 to 399 A, -51 to 131 kW,
+#: -3.5 to 33 °C ambient, 4 to 28 °C pack, 0 to 40 kW heater, -170 to 2760 W
+#: compressor): a value beyond them is an input error, not a number to price
+#: (a current of 1e308 A overflowed the measured energy to inf; an ambient of
+#: -250 °C tripled the simulated energy through the air density and the tyres'
+#: temperature law). The temperatures are those a vehicle file accepts
+#: (``environment.ambient_temperature_c``, ``battery.temperature_c``), the
+#: powers those of its tables (``battery.charge_limit`` 1e7 W,
+#: ``auxiliary.hvac_model`` 1e5 W). A negative heater or compressor power
+#: (a sensor offset) is read as 0.
 MEASURED_COLUMNS: Mapping[str, tuple[str, str, float, float]] = MappingProxyType(
     {
-        "battery_voltage_v": ("V", "pack terminal voltage", 0.0, math.inf),
-        "battery_current_a": ("A", "pack current, positive = discharge", -math.inf, math.inf),
+        "battery_voltage_v": ("V", "pack terminal voltage", 0.0, 2000.0),
+        "battery_current_a": ("A", "pack current, positive = discharge", -1e4, 1e4),
         "battery_power_mean_w": (
             "W",
             "mean pack power U*I over [t, t + 1 s), positive = discharge",
-            -math.inf,
-            math.inf,
+            -1e7,
+            1e7,
         ),
         "soc_pct": ("%", "the battery management system's state of charge", 0.0, 100.0),
         "displayed_soc_pct": ("%", "the SOC the driver sees", 0.0, 100.0),
-        "battery_temperature_c": ("°C", "pack temperature", -273.15, math.inf),
-        "ambient_temperature_c": ("°C", "outside air temperature", -273.15, math.inf),
-        "heating_power_w": ("W", "cabin heater electric power", -math.inf, math.inf),
-        "aircon_power_w": ("W", "air-conditioning compressor electric power", -math.inf, math.inf),
+        "battery_temperature_c": ("°C", "pack temperature", -60.0, 100.0),
+        "ambient_temperature_c": ("°C", "outside air temperature", -60.0, 60.0),
+        "heating_power_w": ("W", "cabin heater electric power", -1e5, 1e5),
+        "aircon_power_w": ("W", "air-conditioning compressor electric power", -1e5, 1e5),
         "motor_torque_nm": ("N m", "motor torque", -math.inf, math.inf),
         "throttle_pct": ("%", "accelerator pedal", -math.inf, math.inf),
     }
 )
+
+#: Range of a logged trip's GPS ``elevation_m`` [m]: from below the lowest road
+#: (the Dead Sea shore, -430 m) to above the highest point on Earth (8849 m).
+#: Beyond it a sample is no elevation (1e300 m overflowed the step filter into
+#: a NaN grade), and an input error names its row.
+ELEVATION_RANGE_M = (-500.0, 9000.0)
 
 # --------------------------------------------------------------------------- GPS elevation filter
 

@@ -146,7 +146,7 @@ BAD_TRIPS = [
     (
         "negative_voltage",
         "time_s,speed_kmh,battery_voltage_v\n0,0,400\n1,1,-1\n",
-        ["row 3, column battery_voltage_v", "got '-1'", "a value >= 0 V"],
+        ["row 3, column battery_voltage_v", "got '-1'", "between 0 and 2000 V"],
     ),
     (
         "not_a_number",
