@@ -153,6 +153,8 @@ class RunOutcome:
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
         * gaps: each stretch of the input without samples longer than its limit
           (:func:`gap_warnings`) that the run drove over;
+        * events: scheduled events the run ended before (:meth:`_events_missed`),
+          which never changed anything;
         * range: the input ended (``repeat = false``) before a stop the run asks
           for (a SOC threshold, ``stop.distance_km``, ``stop.time_s``), with the
           distance driven: that range is missing because the input was too short.
@@ -181,6 +183,7 @@ class RunOutcome:
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
+        out += self._events_missed()
         missed = self._stops_missed()
         if missed:
             out.append(
@@ -191,6 +194,44 @@ class RunOutcome:
                 "until the stop)"
             )
         return out
+
+    def _events_missed(self) -> list[str]:
+        """One line naming the scheduled events the run ended before (empty: all applied).
+
+        An event applies when the run passes its time, distance or the start of
+        its lap; one at or beyond where the run ended (the end of a
+        ``repeat = false`` input, or a stop) never changed anything, which the
+        results would otherwise not show.
+        """
+        r, spec = self.result, self.spec
+        if not spec.events:
+            return []
+        fired = sum(1 for e in r.events if e.kind == "scheduled")
+        if fired >= len(spec.events):
+            return []
+        reach = {"time": r.duration_s, "distance": r.distance_m, "lap": r.laps + 1.0}
+        late = [e for e in spec.events if e.value >= reach[e.at]]
+        names = []
+        for e in late:
+            key, value = {
+                "time": ("at_time_s", e.value),
+                "distance": ("at_distance_km", e.value / 1000.0),
+                "lap": ("at_lap", e.value),
+            }[e.at]
+            names.append(f"{e.label or 'scheduled event'!r} ({key} = {value:g})")
+        before = (
+            " before "
+            + (", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0])
+            if names
+            else ""
+        )
+        n = len(spec.events) - fired
+        return [
+            f"{n} of {len(spec.events)} scheduled event{'s' if len(spec.events) != 1 else ''} "
+            f"{'was' if n == 1 else 'were'} never applied: the run ended at {r.duration_s:g} s, "
+            f"{r.distance_m / 1000.0:.2f} km after {r.laps:g} lap{'' if r.laps == 1 else 's'} "
+            f"({r.stop_reason}){before}"
+        ]
 
     def _stops_missed(self) -> list[str]:
         """The stops a run that ended with its input did not reach (empty: none asked or all reached)."""

@@ -1,0 +1,83 @@
+"""Hostile scenarios through a real ``evsim`` process (probe round).
+
+Each case writes one small scenario on a bundled vehicle and cycle and runs it
+as a user would; it asserts the exit status, the one line on stderr or the
+numbers and warnings in ``results.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import evsim_process
+
+QUICK = ("--no-rrd", "--no-pdf", "--no-html", "-q")
+
+
+def _run(root: Path, text: str, *args: str) -> tuple[int, str, str]:
+    (root / "s.toml").write_text(text, encoding="utf-8")
+    r = evsim_process.run_evsim(
+        root, "s.toml", "--out", "out", *QUICK, *args, env=dict(os.environ), timeout=180
+    )
+    return r.returncode, r.stdout, r.stderr
+
+
+def _results(root: Path) -> dict[str, Any]:
+    return json.loads((root / "out" / "results.json").read_text(encoding="utf-8"))
+
+
+# NEDC once: 1180 s, 11.01 km
+NEDC_ONCE_WITH_EVENTS = """
+[vehicle]
+preset = "e2o"
+[[runs]]
+id = "once"
+cycle = "nedc"
+repeat = false
+[[runs.events]]
+at_time_s = 100
+set = { auxiliary_w = 500 }
+label = "lights"
+[[runs.events]]
+at_time_s = 5000
+set = { auxiliary_w = 900 }
+label = "late"
+[[runs.events]]
+at_distance_km = 50
+set = { payload_kg = 100 }
+[[runs.events]]
+at_lap = 2
+set = { slope_pct = 1 }
+label = "second lap"
+"""
+
+
+def test_scheduled_events_the_run_never_reaches_are_a_warning(tmp_path: Path) -> None:
+    """An event beyond a one-pass input (or beyond the stop) was silently never applied."""
+    code, _, err = _run(tmp_path, NEDC_ONCE_WITH_EVENTS)
+
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    assert run["duration_s"] == 1180.0
+    fired = [e["message"] for e in run["events"] if e["kind"] == "scheduled"]
+    assert fired == ["lights: auxiliary_w = 500"]
+    missed = [w for w in run["warnings"] if "never applied" in w]
+    assert missed == [
+        "3 of 4 scheduled events were never applied: the run ended at 1180 s, 11.01 km "
+        "after 1 lap (end of input) before 'late' (at_time_s = 5000), "
+        "'scheduled event' (at_distance_km = 50) and 'second lap' (at_lap = 2)"
+    ]
+
+
+def test_events_the_run_reaches_give_no_warning(tmp_path: Path) -> None:
+    text = NEDC_ONCE_WITH_EVENTS.split("[[runs.events]]\nat_time_s = 5000")[0]
+
+    code, _, err = _run(tmp_path, text)
+
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    assert [e["kind"] for e in run["events"]].count("scheduled") == 1
+    assert not [w for w in run["warnings"] if "scheduled event" in w]
