@@ -174,6 +174,7 @@ RUN_SPEC = Table(
             doc="A bundled cycle name (evsim cycles), a bundled logged trip "
             "(tum_i3/TripA03) or a CSV path (a logged trip if it has measured columns)",
             default=None,
+            path=True,
         ),
         "constant": Table(doc=CONSTANT_SPEC.doc, fields=CONSTANT_SPEC.fields, default=None),
         "repeat": Bool(doc="Repeat the input until the stop", default=True),
@@ -246,7 +247,9 @@ def scenario_spec() -> Table:
                 doc="The vehicle: a bundled name or a path, plus overrides",
                 fields={
                     "preset": Str(
-                        doc="Bundled vehicle (e2o) or a path to a vehicle TOML", default="e2o"
+                        doc="Bundled vehicle (e2o) or a path to a vehicle TOML",
+                        default="e2o",
+                        path=True,
                     ),
                     "overrides": Table(doc=OVERRIDES.doc, values=OVERRIDES.values, default=None),
                 },
@@ -318,7 +321,9 @@ def scenario_spec() -> Table:
             "outputs": Table(
                 doc="Where and what to write",
                 fields={
-                    "dir": Str(doc="Output folder (default reports/<name>)", default=None),
+                    "dir": Str(
+                        doc="Output folder (default reports/<name>)", default=None, path=True
+                    ),
                     "artefacts": List(
                         item=Str(choices=ARTEFACTS), min_items=1, default=list(ARTEFACTS)
                     ),

@@ -168,6 +168,9 @@ class Num(Node):
 @dataclass(frozen=True)
 class Str(Node):
     choices: tuple[str, ...] | None = None
+    #: The string names a file or folder: a NUL character, which no path can hold
+    #: (the operating system's calls end a path there), is refused here, at its key.
+    path: bool = False
 
     def check(self, value: Any, path: str, file: str) -> Any:
         if not isinstance(value, str):
@@ -176,6 +179,14 @@ class Str(Node):
                 path,
                 value,
                 "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""),
+            )
+        if self.path and "\x00" in value:
+            raise _fail(
+                file,
+                path,
+                value,
+                "a file name or path without NUL characters",
+                "a path cannot hold a NUL character",
             )
         if self.choices is not None and value not in self.choices:
             hint = did_you_mean(value, self.choices)

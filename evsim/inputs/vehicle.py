@@ -214,6 +214,7 @@ VEHICLE_SPEC = Table(
                     "bmw_i3_psm; evsim vehicles lists them) or a CSV path "
                     "(speed_rpm,torque_nm,efficiency) relative to this vehicle file",
                     default=None,
+                    path=True,
                 ),
                 "loss_model": Table(
                     doc="Physical loss model instead of a map",

@@ -13,7 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import evsim_process
+import pytest
 
+from evsim.resources import data_dir
+
+CAR = (data_dir("vehicles") / "e2o.toml").read_text(encoding="utf-8")
 QUICK = ("--no-rrd", "--no-pdf", "--no-html", "-q")
 
 
@@ -81,3 +85,66 @@ def test_events_the_run_reaches_give_no_warning(tmp_path: Path) -> None:
     (run,) = _results(tmp_path)["runs"]
     assert [e["kind"] for e in run["events"]].count("scheduled") == 1
     assert not [w for w in run["warnings"] if "scheduled event" in w]
+
+
+# --------------------------------------------------------------------------- a NUL in a path
+
+#: (id, scenario text with a NUL (TOML's \u0000) in a path, key the message names).
+#: Every one of these exited 1 ("internal error: ValueError: embedded null byte").
+NUL_PATHS = [
+    ("cycle_path", 'preset = "e2o"', 'cycle = "a\\u0000.csv"', "runs[0].cycle"),
+    ("bundled_trip", 'preset = "e2o"', 'cycle = "tum_i3/Trip\\u0000A03"', "runs[0].cycle"),
+    ("vehicle_preset", 'preset = "e2o\\u0000.toml"', 'cycle = "nedc"', "vehicle.preset"),
+    (
+        "map_override",
+        'preset = "e2o"\noverrides = { "motor.map" = "m\\u0000.csv" }',
+        'cycle = "nedc"',
+        "vehicle.overrides.motor.map",
+    ),
+    (
+        "run_map_override",
+        'preset = "e2o"',
+        'cycle = "nedc"\noverrides = { "motor.map" = "m\\u0000.csv" }',
+        "motor.map",
+    ),
+    (
+        "outputs_dir",
+        'preset = "e2o"\n[outputs]\ndir = "o\\u0000ut"',
+        'cycle = "nedc"',
+        "outputs.dir",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("vehicle", "run", "key"), [c[1:] for c in NUL_PATHS], ids=[c[0] for c in NUL_PATHS]
+)
+def test_a_nul_character_in_a_path_is_an_input_error(
+    tmp_path: Path, vehicle: str, run: str, key: str
+) -> None:
+    text = f'[vehicle]\n{vehicle}\n[[runs]]\nid = "a"\n{run}\n'
+    (tmp_path / "s.toml").write_text(text, encoding="utf-8")
+    # no --out: outputs.dir is the scenario's
+    r = evsim_process.run_evsim(tmp_path, "s.toml", *QUICK, env=dict(os.environ), timeout=60)
+
+    assert r.returncode == 2, r.stderr
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("evsim: error: s.toml: "), line
+    assert f"{key}: a path cannot hold a NUL character; got '" in line
+    assert "\\x00" in line  # escaped, never printed raw
+    assert "\x00" not in line
+    assert line.endswith("expected a file name or path without NUL characters")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_a_nul_character_in_a_vehicle_files_map_is_an_input_error(tmp_path: Path) -> None:
+    (tmp_path / "car.toml").write_text(
+        CAR.replace('map = "e2o_asm"', 'map = "e2o\\u0000.csv"'), encoding="utf-8"
+    )
+    r = evsim_process.run_evsim(tmp_path, "validate", "car.toml", env=dict(os.environ))
+
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == (
+        "evsim: error: car.toml: motor.map: a path cannot hold a NUL character; "
+        "got 'e2o\\x00.csv'; expected a file name or path without NUL characters\n"
+    )
