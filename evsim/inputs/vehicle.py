@@ -642,6 +642,30 @@ def _table_1d(d: dict[str, Any] | None, xk: str, yk: str, file: str, key: str) -
     return Table1D(x, y, d.get("source") or "")
 
 
+def _ocv_rising(t: Table1D | None, file: str, key: str) -> Table1D | None:
+    """The OCV table, checked to never fall as the SOC rises (flat stretches are valid).
+
+    Every cell chemistry's open-circuit voltage rises with its state of charge
+    (LFP's plateau is flat, not falling); a falling table is one typed in reverse
+    or a slip, which the run would price as a pack that gains voltage as it empties.
+    """
+    if t is None:
+        return None
+    y = np.asarray(t.y, dtype=float)
+    bad = np.flatnonzero(np.diff(y) < 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ScenarioError(
+            "the open-circuit voltage falls as the SOC rises",
+            file=file,
+            key=f"{key}.ocv_v[{i}]",
+            value=float(y[i]),
+            expected=f"a value >= {y[i - 1]:g} V (the one before it): an open-circuit voltage "
+            "never falls as the pack charges",
+        )
+    return t
+
+
 def _table_2d(d: dict[str, Any] | None, zk: str, file: str, key: str) -> Table2D | None:
     if d is None:
         return None
@@ -762,7 +786,11 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             ba["resistance_ohm"],
             ba["capacity_ah"],
             ba["initial_soc"],
-            ocv_table=_table_1d(ba["ocv_table"], "soc", "ocv_v", file, "battery.ocv_table"),
+            ocv_table=_ocv_rising(
+                _table_1d(ba["ocv_table"], "soc", "ocv_v", file, "battery.ocv_table"),
+                file,
+                "battery.ocv_table",
+            ),
             resistance_table=_table_2d(
                 ba["resistance_table"], "resistance_ohm", file, "battery.resistance_table"
             ),

@@ -1,0 +1,80 @@
+"""Hostile vehicle files through a real ``evsim validate`` (probe round).
+
+Each case copies the bundled BMW i3 file (the one with every table), breaks it
+in one place and asks ``evsim validate`` about it: exit 2 and one line naming
+the file, the key, the value and what is valid.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import evsim_process
+import pytest
+
+from evsim.resources import data_dir
+
+I3 = (data_dir("vehicles") / "bmw_i3_60ah.toml").read_text(encoding="utf-8")
+OCV = (
+    "ocv_v = [328.95, 348.15, 355.83, 359.67, 365.41, 371.14, 376.87, 382.60, 388.31, 394.01, "
+    "403.61]"
+)
+
+
+def _validate(root: Path, old: str, new: str) -> tuple[int, str, str]:
+    assert old in I3
+    (root / "car.toml").write_text(I3.replace(old, new, 1), encoding="utf-8")
+    r = evsim_process.run_evsim(root, "validate", "car.toml", env=dict(os.environ), timeout=60)
+    return r.returncode, r.stdout, r.stderr
+
+
+#: (id, replacement of the i3's OCV list, the message's key, value and expected value)
+FALLING_OCV = [
+    (
+        "reversed",
+        "ocv_v = [403.61, 394.01, 388.31, 382.60, 376.87, 371.14, 365.41, 359.67, 355.83, "
+        "348.15, 328.95]",
+        "battery.ocv_table.ocv_v[1]",
+        "394.01",
+        "403.61",
+    ),
+    (
+        "one_dip",
+        "ocv_v = [328.95, 358.15, 355.83, 359.67, 365.41, 371.14, 376.87, 382.60, 388.31, "
+        "394.01, 403.61]",
+        "battery.ocv_table.ocv_v[2]",
+        "355.83",
+        "358.15",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("ocv", "key", "got", "before"), [c[1:] for c in FALLING_OCV], ids=[c[0] for c in FALLING_OCV]
+)
+def test_an_ocv_that_falls_as_the_pack_charges_is_an_input_error(
+    tmp_path: Path, ocv: str, key: str, got: str, before: str
+) -> None:
+    """A falling OCV (a table typed in reverse) was accepted and priced as a pack."""
+    code, out, err = _validate(tmp_path, OCV, ocv)
+
+    assert code == 2, out + err
+    assert out == ""
+    assert err == (
+        f"evsim: error: car.toml: {key}: the open-circuit voltage falls as the SOC rises; "
+        f"got {got}; expected a value >= {before} V (the one before it): an open-circuit "
+        "voltage never falls as the pack charges\n"
+    )
+
+
+def test_a_flat_ocv_stretch_is_valid(tmp_path: Path) -> None:
+    """Equal neighbours (an LFP plateau) are a valid OCV."""
+    flat = (
+        "ocv_v = [328.95, 348.15, 355.83, 359.67, 359.67, 359.67, 376.87, 382.60, 388.31, "
+        "394.01, 403.61]"
+    )
+    code, out, err = _validate(tmp_path, OCV, flat)
+
+    assert code == 0, err
+    assert out.startswith("car.toml: valid vehicle 'BMW i3 (60 Ah)'")
