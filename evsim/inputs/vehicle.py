@@ -682,6 +682,29 @@ def _table_2d(d: dict[str, Any] | None, zk: str, file: str, key: str) -> Table2D
     return Table2D(x, y, np.asarray(rows, dtype=float), d.get("source") or "")
 
 
+def _sources(sources: dict[str, str], params: dict[str, Any], file: str) -> dict[str, str]:
+    """``[sources]``, each key checked to name a parameter or a table of them.
+
+    A key that names neither (a misspelt path) would be a source no report row
+    ever shows: an input error with a "did you mean", as every unknown key is.
+    """
+    valid = set(params)
+    for p in params:  # the tables and sections that hold the parameters
+        while "." in p:
+            p = p.rpartition(".")[0]
+            valid.add(p)
+    for k in sources:
+        if k not in valid:
+            raise ScenarioError(
+                f"unknown parameter path {k!r}{did_you_mean(k, sorted(valid))}",
+                file=file,
+                key=f"sources.{k}",
+                expected="a parameter path of the vehicle file or one of its tables "
+                "(vehicle.mass_kg, battery.ocv_table, ...)",
+            )
+    return dict(sources)
+
+
 def _hvac(d: dict[str, Any] | None) -> HvacModel | None:
     if d is None:
         return None
@@ -826,7 +849,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         ),
         top_speed_kmh=v["top_speed_kmh"],
         acceleration_0_60_s=v["acceleration_0_60_s"],
-        sources=dict(data.get("sources") or {}),
+        sources=_sources(data.get("sources") or {}, params, file),
         parameters=params,
         file=file,
     )

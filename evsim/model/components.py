@@ -334,6 +334,18 @@ class Vehicle:
         shaft_rpm = self.motor.speed_max_rpm / self.gearbox.ratio
         return shaft_rpm * math.pi * self.tyres.diameter_m / 60.0
 
+    def source_of(self, path: str) -> str:
+        """Where the value at ``path`` comes from: its own source, else its table's ("" if none).
+
+        A vehicle file may give one source for a whole table (``"battery.ocv_table" = ...``):
+        it is the source of each of the table's columns.
+        """
+        while path:
+            if path in self.sources:
+                return self.sources[path]
+            path = path.rpartition(".")[0]
+        return ""
+
     def with_(self, **changes: Any) -> Vehicle:
         return replace(self, **changes)
 

@@ -320,7 +320,7 @@ def _vehicle(sr: ScenarioResult) -> dict[str, Any]:
                 "path": path,
                 "value": _param_value(val),
                 "unit": _unit_of(path) if isinstance(val, int | float) else "",
-                "source": v.sources.get(path, ""),
+                "source": v.source_of(path),
             }
         )
     derived = [
@@ -346,7 +346,7 @@ def _vehicle(sr: ScenarioResult) -> dict[str, Any]:
         "file": v.file,
         "groups": [{"name": k, "rows": rows} for k, rows in groups.items()],
         "derived": derived,
-        "sourced": sum(1 for p in v.parameters if v.sources.get(p)),
+        "sourced": sum(1 for p in v.parameters if v.source_of(p)),
         "total": len(v.parameters),
     }
 

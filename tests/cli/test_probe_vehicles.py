@@ -78,3 +78,16 @@ def test_a_flat_ocv_stretch_is_valid(tmp_path: Path) -> None:
 
     assert code == 0, err
     assert out.startswith("car.toml: valid vehicle 'BMW i3 (60 Ah)'")
+
+
+def test_a_misspelled_sources_path_is_an_input_error(tmp_path: Path) -> None:
+    """A [sources] key that names no parameter was accepted and silently dropped from the report."""
+    code, out, err = _validate(tmp_path, '"vehicle.mass_kg" = "TUM', '"vehicle.masss_kg" = "TUM')
+
+    assert code == 2, out + err
+    assert out == ""
+    assert err == (
+        "evsim: error: car.toml: sources.vehicle.masss_kg: unknown parameter path "
+        "'vehicle.masss_kg' (did you mean \"vehicle.mass_kg\"?); expected a parameter path "
+        "of the vehicle file or one of its tables (vehicle.mass_kg, battery.ocv_table, ...)\n"
+    )

@@ -154,3 +154,26 @@ capacity_ah = 100.0
     )
     with pytest.raises(ScenarioError, match="exactly one"):
         load_vehicle(str(two))
+
+
+def test_a_tables_source_is_the_source_of_its_columns_in_the_report() -> None:
+    """The i3 gives [sources] "battery.ocv_table" etc.: the report's rows for the table's
+    columns showed no source, as if the file had given none."""
+    from types import SimpleNamespace
+
+    from evsim.output.report import _vehicle
+
+    i3 = load_vehicle("bmw_i3_60ah")
+    rows = {
+        r["path"]: r["source"]
+        for g in _vehicle(SimpleNamespace(vehicle=i3))["groups"]
+        for r in g["rows"]
+    }
+    table = i3.sources["battery.ocv_table"]
+    assert table.startswith("TUM i3 trips, Rint fit 0.3-0.9")
+    assert rows["battery.ocv_table.ocv_v"] == table
+    assert rows["battery.ocv_table.soc"] == table
+    assert rows["auxiliary.hvac_model.heating_max_w"] == i3.sources["auxiliary.hvac_model"]
+    # a leaf's own source wins over its table's; a leaf outside any sourced table has none
+    assert rows["vehicle.mass_kg"] == i3.sources["vehicle.mass_kg"]
+    assert rows["environment.wind_mps"] == ""
