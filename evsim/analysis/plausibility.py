@@ -41,6 +41,11 @@ checked for being right, only for being a road vehicle's. Each bound's reason:
 * ``battery.capacity_ah`` 2 - 3000 Ah and pack energy (U0 x capacity)
   0.3 - 2000 kWh: an e-scooter pack is 0.3-1 kWh, the largest truck packs are
   about 1 MWh (Tesla Semi, Mercedes eActros 600: 621 kWh).
+* A vehicle with ``[battery.ocv_table]`` runs on the table, not on
+  ``open_circuit_voltage_v``: each knot of the table is held to the voltage
+  range (the one farthest outside is named: a cell's OCV typed for the
+  pack's), and the pack energy is the capacity times the table's mean over
+  SOC 0..1 (clamped at its ends, as the model reads it).
 * ``tyres`` diameter 0.25 - 1.5 m: a small scooter wheel is about 0.3 m, a
   truck tyre about 1.1 m, an agricultural road tractor's rear wheel 1.5 m.
 
@@ -51,6 +56,8 @@ the range and a hint at the likely slip.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from evsim.model.components import Vehicle
 from evsim.physics.road_load import rolling_coefficient
@@ -92,6 +99,7 @@ BOUNDS: dict[str, Bound] = {
         Bound("drivetrain.gearbox_efficiency", "", 0.80, _INF, "an efficiency in per cent?"),
         Bound("motor.constant_efficiency", "", 0.50, _INF, "an efficiency in per cent?"),
         Bound("battery.open_circuit_voltage_v", "V", 24.0, 1500.0, "a decimal slip?"),
+        Bound("battery.ocv_table.ocv_v", "V", 24.0, 1500.0, "a decimal slip?"),
         Bound("battery.capacity_ah", "Ah", 2.0, 3000.0, "a capacity in mAh or in kWh?"),
         Bound("battery.energy_kwh", "kWh", 0.3, 2000.0, "a slip in the voltage or the capacity?"),
         Bound("tyres.diameter_m", "m", 0.25, 1.5, "a diameter in mm or inches?"),
@@ -103,6 +111,19 @@ def _values(veh: Vehicle) -> dict[str, float | None]:
     """The checked values of ``veh`` by :data:`BOUNDS` path (None: not used by this vehicle)."""
     ty, ba = veh.tyres, veh.battery
     f_r = rolling_coefficient(ROLLING_CHECK_SPEED_KMH / 3.6, ty.f_r0, ty.f_r1, ty.f_r4)
+    u0: float | None = ba.open_circuit_voltage_v
+    knot: float | None = None
+    mean_ocv = ba.open_circuit_voltage_v
+    if ba.ocv_table is not None:  # the table replaces the constant
+        x = np.asarray(ba.ocv_table.x, dtype=float)
+        y = np.asarray(ba.ocv_table.y, dtype=float)
+        b = BOUNDS["battery.ocv_table.ocv_v"]
+        # the knot farthest outside the range (the lowest when all are inside)
+        knot = float(y.max()) if y.max() > b.high else float(y.min())
+        soc = np.union1d(np.clip(x, 0.0, 1.0), [0.0, 1.0])
+        u = np.interp(soc, x, y)
+        mean_ocv = float(np.sum((u[1:] + u[:-1]) * np.diff(soc)) / 2.0)
+        u0 = None
     return {
         "vehicle.mass_kg": veh.chassis.mass_kg,
         "vehicle.frontal_area_m2": veh.chassis.frontal_area_m2,
@@ -110,9 +131,10 @@ def _values(veh: Vehicle) -> dict[str, float | None]:
         "tyres.rolling_coefficient": None if veh.coastdown is not None else f_r,
         "drivetrain.gearbox_efficiency": veh.gearbox.efficiency,
         "motor.constant_efficiency": veh.motor.constant_efficiency,
-        "battery.open_circuit_voltage_v": ba.open_circuit_voltage_v,
+        "battery.open_circuit_voltage_v": u0,
+        "battery.ocv_table.ocv_v": knot,
         "battery.capacity_ah": ba.capacity_ah,
-        "battery.energy_kwh": ba.open_circuit_voltage_v * ba.capacity_ah / 1000.0,
+        "battery.energy_kwh": mean_ocv * ba.capacity_ah / 1000.0,
         "tyres.diameter_m": ty.diameter_m,
     }
 
@@ -144,7 +166,11 @@ def implausible_values(veh: Vehicle) -> list[str]:
         if path == "tyres.rolling_coefficient":
             what = f"the rolling coefficient at {ROLLING_CHECK_SPEED_KMH:g} km/h (eq. 3)"
         elif path == "battery.energy_kwh":
-            what = "the pack energy (open_circuit_voltage_v x capacity_ah)"
+            what = (
+                "the pack energy (open_circuit_voltage_v x capacity_ah)"
+                if veh.battery.ocv_table is None
+                else "the pack energy (capacity_ah x the OCV table's mean over SOC)"
+            )
         out.append(
             f"{what} = {value:.4g}{unit} is outside what road vehicles have ({_range(b)}): "
             f"{b.hint} The run goes on with it."

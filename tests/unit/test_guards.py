@@ -11,6 +11,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import evsim.runs.runner as runner
@@ -57,6 +58,28 @@ def test_an_implausible_value_is_named_with_its_range(path, value, shown):
     b = BOUNDS[path]
     assert any(shown in w for w in lines), lines
     assert any(f"{b.low:g}" in w and "road vehicles" in w for w in lines)
+
+
+def test_an_ocv_table_is_checked_where_it_replaces_the_constant():
+    """A cell's OCV typed for the pack's (3.29-4.04 V for 96 cells' 329-404 V) gave no word:
+    the check read open_circuit_voltage_v, which the table replaces."""
+    i3 = load_vehicle("bmw_i3_60ah")
+    cell = [round(u / 96.0, 4) for u in i3.battery.ocv_table.y]
+    lines = implausible_values(load_vehicle("bmw_i3_60ah", {"battery.ocv_table.ocv_v": cell}))
+    assert lines[0] == (
+        "battery.ocv_table.ocv_v = 3.427 V is outside what road vehicles have (24-1500 V): "
+        "a decimal slip? The run goes on with it."
+    )
+    # mean OCV over SOC 0..1 of the table (trapezoid, 0.1 spacing) x 61.79 Ah
+    u = i3.battery.ocv_table.y / 96.0
+    mean = float(np.sum(u[1:] + u[:-1]) / 2.0 * 0.1)
+    assert 3.85 < mean < 3.9
+    assert lines[1] == (
+        f"the pack energy (capacity_ah x the OCV table's mean over SOC) = "
+        f"{mean * 61.79 / 1000.0:.4g} kWh is outside what road vehicles have (0.3-2000 kWh): "
+        "a slip in the voltage or the capacity? The run goes on with it."
+    )
+    assert len(lines) == 2
 
 
 def test_the_rolling_coefficient_is_checked_at_50_kmh():
