@@ -17,7 +17,17 @@ from typing import Any
 
 from evsim.errors import ScenarioError, did_you_mean
 from evsim.inputs.parameters import all_parameter_paths
-from evsim.inputs.spec import REQUIRED, AnyOf, Bool, List, Num, Str, Table, flatten
+from evsim.inputs.spec import (
+    MAX_NAME_CHARS,
+    REQUIRED,
+    AnyOf,
+    Bool,
+    List,
+    Num,
+    Str,
+    Table,
+    flatten,
+)
 from evsim.inputs.study_spec import STUDY_SPEC, check_studies
 from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
 from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams
@@ -168,7 +178,7 @@ OVERRIDES = Table(
 RUN_SPEC = Table(
     doc="One run: a cycle or a constant speed, repeated until the stop",
     fields={
-        "id": Str(doc="Identifier (letters, digits, _ and -)"),
+        "id": Str(doc="Identifier (letters, digits, _ and -)", max_chars=MAX_NAME_CHARS),
         "name": Str(doc="Display name", default=None),
         "cycle": Str(
             doc="A bundled cycle name (evsim cycles), a bundled logged trip "
@@ -236,7 +246,9 @@ def scenario_spec() -> Table:
                 doc="About this scenario",
                 fields={
                     "name": Str(
-                        doc="Name (default: the file name); names the output folder", default=None
+                        doc="Name (default: the file name); names the output folder",
+                        default=None,
+                        max_chars=MAX_NAME_CHARS,
                     ),
                     "title": Str(default=None),
                     "description": Str(default=""),

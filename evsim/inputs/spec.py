@@ -28,6 +28,12 @@ _INDEX = re.compile(r"\[\d+\]")  # the "[0]" of "runs[0].events"
 MAX_NESTING = 32
 
 
+#: Longest run id, scenario name or study name [characters]: each names an output file
+#: or folder (``timeseries/<run>.parquet``, a variation's ``<run>_at_<path>=<value>``,
+#: ``reports/<name>/``, ``studies/<name>_residuals.parquet``), which must fit a file
+#: name's 255 bytes with its suffixes.
+MAX_NAME_CHARS = 100
+
 _QUOTABLE = re.compile(r"[A-Za-z0-9_.+\- ]{0,40}")
 
 
@@ -171,6 +177,9 @@ class Str(Node):
     #: The string names a file or folder: a NUL character, which no path can hold
     #: (the operating system's calls end a path there), is refused here, at its key.
     path: bool = False
+    #: Longest string accepted [characters] (None: any): a name that names an
+    #: output file or folder must fit a file name (255 bytes) with its suffixes.
+    max_chars: int | None = None
 
     def check(self, value: Any, path: str, file: str) -> Any:
         if not isinstance(value, str):
@@ -179,6 +188,14 @@ class Str(Node):
                 path,
                 value,
                 "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""),
+            )
+        if self.max_chars is not None and len(value) > self.max_chars:
+            raise _fail(
+                file,
+                path,
+                value,
+                f"at most {self.max_chars} characters (it names output files)",
+                f"{len(value)} characters",
             )
         if self.path and "\x00" in value:
             raise _fail(
@@ -197,6 +214,8 @@ class Str(Node):
         s: dict[str, Any] = {"type": "string"}
         if self.choices:
             s["enum"] = list(self.choices)
+        if self.max_chars is not None:
+            s["maxLength"] = self.max_chars
         if self.doc:
             s["description"] = self.doc
         if self.default not in (REQUIRED, None):

@@ -14,7 +14,7 @@ import numpy as np
 
 from evsim.errors import ScenarioError, did_you_mean
 from evsim.inputs.parameters import all_parameter_paths
-from evsim.inputs.spec import AnyOf, Bool, List, Num, Str, Table
+from evsim.inputs.spec import MAX_NAME_CHARS, AnyOf, Bool, List, Num, Str, Table
 
 KINDS = ("oat", "grid", "random", "calibration")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
@@ -98,7 +98,10 @@ TARGET_SPEC = Table(
 STUDY_SPEC = Table(
     doc="A parameter study: oat, grid, random or calibration, on base runs of this scenario",
     fields={
-        "name": Str(doc="Name (letters, digits, _ and -); names the output files"),
+        "name": Str(
+            doc="Name (letters, digits, _ and -); names the output files",
+            max_chars=MAX_NAME_CHARS,
+        ),
         "kind": Str(choices=KINDS, doc="oat, grid, random or calibration"),
         "runs": List(item=Str(), doc="Base run ids", min_items=1),
         "parameters": List(item=PARAMETER_SPEC, doc="The parameters, by path", min_items=1),

@@ -148,3 +148,53 @@ def test_a_nul_character_in_a_vehicle_files_map_is_an_input_error(tmp_path: Path
         "evsim: error: car.toml: motor.map: a path cannot hold a NUL character; "
         "got 'e2o\\x00.csv'; expected a file name or path without NUL characters\n"
     )
+
+
+# --------------------------------------------------------------------------- names that name files
+
+LONG = "a" * 300
+
+#: (id, scenario text, key). A run id, scenario name or study name names an output
+#: file or folder; one longer than a file name may be (255 bytes) ran the whole
+#: scenario and then failed writing it ("File name too long ... expected free space").
+LONG_NAMES = [
+    ("run_id", f'[[runs]]\nid = "{LONG}"\ncycle = "nedc"\nstop = {{ laps = 1 }}\n', "runs[0].id"),
+    (
+        "scenario_name",
+        f'[scenario]\nname = "{LONG}"\n[[runs]]\nid = "a"\ncycle = "nedc"\nstop = {{ laps = 1 }}\n',
+        "scenario.name",
+    ),
+    (
+        "study_name",
+        '[[runs]]\nid = "a"\ncycle = "nedc"\nstop = { laps = 1 }\n'
+        f'[[studies]]\nname = "{LONG}"\nkind = "oat"\nruns = ["a"]\n'
+        '[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [1000.0, 1100.0]\n',
+        "studies[0].name",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("text", "key"), [c[1:] for c in LONG_NAMES], ids=[c[0] for c in LONG_NAMES]
+)
+def test_a_name_longer_than_a_file_name_is_refused_before_the_run(
+    tmp_path: Path, text: str, key: str
+) -> None:
+    code, out, err = _run(tmp_path, text)
+
+    assert code == 2, err
+    assert out == ""
+    (line,) = err.splitlines()
+    assert line.startswith(f"evsim: error: s.toml: {key}: 300 characters; got 'aaaa"), line
+    assert line.endswith("...; expected at most 100 characters (it names output files)"), line
+    assert len(line) < 300
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_name_of_100_characters_runs(tmp_path: Path) -> None:
+    code, _, err = _run(
+        tmp_path, f'[[runs]]\nid = "{"b" * 100}"\ncycle = "nedc"\nstop = {{ laps = 1 }}\n'
+    )
+
+    assert code == 0, err
+    assert (tmp_path / "out" / "timeseries" / f"{'b' * 100}.parquet").is_file()
