@@ -28,7 +28,7 @@ _INDEX = re.compile(r"\[\d+\]")  # the "[0]" of "runs[0].events"
 MAX_NESTING = 32
 
 
-#: Longest run id, scenario name or study name [characters]: each names an output file
+#: Longest run id, scenario name or study name [bytes of UTF-8]: each names an output file
 #: or folder (``timeseries/<run>.parquet``, a variation's ``<run>_at_<path>=<value>``,
 #: ``reports/<name>/``, ``studies/<name>_residuals.parquet``), which must fit a file
 #: name's 255 bytes with its suffixes.
@@ -177,7 +177,7 @@ class Str(Node):
     #: The string names a file or folder: a NUL character, which no path can hold
     #: (the operating system's calls end a path there), is refused here, at its key.
     path: bool = False
-    #: Longest string accepted [characters] (None: any): a name that names an
+    #: Longest string accepted [bytes of UTF-8] (None: any): a name that names an
     #: output file or folder must fit a file name (255 bytes) with its suffixes.
     max_chars: int | None = None
 
@@ -189,13 +189,15 @@ class Str(Node):
                 value,
                 "a string" + (f": one of {', '.join(self.choices)}" if self.choices else ""),
             )
-        if self.max_chars is not None and len(value) > self.max_chars:
+        size = len(value.encode("utf-8", "surrogatepass"))
+        if self.max_chars is not None and size > self.max_chars:  # a file name counts bytes
             raise _fail(
                 file,
                 path,
                 value,
-                f"at most {self.max_chars} characters (it names output files)",
-                f"{len(value)} characters",
+                f"at most {self.max_chars} bytes of UTF-8, {self.max_chars} ASCII characters "
+                "(it names output files)",
+                f"{len(value)} characters, {size} bytes of UTF-8",
             )
         if self.path and "\x00" in value:
             raise _fail(

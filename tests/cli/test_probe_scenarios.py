@@ -185,10 +185,22 @@ def test_a_name_longer_than_a_file_name_is_refused_before_the_run(
     assert code == 2, err
     assert out == ""
     (line,) = err.splitlines()
-    assert line.startswith(f"evsim: error: s.toml: {key}: 300 characters; got 'aaaa"), line
-    assert line.endswith("...; expected at most 100 characters (it names output files)"), line
+    assert line.startswith(
+        f"evsim: error: s.toml: {key}: 300 characters, 300 bytes of UTF-8; got 'aaaa"
+    ), line
+    assert line.endswith(
+        "...; expected at most 100 bytes of UTF-8, 100 ASCII characters (it names output files)"
+    ), line
     assert len(line) < 300
     assert not (tmp_path / "out").exists()
+
+
+def test_a_name_is_measured_in_the_bytes_of_its_file_name(tmp_path: Path) -> None:
+    """90 CJK characters are 270 bytes: more than a file name holds."""
+    code, _, err = _run(tmp_path, f'[[runs]]\nid = "{"漢" * 90}"\ncycle = "nedc"\n')
+
+    assert code == 2, err
+    assert "runs[0].id: 90 characters, 270 bytes of UTF-8; got '漢漢" in err
 
 
 def test_a_name_of_100_characters_runs(tmp_path: Path) -> None:
