@@ -115,7 +115,7 @@ def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument(
         "--force",
         action="store_true",
-        help="overwrite an output folder that holds another scenario file's results",
+        help="overwrite an output folder that holds another scenario file's results, or files of your own where artefacts go",
     )
     r.add_argument(
         "--out",
@@ -716,7 +716,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario_file = _scenario_path(args.scenario)
     sc = _load(args, scenario_file)
     out = _out_dir(args, sc, scenario_file)
-    check_output_dir(out, sc.file, force=args.force)
+    check_output_dir(out, sc.file, force=args.force, writes=_artefact_paths(args, sc))
     if args.workers is not None and args.workers < 1:
         raise InputError(
             "--workers must be at least 1",
@@ -772,6 +772,40 @@ class _ReportProgress(dict[str, float]):
             self._say(f"  {self._next[key]}")
 
 
+def _wanted(args: argparse.Namespace, sc: Any) -> set[str]:
+    """The artefact kinds this run writes: the scenario's, less those the options turn off."""
+    want = set(sc.artefacts)
+    if args.no_rrd:
+        want.discard("rrd")
+    if args.no_pdf:
+        want.discard("pdf")
+    if args.no_html:
+        want.discard("html")
+    return want
+
+
+#: The file each single-file artefact kind is written to, relative to the output folder.
+_ARTEFACT_FILES = {
+    "results": "results.json",
+    "html": "report.html",
+    "pdf": "report.pdf",
+    "rrd": "recording.rrd",
+}
+
+
+def _artefact_paths(args: argparse.Namespace, sc: Any) -> list[str]:
+    """Paths (relative to the output folder) the run will write, as far as known before it runs.
+
+    The single files, and the time series of the scenario's own runs (those of
+    variations and studies are named after the run).
+    """
+    want = _wanted(args, sc)
+    paths = [f for kind, f in _ARTEFACT_FILES.items() if kind in want]
+    if "parquet" in want:
+        paths += [f"timeseries/{_safe(r.id)}.parquet" for r in sc.runs]
+    return paths
+
+
 def _write_outputs(
     args: argparse.Namespace,
     sc: Any,
@@ -786,13 +820,7 @@ def _write_outputs(
     """
     progress = say is not None
     say = say or (lambda s: None)
-    want = set(sc.artefacts)
-    if args.no_rrd:
-        want.discard("rrd")
-    if args.no_pdf:
-        want.discard("pdf")
-    if args.no_html:
-        want.discard("html")
+    want = _wanted(args, sc)
     timings: dict[str, float] = {}
     if "results" in want:
         say("  writing results.json")

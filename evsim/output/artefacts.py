@@ -45,7 +45,7 @@ import shutil
 import signal
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,7 +97,13 @@ def signal_message(signum: int) -> str:
     return f"{word}; earlier outputs are untouched"
 
 
-def check_output_dir(out: Path, scenario_file: str | None = None, *, force: bool = False) -> None:
+def check_output_dir(
+    out: Path,
+    scenario_file: str | None = None,
+    *,
+    force: bool = False,
+    writes: Iterable[str] = (),
+) -> None:
     """Fail early (exit 2, nothing written) if ``out`` cannot become an output folder.
 
     ``out`` itself must be writable if it exists (the staging folder goes inside
@@ -105,10 +111,13 @@ def check_output_dir(out: Path, scenario_file: str | None = None, *, force: bool
     ``scenario_file`` (the resolved path a run records in results.json), a folder
     whose results.json came from another scenario file is refused unless ``force``:
     a copied scenario that keeps its original's name would otherwise overwrite the
-    original's outputs without a word.
+    original's outputs without a word. So is a file at one of the paths the run
+    ``writes`` (relative to ``out``) that no evsim run wrote (:func:`_check_foreign`).
     """
-    if scenario_file is not None and not force:
-        _check_same_scenario(out, scenario_file)
+    if not force:
+        if scenario_file is not None:
+            _check_same_scenario(out, scenario_file)
+        _check_foreign(out, writes)
     try:
         if out.exists() and not out.is_dir():
             raise OutputError(
@@ -188,6 +197,32 @@ def _check_same_scenario(out: Path, scenario_file: str) -> None:
         file=out,
         expected="--force to overwrite them, or another folder (--out, or scenario.name)",
     )
+
+
+def _check_foreign(out: Path, writes: Iterable[str]) -> None:
+    """Refuse ``out`` if a file at a path the run writes is the user's, not evsim's.
+
+    evsim's files are those its manifest (:data:`MANIFEST`) lists; a folder
+    without a manifest whose results.json records a scenario file holds the
+    outputs of an evsim run from before manifests, all evsim's. Any other file
+    at an artefact's path (a ``report.html`` of one's own) would be replaced.
+    """
+    try:
+        listed = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        listed = None
+        if recorded_scenario_file(out) is not None:
+            return
+    own = set(listed) if isinstance(listed, list) else set()
+    for rel in writes:
+        p = out / rel
+        if rel in own or not p.is_file():
+            continue
+        raise OutputError(
+            f"holds {p}, which no evsim run wrote (it is not in {out / MANIFEST})",
+            file=out,
+            expected="--force to overwrite it, or another folder (--out, or scenario.name)",
+        )
 
 
 def os_error_text(e: BaseException) -> str | None:
