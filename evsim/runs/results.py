@@ -56,6 +56,10 @@ class RunOutcome:
     hvac: str = "none"
     #: why part of a measured HVAC signal was replaced (None: used as logged)
     hvac_note: str | None = None
+    #: the per-sample inputs the run was driven with (a logged trip's HVAC power and
+    #: temperatures, evsim.sim.engine.Trace.channels; None: none), so that a study
+    #: of the run drives its variants with the same
+    channels: Any = field(default=None, repr=False)
 
     @property
     def id(self) -> str:

@@ -439,6 +439,7 @@ def _outcome(spec: RunSpec, p: PreparedRun, res: Any) -> RunOutcome:
         initial_soc_from=p.soc_from,
         hvac=p.hvac,
         hvac_note=p.hvac_note,
+        channels=p.trace.channels,
     )
 
 

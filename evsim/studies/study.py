@@ -150,7 +150,8 @@ def _trace_settings(sc: Scenario, o: RunOutcome) -> tuple[Any, Any]:
     cyc = o.cycle
     aux = o.vehicle.auxiliary_w if o.spec.auxiliary_w is None else o.spec.auxiliary_w
     settings = replace(o.spec.settings(aux, sc.tolerance_mps), keep_series=False)
-    return Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name), settings
+    # a logged trip's HVAC power and temperatures, as the run had them
+    return Trace(cyc.time_s, cyc.speed_mps, cyc.grade_pct, cyc.name, o.channels), settings
 
 
 def _execution(st: dict[str, Any]) -> tuple[int | None, str | None, int]:

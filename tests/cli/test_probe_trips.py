@@ -187,3 +187,44 @@ def test_a_small_negative_aircon_power_as_logged_still_runs(tmp_path: Path) -> N
     (run,) = res["runs"]
     assert run["measured"]["energy_wh"] == pytest.approx(1963.22, abs=0.01)
     assert run["simulated"]["energy_wh"] == pytest.approx(1973.5, rel=0.01)
+
+
+STUDY_ON_A_TRIP = """
+[vehicle]
+preset = "bmw_i3_60ah"
+[[runs]]
+id = "b05"
+cycle = "tum_i3/TripB05"
+repeat = false
+loads = {{ hvac = "{hvac}" }}
+[[studies]]
+name = "oat"
+kind = "oat"
+runs = ["b05"]
+[[studies.parameters]]
+path = "vehicle.mass_kg"
+values = [1443.3, 1600.0]
+"""
+
+
+@pytest.mark.parametrize("hvac", ["measured", "model", "none"])
+def test_a_studys_base_variant_of_a_trip_is_the_run(tmp_path: Path, hvac: str) -> None:
+    """A study of a trip run dropped the log's HVAC power and temperatures: its base
+    variant (the run's own values) gave 135.9 Wh/km and SOC 0.631 for the run's
+    192.1 Wh/km and 0.592 on the winter trip B05, and every elasticity with it."""
+    import polars as pl
+
+    (tmp_path / "trip.toml").write_text(STUDY_ON_A_TRIP.format(hvac=hvac), encoding="utf-8")
+
+    code, _, err = _run(tmp_path)
+
+    assert code == 0, err
+    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    table = pl.read_parquet(tmp_path / "out" / "studies" / "oat.parquet")
+    base = table.filter(pl.col("role") == "base").row(0, named=True)
+    assert base["vehicle.mass_kg"] == 1443.3
+    assert base["energy_wh_per_km"] == pytest.approx(run["energy_wh_per_km"], rel=1e-9)
+    assert base["final_soc"] == pytest.approx(run["final_soc"], rel=1e-9)
+    assert base["distance_km"] == pytest.approx(run["distance_km"], rel=1e-12)
+    if hvac == "measured":  # the winter trip's logged heater, about 60 Wh/km of the total
+        assert run["energy_wh_per_km"] == pytest.approx(192.13, abs=0.01)
