@@ -166,6 +166,10 @@ class Cycle:
         cycle is resampled; empty for a generated cycle.
     gap_limit_s : float
         The limit ``gaps`` were found with [s].
+    resampled_from : tuple of float or None
+        For a cycle made by :func:`resample`: the original's distance [m] and
+        the median spacing of its samples [s], which say what the resampling
+        changed; None for a cycle as read.
 
     Notes
     -----
@@ -183,6 +187,7 @@ class Cycle:
     measured: MeasuredLog | None = None
     gaps: tuple[Gap, ...] = ()
     gap_limit_s: float = MAX_CYCLE_GAP_S
+    resampled_from: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         time_s = _frozen_array(self.time_s)
@@ -1081,7 +1086,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
     -------
     Cycle
         Same name, source, sha256 (they identify the input data), description
-        and measured log (on its own time axis, unchanged).
+        and measured log (on its own time axis, unchanged); ``resampled_from``
+        holds the original's distance and sample spacing.
     """
     time_s = _uniform_grid(cycle.duration_s, _positive("dt_s", dt_s, "s"))
     speed_mps = np.maximum(np.interp(time_s, cycle.time_s, cycle.speed_mps), 0.0)
@@ -1100,6 +1106,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         measured=cycle.measured,
         gaps=cycle.gaps,
         gap_limit_s=cycle.gap_limit_s,
+        resampled_from=cycle.resampled_from
+        or (cycle.distance_m, float(np.median(np.diff(cycle.time_s)))),
     )
 
 

@@ -157,6 +157,7 @@ class RunOutcome:
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
         * gaps: each stretch of the input without samples longer than its limit
           (:func:`gap_warnings`) that the run drove over;
+        * resampling: ``dt_s`` coarser than the input's samples (:meth:`_resampling`);
         * events: scheduled events the run ended before (:meth:`_events_missed`),
           which never changed anything;
         * range: the input ended (``repeat = false``) before a stop the run asks
@@ -187,6 +188,7 @@ class RunOutcome:
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
+        out += self._resampling()
         out += self._events_missed()
         missed = self._stops_missed()
         if missed:
@@ -198,6 +200,27 @@ class RunOutcome:
                 "until the stop)"
             )
         return out
+
+    def _resampling(self) -> list[str]:
+        """One line when ``dt_s`` resampled the input more coarsely than it was sampled.
+
+        The resampled input is another input: its speed changes between the new
+        samples are gone (accelerations smoothed away) and it covers another
+        distance, which the line gives. A ``dt_s`` at or below the input's
+        spacing only adds points.
+        """
+        orig = self.cycle.resampled_from
+        dt = self.spec.dt_s
+        if orig is None or dt is None or dt <= orig[1] * (1.0 + 1e-9):
+            return []
+        d0, d1 = orig[0], self.cycle.distance_m
+        change = f" ({100.0 * (d1 / d0 - 1.0):+.2f} %)" if d0 > 0.0 else ""
+        return [
+            f"dt_s = {dt:g} s resamples the input, whose samples are {orig[1]:g} s apart: the "
+            f"resampled speeds cover {d1 / 1000.0:.3f} km where the input's cover "
+            f"{d0 / 1000.0:.3f} km{change}, and its speed changes between the new samples are "
+            "left out; a dt_s at or below the input's spacing keeps them"
+        ]
 
     def _events_missed(self) -> list[str]:
         """One line naming the scheduled events the run ended before (empty: all applied).

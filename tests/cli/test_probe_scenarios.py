@@ -210,3 +210,40 @@ def test_a_name_of_100_characters_runs(tmp_path: Path) -> None:
 
     assert code == 0, err
     assert (tmp_path / "out" / "timeseries" / f"{'b' * 100}.parquet").is_file()
+
+
+# --------------------------------------------------------------------------- dt_s coarser than the input
+
+
+def test_a_dt_s_that_changes_the_inputs_distance_is_a_warning(tmp_path: Path) -> None:
+    """dt_s = 60 on the 1 s NEDC drove another input than the cycle (another distance, its
+    accelerations smoothed away: 96 against 116 Wh/km), without a word."""
+    from evsim.inputs.cycles import load_bundled, resample
+
+    nedc = load_bundled("nedc")
+    coarse = resample(nedc, 60.0)
+    change = 100.0 * (coarse.distance_m / nedc.distance_m - 1.0)
+    assert change == pytest.approx(-0.444, abs=0.001)
+
+    code, _, err = _run(tmp_path, '[[runs]]\nid = "a"\ncycle = "nedc"\nrepeat = false\ndt_s = 60\n')
+
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    assert run["distance_km"] == pytest.approx(coarse.distance_m / 1000.0, rel=1e-9)
+    assert [w for w in run["warnings"] if w.startswith("dt_s")] == [
+        f"dt_s = 60 s resamples the input, whose samples are 1 s apart: the resampled speeds "
+        f"cover {coarse.distance_m / 1000.0:.3f} km where the input's cover "
+        f"{nedc.distance_m / 1000.0:.3f} km ({change:+.2f} %), and its speed changes between "
+        "the new samples are left out; a dt_s at or below the input's spacing keeps them"
+    ]
+
+
+def test_a_dt_s_finer_than_the_input_gives_no_warning(tmp_path: Path) -> None:
+    code, _, err = _run(
+        tmp_path, '[[runs]]\nid = "a"\ncycle = "nedc"\nrepeat = false\ndt_s = 0.5\n'
+    )
+
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    assert not [w for w in run["warnings"] if w.startswith("dt_s")]
+    assert run["distance_km"] == pytest.approx(11.0132, abs=1e-4)
