@@ -180,11 +180,14 @@ class RunOutcome:
             )
         batt = r.flags.get("over_battery_steps", 0)
         if steps and batt >= BATTERY_WARNING_SHARE * steps:
+            ba = self.vehicle.battery  # a table replaces its constant: name what sets the pack
+            u0 = "ocv_table" if ba.ocv_table is not None else "open_circuit_voltage_v"
+            ri = "resistance_table" if ba.resistance_table is not None else "resistance_ohm"
             out.append(
                 f"{batt} of {steps} steps ({100.0 * batt / steps:.0f} %) demand more power than the "
                 "battery can deliver (U0^2 / 4R): the energy drawn is cut at that limit, so the "
                 "energy per km and the range are not those of this drive; check the battery's "
-                "open_circuit_voltage_v and resistance_ohm"
+                f"{u0} and {ri}"
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)

@@ -91,3 +91,38 @@ def test_a_misspelled_sources_path_is_an_input_error(tmp_path: Path) -> None:
         "'vehicle.masss_kg' (did you mean \"vehicle.mass_kg\"?); expected a parameter path "
         "of the vehicle file or one of its tables (vehicle.mass_kg, battery.ocv_table, ...)\n"
     )
+
+
+def test_the_battery_limit_warning_names_the_tables_that_set_the_pack(tmp_path: Path) -> None:
+    """A pack whose resistance table is 100x too high: the warning sent the user to
+    open_circuit_voltage_v and resistance_ohm, which the tables replace."""
+    import json
+
+    rows = "[0.6799, 0.3665, 0.2063, 0.1208, 0.0733, 0.0459]"
+    big = "[67.99, 36.65, 20.63, 12.08, 7.33, 4.59]"
+    (tmp_path / "car.toml").write_text(I3.replace(rows, big), encoding="utf-8")
+    (tmp_path / "s.toml").write_text(
+        '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "b05"\ncycle = "tum_i3/TripB05"\n'
+        "repeat = false\n",
+        encoding="utf-8",
+    )
+    r = evsim_process.run_evsim(
+        tmp_path,
+        "s.toml",
+        "--out",
+        "out",
+        "--no-rrd",
+        "--no-pdf",
+        "--no-html",
+        "-q",
+        env=dict(os.environ),
+        timeout=120,
+    )
+
+    assert r.returncode == 0, r.stderr
+    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    (line,) = [w for w in run["warnings"] if "than the battery can deliver" in w]
+    assert line.endswith(
+        "the energy drawn is cut at that limit, so the energy per km and the range are not "
+        "those of this drive; check the battery's ocv_table and resistance_table"
+    ), line
