@@ -28,7 +28,8 @@ checked for being right, only for being a road vehicle's. Each bound's reason:
   tyres are about 0.004, car tyres 0.006-0.015 on asphalt, 0.02-0.03 on gravel
   (Mitschke & Wallentowitz, Dynamik der Kraftfahrzeuge, 2014, sec. 2.2; EU tyre
   label classes A-E: 6.5-12 kg/t for cars, 4-8 kg/t for trucks); a vehicle with
-  a coast-down road load does not use eq. 3 and is not checked here.
+  a coast-down road load does not use eq. 3, nor the frontal area and drag
+  coefficient, and they are not checked here.
 * ``drivetrain.gearbox_efficiency`` >= 0.80: a single-speed EV reduction is
   0.95-0.98, a multi-stage or worm gear not below 0.80. No upper bound below 1:
   a lossless gearbox is an idealisation, not a slip.
@@ -111,6 +112,7 @@ def _values(veh: Vehicle) -> dict[str, float | None]:
     """The checked values of ``veh`` by :data:`BOUNDS` path (None: not used by this vehicle)."""
     ty, ba = veh.tyres, veh.battery
     f_r = rolling_coefficient(ROLLING_CHECK_SPEED_KMH / 3.6, ty.f_r0, ty.f_r1, ty.f_r4)
+    coast = veh.coastdown is not None
     u0: float | None = ba.open_circuit_voltage_v
     knot: float | None = None
     mean_ocv = ba.open_circuit_voltage_v
@@ -126,9 +128,10 @@ def _values(veh: Vehicle) -> dict[str, float | None]:
         u0 = None
     return {
         "vehicle.mass_kg": veh.chassis.mass_kg,
-        "vehicle.frontal_area_m2": veh.chassis.frontal_area_m2,
-        "vehicle.drag_coefficient": veh.chassis.drag_coefficient,
-        "tyres.rolling_coefficient": None if veh.coastdown is not None else f_r,
+        # a coast-down road load replaces the drag and the rolling resistance: not used, not checked
+        "vehicle.frontal_area_m2": None if coast else veh.chassis.frontal_area_m2,
+        "vehicle.drag_coefficient": None if coast else veh.chassis.drag_coefficient,
+        "tyres.rolling_coefficient": None if coast else f_r,
         "drivetrain.gearbox_efficiency": veh.gearbox.efficiency,
         "motor.constant_efficiency": veh.motor.constant_efficiency,
         "battery.open_circuit_voltage_v": u0,

@@ -82,6 +82,24 @@ def test_an_ocv_table_is_checked_where_it_replaces_the_constant():
     assert len(lines) == 2
 
 
+def test_a_coastdown_vehicle_is_not_warned_of_the_drag_it_does_not_use():
+    """With [vehicle.coastdown] the road load is A + B v + C v^2: c_w and A are not used,
+    so a placeholder in them (the keys are required) is no implausible value of the run."""
+    coast = {
+        "vehicle.coastdown.a_n": 150.0,
+        "vehicle.coastdown.b_n_per_mps": 1.0,
+        "vehicle.coastdown.c_n_per_mps2": 0.4,
+    }
+    placeholders = {"vehicle.drag_coefficient": 1e-3, "vehicle.frontal_area_m2": 1e-3}
+    assert implausible_values(load_vehicle("e2o", {**coast, **placeholders})) == []
+    # without the coast-down they are the drag, and warned of
+    lines = implausible_values(load_vehicle("e2o", placeholders))
+    assert [w.split(" =")[0] for w in lines] == [
+        "vehicle.frontal_area_m2",
+        "vehicle.drag_coefficient",
+    ]
+
+
 def test_the_rolling_coefficient_is_checked_at_50_kmh():
     # eq. (3): f_r = f0 + f1 (v/100 km/h) + f4 (v/100 km/h)^4 = 0.098 + 0 + 0 at f0 = 0.098
     lines = implausible_values(load_vehicle("e2o", {"tyres.rolling_f0": 0.098}))
