@@ -191,6 +191,7 @@ class RunOutcome:
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
+        out += self._late_soc()
         out += self._resampling()
         out += self._events_missed()
         missed = self._stops_missed()
@@ -203,6 +204,26 @@ class RunOutcome:
                 "until the stop)"
             )
         return out
+
+    def _late_soc(self) -> list[str]:
+        """One line when a trip run starts from a ``soc_pct`` sample logged after t = 0.
+
+        The run starts at t = 0 with the log's first valid SOC sample; when that
+        sample is later, the run drives the stretch before it from a SOC the
+        log did not have there.
+        """
+        log = self.cycle.measured
+        if self.initial_soc_from != "log" or log is None:
+            return []
+        first = log.first_valid("soc_pct")
+        if first is None or first[0] <= 0.0:
+            return []
+        t0, soc = first
+        return [
+            f"the log's first soc_pct sample is at t = {t0:g} s ({soc:g} %): the run starts at "
+            f"t = 0 with it, so its first {t0:g} s are driven from a SOC the log does not give "
+            "there; initial_soc sets the SOC at t = 0"
+        ]
 
     def _resampling(self) -> list[str]:
         """One line when ``dt_s`` resampled the input more coarsely than it was sampled.

@@ -228,3 +228,35 @@ def test_a_studys_base_variant_of_a_trip_is_the_run(tmp_path: Path, hvac: str) -
     assert base["distance_km"] == pytest.approx(run["distance_km"], rel=1e-12)
     if hvac == "measured":  # the winter trip's logged heater, about 60 Wh/km of the total
         assert run["energy_wh_per_km"] == pytest.approx(192.13, abs=0.01)
+
+
+def test_a_log_whose_first_soc_sample_is_late_says_the_run_starts_with_it(tmp_path: Path) -> None:
+    """soc_pct empty for the first 300 rows: the run silently started at t = 0 with the
+    SOC logged at t = 300 s, 300 s of driving early."""
+    _mutated(tmp_path, "soc_pct", "", range(300))
+    _scenario(tmp_path, "trip.csv")
+
+    code, _, err = _run(tmp_path)
+
+    assert code == 0, err
+    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    assert run["simulated"]["soc_start"] == pytest.approx(0.8, abs=0.05)
+    assert run["simulated"]["soc_start_from"] == "log"
+    (line,) = [w for w in run["warnings"] if "soc_pct" in w]
+    soc = 100.0 * run["simulated"]["soc_start"]
+    assert line == (
+        f"the log's first soc_pct sample is at t = 300 s ({soc:g} %): the run starts at "
+        "t = 0 with it, so its first 300 s are driven from a SOC the log does not give there; "
+        "initial_soc sets the SOC at t = 0"
+    )
+
+
+def test_a_log_with_its_soc_from_the_start_gives_no_such_warning(tmp_path: Path) -> None:
+    _mutated(tmp_path, "soc_pct", "", (5, 6))
+    _scenario(tmp_path, "trip.csv")
+
+    code, _, err = _run(tmp_path)
+
+    assert code == 0, err
+    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    assert not [w for w in run["warnings"] if "soc_pct" in w]
