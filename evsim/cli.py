@@ -240,6 +240,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     # lazy: a command imports only what it runs (start-up time)
     from evsim.analysis.check import analytic_check, check_json, check_warnings
+    from evsim.analysis.check import paper_vehicle_differences as differences
     from evsim.analysis.plausibility import implausible_values
     from evsim.inputs.vehicle import load_vehicle
 
@@ -258,7 +259,17 @@ def cmd_check(args: argparse.Namespace) -> int:
         for w in warnings:
             _fail(f"evsim: warning: {w}")
         return 0
-    print(f"Analytic check at {args.speed_kmh:g} km/h, {veh.name} (Bhatt 2016, Section II)")
+    differ = differences(veh)
+    about = "Bhatt 2016, Section II"
+    if differ:  # the paper's values are its e2o's: not shown for another vehicle
+        named = ", ".join(differ[:3])
+        more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
+        verb = "differs" if len(differ) == 1 else "differ"
+        about = (
+            "the equations of Bhatt 2016, Section II; its printed values are for its e2o, "
+            f"which this vehicle is not: {named}{more} {verb}"
+        )
+    print(f"Analytic check at {args.speed_kmh:g} km/h, {_printable(veh.name)} ({about})")
     print(f"{'symbol':<11}{'quantity':<38}{'unit':<7}{'evsim':>12}{'paper':>12}{'dev %':>9}  note")
     for r in rows:
         paper = "" if r["paper"] is None else f"{r['paper']:.6g}"

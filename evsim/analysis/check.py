@@ -102,15 +102,86 @@ ROWS: list[tuple[str, str, str, str]] = [
 ]
 
 
+#: The vehicle values Section II's numbers rest on (the paper's Table I car, the bundled
+#: ``e2o``): a vehicle that differs in one of them is not the car the paper's values are
+#: for. The motor's efficiency is not among them (the paper reads eta_m off its own map;
+#: the calibrated preset's loss model gives another, compared as the paper's).
+PAPER_VEHICLE_PATHS = (
+    "vehicle.mass_kg",
+    "vehicle.frontal_area_m2",
+    "vehicle.drag_coefficient",
+    "vehicle.rotating_mass_factor",
+    "vehicle.acceleration_0_60_s",
+    "vehicle.coastdown",
+    "environment.gravity_mps2",
+    "environment.air_density_kgpm3",
+    "environment.air_density_from_temperature",
+    "environment.wind_mps",
+    "environment.road_wet",
+    "tyres.size",
+    "tyres.rolling_f0",
+    "tyres.rolling_f1",
+    "tyres.rolling_f4",
+    "tyres.bearing_k_b",
+    "tyres.rolling_temperature_coefficient_per_k",
+    "drivetrain.gear_ratio",
+    "drivetrain.gearbox_efficiency",
+    "motor.torque_max_nm",
+    "battery.open_circuit_voltage_v",
+    "battery.resistance_ohm",
+    "battery.capacity_ah",
+    "battery.initial_soc",
+    "battery.ocv_table",
+    "battery.resistance_table",
+    "auxiliary.power_w",
+    "auxiliary.cold_w_per_k",
+)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-12) or (math.isinf(a) and a == b)
+    return bool(a == b)
+
+
+def paper_vehicle_differences(veh: Vehicle, auxiliary_w: float | None = None) -> list[str]:
+    """The :data:`PAPER_VEHICLE_PATHS` in which ``veh`` is not the paper's e2o (empty: it is).
+
+    The tyre counts by its diameter (a ``diameter_m`` equal to the 155/70 R13's is the
+    same tyre); a table counts by every value in it.
+    """
+    # lazy: the bundled e2o is read only where a check asks whose values it may print
+    from evsim.inputs.vehicle import load_vehicle
+
+    paper = load_vehicle("e2o")
+    mine, ref = veh.parameters, paper.parameters
+    out = []
+    for path in PAPER_VEHICLE_PATHS:
+        if path == "tyres.size":
+            same = _same(veh.tyres.diameter_m, paper.tyres.diameter_m)
+        elif path == "auxiliary.power_w":
+            aux = veh.auxiliary_w if auxiliary_w is None else auxiliary_w
+            same = _same(float(aux), float(paper.auxiliary_w))
+        else:
+            keys = {k for k in (*mine, *ref) if k == path or k.startswith(path + ".")}
+            same = all(_same(mine.get(k), ref.get(k)) for k in keys)
+        if not same:
+            out.append(path)
+    return out
+
+
 def analytic_check(
     veh: Vehicle, speed_kmh: float = 50.0, auxiliary_w: float | None = None
 ) -> list[dict[str, Any]]:
     """Every Section II quantity at ``speed_kmh``: symbol, quantity, unit, value, paper, exact, deviation, flag.
 
-    Paper values are given only at 50 km/h (``None`` otherwise). ``SOC`` is a
-    fraction, ``Q`` in C, ``distance`` in km, speeds in rpm.
+    Paper values are given only at 50 km/h (``None`` otherwise), and only for the
+    paper's car (:func:`paper_vehicle_differences`: another vehicle's numbers are
+    not the paper's to compare, nor its slips theirs). ``SOC`` is a fraction, ``Q``
+    in C, ``distance`` in km, speeds in rpm.
     """
     aux = veh.auxiliary_w if auxiliary_w is None else auxiliary_w
+    papers_car = not paper_vehicle_differences(veh, auxiliary_w)
     v = speed_kmh / 3.6
     one = np.array([v])
     k, *_ = run_steps(veh, one, one.copy(), np.array([1.0]), 0.0, 0.0, aux)
@@ -167,6 +238,8 @@ def analytic_check(
         exact = EXACT_SECTION_II[sym] if at_paper_speed else None
         if sym in ("M_wheel", "F_wheel", "a_calc", "a_provided"):
             paper, exact = PAPER_SECTION_II[sym], EXACT_SECTION_II[sym]  # independent of speed
+        if not papers_car:
+            paper = exact = None
         dev = (val / paper - 1.0) * 100.0 if paper else None
         dev_exact = (val / exact - 1.0) * 100.0 if exact else None
         rows.append(

@@ -177,3 +177,41 @@ def test_cli_text_table_and_bad_speed():
     assert bad.returncode == 2
     assert "--speed-kmh" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_another_vehicle_is_not_compared_with_the_papers_e2o():
+    """`evsim check --vehicle bmw_i3_60ah` printed the e2o's Section II values as the
+    i3's references, with deviations (F_B -100 %) and notes on the paper's slips
+    ("inherits the paper's F_L slip") that are no statement about the i3."""
+    from evsim.analysis.check import paper_vehicle_differences
+    from evsim.inputs.vehicle import load_vehicle
+
+    i3 = load_vehicle("bmw_i3_60ah")
+    diff = paper_vehicle_differences(i3)
+    assert diff[:3] == ["vehicle.mass_kg", "vehicle.frontal_area_m2", "vehicle.drag_coefficient"]
+    for r in analytic_check(i3):
+        assert (r["paper"], r["exact"], r["deviation_pct"], r["flag"]) == (None, None, None, ""), r
+    # one value changed is another vehicle too; the paper's own two presets are its e2o
+    heavier = load_vehicle("e2o", {"vehicle.mass_kg": 1140.0})
+    assert paper_vehicle_differences(heavier) == ["vehicle.mass_kg"]
+    assert all(r["paper"] is None for r in analytic_check(heavier))
+    for name in ("e2o", "e2o_calibrated"):
+        assert paper_vehicle_differences(load_vehicle(name)) == []
+        assert all(r["paper"] is not None for r in analytic_check(load_vehicle(name)))
+
+
+def test_cli_check_of_another_vehicle_says_why_it_has_no_paper_values():
+    out = subprocess.run(
+        [sys.executable, "-m", "evsim", "check", "--vehicle", "bmw_i3_60ah"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    first = out.stdout.splitlines()[0]
+    assert first == (
+        "Analytic check at 50 km/h, BMW i3 (60 Ah) (the equations of Bhatt 2016, Section II; "
+        "its printed values are for its e2o, which this vehicle is not: vehicle.mass_kg, "
+        "vehicle.frontal_area_m2, vehicle.drag_coefficient and 20 more differ)"
+    )
+    assert "slip" not in out.stdout
