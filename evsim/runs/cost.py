@@ -215,7 +215,9 @@ def _soc_laps(veh: Vehicle, trace: Trace, settings: RunSettings) -> tuple[float,
         events=(),
     )
     res = simulate(veh, trace, one)
-    drawn = soc0 - res.final_soc
+    # the SOC the lap draws, Q / Q_N (eq. 14), not soc0 - final_soc: on a pack large enough
+    # that 0.9 - 3e-21 rounds to 0.9 the difference is 0, and the stop would pass as unreachable
+    drawn = res.charge_c / veh.battery.capacity_c
     if res.stop_reason == "lowest SOC threshold":
         return 1.0, "stop.soc", "reached in the first lap"
     if not drawn > 0:

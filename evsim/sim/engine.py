@@ -716,7 +716,9 @@ class _Walk:
             laps.append((s.max_time_s - st.t) / max(st.t, 1e-300))
         if math.isfinite(s.max_distance_m) and st.d > 0.0:
             laps.append((s.max_distance_m - st.d) / st.d)
-        drawn = self.veh.battery.initial_soc - st.soc
+        # Q / Q_N (eq. 14): soc0 - soc rounds to 0 on a pack so large that a lap moves its SOC
+        # by less than an ulp, and the runaway would then step to max_steps unprojected
+        drawn = st.q / self.veh.battery.capacity_c
         if drawn > 0.0:
             # the lowest threshold, or an empty pack, which ends any run (a distance stop a lap
             # of 1e-320 m never reaches is still bounded by the charge it draws)

@@ -126,3 +126,27 @@ def test_the_battery_limit_warning_names_the_tables_that_set_the_pack(tmp_path: 
         "the energy drawn is cut at that limit, so the energy per km and the range are not "
         "those of this drive; check the battery's ocv_table and resistance_table"
     ), line
+
+
+@pytest.mark.parametrize("capacity", ["1e20", "1e300"])
+def test_a_pack_too_large_for_its_soc_to_move_is_costed_not_run(
+    tmp_path: Path, capacity: str
+) -> None:
+    """A 1e20 Ah pack: a lap's SOC change (3e-21) vanished in 0.9 - 3e-21 == 0.9, so the
+    cost check found no SOC stop and the run stepped for minutes towards 50 million steps."""
+    (tmp_path / "car.toml").write_text(
+        I3.replace("capacity_ah = 61.79", f"capacity_ah = {capacity}"), encoding="utf-8"
+    )
+    (tmp_path / "s.toml").write_text(
+        '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "a"\ncycle = "nedc"\n', encoding="utf-8"
+    )
+    r = evsim_process.run_evsim(
+        tmp_path, "s.toml", "--out", "out", "-q", env=dict(os.environ), timeout=30
+    )
+
+    assert r.returncode == 2, r.stderr
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("evsim: error: ")
+    assert "s.toml: runs[0] (a).stop.soc: this run needs about" in line
+    assert "the engine's limit is 5e+07 steps a run" in line
+    assert not (tmp_path / "out").exists()
