@@ -208,6 +208,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return 0
     except Exception as e:  # an internal fault: say so in one line
+        signalled = _interrupt_behind(e)
+        if signalled is not None:  # a signal that landed inside a compiled call
+            _fail(f"evsim: {str(signalled) or signal_message(signal.SIGINT)}")
+            return signalled.exit_status if isinstance(signalled, Signalled) else 130
         if os.environ.get("EVSIM_DEBUG"):
             raise
         _fail(
@@ -887,6 +891,25 @@ def _write_outputs(
     if "rrd" in want:
         timings["recording wait"] = waited.get("recording wait", 0.0)
     return timings
+
+
+def _interrupt_behind(e: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM an exception stands for, if it was raised by one (None: not).
+
+    A signal's handler raises where Python code runs, and numba runs some inside
+    a compiled call (it unpickles constants there): the KeyboardInterrupt (or
+    :class:`Signalled`) raised there comes out as numba's ``SystemError: ...
+    returned a result with an exception set``, caused by it. That is the
+    interrupt, not a fault of evsim's.
+    """
+    seen: set[int] = set()
+    x: BaseException | None = e
+    while x is not None and id(x) not in seen:
+        if isinstance(x, KeyboardInterrupt):
+            return x
+        seen.add(id(x))
+        x = x.__cause__ or x.__context__
+    return None
 
 
 def _warm_up_polars() -> None:
