@@ -785,10 +785,16 @@ class _Walk:
             self.prev_flags,
             self.v_top,
         )
-        if (
-            reason == "lowest SOC threshold" and not crossed
-        ):  # pragma: no cover - guarded by the tolerance
-            raise RuntimeError(f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it")
+        if reason == "lowest SOC threshold" and not crossed:
+            if seg.n:  # pragma: no cover - guarded by the tolerance
+                raise RuntimeError(
+                    f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it"
+                )
+            # the cut left no step: the threshold lies within the engine's time resolution
+            # (1e-9 s) of the segment's start (a SOC an ulp above it, a pack of 1e-15 Ah):
+            # every pending threshold, the lowest last, is reached here
+            _reached_here(self.veh, st, self.pending, self.events, self.lap)
+            crossed = True
         return crossed, stop_now, reason
 
     def check_reachable(self, lap: int) -> None:
@@ -1452,6 +1458,34 @@ def _commit(
         acc.add(_series_columns(seg, lap, deficit))
     _advance(st, seg)
     return had_pending and not pending
+
+
+def _reached_here(
+    veh: Vehicle, st: _State, pending: list[Threshold], events: EventLog, lap: int
+) -> None:
+    """Record every pending threshold as reached at the run's present state and clear them.
+
+    The state takes the lowest one's SOC and the charge to it (eq. 14), which the
+    present state is within the engine's time resolution of.
+    """
+    if not pending:
+        return
+    ba = veh.battery
+    st.q = max(st.q, (ba.initial_soc - pending[-1].soc) * ba.capacity_c)
+    st.soc = pending[-1].soc
+    for thr in pending:
+        thr.time_s, thr.distance_m, thr.lap = st.t, st.d, lap + 1
+        events.append(
+            Event(
+                st.t,
+                st.d,
+                thr.soc,
+                "soc_threshold",
+                "WARN",
+                f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {st.d / 1000:.3f} km",
+            )
+        )
+    pending.clear()
 
 
 def _cross_thresholds(

@@ -247,3 +247,40 @@ def test_a_dt_s_finer_than_the_input_gives_no_warning(tmp_path: Path) -> None:
     (run,) = _results(tmp_path)["runs"]
     assert not [w for w in run["warnings"] if w.startswith("dt_s")]
     assert run["distance_km"] == pytest.approx(11.0132, abs=1e-4)
+
+
+# --------------------------------------------------------------------------- a stop at once
+
+
+@pytest.mark.parametrize(
+    ("override", "soc0", "capacity_c"),
+    [
+        # one ulp above the threshold: the pack reaches it within 1e-12 s
+        ('"battery.initial_soc" = 0.20000000000000004', 0.20000000000000004, 200.0 * 3600.0),
+        # a 1e-15 Ah pack (3.6e-12 C) is at SOC 0.2 after about 4e-13 s
+        ('"battery.capacity_ah" = 1e-15', 1.0, 1e-15 * 3600.0),
+    ],
+    ids=["soc_one_ulp_above", "pack_of_1e-15_ah"],
+)
+def test_a_threshold_reached_within_the_engines_resolution_is_reached_at_the_start(
+    tmp_path: Path, override: str, soc0: float, capacity_c: float
+) -> None:
+    """Both exited 1: 'RuntimeError: threshold cut at t = 0.0 s but SOC ... did not reach it'
+    (the cut fell inside the engine's 1e-9 s resolution and left no step)."""
+    code, _, err = _run(
+        tmp_path,
+        f'[vehicle]\npreset = "e2o"\noverrides = {{ {override} }}\n[stop]\nsoc = [0.2]\n'
+        '[[runs]]\nid = "a"\ncycle = "nedc"\n',
+    )
+
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    assert run["stop_reason"] == "lowest SOC threshold"
+    (thr,) = run["thresholds"]
+    assert thr["soc"] == 0.2
+    assert thr["time_s"] == pytest.approx(0.0, abs=1e-9)
+    assert thr["distance_km"] == pytest.approx(0.0, abs=1e-12)
+    assert run["range_km"] == {"80": pytest.approx(0.0, abs=1e-12)}
+    assert run["final_soc"] == 0.2  # at the threshold, not the untouched initial SOC
+    assert run["charge_drawn_c"] == pytest.approx((soc0 - 0.2) * capacity_c, rel=1e-9)
+    assert any(e["kind"] == "soc_threshold" for e in run["events"])
