@@ -849,6 +849,8 @@ class _Walk:
         series = self.acc.result()
         if series is not None and not series:
             series = self._no_steps()
+        if series is not None and "soc" in series:
+            series["soc"] = _no_round_off_below_empty(np.asarray(series["soc"]))
         return RunResult(
             vehicle=self.veh,
             settings=self.settings,
@@ -861,7 +863,7 @@ class _Walk:
             distance_m=st.d,
             duration_s=st.t,
             charge_c=st.q,
-            final_soc=st.soc,
+            final_soc=float(_no_round_off_below_empty(np.array([st.soc]))[0]),
             thresholds=self.thresholds,
             event_log=self.events,
             laps=st.t / self.lap_duration,
@@ -1458,6 +1460,21 @@ def _commit(
         acc.add(_series_columns(seg, lap, deficit))
     _advance(st, seg)
     return had_pending and not pending
+
+
+#: A SOC below 0 by at most this much is the round-off of locating SOC 0 (eq. 14's
+#: soc0 - Q / Q_N at the cut), not charge the pack gave: it is reported as 0.
+SOC_ROUND_OFF = 1e-9
+
+
+def _no_round_off_below_empty(soc: Array) -> Array:
+    """``soc`` with values in ``[-SOC_ROUND_OFF, 0)`` set to 0 (an empty pack never holds less)."""
+    low = (soc < 0.0) & (soc >= -SOC_ROUND_OFF)
+    if not low.any():
+        return soc
+    out = np.array(soc, dtype=np.float64, copy=True)
+    out[low] = 0.0
+    return out
 
 
 def _reached_here(

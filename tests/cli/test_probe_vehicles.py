@@ -150,3 +150,39 @@ def test_a_pack_too_large_for_its_soc_to_move_is_costed_not_run(
     assert "s.toml: runs[0] (a).stop.soc: this run needs about" in line
     assert "the engine's limit is 5e+07 steps a run" in line
     assert not (tmp_path / "out").exists()
+
+
+def test_a_run_to_an_empty_pack_never_reports_a_negative_soc(tmp_path: Path) -> None:
+    """The i3 with a lossless pack (its resistance table all 0) ended at SOC -4.4e-16 in
+    results.json and the series: the threshold's round-off, below what a pack can hold."""
+    import json
+
+    import polars as pl
+
+    rows = "[0.6799, 0.3665, 0.2063, 0.1208, 0.0733, 0.0459]"
+    (tmp_path / "car.toml").write_text(
+        I3.replace(rows, "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), encoding="utf-8"
+    )
+    (tmp_path / "s.toml").write_text(
+        '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "a"\ncycle = "nedc"\n', encoding="utf-8"
+    )
+    r = evsim_process.run_evsim(
+        tmp_path,
+        "s.toml",
+        "--out",
+        "out",
+        "--no-rrd",
+        "--no-pdf",
+        "--no-html",
+        "-q",
+        env=dict(os.environ),
+        timeout=120,
+    )
+
+    assert r.returncode == 0, r.stderr
+    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    assert run["stop_reason"] == "lowest SOC threshold"
+    assert run["final_soc"] == 0.0
+    soc = pl.read_parquet(tmp_path / "out" / "timeseries" / "a.parquet")["soc"]
+    assert soc.min() == 0.0
+    assert soc[-1] == 0.0
