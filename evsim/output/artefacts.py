@@ -114,10 +114,8 @@ def check_output_dir(
     original's outputs without a word. So is a file at one of the paths the run
     ``writes`` (relative to ``out``) that no evsim run wrote (:func:`_check_foreign`).
     """
-    if not force:
-        if scenario_file is not None:
-            _check_same_scenario(out, scenario_file)
-        _check_foreign(out, writes)
+    if scenario_file is not None and not force:
+        _check_same_scenario(out, scenario_file)
     try:
         if out.exists() and not out.is_dir():
             raise OutputError(
@@ -146,6 +144,8 @@ def check_output_dir(
             file=target,
             expected="a writable folder",
         )
+    if not force:
+        _check_foreign(out, writes)
 
 
 #: How much of an existing results.json is read to find the scenario file it came from:

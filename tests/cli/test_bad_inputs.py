@@ -85,8 +85,9 @@ def read_only_folder(rel: str, with_previous_outputs: bool = False) -> Setup:
     def make(root: Path) -> None:
         folder = root / rel
         folder.mkdir()
-        if with_previous_outputs:
+        if with_previous_outputs:  # an earlier run's: its manifest lists them
             (folder / "results.json").write_text('{"previous": true}\n', encoding="utf-8")
+            (folder / ".evsim-manifest.json").write_text('["results.json"]\n', encoding="utf-8")
         folder.chmod(0o555)
 
     return make
@@ -99,6 +100,10 @@ def folder_in_the_way(root: Path) -> None:
     (prev / "results.json" / "keep.txt").write_text("mine\n", encoding="utf-8")
     (prev / "timeseries").mkdir()
     (prev / "timeseries" / "base.parquet").write_bytes(b"previous parquet bytes")
+    # an earlier evsim run's outputs (its manifest lists them), not files of the user's own
+    (prev / ".evsim-manifest.json").write_text(
+        '["results.json", "timeseries/base.parquet"]\n', encoding="utf-8"
+    )
 
 
 def symlink_loop(rel: str) -> Setup:
@@ -416,7 +421,8 @@ CASES = [
         "cost_battery_huge_capacity",
         "scenarios/cost_battery_huge_capacity.toml",
         "runs[0] (base).stop.soc",
-        "about 1.45e+13 steps",
+        # from the lap's charge, Q / Q_N = 1.66e-13 (1 - SOC after the lap rounds it 0.5 % up)
+        "about 1.44e+13 steps",
         "the engine's limit is 5e+07 steps",
     ),
     run(
