@@ -15,6 +15,7 @@ import json
 import math
 import os
 import re
+import shlex
 import sys
 import textwrap
 import time
@@ -564,7 +565,11 @@ def cmd_init(folder: Path, preset: str) -> int:
 
     vehicle, scenario = write_starter(folder, preset)
     print(f"wrote {vehicle} (your car, from {preset}) and {scenario} (what to run)")
-    print(f"next: edit {vehicle}, then run: evsim {scenario}")
+    # quoted as a shell reads them: a folder with a space or a quote is one argument
+    print(
+        f"next: edit {_printable(shlex.quote(str(vehicle)))}, then run: "
+        f"evsim {_printable(shlex.quote(str(scenario)))}"
+    )
     return 0
 
 

@@ -169,6 +169,21 @@ def test_init_writes_a_scenario_that_runs_as_written(
     assert doc["vehicle"]["name"] == "My car"
 
 
+def test_init_prints_a_command_that_runs_as_printed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder with a space: 'then run: evsim my car/scenario.toml' ran two arguments."""
+    import shlex
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["init", "my car"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last == "next: edit 'my car/vehicle.toml', then run: evsim 'my car/scenario.toml'"
+    argv = shlex.split(last.split("then run: ", 1)[1])
+    assert argv == ["evsim", "my car/scenario.toml"]
+    assert (tmp_path / argv[1]).is_file()
+
+
 def test_init_never_overwrites(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "scenario.toml").write_text("# mine\n", encoding="utf-8")
     assert cli.main(["init", str(tmp_path)]) == 2
