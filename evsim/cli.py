@@ -15,6 +15,7 @@ import json
 import math
 import os
 import re
+import shlex
 import sys
 import textwrap
 import time
@@ -115,7 +116,7 @@ def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument(
         "--force",
         action="store_true",
-        help="overwrite an output folder that holds another scenario file's results",
+        help="overwrite an output folder that holds another scenario file's results, or files of your own where artefacts go",
     )
     r.add_argument(
         "--out",
@@ -208,6 +209,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return 0
     except Exception as e:  # an internal fault: say so in one line
+        signalled = _interrupt_behind(e)
+        if signalled is not None:  # a signal that landed inside a compiled call
+            _fail(f"evsim: {str(signalled) or signal_message(signal.SIGINT)}")
+            return signalled.exit_status if isinstance(signalled, Signalled) else 130
         if os.environ.get("EVSIM_DEBUG"):
             raise
         _fail(
@@ -240,6 +245,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     # lazy: a command imports only what it runs (start-up time)
     from evsim.analysis.check import analytic_check, check_json, check_warnings
+    from evsim.analysis.check import paper_vehicle_differences as differences
     from evsim.analysis.plausibility import implausible_values
     from evsim.inputs.vehicle import load_vehicle
 
@@ -258,7 +264,17 @@ def cmd_check(args: argparse.Namespace) -> int:
         for w in warnings:
             _fail(f"evsim: warning: {w}")
         return 0
-    print(f"Analytic check at {args.speed_kmh:g} km/h, {veh.name} (Bhatt 2016, Section II)")
+    differ = differences(veh)
+    about = "Bhatt 2016, Section II"
+    if differ:  # the paper's values are its e2o's: not shown for another vehicle
+        named = ", ".join(differ[:3])
+        more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
+        verb = "differs" if len(differ) == 1 else "differ"
+        about = (
+            "the equations of Bhatt 2016, Section II; its printed values are for its e2o, "
+            f"which this vehicle is not: {named}{more} {verb}"
+        )
+    print(f"Analytic check at {args.speed_kmh:g} km/h, {_printable(veh.name)} ({about})")
     print(f"{'symbol':<11}{'quantity':<38}{'unit':<7}{'evsim':>12}{'paper':>12}{'dev %':>9}  note")
     for r in rows:
         paper = "" if r["paper"] is None else f"{r['paper']:.6g}"
@@ -549,7 +565,11 @@ def cmd_init(folder: Path, preset: str) -> int:
 
     vehicle, scenario = write_starter(folder, preset)
     print(f"wrote {vehicle} (your car, from {preset}) and {scenario} (what to run)")
-    print(f"next: edit {vehicle}, then run: evsim {scenario}")
+    # quoted as a shell reads them: a folder with a space or a quote is one argument
+    print(
+        f"next: edit {_printable(shlex.quote(str(vehicle)))}, then run: "
+        f"evsim {_printable(shlex.quote(str(scenario)))}"
+    )
     return 0
 
 
@@ -716,7 +736,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario_file = _scenario_path(args.scenario)
     sc = _load(args, scenario_file)
     out = _out_dir(args, sc, scenario_file)
-    check_output_dir(out, sc.file, force=args.force)
+    check_output_dir(out, sc.file, force=args.force, writes=_artefact_paths(args, sc))
     if args.workers is not None and args.workers < 1:
         raise InputError(
             "--workers must be at least 1",
@@ -772,6 +792,40 @@ class _ReportProgress(dict[str, float]):
             self._say(f"  {self._next[key]}")
 
 
+def _wanted(args: argparse.Namespace, sc: Any) -> set[str]:
+    """The artefact kinds this run writes: the scenario's, less those the options turn off."""
+    want = set(sc.artefacts)
+    if args.no_rrd:
+        want.discard("rrd")
+    if args.no_pdf:
+        want.discard("pdf")
+    if args.no_html:
+        want.discard("html")
+    return want
+
+
+#: The file each single-file artefact kind is written to, relative to the output folder.
+_ARTEFACT_FILES = {
+    "results": "results.json",
+    "html": "report.html",
+    "pdf": "report.pdf",
+    "rrd": "recording.rrd",
+}
+
+
+def _artefact_paths(args: argparse.Namespace, sc: Any) -> list[str]:
+    """Paths (relative to the output folder) the run will write, as far as known before it runs.
+
+    The single files, and the time series of the scenario's own runs (those of
+    variations and studies are named after the run).
+    """
+    want = _wanted(args, sc)
+    paths = [f for kind, f in _ARTEFACT_FILES.items() if kind in want]
+    if "parquet" in want:
+        paths += [f"timeseries/{_safe(r.id)}.parquet" for r in sc.runs]
+    return paths
+
+
 def _write_outputs(
     args: argparse.Namespace,
     sc: Any,
@@ -786,13 +840,7 @@ def _write_outputs(
     """
     progress = say is not None
     say = say or (lambda s: None)
-    want = set(sc.artefacts)
-    if args.no_rrd:
-        want.discard("rrd")
-    if args.no_pdf:
-        want.discard("pdf")
-    if args.no_html:
-        want.discard("html")
+    want = _wanted(args, sc)
     timings: dict[str, float] = {}
     if "results" in want:
         say("  writing results.json")
@@ -865,6 +913,25 @@ def _write_outputs(
     if "rrd" in want:
         timings["recording wait"] = waited.get("recording wait", 0.0)
     return timings
+
+
+def _interrupt_behind(e: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM an exception stands for, if it was raised by one (None: not).
+
+    A signal's handler raises where Python code runs, and numba runs some inside
+    a compiled call (it unpickles constants there): the KeyboardInterrupt (or
+    :class:`Signalled`) raised there comes out as numba's ``SystemError: ...
+    returned a result with an exception set``, caused by it. That is the
+    interrupt, not a fault of evsim's.
+    """
+    seen: set[int] = set()
+    x: BaseException | None = e
+    while x is not None and id(x) not in seen:
+        if isinstance(x, KeyboardInterrupt):
+            return x
+        seen.add(id(x))
+        x = x.__cause__ or x.__context__
+    return None
 
 
 def _warm_up_polars() -> None:

@@ -49,6 +49,7 @@ from evsim.errors import CycleError, did_you_mean
 from evsim.inputs.motor_maps import HEADER as MAP_HEADER
 from evsim.inputs.spec import quotable, resolve_path
 from evsim.inputs.trips import (
+    ELEVATION_RANGE_M,
     MAX_GAP_S,
     MEASURED_COLUMNS,
     Gap,
@@ -166,6 +167,10 @@ class Cycle:
         cycle is resampled; empty for a generated cycle.
     gap_limit_s : float
         The limit ``gaps`` were found with [s].
+    resampled_from : tuple of float or None
+        For a cycle made by :func:`resample`: the original's distance [m] and
+        the median spacing of its samples [s], which say what the resampling
+        changed; None for a cycle as read.
 
     Notes
     -----
@@ -183,6 +188,7 @@ class Cycle:
     measured: MeasuredLog | None = None
     gaps: tuple[Gap, ...] = ()
     gap_limit_s: float = MAX_CYCLE_GAP_S
+    resampled_from: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         time_s = _frozen_array(self.time_s)
@@ -542,24 +548,23 @@ def _measured_log(
             missing[col] = int(empty[:, c].sum())
         else:
             missing[col] = 0
-        if col in MEASURED_COLUMNS:
-            unit, _, lo, hi = MEASURED_COLUMNS[col]
-            bad = np.flatnonzero((values < lo) | (values > hi))
-            if bad.size:
-                k = int(bad[0])
-                line_no, fields = locate(k)
-                expected = (
-                    f"a value >= {lo:g} {unit}"
-                    if math.isinf(hi)
-                    else f"a value between {lo:g} and {hi:g} {unit}"
-                )
-                raise CycleError(
-                    "value out of range",
-                    file=path,
-                    key=f"row {line_no}, column {col}",
-                    value=fields[c],
-                    expected=expected,
-                )
+        unit, _, lo, hi = MEASURED_COLUMNS.get(col, ("m", "GPS elevation", *ELEVATION_RANGE_M))
+        bad = np.flatnonzero((values < lo) | (values > hi))
+        if bad.size:
+            k = int(bad[0])
+            line_no, fields = locate(k)
+            expected = (
+                f"a value >= {lo:g} {unit}"
+                if math.isinf(hi)
+                else f"a value between {lo:g} and {hi:g} {unit}"
+            )
+            raise CycleError(
+                "value out of range",
+                file=path,
+                key=f"row {line_no}, column {col}",
+                value=fields[c],
+                expected=expected,
+            )
         kept[col] = values
     elevation = None
     if _ELEVATION in kept:
@@ -1088,7 +1093,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
     -------
     Cycle
         Same name, source, sha256 (they identify the input data), description
-        and measured log (on its own time axis, unchanged).
+        and measured log (on its own time axis, unchanged); ``resampled_from``
+        holds the original's distance and sample spacing.
     """
     time_s = _uniform_grid(cycle.duration_s, _positive("dt_s", dt_s, "s"))
     speed_mps = np.maximum(np.interp(time_s, cycle.time_s, cycle.speed_mps), 0.0)
@@ -1107,6 +1113,8 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         measured=cycle.measured,
         gaps=cycle.gaps,
         gap_limit_s=cycle.gap_limit_s,
+        resampled_from=cycle.resampled_from
+        or (cycle.distance_m, float(np.median(np.diff(cycle.time_s)))),
     )
 
 

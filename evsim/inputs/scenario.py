@@ -17,7 +17,17 @@ from typing import Any
 
 from evsim.errors import ScenarioError, did_you_mean
 from evsim.inputs.parameters import all_parameter_paths
-from evsim.inputs.spec import REQUIRED, AnyOf, Bool, List, Num, Str, Table, flatten
+from evsim.inputs.spec import (
+    MAX_NAME_CHARS,
+    REQUIRED,
+    AnyOf,
+    Bool,
+    List,
+    Num,
+    Str,
+    Table,
+    flatten,
+)
 from evsim.inputs.study_spec import STUDY_SPEC, check_studies
 from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
 from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams
@@ -179,12 +189,13 @@ OVERRIDES = Table(
 RUN_SPEC = Table(
     doc="One run: a cycle or a constant speed, repeated until the stop",
     fields={
-        "id": Str(doc="Identifier (letters, digits, _ and -)"),
+        "id": Str(doc="Identifier (letters, digits, _ and -)", max_chars=MAX_NAME_CHARS),
         "name": Str(doc="Display name", default=None),
         "cycle": Str(
             doc="A bundled cycle name (evsim cycles), a bundled logged trip "
             "(tum_i3/TripA03) or a CSV path (a logged trip if it has measured columns)",
             default=None,
+            path=True,
         ),
         "constant": Table(doc=CONSTANT_SPEC.doc, fields=CONSTANT_SPEC.fields, default=None),
         "repeat": Bool(doc="Repeat the input until the stop", default=True),
@@ -246,7 +257,9 @@ def scenario_spec() -> Table:
                 doc="About this scenario",
                 fields={
                     "name": Str(
-                        doc="Name (default: the file name); names the output folder", default=None
+                        doc="Name (default: the file name); names the output folder",
+                        default=None,
+                        max_chars=MAX_NAME_CHARS,
                     ),
                     "title": Str(default=None),
                     "description": Str(default=""),
@@ -257,7 +270,9 @@ def scenario_spec() -> Table:
                 doc="The vehicle: a bundled name or a path, plus overrides",
                 fields={
                     "preset": Str(
-                        doc="Bundled vehicle (e2o) or a path to a vehicle TOML", default="e2o"
+                        doc="Bundled vehicle (e2o) or a path to a vehicle TOML",
+                        default="e2o",
+                        path=True,
                     ),
                     "overrides": Table(doc=OVERRIDES.doc, values=OVERRIDES.values, default=None),
                 },
@@ -329,7 +344,9 @@ def scenario_spec() -> Table:
             "outputs": Table(
                 doc="Where and what to write",
                 fields={
-                    "dir": Str(doc="Output folder (default reports/<name>)", default=None),
+                    "dir": Str(
+                        doc="Output folder (default reports/<name>)", default=None, path=True
+                    ),
                     "artefacts": List(
                         item=Str(choices=ARTEFACTS), min_items=1, default=list(ARTEFACTS)
                     ),

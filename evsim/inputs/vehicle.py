@@ -215,6 +215,7 @@ VEHICLE_SPEC = Table(
                     "bmw_i3_psm; evsim vehicles lists them) or a CSV path "
                     "(speed_rpm,torque_nm,efficiency) relative to this vehicle file",
                     default=None,
+                    path=True,
                 ),
                 "loss_model": Table(
                     doc="Physical loss model instead of a map",
@@ -642,6 +643,30 @@ def _table_1d(d: dict[str, Any] | None, xk: str, yk: str, file: str, key: str) -
     return Table1D(x, y, d.get("source") or "")
 
 
+def _ocv_rising(t: Table1D | None, file: str, key: str) -> Table1D | None:
+    """The OCV table, checked to never fall as the SOC rises (flat stretches are valid).
+
+    Every cell chemistry's open-circuit voltage rises with its state of charge
+    (LFP's plateau is flat, not falling); a falling table is one typed in reverse
+    or a slip, which the run would price as a pack that gains voltage as it empties.
+    """
+    if t is None:
+        return None
+    y = np.asarray(t.y, dtype=float)
+    bad = np.flatnonzero(np.diff(y) < 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise ScenarioError(
+            "the open-circuit voltage falls as the SOC rises",
+            file=file,
+            key=f"{key}.ocv_v[{i}]",
+            value=float(y[i]),
+            expected=f"a value >= {y[i - 1]:g} V (the one before it): an open-circuit voltage "
+            "never falls as the pack charges",
+        )
+    return t
+
+
 def _table_2d(d: dict[str, Any] | None, zk: str, file: str, key: str) -> Table2D | None:
     if d is None:
         return None
@@ -656,6 +681,29 @@ def _table_2d(d: dict[str, Any] | None, zk: str, file: str, key: str) -> Table2D
             expected=f"{x.size} rows (one per SOC point) of {y.size} values (one per temperature)",
         )
     return Table2D(x, y, np.asarray(rows, dtype=float), d.get("source") or "")
+
+
+def _sources(sources: dict[str, str], params: dict[str, Any], file: str) -> dict[str, str]:
+    """``[sources]``, each key checked to name a parameter or a table of them.
+
+    A key that names neither (a misspelt path) would be a source no report row
+    ever shows: an input error with a "did you mean", as every unknown key is.
+    """
+    valid = set(params)
+    for p in params:  # the tables and sections that hold the parameters
+        while "." in p:
+            p = p.rpartition(".")[0]
+            valid.add(p)
+    for k in sources:
+        if k not in valid:
+            raise ScenarioError(
+                f"unknown parameter path {k!r}{did_you_mean(k, sorted(valid))}",
+                file=file,
+                key=f"sources.{k}",
+                expected="a parameter path of the vehicle file or one of its tables "
+                "(vehicle.mass_kg, battery.ocv_table, ...)",
+            )
+    return dict(sources)
 
 
 def _hvac(d: dict[str, Any] | None) -> HvacModel | None:
@@ -762,7 +810,11 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             ba["resistance_ohm"],
             ba["capacity_ah"],
             ba["initial_soc"],
-            ocv_table=_table_1d(ba["ocv_table"], "soc", "ocv_v", file, "battery.ocv_table"),
+            ocv_table=_ocv_rising(
+                _table_1d(ba["ocv_table"], "soc", "ocv_v", file, "battery.ocv_table"),
+                file,
+                "battery.ocv_table",
+            ),
             resistance_table=_table_2d(
                 ba["resistance_table"], "resistance_ohm", file, "battery.resistance_table"
             ),
@@ -798,7 +850,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
         ),
         top_speed_kmh=v["top_speed_kmh"],
         acceleration_0_60_s=v["acceleration_0_60_s"],
-        sources=dict(data.get("sources") or {}),
+        sources=_sources(data.get("sources") or {}, params, file),
         parameters=params,
         file=file,
     )

@@ -59,6 +59,10 @@ class RunOutcome:
     #: a logged trip's notes from its dataset's index, what was applied and what not
     #: (evsim.runs.runner.apply_trip_notes); None: no index lists the trip
     trip_notes: dict[str, Any] | None = None
+    #: the per-sample inputs the run was driven with (a logged trip's HVAC power and
+    #: temperatures, evsim.sim.engine.Trace.channels; None: none), so that a study
+    #: of the run drives its variants with the same
+    channels: Any = field(default=None, repr=False)
 
     @property
     def id(self) -> str:
@@ -170,6 +174,9 @@ class RunOutcome:
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
         * gaps: each stretch of the input without samples longer than its limit
           (:func:`gap_warnings`) that the run drove over;
+        * resampling: ``dt_s`` coarser than the input's samples (:meth:`_resampling`);
+        * events: scheduled events the run ended before (:meth:`_events_missed`),
+          which never changed anything;
         * range: the input ended (``repeat = false``) before a stop the run asks
           for (a SOC threshold, ``stop.distance_km``, ``stop.time_s``), with the
           distance driven: that range is missing because the input was too short.
@@ -190,14 +197,20 @@ class RunOutcome:
             )
         batt = r.flags.get("over_battery_steps", 0)
         if steps and batt >= BATTERY_WARNING_SHARE * steps:
+            ba = self.vehicle.battery  # a table replaces its constant: name what sets the pack
+            u0 = "ocv_table" if ba.ocv_table is not None else "open_circuit_voltage_v"
+            ri = "resistance_table" if ba.resistance_table is not None else "resistance_ohm"
             out.append(
                 f"{batt} of {steps} steps ({100.0 * batt / steps:.0f} %) demand more power than the "
                 "battery can deliver (U0^2 / 4R): the energy drawn is cut at that limit, so the "
                 "energy per km and the range are not those of this drive; check the battery's "
-                "open_circuit_voltage_v and resistance_ohm"
+                f"{u0} and {ri}"
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
+        out += self._late_soc()
+        out += self._resampling()
+        out += self._events_missed()
         missed = self._stops_missed()
         if missed:
             out.append(
@@ -208,6 +221,85 @@ class RunOutcome:
                 "until the stop)"
             )
         return out
+
+    def _late_soc(self) -> list[str]:
+        """One line when a trip run starts from a ``soc_pct`` sample logged after t = 0.
+
+        The run starts at t = 0 with the log's first valid SOC sample; when that
+        sample is later, the run drives the stretch before it from a SOC the
+        log did not have there.
+        """
+        log = self.cycle.measured
+        if self.initial_soc_from != "log" or log is None:
+            return []
+        first = log.first_valid("soc_pct")
+        if first is None or first[0] <= 0.0:
+            return []
+        t0, soc = first
+        return [
+            f"the log's first soc_pct sample is at t = {t0:g} s ({soc:g} %): the run starts at "
+            f"t = 0 with it, so its first {t0:g} s are driven from a SOC the log does not give "
+            "there; initial_soc sets the SOC at t = 0"
+        ]
+
+    def _resampling(self) -> list[str]:
+        """One line when ``dt_s`` resampled the input more coarsely than it was sampled.
+
+        The resampled input is another input: its speed changes between the new
+        samples are gone (accelerations smoothed away) and it covers another
+        distance, which the line gives. A ``dt_s`` at or below the input's
+        spacing only adds points.
+        """
+        orig = self.cycle.resampled_from
+        dt = self.spec.dt_s
+        if orig is None or dt is None or dt <= orig[1] * (1.0 + 1e-9):
+            return []
+        d0, d1 = orig[0], self.cycle.distance_m
+        change = f" ({100.0 * (d1 / d0 - 1.0):+.2f} %)" if d0 > 0.0 else ""
+        return [
+            f"dt_s = {dt:g} s resamples the input, whose samples are {orig[1]:g} s apart: the "
+            f"resampled speeds cover {d1 / 1000.0:.3f} km where the input's cover "
+            f"{d0 / 1000.0:.3f} km{change}, and its speed changes between the new samples are "
+            "left out; a dt_s at or below the input's spacing keeps them"
+        ]
+
+    def _events_missed(self) -> list[str]:
+        """One line naming the scheduled events the run ended before (empty: all applied).
+
+        An event applies when the run passes its time, distance or the start of
+        its lap; one at or beyond where the run ended (the end of a
+        ``repeat = false`` input, or a stop) never changed anything, which the
+        results would otherwise not show.
+        """
+        r, spec = self.result, self.spec
+        if not spec.events:
+            return []
+        fired = sum(1 for e in r.events if e.kind == "scheduled")
+        if fired >= len(spec.events):
+            return []
+        reach = {"time": r.duration_s, "distance": r.distance_m, "lap": r.laps + 1.0}
+        late = [e for e in spec.events if e.value >= reach[e.at]]
+        names = []
+        for e in late:
+            key, value = {
+                "time": ("at_time_s", e.value),
+                "distance": ("at_distance_km", e.value / 1000.0),
+                "lap": ("at_lap", e.value),
+            }[e.at]
+            names.append(f"{e.label or 'scheduled event'!r} ({key} = {value:g})")
+        before = (
+            " before "
+            + (", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0])
+            if names
+            else ""
+        )
+        n = len(spec.events) - fired
+        return [
+            f"{n} of {len(spec.events)} scheduled event{'s' if len(spec.events) != 1 else ''} "
+            f"{'was' if n == 1 else 'were'} never applied: the run ended at {r.duration_s:g} s, "
+            f"{r.distance_m / 1000.0:.2f} km after {r.laps:g} lap{'' if r.laps == 1 else 's'} "
+            f"({r.stop_reason}){before}"
+        ]
 
     def _stops_missed(self) -> list[str]:
         """The stops a run that ended with its input did not reach (empty: none asked or all reached)."""

@@ -491,6 +491,7 @@ def _outcome(p: PreparedRun, res: Any) -> RunOutcome:
         hvac=p.hvac,
         hvac_note=p.hvac_note,
         trip_notes=p.notes,
+        channels=p.trace.channels,
     )
 
 

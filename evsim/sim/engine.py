@@ -716,7 +716,9 @@ class _Walk:
             laps.append((s.max_time_s - st.t) / max(st.t, 1e-300))
         if math.isfinite(s.max_distance_m) and st.d > 0.0:
             laps.append((s.max_distance_m - st.d) / st.d)
-        drawn = self.veh.battery.initial_soc - st.soc
+        # Q / Q_N (eq. 14): soc0 - soc rounds to 0 on a pack so large that a lap moves its SOC
+        # by less than an ulp, and the runaway would then step to max_steps unprojected
+        drawn = st.q / self.veh.battery.capacity_c
         if drawn > 0.0:
             # the lowest threshold, or an empty pack, which ends any run (a distance stop a lap
             # of 1e-320 m never reaches is still bounded by the charge it draws)
@@ -783,10 +785,16 @@ class _Walk:
             self.prev_flags,
             self.v_top,
         )
-        if (
-            reason == "lowest SOC threshold" and not crossed
-        ):  # pragma: no cover - guarded by the tolerance
-            raise RuntimeError(f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it")
+        if reason == "lowest SOC threshold" and not crossed:
+            if seg.n:  # pragma: no cover - guarded by the tolerance
+                raise RuntimeError(
+                    f"threshold cut at t = {st.t} s but SOC {st.soc!r} did not reach it"
+                )
+            # the cut left no step: the threshold lies within the engine's time resolution
+            # (1e-9 s) of the segment's start (a SOC an ulp above it, a pack of 1e-15 Ah):
+            # every pending threshold, the lowest last, is reached here
+            _reached_here(self.veh, st, self.pending, self.events, self.lap)
+            crossed = True
         return crossed, stop_now, reason
 
     def check_reachable(self, lap: int) -> None:
@@ -841,6 +849,8 @@ class _Walk:
         series = self.acc.result()
         if series is not None and not series:
             series = self._no_steps()
+        if series is not None and "soc" in series:
+            series["soc"] = _no_round_off_below_empty(np.asarray(series["soc"]))
         return RunResult(
             vehicle=self.veh,
             settings=self.settings,
@@ -853,7 +863,7 @@ class _Walk:
             distance_m=st.d,
             duration_s=st.t,
             charge_c=st.q,
-            final_soc=st.soc,
+            final_soc=float(_no_round_off_below_empty(np.array([st.soc]))[0]),
             thresholds=self.thresholds,
             event_log=self.events,
             laps=st.t / self.lap_duration,
@@ -1450,6 +1460,49 @@ def _commit(
         acc.add(_series_columns(seg, lap, deficit))
     _advance(st, seg)
     return had_pending and not pending
+
+
+#: A SOC below 0 by at most this much is the round-off of locating SOC 0 (eq. 14's
+#: soc0 - Q / Q_N at the cut), not charge the pack gave: it is reported as 0.
+SOC_ROUND_OFF = 1e-9
+
+
+def _no_round_off_below_empty(soc: Array) -> Array:
+    """``soc`` with values in ``[-SOC_ROUND_OFF, 0)`` set to 0 (an empty pack never holds less)."""
+    low = (soc < 0.0) & (soc >= -SOC_ROUND_OFF)
+    if not low.any():
+        return soc
+    out = np.array(soc, dtype=np.float64, copy=True)
+    out[low] = 0.0
+    return out
+
+
+def _reached_here(
+    veh: Vehicle, st: _State, pending: list[Threshold], events: EventLog, lap: int
+) -> None:
+    """Record every pending threshold as reached at the run's present state and clear them.
+
+    The state takes the lowest one's SOC and the charge to it (eq. 14), which the
+    present state is within the engine's time resolution of.
+    """
+    if not pending:
+        return
+    ba = veh.battery
+    st.q = max(st.q, (ba.initial_soc - pending[-1].soc) * ba.capacity_c)
+    st.soc = pending[-1].soc
+    for thr in pending:
+        thr.time_s, thr.distance_m, thr.lap = st.t, st.d, lap + 1
+        events.append(
+            Event(
+                st.t,
+                st.d,
+                thr.soc,
+                "soc_threshold",
+                "WARN",
+                f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {st.d / 1000:.3f} km",
+            )
+        )
+    pending.clear()
 
 
 def _cross_thresholds(
