@@ -613,11 +613,17 @@ def apply_overrides(
     return out
 
 
+def _first_out_of_order(a: NDArray[np.float64], *, strict: bool) -> int | None:
+    """Index of the first value below the one before it (``strict``: not above it); None."""
+    step = np.diff(a)
+    bad = np.flatnonzero(step <= 0 if strict else step < 0)
+    return int(bad[0]) + 1 if bad.size else None
+
+
 def _increasing(x: list[float], file: str, key: str) -> NDArray[np.float64]:
     a = np.asarray(x, dtype=float)
-    bad = np.flatnonzero(np.diff(a) <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
+    i = _first_out_of_order(a, strict=True)
+    if i is not None:
         raise ScenarioError(
             "axis not strictly increasing",
             file=file,
@@ -653,9 +659,8 @@ def _ocv_rising(t: Table1D | None, file: str, key: str) -> Table1D | None:
     if t is None:
         return None
     y = np.asarray(t.y, dtype=float)
-    bad = np.flatnonzero(np.diff(y) < 0.0)
-    if bad.size:
-        i = int(bad[0]) + 1
+    i = _first_out_of_order(y, strict=False)
+    if i is not None:
         raise ScenarioError(
             "the open-circuit voltage falls as the SOC rises",
             file=file,
