@@ -171,7 +171,9 @@ from evsim.output import recording as R
 out = Path(sys.argv[1])
 sr = run_scenario(load_scenario(out / "s.toml"))
 def slow_import():  # runs in the child, after it asked to end with its parent
-    (out / "child.pid").write_text(str(os.getpid()))
+    # written whole, then renamed: the parent must never see the file before its pid
+    (out / "child.pid.part").write_text(str(os.getpid()))
+    (out / "child.pid.part").rename(out / "child.pid")
     time.sleep(60)
 R.load_rerun = slow_import
 with R.recording_alongside(sr, out / "r.rrd"):
