@@ -813,6 +813,11 @@ _ARTEFACT_FILES = {
 }
 
 
+def _series_file(run_id: str) -> str:
+    """A run's time series, relative to the output folder."""
+    return f"timeseries/{_safe(run_id)}.parquet"
+
+
 def _artefact_paths(args: argparse.Namespace, sc: Any) -> list[str]:
     """Paths (relative to the output folder) the run will write, as far as known before it runs.
 
@@ -822,7 +827,7 @@ def _artefact_paths(args: argparse.Namespace, sc: Any) -> list[str]:
     want = _wanted(args, sc)
     paths = [f for kind, f in _ARTEFACT_FILES.items() if kind in want]
     if "parquet" in want:
-        paths += [f"timeseries/{_safe(r.id)}.parquet" for r in sc.runs]
+        paths += [_series_file(r.id) for r in sc.runs]
     return paths
 
 
@@ -844,8 +849,8 @@ def _write_outputs(
     timings: dict[str, float] = {}
     if "results" in want:
         say("  writing results.json")
-        with stage.writing("results.json"):
-            stage.write_json("results.json", results_document(sr))
+        with stage.writing(_ARTEFACT_FILES["results"]):
+            stage.write_json(_ARTEFACT_FILES["results"], results_document(sr))
     with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
         waited: dict[str, float] = {}
         figures = None
@@ -872,7 +877,9 @@ def _write_outputs(
             say("  writing the Rerun recording (recording.rrd), alongside the report")
             # a child process writes it while this one makes the report (two cores, half the
             # time); leaving this block waits for it and raises what it failed with
-            waited = recording.enter_context(recording_alongside(sr, stage.path("recording.rrd")))
+            waited = recording.enter_context(
+                recording_alongside(sr, stage.path(_ARTEFACT_FILES["rrd"]))
+            )
             timings["recording start"] = time.perf_counter() - t
         if "parquet" in want:
             t = time.perf_counter()
@@ -883,9 +890,7 @@ def _write_outputs(
             with stage.writing("the time series (Parquet)"):
                 for o in [*sr.runs, *sr.variation_runs]:
                     if o.result.series is not None:
-                        write_parquet(
-                            series_frame(o), stage.path(f"timeseries/{_safe(o.id)}.parquet")
-                        )
+                        write_parquet(series_frame(o), stage.path(_series_file(o.id)))
                 for st in sr.studies:
                     st.write(stage)
             timings["parquet"] = time.perf_counter() - t
@@ -902,8 +907,8 @@ def _write_outputs(
             with stage.writing("the report"):
                 render_report(
                     sr,
-                    stage.path("report.html") if "html" in want else None,
-                    stage.path("report.pdf") if "pdf" in want else None,
+                    stage.path(_ARTEFACT_FILES["html"]) if "html" in want else None,
+                    stage.path(_ARTEFACT_FILES["pdf"]) if "pdf" in want else None,
                     figures=figures,
                     **stages,
                 )

@@ -186,8 +186,6 @@ class Motor:
                 eta_r, out_r = m.lookup(n, t, regen=True)
                 r = np.broadcast_to(np.asarray(regen, dtype=bool), eta_m.shape)
                 return np.where(r, eta_r, eta_m), np.where(r, out_r, out_m)
-            if n.ndim == 0 and t.ndim == 0:  # one point: elementwise's scalar path, no broadcast
-                return m.lookup(float(n), float(t))
             return m.lookup(n, t)
         if self.loss_model is not None:
             eta = self.loss_model.efficiency(t, n)

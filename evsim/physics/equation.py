@@ -72,8 +72,12 @@ def equation(fn: F) -> F:
         raise no_kernel_cache_error() from None
 
 
-#: what :func:`elementwise` takes as one point (numpy's 0-d arrays go the array way)
+#: what :func:`elementwise` takes as one point, besides a 0-d array
 _SCALARS = (float, int, np.floating, np.integer)
+
+
+def _one_point(a: Any) -> bool:
+    return isinstance(a, _SCALARS) or (isinstance(a, np.ndarray) and a.ndim == 0)
 
 
 def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
@@ -84,7 +88,7 @@ def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
     Scalars in give 0-d arrays out. Cost: about a microsecond per element, for
     the figures, tables and checks that want arrays; runs use the kernel.
     """
-    if all(isinstance(a, _SCALARS) for a in args):  # one point: no arrays to broadcast
+    if all(_one_point(a) for a in args):  # one point: no arrays to broadcast
         if outputs == 1:
             return np.asarray(float(eq(*(float(a) for a in args))))
         return tuple(np.asarray(v) for v in eq(*(float(a) for a in args)))

@@ -25,8 +25,9 @@ def axis_mode(grid: Array, uniform: bool) -> int:
     """How :func:`axis_position` finds a cell on ``grid`` (once per table, not per lookup).
 
     1 where ``uniform`` (evenly spaced, :func:`evsim.physics.motor.is_uniform`);
-    :data:`NEARLY_UNIFORM` where every node lies within half a cell of its even
-    place, so that the even guess of any point's cell is off by at most one;
+    :data:`NEARLY_UNIFORM` where every node lies within a quarter of a cell of its
+    even place, so that the even guess of any point's cell is off by at most one
+    (half a cell would still do; the quarter keeps a margin for the rounding);
     0 (binary search) otherwise.
     """
     if uniform:
@@ -47,7 +48,7 @@ def axis_position(grid: Array, uniform: int, x: float) -> tuple[int, float, bool
     to the edge (fraction 0 or 1) and flagged. ``uniform`` (:func:`axis_mode`)
     says how the cell is found: 1 (or True), an evenly spaced axis, by
     arithmetic; :data:`NEARLY_UNIFORM`, an axis whose every node lies within
-    half a cell of its even place (a map whose speeds are rounded to 4
+    a quarter of a cell of its even place (a map whose speeds are rounded to 4
     decimals), from the even guess and one comparison either way, the very
     cell (and fraction) of the binary search, without its branches; 0 (False),
     any other, by binary search.
