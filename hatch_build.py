@@ -1,26 +1,28 @@
-"""Wheel build hook: compile evsim's numba code while the wheel is built, and ship it.
+"""Wheel build hook: compile evsim's kernel while the wheel is built, and ship it.
 
 The first run after ``pip install .`` used to spend 10-30 s in numba compiling
-the step kernel and the equations (issue 15). numba caches compiled code beside
-each source file (``__pycache__/*.nbi`` index, ``*.nbc`` code) and accepts a
-cached entry when the source's content hash, the Python and numba versions, the
-function's bytecode and this machine's CPU (LLVM triple, CPU name and features)
-all match. ``pip install .`` builds the wheel on the machine that will run it, in
-a build environment with the same numba, so code compiled here loads at the
-first run instead of compiling again.
+the step kernel and the equations, and every later process 1-1.5 s importing
+numba and loading its cache (issue 15). ``pip install .`` builds the wheel on
+the machine that will run it, so the kernel can be compiled for it here.
 
-The hook copies the package (and the bundled cycles and scenarios) to a scratch
-folder, runs what a first session runs there (``evsim check`` and the paper
-scenario with its HTML report: every kernel signature and every equation called
-from Python), and adds the cache files that appeared to the wheel at the same
-paths. Anything that does not match at run time (a wheel built on another CPU, a
-different numba) is simply not used: numba compiles as before, so the cost of a
-mismatch is the old first run, never a wrong result.
+The hook copies the package to a scratch folder and compiles the kernel there
+ahead of time into the extension module ``evsim/_compiled``
+(:mod:`evsim.sim.aot`: numba's ``pycc``, about a minute), which the wheel
+carries with its manifest. An installed evsim then loads that module and never
+imports numba (:mod:`evsim.physics.equation` uses it only while the digest of
+the sources it was built from matches the installed ones).
 
-Not for editable installs (the source tree's own ``__pycache__`` fills at the
-first run). ``EVSIM_NO_PRECOMPILE=1`` skips the step (a quicker build, a slower
-first run). A failure is printed with its output and the wheel is built without
-the cache.
+Should that fail (no C compiler, say), the hook says so and falls back to what
+it did before: it runs what a first session runs (``evsim check`` and the paper
+scenario) so numba compiles, and ships numba's cache files (``__pycache__/*.nbi``,
+``*.nbc``), which numba accepts when the source, the Python and numba versions
+and this machine's CPU match. Either way a mismatch only costs compile time,
+never a wrong result.
+
+Not for editable installs (the source tree compiles just in time, or builds the
+module with ``python -m evsim.sim.aot``). ``EVSIM_NO_PRECOMPILE=1`` skips the
+step (a quicker build, a slower first run). A failure of both is printed with
+its output and the wheel is built without compiled code.
 """
 
 from __future__ import annotations
@@ -52,6 +54,9 @@ for argv in (["check"], ["paper_e2o", "--out", out, "--no-rrd", "--no-pdf", "-q"
 #: Runtime dependencies the first session does not import (the recording, the PDF).
 _NOT_FOR_THE_SESSION = ("rerun-sdk", "typst")
 
+#: What numba's pycc links the ahead-of-time module with (its distutils).
+_FOR_PYCC = ("setuptools",)
+
 
 class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
     PLUGIN_NAME = "custom"
@@ -69,7 +74,7 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
             d
             for d in self.metadata.core.dependencies
             if not d.lower().startswith(_NOT_FOR_THE_SESSION)
-        ]
+        ] + list(_FOR_PYCC)
 
     def initialize(self, version: str, build_data: dict[str, Any]) -> None:
         self._scratch: str | None = None
@@ -81,7 +86,7 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
         root = Path(self.root)
         self._scratch = tempfile.mkdtemp(prefix="evsim-precompile-")
         scratch = Path(self._scratch)
-        ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+        ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "_compiled*")
         shutil.copytree(root / "evsim", scratch / "evsim", ignore=ignore)
         for kind in ("cycles", "scenarios"):
             shutil.copytree(root / kind, scratch / "evsim" / "_bundled" / kind, ignore=ignore)
@@ -96,11 +101,51 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
         pip_path = os.environ.get("PYTHONPATH", "")
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(scratch), pip_path) if p)
         env["MPLBACKEND"] = "Agg"
+        if self._ahead_of_time(scratch, env, build_data):
+            return
+        self._numba_cache(scratch, env, build_data)
+
+    def _ahead_of_time(
+        self, scratch: Path, env: dict[str, str], build_data: dict[str, Any]
+    ) -> bool:
+        """Compile the kernel into evsim/_compiled (evsim.sim.aot) and add it; False if that failed."""
+        t = time.perf_counter()
+        r = subprocess.run(
+            [sys.executable, "-m", "evsim.sim.aot", str(scratch / "evsim")],
+            cwd=scratch,
+            env={**env, "EVSIM_JIT": "1"},
+            capture_output=True,
+            text=True,
+            timeout=1800,
+            check=False,
+        )
+        files = sorted((scratch / "evsim").glob("_compiled*"))
+        if r.returncode != 0 or len(files) != 2:
+            print(
+                "evsim build: WARNING: compiling the kernel ahead of time failed; falling back "
+                "to numba's cache.\n" + r.stdout[-2000:] + r.stderr[-4000:],
+                file=sys.stderr,
+            )
+            return False
+        for p in files:
+            build_data["force_include"][str(p)] = str(p.relative_to(scratch))
+        # the wheel now holds an extension module of this Python and machine
+        build_data["pure_python"] = False
+        build_data["infer_tag"] = True
+        size = sum(p.stat().st_size for p in files)
+        print(
+            f"evsim build: compiled the kernel ahead of time in {time.perf_counter() - t:.1f} s "
+            f"({size / 1e6:.1f} MB): {', '.join(p.name for p in files)}"
+        )
+        return True
+
+    def _numba_cache(self, scratch: Path, env: dict[str, str], build_data: dict[str, Any]) -> None:
+        """The fallback: run a first session in the scratch copy and add numba's cache files."""
         t = time.perf_counter()
         r = subprocess.run(
             [sys.executable, "-c", _FIRST_SESSION],
             cwd=scratch,
-            env=env,
+            env={**env, "EVSIM_JIT": "1"},
             capture_output=True,
             text=True,
             timeout=1800,

@@ -36,6 +36,16 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{message} (see '{self.prog} --help')")
 
 
+class _Version(argparse.Action):
+    """``--version``: evsim's version, and where the compiled kernel comes from (one line each)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        from evsim.physics.equation import COMPILED_CODE  # lazy: imports numpy
+
+        print(f"evsim {__version__}\ncompiled kernel: {COMPILED_CODE}")
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="evsim",
@@ -48,7 +58,12 @@ def _parser() -> argparse.ArgumentParser:
         "130 interrupted, 143 terminated, 129 hung up. "
         "Default scenario: scenarios/paper_e2o.toml (the paper reproduction).",
     )
-    p.add_argument("--version", action="version", version=f"evsim {__version__}")
+    p.add_argument(
+        "--version",
+        action=_Version,
+        nargs=0,
+        help="show evsim's version and where its compiled kernel comes from, and exit",
+    )
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     r = sub.add_parser("run", help="run a scenario (also: evsim SCENARIO.toml)")

@@ -1,12 +1,26 @@
-"""How an equation of :mod:`evsim.physics` is compiled, and how arrays use it.
+"""How evsim's compiled code is built and loaded, and how arrays use an equation.
 
 Every equation is written once, as a scalar function of floats in SI units,
-and decorated with :func:`equation`: numba compiles it (machine code cached
-beside the module), the compiled step kernel (:mod:`evsim.sim.kernel`) calls it
-inside its loop, where LLVM inlines it, and Python calls the very same
-function (the analytic check, the performance figures, the tests). With
-``NUMBA_DISABLE_JIT=1`` it stays plain Python: the same code, slowly, for
-debugging.
+and decorated with :func:`equation`; the step kernel's functions
+(:mod:`evsim.sim.kernel`) are decorated with :func:`compiled` and their
+signature. The kernel calls the equations inside its loop, where LLVM inlines
+them, and Python calls the very same functions (the analytic check, the
+performance figures, the tests). The compiled code comes one of two ways:
+
+- **ahead of time** (a wheel install: ``pip install .``). The wheel build
+  compiles the kernel's functions, with the equations they inline, into the
+  extension module ``evsim._compiled`` (numba's ``pycc``,
+  :mod:`evsim.sim.aot`), beside a digest of the sources it was built from.
+  When that digest matches the sources here, the kernel's functions are the
+  module's and numba is never imported: a process starts simulating as soon
+  as numpy and evsim are imported (issue 15). Equations called from Python
+  are then the plain Python functions, the same source.
+- **just in time**, everywhere else (an editable install, an edited source, a
+  module built by another numba, ``EVSIM_JIT=1``): numba compiles each
+  function on first use and caches the machine code beside the module.
+
+With ``NUMBA_DISABLE_JIT=1`` everything stays plain Python: the same code,
+slowly, for debugging (the compiled module is not used either).
 
 Where arrays are wanted, :func:`elementwise` applies an equation to each
 element of its broadcast arguments. Nothing in evsim writes an equation a
@@ -15,15 +29,82 @@ second time in numpy.
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import json
+import os
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-from numba import njit
 
 from evsim.errors import no_kernel_cache_error
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+#: the ahead-of-time module's name, and the sidecar that says what it was built from
+AOT_MODULE = "evsim._compiled"
+AOT_MANIFEST = _PACKAGE / "_compiled.json"
+
+
+def source_digest() -> str:
+    """SHA-256 over the sources the compiled code is made of.
+
+    The kernel (``sim/kernel.py``), every equation it inlines (``physics/*.py``)
+    and the constants: a change to any of them makes compiled code built from
+    the old ones stale (numba's cache is keyed on this too, ``evsim.sim._cache``).
+    """
+    h = hashlib.sha256()
+    paths = [
+        *sorted((_PACKAGE / "physics").glob("*.py")),
+        _PACKAGE / "constants.py",
+        _PACKAGE / "sim" / "kernel.py",
+    ]
+    for path in paths:
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _flag(name: str) -> bool:
+    return os.environ.get(name, "").strip() not in ("", "0")
+
+
+def _load_aot() -> tuple[Any, str]:
+    """The ahead-of-time module if it may be used here, and why it is or is not (for ``evsim check``)."""
+    if _flag("NUMBA_DISABLE_JIT"):
+        return None, "NUMBA_DISABLE_JIT is set: plain Python"
+    if _flag("EVSIM_JIT"):
+        return None, "EVSIM_JIT is set: numba compiles just in time"
+    if not AOT_MANIFEST.exists():
+        return None, "no ahead-of-time module (an editable install): numba compiles just in time"
+    try:
+        manifest = json.loads(AOT_MANIFEST.read_text(encoding="utf-8"))
+        if not isinstance(manifest, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as e:
+        return None, f"{AOT_MANIFEST} is unreadable ({e}): numba compiles just in time"
+    if manifest.get("digest") != source_digest():
+        return (
+            None,
+            "the ahead-of-time module is older than the sources: numba compiles just in time",
+        )
+    try:
+        module = importlib.import_module(AOT_MODULE)
+    except ImportError as e:  # built for another Python or machine
+        return None, f"the ahead-of-time module does not load ({e}): numba compiles just in time"
+    return (
+        module,
+        f"ahead-of-time module built {manifest.get('built', '?')} (numba {manifest.get('numba', '?')})",
+    )
+
+
+_AOT, COMPILED_CODE = _load_aot()
+#: where the compiled code comes from: "aot" (the extension module), "jit" (numba) or "python"
+MODE = "aot" if _AOT is not None else ("python" if _flag("NUMBA_DISABLE_JIT") else "jit")
 
 
 def _numba_array_support_without_blas() -> None:
@@ -55,21 +136,193 @@ def _numba_array_support_without_blas() -> None:
         del sys.modules[blas]
 
 
-_numba_array_support_without_blas()
+if MODE != "aot":
+    _numba_array_support_without_blas()
 
 
-def equation(fn: F) -> F:
-    """Compile ``fn``, a scalar equation, with numba (cached); see the module docstring.
+def _njit(fn: F, **options: Any) -> F:
+    """numba's ``njit`` with ``cache=True``; a cache that can be written nowhere is an output error."""
+    from numba import njit  # lazy: a process on the ahead-of-time module never imports numba
 
-    Where numba can cache nowhere (no writable folder beside the package, in
-    ``NUMBA_CACHE_DIR`` or the user's cache) this is an output error naming the fix.
-    """
     try:
-        return njit(cache=True, inline="always")(fn)  # type: ignore[no-any-return]
+        return njit(cache=True, **options)(fn)  # type: ignore[no-any-return]
     except RuntimeError as e:
         if "cannot cache function" not in str(e):
             raise
         raise no_kernel_cache_error() from None
+
+
+def equation(fn: F) -> F:
+    """Compile ``fn``, a scalar equation, with numba (cached, inlined where it is called).
+
+    On the ahead-of-time module, ``fn`` itself: the kernel has it compiled in,
+    and Python calls the same source (see the module docstring). Where numba can
+    cache nowhere (no writable folder beside the package, in ``NUMBA_CACHE_DIR``
+    or the user's cache) this is an output error naming the fix.
+    """
+    if MODE == "aot":
+        return fn
+    return _njit(fn, inline="always")
+
+
+@dataclass(frozen=True)
+class Compiled:
+    """One of the kernel's compiled functions, as :mod:`evsim.sim.aot` builds it."""
+
+    name: str
+    py_func: Callable[..., Any]
+    #: numba signature (types of :mod:`numba.core.types` by name); None: only called by compiled code
+    signature: str | None
+    nogil: bool
+
+
+#: the kernel's functions by name, in the order they were defined
+COMPILED: dict[str, Compiled] = {}
+
+
+def compiled(signature: str | None = None, *, nogil: bool = False) -> Callable[[F], F]:
+    """Decorate one of the step kernel's functions: compiled with numba's numpy error model.
+
+    ``signature`` (numba's string form, for example ``"float64(float64[::1])"``)
+    is the only one it is compiled for: an argument of another type (a strided,
+    read-only or integer array) is a ``TypeError``, never a second compilation.
+    A function without one is only called by other compiled functions. ``nogil``
+    releases the GIL while it runs (the batch engine's threads).
+
+    On the ahead-of-time module the function is the module's, behind a check of
+    its arguments that keeps the same promise (:func:`_checked`).
+    """
+
+    def wrap(fn: F) -> F:
+        COMPILED[fn.__name__] = Compiled(fn.__name__, fn, signature, nogil)
+        if MODE == "aot":
+            if signature is None:
+                return fn  # inlined into the module's functions; Python never calls it
+            return _checked(fn, getattr(_AOT, fn.__name__), signature)
+        options: dict[str, Any] = {"error_model": "numpy", "nogil": nogil}
+        if signature is None:
+            return _njit(fn, **options)
+        return _njit_signature(fn, signature, options)
+
+    return wrap
+
+
+def _njit_signature(fn: F, signature: str, options: dict[str, Any]) -> F:
+    from numba import njit  # lazy: see _njit
+
+    try:
+        return njit(signature, cache=True, **options)(fn)  # type: ignore[no-any-return]
+    except RuntimeError as e:
+        if "cannot cache function" not in str(e):
+            raise
+        raise no_kernel_cache_error() from None
+
+
+#: numba's scalar type names in signatures -> what an argument must be
+_SCALAR_TYPES = {"float64": (float, int, np.floating, np.integer), "int64": (int, np.integer)}
+_ARRAY_DTYPES = {"float64": np.float64, "boolean": np.bool_, "int8": np.int8, "int64": np.int64}
+
+
+def _argument_kinds(signature: str) -> list[Any]:
+    """The argument types of a signature string, parsed without numba.
+
+    Each is ``("array", dtype, ndim)``, ``("tuple", n, kind)``, ``("scalar", name)``.
+    Only the forms the kernel's signatures use are understood; anything else is
+    a ``ValueError`` at import, not a silent pass.
+    """
+    args = signature[signature.index(")(") + 2 : -1] if signature.startswith("Tuple(") else None
+    if args is None:
+        args = signature[signature.index("(") + 1 : -1]
+    kinds: list[Any] = []
+    depth, start = 0, 0
+    parts: list[str] = []
+    for i, ch in enumerate(args):
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append(args[start:i].strip())
+            start = i + 1
+    parts.append(args[start:].strip())
+
+    def kind(text: str) -> Any:
+        if text.startswith("UniTuple("):
+            inner, n = text[len("UniTuple(") : -1].rsplit(",", 1)
+            return ("tuple", int(n), kind(inner.strip()))
+        if "[" in text:
+            name, dims = text.split("[", 1)
+            if not dims.endswith("::1]"):
+                raise ValueError(
+                    f"{signature}: only C-contiguous arrays are understood, not {text}"
+                )
+            return ("array", _ARRAY_DTYPES[name], dims.count(":") - 1)
+        if text == "boolean":
+            return ("scalar", "boolean")
+        if text in _SCALAR_TYPES:
+            return ("scalar", text)
+        raise ValueError(f"{signature}: argument type {text!r} is not understood")
+
+    kinds = [kind(p) for p in parts if p]
+    return kinds
+
+
+def _argument_error(name: str, i: int, value: Any, want: Any) -> TypeError:
+    return TypeError(
+        f"{name}: argument {i} is {type(value).__name__} "
+        f"{getattr(value, 'dtype', '')}{getattr(value, 'shape', '')}, the compiled signature wants {want}"
+    )
+
+
+def _check(name: str, i: int, value: Any, want: Any) -> None:
+    if want[0] == "array":
+        _, dtype, ndim = want
+        if not (
+            isinstance(value, np.ndarray)
+            and value.dtype == dtype
+            and value.ndim == ndim
+            and value.flags.c_contiguous
+            and value.flags.writeable
+        ):
+            raise _argument_error(
+                name,
+                i,
+                value,
+                f"a writable C-contiguous {np.dtype(dtype)} array of {ndim} dimension(s)",
+            )
+    elif want[0] == "tuple":
+        if not (isinstance(value, tuple) and len(value) == want[1]):
+            raise _argument_error(name, i, value, f"a tuple of {want[1]}")
+        for v in value:
+            _check(name, i, v, want[2])
+    elif want[1] == "boolean":
+        if not isinstance(value, bool | np.bool_):
+            raise _argument_error(name, i, value, "a bool")
+    elif not isinstance(value, _SCALAR_TYPES[want[1]]) or isinstance(value, bool | np.bool_):
+        raise _argument_error(name, i, value, want[1])
+
+
+def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str) -> Any:
+    """``native`` behind a check that every argument has the signature's exact type.
+
+    numba's dispatcher refuses an argument of another type; the extension
+    module's entry point would reinterpret it (a strided array read as a
+    contiguous one), so the check is done here, a microsecond a call.
+    """
+    kinds = _argument_kinds(signature)
+    name = fn.__name__
+
+    def call(*args: Any) -> Any:
+        if len(args) != len(kinds):
+            raise TypeError(f"{name} takes {len(kinds)} arguments, {len(args)} given")
+        for i, (value, want) in enumerate(zip(args, kinds, strict=True)):
+            _check(name, i, value, want)
+        return native(*args)
+
+    call.__name__ = name
+    call.__doc__ = fn.__doc__
+    call.__wrapped__ = fn  # type: ignore[attr-defined]
+    return call
 
 
 #: what :func:`elementwise` takes as one point, besides a 0-d array
@@ -93,17 +346,12 @@ def elementwise(eq: Callable[..., Any], *args: Any, outputs: int = 1) -> Any:
             return np.asarray(float(eq(*(float(a) for a in args))))
         return tuple(np.asarray(v) for v in eq(*(float(a) for a in args)))
     arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in args))
-    shape = arrays[0].shape if arrays else ()
-    flat = [a.ravel() for a in arrays]
-    n = flat[0].size if flat else 1
+    shape = arrays[0].shape
+    points = zip(*(a.ravel().tolist() for a in arrays), strict=True)  # Python floats
     if outputs == 1:
-        out = np.empty(n)
-        for i in range(n):
-            out[i] = eq(*(float(a[i]) for a in flat))
-        return out.reshape(shape)
+        return np.array([eq(*x) for x in points], dtype=float).reshape(shape)
     cols: list[list[Any]] = [[] for _ in range(outputs)]
-    for i in range(n):
-        values = eq(*(float(a[i]) for a in flat))
-        for c, v in zip(cols, values, strict=True):
+    for x in points:
+        for c, v in zip(cols, eq(*x), strict=True):
             c.append(v)
     return tuple(np.asarray(c).reshape(shape) for c in cols)

@@ -17,25 +17,16 @@ holds the behaviour.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
 from numba.core import caching
 
+from evsim.physics.equation import source_digest
+
 #: numba's cache implementation base (CacheImpl since 0.59, _CacheImpl before)
 _IMPL = getattr(caching, "CacheImpl", None) or caching._CacheImpl
-_PACKAGE = Path(__file__).resolve().parents[1]
-_KERNEL = (_PACKAGE / "sim" / "kernel.py").resolve()
-
-
-def dependency_digest() -> str:
-    """SHA-256 over the sources the compiled kernel inlines: physics/*.py and constants.py."""
-    h = hashlib.sha256()
-    for path in [*sorted((_PACKAGE / "physics").glob("*.py")), _PACKAGE / "constants.py"]:
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
+_KERNEL = (Path(__file__).resolve().parents[1] / "sim" / "kernel.py").resolve()
 
 
 class _KernelLocator(caching._CacheLocator):  # type: ignore[misc]
@@ -73,7 +64,7 @@ class _KernelLocator(caching._CacheLocator):  # type: ignore[misc]
 
 def install() -> None:
     """Put the kernel's locator first (once per process), with the current digest."""
-    _KernelLocator._digest = dependency_digest()
+    _KernelLocator._digest = source_digest()
     classes = _IMPL._locator_classes
     if _KernelLocator not in classes:
         classes.insert(0, _KernelLocator)

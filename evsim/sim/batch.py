@@ -90,6 +90,7 @@ from numpy.typing import NDArray
 from evsim.constants import RPM_TO_RADPS
 from evsim.errors import InputError, did_you_mean
 from evsim.model.components import Battery, Chassis, Gearbox, Motor, Regen, Tyres, Vehicle
+from evsim.physics.equation import MODE
 from evsim.sim.engine import (
     ENERGY_KINDS,
     RunResult,
@@ -587,11 +588,20 @@ def kernel_threads() -> int:
     numba's own setting (default: the machine's cores), read from its
     configuration without starting numba's threading layer; 1 where numba
     runs as plain Python (``NUMBA_DISABLE_JIT=1``: the GIL would serialise them).
+    On the ahead-of-time module (whose passes release the GIL the same way) the
+    same variable is read here, with numba's default, so numba is not imported.
     """
-    from numba import config
-
-    if config.DISABLE_JIT:
+    if MODE == "python":
         return 1
+    if MODE == "aot":
+        text = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        try:
+            return max(1, int(text)) if text else max(1, cores or 1)
+        except ValueError:
+            return max(1, cores or 1)
+    from numba import config  # lazy: numba's configuration, imported where it runs the kernel
+
     return max(1, int(config.NUMBA_NUM_THREADS))
 
 

@@ -10,14 +10,16 @@ for many variants. A drive cycle of a thousand steps costs tens of
 microseconds. No other code evaluates the model: what tests compare it with
 are hand calculations, the paper's values, closed forms and invariants.
 
-numba compiles these functions when this module is first imported and caches
+The functions are compiled one of two ways (:mod:`evsim.physics.equation`):
+an installed evsim loads them from the extension module the wheel build
+compiled ahead of time (:mod:`evsim.sim.aot`), without importing numba; a
+checkout has numba compile them when this module is first imported, caching
 the machine code next to it (``__pycache__``; numba's user cache where that
-is not writable): the first import after an install or an edit takes a few
-seconds, later processes well under a second (numba's own start-up, most of
-it). Array copies are written as loops: numba's slice assignment compiles a
-formatted error message, which cost seconds of compilation.
-``NUMBA_DISABLE_JIT=1`` runs the same functions as plain Python (slowly), for
-debugging.
+is not writable): the first import after an edit takes a few seconds, later
+processes about a second (numba's own start-up, most of it). Array copies are
+written as loops: numba's slice assignment compiles a formatted error
+message, which cost seconds of compilation. ``NUMBA_DISABLE_JIT=1`` runs the
+same functions as plain Python (slowly), for debugging.
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit, types
 from numpy.typing import NDArray
 
 from evsim.model.components import Vehicle
@@ -37,12 +38,16 @@ from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
 from evsim.physics import tables
-from evsim.sim import _cache
+from evsim.physics.equation import MODE, compiled
 
 Array = NDArray[np.float64]
 
-# the cache of the functions below depends on the equations they inline (see evsim.sim._cache)
-_cache.install()
+if MODE == "jit":
+    # numba's cache of the functions below depends on the equations they inline (see
+    # evsim.sim._cache); imported only here: on the ahead-of-time module numba is never imported
+    from evsim.sim import _cache
+
+    _cache.install()
 
 #: Float columns of the kernel, in the order of the rows of its output (names as step_kernel's).
 FLOAT_COLUMNS = (
@@ -398,25 +403,46 @@ def run_kernel(
 # Explicit signatures: compiled (or loaded from the cache) when this module is imported, and
 # never again for other argument types (a read-only or strided array is an error, not a
 # silent second compilation); the engine passes plain arrays (engine._plain).
-_F1 = types.float64[::1]
-_F2 = types.float64[:, ::1]
-_B1 = types.boolean[::1]
-_B2 = types.boolean[:, ::1]
-_I8 = types.int8[::1]
-_I64 = types.int64[::1]
-_T1 = types.UniTuple(_F1, 6)
-_T2 = types.UniTuple(_F2, 2)
+# (numba's type names, as strings: the ahead-of-time module's processes never import numba)
+_F1 = "float64[::1]"
+_F2 = "float64[:, ::1]"
+_B1 = "boolean[::1]"
+_B2 = "boolean[:, ::1]"
+_I8 = "int8[::1]"
+_I64 = "int64[::1]"
+_T1 = f"UniTuple({_F1}, 6)"
+_T2 = f"UniTuple({_F2}, 2)"
+_F = "float64"
+_BOOL = "boolean"
+_INT = "int64"
 
 
-_F = types.float64
+def _sig(result: tuple[str, ...], *args: str) -> str:
+    """A numba signature string: ``Tuple((result...))(args...)``."""
+    return f"Tuple(({', '.join(result)}))({', '.join(args)})"
 
 
-@njit(
-    types.Tuple((_F2, _B2, _I8))(
-        _F1, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F2, _F, _F, _F, types.boolean, _F
+@compiled(
+    _sig(
+        (_F2, _B2, _I8),
+        _F1,
+        _F1,
+        _F1,
+        _F2,
+        _F2,
+        _T1,
+        _T2,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F2,
+        _F,
+        _F,
+        _F,
+        _BOOL,
+        _F,
     ),
-    cache=True,
-    error_model="numpy",
 )
 def kernel(
     p: Array,
@@ -731,7 +757,7 @@ def kernel(
     return out, flags, mode
 
 
-@njit(cache=True, error_model="numpy")
+@compiled()
 def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     """Step ``i``'s rows of :func:`accumulate` into ``e`` [J, m, C] (see there)."""
     h = f[_DT, i]
@@ -758,10 +784,8 @@ def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     e[CUM_CHARGE] = f[_CUR, i] * h
 
 
-@njit(
-    types.Tuple((_F2, _F1))(_F2, _F1, _F1, _F1, types.float64, types.float64),
-    cache=True,
-    error_model="numpy",
+@compiled(
+    _sig((_F2, _F1), _F2, _F1, _F1, _F1, _F, _F),
 )
 def accumulate(
     f: Array, vt0: Array, vt1: Array, offsets: Array, soc0: float, capacity_c: float
@@ -802,7 +826,7 @@ EV_START = tuple(range(1, N_FLAG))
 EV_END = tuple(range(N_FLAG, 2 * N_FLAG - 1))
 
 
-@njit(cache=True, error_model="numpy")
+@compiled()
 def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
     """``np.interp(x, xp, fp)`` for ``xp[0] <= x <= xp[-1]``, searching from interval ``j``.
 
@@ -825,8 +849,9 @@ def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
     return y
 
 
-@njit(
-    types.Tuple((_F2, _I64, _I64))(
+@compiled(
+    _sig(
+        (_F2, _I64, _I64),
         _F2,
         _B2,
         _I8,
@@ -835,18 +860,16 @@ def _interp(x: float, xp: Array, fp: Array, j: int) -> float:
         _F1,
         _F1,
         _F1,
-        types.float64,
-        types.float64,
-        types.float64,
+        _F,
+        _F,
+        _F,
         _F1,
         _F1,
-        types.int64,
+        _INT,
         _B1,
-        types.float64,
-        types.boolean,
+        _F,
+        _BOOL,
     ),
-    cache=True,
-    error_model="numpy",
 )
 def segment_events(
     f: Array,
@@ -1011,11 +1034,12 @@ N_CELL_ENERGY = CUM_TRACTION + 1
 N_CELL = N_CELL_ENERGY + N_FLAG
 
 
-_F3 = types.float64[:, :, ::1]
+_F3 = "float64[:, :, ::1]"
 
 
-@njit(
-    types.Tuple((_F2, _F2, _F3))(
+@compiled(
+    _sig(
+        (_F2, _F2, _F3),
         _F2,
         _F1,
         _F1,
@@ -1027,7 +1051,7 @@ _F3 = types.float64[:, :, ::1]
         _F1,
         _F1,
         _F1,
-        types.boolean,
+        _BOOL,
         _F1,
         _F1,
         _F1,
@@ -1035,12 +1059,10 @@ _F3 = types.float64[:, :, ::1]
         _I64,
         _F2,
         _F1,
-        types.boolean,
-        types.int64,
-        types.int64,
+        _BOOL,
+        _INT,
+        _INT,
     ),
-    cache=True,
-    error_model="numpy",
     nogil=True,
 )
 def lap_sums(
@@ -1159,10 +1181,24 @@ def lap_sums(
     return dq, sums, ck
 
 
-@njit(
-    types.Tuple((_F2, _B2))(_F2, _F1, _F1, _F2, _F2, _T1, _T2, _F1, _F1, _F1, _F1, _F1, _F1, _F1),
-    cache=True,
-    error_model="numpy",
+@compiled(
+    _sig(
+        (_F2, _B2),
+        _F2,
+        _F1,
+        _F1,
+        _F2,
+        _F2,
+        _T1,
+        _T2,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+        _F1,
+    ),
     nogil=True,
 )
 def variant_steps(
@@ -1222,10 +1258,8 @@ def variant_steps(
     return out, fl
 
 
-@njit(
-    types.Tuple((_I64, _B1))(_F2, _F1, _F1),
-    cache=True,
-    error_model="numpy",
+@compiled(
+    _sig((_I64, _B1), _F2, _F1, _F1),
 )
 def first_reaching(
     cum: Array, offset: Array, target: Array

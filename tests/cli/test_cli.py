@@ -31,7 +31,10 @@ def evsim(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
 
 def test_version_and_help(tmp_path: Path) -> None:
     r = evsim(tmp_path, "--version")
-    assert (r.returncode, r.stdout.strip()) == (0, f"evsim {__version__}")
+    version, kernel = r.stdout.strip().splitlines()
+    assert (r.returncode, version) == (0, f"evsim {__version__}")
+    # where the compiled code comes from: numba here (an editable checkout), the module in a wheel
+    assert kernel.startswith("compiled kernel: "), kernel
     r = evsim(tmp_path)  # no command: the help, exit 0
     assert r.returncode == 0
     assert "usage: evsim" in r.stdout
@@ -205,6 +208,7 @@ def test_no_writable_cache_for_the_compiled_kernel_is_one_clear_line(tmp_path: P
     a run fails with one line naming the setting that fixes it, exit 2, no outputs."""
     env = {k: v for k, v in os.environ.items() if k != "EVSIM_DEBUG"}
     env["NUMBA_CACHE_LOCATOR_CLASSES"] = "ZipCacheLocator"
+    env["EVSIM_JIT"] = "1"  # numba, not the ahead-of-time module, whatever this checkout has built
     r = subprocess.run(
         [sys.executable, "-m", "evsim", str(REPO / "scenarios" / "paper_e2o.toml"), "--out", "o"],
         cwd=tmp_path,
