@@ -139,15 +139,14 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
     if fast is None:  # something to report: the line-by-line reader names the row
         rows = _checked_rows(p, text)
         arr = np.array([r[1:] for r in rows])
+        linenos = np.array([r[0] for r in rows])
     else:
-        rows, arr = fast
-    return _assemble(p, raw, arr, rows)
+        linenos, arr = fast
+    return _assemble(p, raw, arr, linenos)
 
 
-def _fast_rows(
-    text: str,
-) -> tuple[list[tuple[int, float, float, float]], np.ndarray] | None:
-    """A well-formed map's rows and their values (n x 3) at C speed, or None where
+def _fast_rows(text: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """A well-formed map's line numbers and values (n x 3) at C speed, or None where
     :func:`_checked_rows` must look.
 
     A map is 16,000 rows; checking each cell in Python took 0.3 s of every
@@ -179,9 +178,7 @@ def _fast_rows(
     n, eta = values[:, 0], values[:, 2]
     if not (np.isfinite(values).all() and (n >= 0).all() and ((eta >= 0) & (eta <= 1)).all()):
         return None
-    linenos = [i for i, _ in body]
-    cols = (values[:, 0].tolist(), values[:, 1].tolist(), values[:, 2].tolist())
-    return list(zip(linenos, *cols, strict=True)), values
+    return np.array([i for i, _ in body]), values
 
 
 def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
@@ -257,18 +254,18 @@ def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
     return rows
 
 
-def _assemble(
-    p: Path, raw: bytes, arr: np.ndarray, rows: list[tuple[int, float, float, float]]
-) -> EfficiencyMap:
-    """The map from its checked rows: the motoring grid, and the mirrored recuperation one."""
-    motoring = arr[arr[:, 1] >= 0]
-    regen = arr[arr[:, 1] < 0]
-    eff, speeds, torques = _grid(p, motoring, rows)
+def _assemble(p: Path, raw: bytes, arr: np.ndarray, linenos: np.ndarray) -> EfficiencyMap:
+    """The map from its checked rows (``linenos``: each row's line in the file): the motoring
+    grid, and the mirrored recuperation one."""
+    up = arr[:, 1] >= 0
+    motoring = arr[up]
+    regen = arr[~up]
+    eff, speeds, torques = _grid(p, motoring, linenos[up])
     regen_eff = None
     if regen.size:
         mirrored = regen.copy()
         mirrored[:, 1] = -mirrored[:, 1]
-        regen_eff, s2, t2 = _grid(p, mirrored, rows)
+        regen_eff, s2, t2 = _grid(p, mirrored, linenos[~up])
         same = (
             s2.shape == speeds.shape
             and t2.shape == torques.shape
@@ -286,11 +283,17 @@ def _assemble(
     return EfficiencyMap(speeds, torques, eff, regen_eff, source=f"{p} (sha256 {digest[:12]})")
 
 
+def _sorted_unique(x: np.ndarray) -> np.ndarray:
+    """``np.unique(x)`` for a float array without NaN, without importing ``numpy.ma`` (15-60 ms a process)."""
+    s = np.sort(x)
+    return s[np.concatenate(([True], s[1:] != s[:-1]))] if s.size else s
+
+
 def _grid(
-    p: Path, pts: np.ndarray, rows: list[tuple[int, float, float, float]]
+    p: Path, pts: np.ndarray, linenos: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    speeds = np.unique(pts[:, 0])
-    torques = np.unique(pts[:, 1])
+    speeds = _sorted_unique(pts[:, 0])
+    torques = _sorted_unique(pts[:, 1])
     if speeds.size < 2 or torques.size < 2:
         raise MapError(
             f"grid is {speeds.size} speed(s) x {torques.size} torque(s)",
@@ -300,18 +303,21 @@ def _grid(
     i = np.searchsorted(speeds, pts[:, 0])
     j = np.searchsorted(torques, pts[:, 1])
     eff = np.full((speeds.size, torques.size), np.nan)
-    seen = np.zeros_like(eff, dtype=bool)
-    for k, (a, b) in enumerate(zip(i, j, strict=True)):
-        if seen[a, b]:
-            raise MapError(
-                "duplicate grid point",
-                file=p,
-                key=f"row {rows[k][0]}",
-                value=(float(pts[k, 0]), float(pts[k, 1])),
-                expected="each (speed, torque) once",
-            )
-        seen[a, b] = True
-        eff[a, b] = pts[k, 2]
+    cell = i * torques.size + j
+    counts = np.bincount(cell, minlength=eff.size)
+    if (counts > 1).any():  # the first row that repeats a point seen before it
+        order = np.argsort(cell, kind="stable")
+        repeat = order[1:][cell[order][1:] == cell[order][:-1]]
+        k = int(repeat.min())
+        raise MapError(
+            "duplicate grid point",
+            file=p,
+            key=f"row {int(linenos[k])}",
+            value=(float(pts[k, 0]), float(pts[k, 1])),
+            expected="each (speed, torque) once",
+        )
+    eff.flat[cell] = pts[:, 2]
+    seen = (counts == 1).reshape(eff.shape)
     if not seen.all():
         a, b = (int(x[0]) for x in np.nonzero(~seen))
         raise MapError(

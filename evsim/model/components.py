@@ -80,12 +80,14 @@ class EfficiencyMap:
         speeds, torques, motoring, recuperation = self._contiguous
         tab = recuperation if (regen and recuperation is not None) else motoring
         su, tu = self.uniform
-
-        def at(n: float, t: float) -> tuple[float, bool]:
-            return motor_physics.map_efficiency(speeds, torques, tab, su, tu, n, t)
-
-        eta, outside = elementwise(at, speed_rpm, torque_nm, outputs=2)
-        return eta.astype(float), outside.astype(bool)
+        n, t = np.broadcast_arrays(
+            np.asarray(speed_rpm, dtype=float), np.asarray(torque_nm, dtype=float)
+        )
+        # the compiled loop takes its own writable, contiguous copies of the points
+        eta, outside = motor_physics.map_efficiency_at(
+            speeds, torques, tab, int(su), int(tu), np.array(n.ravel()), np.array(t.ravel())
+        )
+        return eta.reshape(n.shape), outside.reshape(n.shape)
 
     @functools.cached_property
     def _contiguous(self) -> tuple[Array, Array, Array, Array | None]:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim.constants import RPM_TO_RADPS
-from evsim.physics.equation import equation
+from evsim.physics.equation import compiled, equation
 from evsim.physics.tables import axis_position
 
 Array = NDArray[np.float64]
@@ -34,6 +34,7 @@ __all__ = [
     "induction_drive_loss_w",
     "is_uniform",
     "map_efficiency",
+    "map_efficiency_at",
     "max_torque_nm",
     "nearest_map_efficiency",
 ]
@@ -84,6 +85,42 @@ def map_efficiency(
         efficiency[ix, iy + 1] * (1 - fx) + efficiency[ix + 1, iy + 1] * fx
     ) * fy
     return eta, ox or oy
+
+
+@compiled(
+    "Tuple((float64[::1], boolean[::1]))(float64[::1], float64[::1], float64[:, ::1], "
+    "int64, int64, float64[::1], float64[::1])"
+)
+def map_efficiency_at(
+    speed_grid_rpm: Array,
+    torque_grid_nm: Array,
+    efficiency: Array,
+    speed_mode: int,
+    torque_mode: int,
+    speed_rpm: Array,
+    torque_nm: Array,
+) -> tuple[Array, NDArray[np.bool_]]:
+    """:func:`map_efficiency` at each point ``(speed_rpm[k], torque_nm[k])``, in one compiled loop.
+
+    For Python's arrays (:meth:`evsim.model.components.EfficiencyMap.lookup`:
+    the vehicle reader's check of a map, the performance figures, the
+    recording's map view), where one call per point costs tens of microseconds.
+    The axis modes are :func:`map_efficiency`'s (1 evenly spaced, 0 any).
+    """
+    n = speed_rpm.size
+    eta = np.empty(n)
+    outside = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        eta[k], outside[k] = map_efficiency(
+            speed_grid_rpm,
+            torque_grid_nm,
+            efficiency,
+            speed_mode,
+            torque_mode,
+            speed_rpm[k],
+            torque_nm[k],
+        )
+    return eta, outside
 
 
 @equation

@@ -328,8 +328,9 @@ def test_the_fast_map_reader_reads_what_the_checked_one_reads(name):
     text = p.read_text(encoding="utf-8")
     fast = _fast_rows(text)
     assert fast is not None
-    rows, values = fast
-    assert rows == _checked_rows(p, text)
+    linenos, values = fast
+    rows = _checked_rows(p, text)
+    assert linenos.tolist() == [r[0] for r in rows]
     np.testing.assert_array_equal(values, np.array([r[1:] for r in rows]))
 
 
@@ -343,3 +344,20 @@ def test_the_fast_map_reader_leaves_every_fault_to_the_checked_one(bad):
     text = "# a comment with ü and _\nspeed_rpm,torque_nm,efficiency\n0,0,0.5\n" + bad + "\n"
     assert _fast_rows(text) is None
     assert _fast_rows(text.replace(bad, "10,5,0.9")) is not None
+
+
+def test_a_duplicate_point_names_its_own_row_with_recuperation_rows_before_it(tmp_path):
+    """The row named is the repeat's line in the file, also when negative-torque rows
+    (the recuperation map) come first and the motoring rows are a subset of the file."""
+    rows = [
+        "speed_rpm,torque_nm,efficiency",
+        *(f"{n},{t},0.8" for n in (0, 1000) for t in (-10, -5)),  # lines 2-5
+        *(f"{n},{t},0.9" for n in (0, 1000) for t in (5, 10)),  # lines 6-9
+        "1000,5,0.7",  # line 10: (1000, 5) again
+    ]
+    p = tmp_path / "dup.csv"
+    p.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(MapError, match="duplicate grid point") as e:
+        read_map_csv(p)
+    assert "row 10" in str(e.value)
+    assert "(1000.0, 5.0)" in str(e.value)
