@@ -15,6 +15,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from evsim.model.components import Vehicle
 from evsim.physics import battery as bat
@@ -26,23 +27,49 @@ from evsim.physics.equation import elementwise
 def tractive_force_max_n(
     veh: Vehicle, speed_mps: np.ndarray | float, auxiliary_w: float = 0.0
 ) -> np.ndarray:
-    """Largest wheel force the drive delivers at ``speed_mps`` [N] (0 past the motor's speed limit)."""
-    return elementwise(lambda v: _tractive_force_max(veh, v, auxiliary_w), speed_mps)
+    """Largest wheel force the drive delivers at ``speed_mps`` [N] (0 past the motor's speed limit).
+
+    The same steps as :func:`_tractive_force_max` at each speed, with the
+    motor's efficiency looked up for all the speeds in one compiled call.
+    """
+    n_m, t_max = elementwise(lambda v: _envelope(veh, v), speed_mps, outputs=2)
+    eta = _efficiency_at_envelope(veh, n_m, t_max)
+    return elementwise(lambda n, t, e: _tractive_from(veh, n, t, e, auxiliary_w), n_m, t_max, eta)
 
 
-def _tractive_force_max(veh: Vehicle, v: float, auxiliary_w: float) -> float:
+def _envelope(veh: Vehicle, v: float) -> tuple[float, float]:
+    """Motor speed [rpm] at road speed ``v`` [m/s] and the torque envelope there [N m]."""
+    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), veh.gearbox.ratio)
+    return n_m, float(veh.motor.max_torque_nm(n_m))
+
+
+def _efficiency_at_envelope(veh: Vehicle, n_m: ArrayLike, t_max: ArrayLike) -> np.ndarray:
+    """The motor's efficiency at full torque (only the battery limit needs it; NaN without one)."""
+    if veh.battery.resistance_ohm > 0:
+        return veh.motor.efficiency(n_m, t_max)[0]
+    return np.full(np.shape(n_m), np.nan)
+
+
+def _tractive_from(veh: Vehicle, n_m: float, t_max: float, eta: float, auxiliary_w: float) -> float:
+    """Wheel force [N] from the envelope's torque at ``n_m`` and the battery limit there.
+
+    The battery delivers at most ``U^2/(4R)`` (eq. 13) less the auxiliary load, through the
+    motor's efficiency ``eta`` at that point."""
     gb, ba = veh.gearbox, veh.battery
-    n_m = drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), gb.ratio)
-    t_max = float(veh.motor.max_torque_nm(n_m))
-    # battery limit: electrical input at most U^2/(4R) - aux, through the motor's efficiency there
     if ba.resistance_ohm > 0:
         p_el_max = bat.max_discharge_power_w(ba.open_circuit_voltage_v, ba.resistance_ohm)
         p_el_max -= auxiliary_w
-        eta = float(veh.motor.efficiency(n_m, t_max)[0])
         omega = drv.angular_speed_radps(n_m)
         t_batt = p_el_max * eta / omega if omega > 0 else math.inf
         t_max = min(t_max, t_batt)
     return drv.wheel_torque_from_motor_nm(t_max, gb.ratio, gb.efficiency) / veh.tyres.radius_m
+
+
+def _tractive_force_max(veh: Vehicle, v: float, auxiliary_w: float) -> float:
+    """:func:`tractive_force_max_n` at one speed (the integrators' and bisections' steps)."""
+    n_m, t_max = _envelope(veh, v)
+    eta = float(_efficiency_at_envelope(veh, n_m, t_max))
+    return _tractive_from(veh, n_m, t_max, eta, auxiliary_w)
 
 
 def _surplus(veh: Vehicle, v: float, slope_pct: float) -> float:
