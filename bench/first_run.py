@@ -9,21 +9,21 @@ Benchmark only; evsim never imports this. The steps, each timed on the wall cloc
 1. ``git clone -q`` of this repository's committed HEAD (uncommitted edits are not in it)
    into a scratch folder, and a fresh venv made by this Python (``python -m venv``).
 2. ``pip install .`` in the clone: the README's one command, a standard wheel built with
-   ``hatch_build.py``'s hook (which compiles evsim's numba code and ships the cache). Run
-   with ``-v`` so the hook's own line is kept; the installed RECORD is counted for the
-   numba cache files the wheel carried.
+   ``hatch_build.py``'s hook (which compiles evsim's kernel ahead of time into
+   ``evsim/_compiled``, or, should that fail, ships numba's cache). Run with ``-v`` so
+   the hook's own line is kept; the installed RECORD is read for what the wheel carried.
 3. In an empty folder: the first ``evsim check``, the first ``evsim paper_e2o`` (every
    artefact: results.json, Parquet series, Rerun recording, HTML and PDF reports), then a
    second ``evsim check`` and ``evsim paper_e2o`` (the latter in another empty folder, so
    it writes everything again instead of refusing to overwrite). Peak RSS is the child's
    own (``os.wait4``).
 4. A later process: the venv's ``python`` runs a tiny script that stamps
-   ``time.perf_counter()`` after ``import numba``, after importing evsim's engine, before
-   and after the first ``evsim.simulate`` on a one-step trace (which loads the kernels'
-   cached machine code), and after a second call. On Linux ``perf_counter`` is the
-   system-wide monotonic clock, so the stamps are read against the parent's stamp taken
-   just before it starts the process: "start to first kernel return" includes the
-   interpreter's own start-up.
+   ``time.perf_counter()`` after ``import numpy``, after importing evsim's engine, before
+   and after the first ``evsim.simulate`` on a one-step trace, and after a second call;
+   it reports where the compiled code came from and whether numba was imported. On
+   Linux ``perf_counter`` is the system-wide monotonic clock, so the stamps are read
+   against the parent's stamp taken just before it starts the process: "start to first
+   kernel return" includes the interpreter's own start-up.
 
 The child environment drops ``NUMBA_*``, ``PYTHONPATH`` and ``VIRTUAL_ENV`` so that
 nothing of the caller's setup (a cache folder, a disabled JIT) leaks in.
@@ -52,9 +52,8 @@ TARGET_LATER_START_S = 0.3
 _LATER_PROCESS = """
 import time
 t_start = time.perf_counter()
-import numba
-t_numba = time.perf_counter()
 import numpy as np
+t_numpy = time.perf_counter()
 import evsim
 from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 t_evsim = time.perf_counter()
@@ -67,9 +66,11 @@ t_first = time.perf_counter()
 evsim.simulate(veh, tr, st)
 t_second = time.perf_counter()
 assert r.n_steps == 1, r.n_steps
-import json
-print("@@STAMPS@@" + json.dumps({"start": t_start, "numba": t_numba, "evsim": t_evsim,
-      "before": t_before, "first": t_first, "second": t_second}))
+import json, sys
+from evsim.physics import equation
+print("@@STAMPS@@" + json.dumps({"start": t_start, "numpy": t_numpy, "evsim": t_evsim,
+      "before": t_before, "first": t_first, "second": t_second, "mode": equation.MODE,
+      "numba_imported": "numba" in sys.modules}))
 """
 
 
@@ -112,11 +113,13 @@ def later_process(py: Path, cwd: Path, env: dict[str, str]) -> dict[str, float]:
     return {
         "start_to_first_kernel_s": s["first"] - t0,
         "interpreter_s": s["start"] - t0,
-        "import_numba_s": s["numba"] - s["start"],
-        "import_evsim_s": s["evsim"] - s["numba"],
+        "import_numpy_s": s["numpy"] - s["start"],
+        "import_evsim_s": s["evsim"] - s["numpy"],
         "vehicle_s": s["before"] - s["evsim"],
         "first_simulate_s": s["first"] - s["before"],
         "second_simulate_s": s["second"] - s["first"],
+        "mode": s["mode"],
+        "numba_imported": s["numba_imported"],
     }
 
 
@@ -149,7 +152,9 @@ def first_run(keep: bool = False, log=print) -> dict[str, Any]:
         lines = pip["output"].splitlines()
         hook = [ln.strip() for ln in lines if "evsim build" in ln]
         out["build_hook"] = hook
-        failed = next((i for i, ln in enumerate(lines) if "code failed" in ln), None)
+        failed = next(
+            (i for i, ln in enumerate(lines) if "code failed" in ln or "time failed" in ln), None
+        )
         if failed is not None:  # what the hook printed of its failed session (its tail)
             out["build_hook_failure"] = "\n".join(lines[failed : failed + 60])
             log("   the build hook's failure:\n" + out["build_hook_failure"])
@@ -157,10 +162,13 @@ def first_run(keep: bool = False, log=print) -> dict[str, Any]:
             f"   pip install . {pip['wall_s']:.1f} s; the build hook said: {' | '.join(hook) or '(nothing)'}"
         )
         record = next((venv / "lib").glob("python*/site-packages/evsim-*.dist-info/RECORD"))
-        out["shipped_cache_files"] = sum(
-            ln.split(",")[0].endswith((".nbi", ".nbc")) for ln in record.read_text().splitlines()
+        shipped = [ln.split(",")[0] for ln in record.read_text().splitlines()]
+        out["shipped_cache_files"] = sum(f.endswith((".nbi", ".nbc")) for f in shipped)
+        out["shipped_module"] = [f for f in shipped if f.startswith("evsim/_compiled")]
+        log(
+            f"   the installed wheel carries {out['shipped_cache_files']} numba cache files and "
+            f"{', '.join(out['shipped_module']) or 'no ahead-of-time module'}"
         )
-        log(f"   the installed wheel carries {out['shipped_cache_files']} numba cache files")
         evsim = str(venv / "bin" / "evsim")
         for label, argv, folder in (
             ("first_check", ["check"], "work1"),
@@ -198,10 +206,11 @@ def print_first_run(fr: dict[str, Any]) -> None:
     starts = ", ".join(f"{d['start_to_first_kernel_s']:.2f}" for d in fr["later_process"])
     print(
         f"   later process (venv python, 3 processes: {starts} s; the fastest itemised): "
-        f"interpreter {lp['interpreter_s']:.3f} s, import numba {lp['import_numba_s']:.3f} s, "
+        f"interpreter {lp['interpreter_s']:.3f} s, import numpy {lp['import_numpy_s']:.3f} s, "
         f"import evsim's engine {lp['import_evsim_s']:.3f} s, bundled vehicle {lp['vehicle_s']:.3f} s, "
-        f"first simulate (loads the cached kernels) {lp['first_simulate_s']:.3f} s, "
-        f"second {lp['second_simulate_s'] * 1e3:.2f} ms"
+        f"first simulate {lp['first_simulate_s']:.3f} s, "
+        f"second {lp['second_simulate_s'] * 1e3:.2f} ms; compiled code: {lp['mode']}"
+        f"{', numba imported' if lp['numba_imported'] else ', numba never imported'}"
     )
     print(f"   the first paper run wrote {fr['first_paper']['files']} files")
 

@@ -284,12 +284,34 @@ print(json.dumps({{"recording_s": rec, "figures_s": html["figures"], "html_s": h
     return json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
 
 
+def ensure_ahead_of_time() -> None:
+    """Measure what an install runs: build this tree's ahead-of-time module as ``pip install .``
+    does (hatch_build.py), unless it has a current one (an editable checkout has none)."""
+    probe = "from evsim.physics import equation as e; print(e.MODE)"
+    env = {k: v for k, v in os.environ.items() if k not in ("EVSIM_JIT", "NUMBA_DISABLE_JIT")}
+    mode = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    if mode == "aot":
+        return
+    t = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "evsim.sim.aot"], cwd=ROOT, env={**env, "EVSIM_JIT": "1"}, check=True
+    )
+    print(
+        f"   (built the ahead-of-time module as pip install . does: {time.perf_counter() - t:.0f} s)"
+    )
+
+
 def compiled_startup() -> dict[str, float]:
-    """A fresh process's cost of the compiled kernel: importing numba and loading the cached code."""
+    """A fresh process's cost of the compiled kernel: numpy, then the kernel module (the
+    ahead-of-time module, or numba and its cache), and where the code came from."""
     code = (
-        "import time,json;t=time.perf_counter();import numba;t1=time.perf_counter();"
+        "import time,json,sys;t=time.perf_counter();import numpy;t1=time.perf_counter();"
         "import evsim.sim.kernel;t2=time.perf_counter();"
-        "print(json.dumps({'numba_s':t1-t,'load_s':t2-t1}))"
+        "from evsim.physics import equation as e;"
+        "print(json.dumps({'numpy_s':t1-t,'load_s':t2-t1,'mode':e.MODE,"
+        "'why':e.COMPILED_CODE,'numba':'numba' in sys.modules}))"
     )
     _wall, rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
     d = json.loads(next(ln for ln in out.splitlines() if ln.startswith("{")))
@@ -496,6 +518,10 @@ def main() -> int:
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(BENCH))
+    # every child process imports this tree's evsim, whatever the venv has installed
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p
+    )
     repeats = 5 if a.quick else 30
     print(
         f"evsim benchmark on {platform.node()}: {os.cpu_count()} cores, Python {platform.python_version()}, "
@@ -534,11 +560,13 @@ def first_run_section(figures: dict[str, object]) -> None:
 
 def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -> int:
     """Sections 0-7 (issue 8's figures and issue 15's items 2-4); ``figures`` gains the targets'."""
+    ensure_ahead_of_time()
     cs = compiled_startup()  # also compiles and caches the kernel if nothing is cached yet
     cs = compiled_startup()
     print(
         "0. compiled kernel start-up, once per process (not in the figures below): "
-        f"import numba {cs['numba_s']:.2f} s, load the cached machine code {cs['load_s']:.2f} s, "
+        f"import numpy {cs['numpy_s']:.2f} s, the kernel {cs['load_s']:.2f} s "
+        f"({cs['why']}; numba {'imported' if cs['numba'] else 'never imported'}), "
         f"{cs['peak_rss_mb']:.0f} MB\n"
     )
     print("1. one run, full time series kept (e2o, median)")
