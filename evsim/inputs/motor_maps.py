@@ -13,7 +13,11 @@ serves both directions (Bhatt 2016's choice).
 from __future__ import annotations
 
 import hashlib
+import io
 import math
+import re
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -135,50 +139,66 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
     except UnicodeDecodeError as e:
         raise MapError(f"not UTF-8 text (byte {e.start})", file=p, expected="a text CSV") from None
     text = text.removeprefix("\ufeff")  # a byte-order mark, as spreadsheets save UTF-8 CSV
-    fast = _fast_rows(text)
-    if fast is None:  # something to report: the line-by-line reader names the row
+    values = _fast_rows(text)
+    if values is None:  # something to report: the line-by-line reader names the row
         rows = _checked_rows(p, text)
         arr = np.array([r[1:] for r in rows])
-        linenos = np.array([r[0] for r in rows])
-    else:
-        linenos, arr = fast
-    return _assemble(p, raw, arr, linenos)
+        return _assemble(p, raw, arr, lambda: np.array([r[0] for r in rows]))
+    return _assemble(p, raw, values, lambda: _data_lines(text))
 
 
-def _fast_rows(text: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """A well-formed map's line numbers and values (n x 3) at C speed, or None where
+#: a whole-line comment (the checked reader's ``line.strip().startswith("#")``)
+_COMMENT_LINE = re.compile(r"(?m)^[ \t]*#[^\n]*")
+#: the first line with something on it
+_FIRST_LINE = re.compile(r"(?m)^[ \t]*\S[^\n]*")
+#: line breaks of str.splitlines() that numpy's reader does not split at
+_OTHER_BREAKS = re.compile(r"[\x0b\x0c\x1c\x1d\x1e]|\r(?!\n)")
+
+
+def _fast_rows(text: str) -> np.ndarray | None:
+    """A well-formed map's values (n x 3), read by numpy's C reader, or None where
     :func:`_checked_rows` must look.
 
     A map is 16,000 rows; checking each cell in Python took 0.3 s of every
-    process that loads the bundled e2o (issue 15). Here the whole text is
-    checked at once (ASCII, no ``_`` that ``float`` would read; comments may hold
-    anything), each data line
-    must have three fields, and the values are checked as arrays (finite,
-    speed >= 0, 0 <= eta <= 1). Any doubt returns None, and the row-by-row reader
-    runs instead to name the row and the value: the same map or the same error.
+    process that loads the bundled e2o, and splitting it into Python floats
+    still 30-60 ms (issue 15). Here the whole-line comments are blanked (they may
+    hold anything), the rest must be ASCII without ``_``, ``#`` or a line break
+    numpy does not know (``float`` reads "1_0", "١٢" and "１２"; the checked
+    reader takes ``#`` only as a whole line), the header must be evsim's,
+    :func:`numpy.loadtxt` must read three fields on every line, and the values
+    are checked as arrays (finite, speed >= 0, 0 <= eta <= 1). Any doubt
+    returns None, and the row-by-row reader runs instead to name the row and
+    the value: the same map or the same error.
     """
-    lines = [
-        (i, s)
-        for i, line in enumerate(text.splitlines(), start=1)
-        if (s := line.strip()) and not s.startswith("#")
-    ]
-    if len(lines) < 2 or tuple(c.strip() for c in lines[0][1].split(",")) != HEADER:
+    body = _COMMENT_LINE.sub("", text)
+    header = _FIRST_LINE.search(body)
+    if header is None or tuple(c.strip() for c in header.group(0).split(",")) != HEADER:
         return None
-    body = lines[1:]
-    joined = ",".join(s for _, s in body)
-    if not joined.isascii() or "_" in joined:  # float() reads "1_0", "١٢" and "１２"
-        return None
-    cells = joined.split(",")
-    if len(cells) != 3 * len(body):
+    data = body[header.end() :]
+    if not data.isascii() or "_" in data or "#" in data or _OTHER_BREAKS.search(text):
         return None
     try:
-        values = np.array([float(c) for c in cells]).reshape(-1, 3)
-    except ValueError:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "input contained no data" is a doubt too
+            values = np.loadtxt(io.StringIO(data), delimiter=",", dtype=float, ndmin=2)
+    except (ValueError, UserWarning):
+        return None
+    if values.shape[0] < 1 or values.shape[1] != 3:
         return None
     n, eta = values[:, 0], values[:, 2]
     if not (np.isfinite(values).all() and (n >= 0).all() and ((eta >= 0) & (eta <= 1)).all()):
         return None
-    return np.array([i for i, _ in body]), values
+    return values
+
+
+def _data_lines(text: str) -> np.ndarray:
+    """The line numbers of a map's grid rows (for messages: only an error needs them)."""
+    lines = [
+        i
+        for i, line in enumerate(text.splitlines(), start=1)
+        if (s := line.strip()) and not s.startswith("#")
+    ]
+    return np.array(lines[1:])
 
 
 def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
@@ -254,18 +274,20 @@ def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
     return rows
 
 
-def _assemble(p: Path, raw: bytes, arr: np.ndarray, linenos: np.ndarray) -> EfficiencyMap:
-    """The map from its checked rows (``linenos``: each row's line in the file): the motoring
-    grid, and the mirrored recuperation one."""
+def _assemble(
+    p: Path, raw: bytes, arr: np.ndarray, linenos: Callable[[], np.ndarray]
+) -> EfficiencyMap:
+    """The map from its checked rows (``linenos()``: each row's line in the file, asked for
+    only to name one in an error): the motoring grid, and the mirrored recuperation one."""
     up = arr[:, 1] >= 0
     motoring = arr[up]
     regen = arr[~up]
-    eff, speeds, torques = _grid(p, motoring, linenos[up])
+    eff, speeds, torques = _grid(p, motoring, lambda k: int(linenos()[np.flatnonzero(up)[k]]))
     regen_eff = None
     if regen.size:
         mirrored = regen.copy()
         mirrored[:, 1] = -mirrored[:, 1]
-        regen_eff, s2, t2 = _grid(p, mirrored, linenos[~up])
+        regen_eff, s2, t2 = _grid(p, mirrored, lambda k: int(linenos()[np.flatnonzero(~up)[k]]))
         same = (
             s2.shape == speeds.shape
             and t2.shape == torques.shape
@@ -290,8 +312,10 @@ def _sorted_unique(x: np.ndarray) -> np.ndarray:
 
 
 def _grid(
-    p: Path, pts: np.ndarray, linenos: np.ndarray
+    p: Path, pts: np.ndarray, line_of: Callable[[int], int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The efficiency table of the points ``pts`` (speed, torque, eta), their axes;
+    ``line_of(k)``: the file's line of point ``k``."""
     speeds = _sorted_unique(pts[:, 0])
     torques = _sorted_unique(pts[:, 1])
     if speeds.size < 2 or torques.size < 2:
@@ -312,7 +336,7 @@ def _grid(
         raise MapError(
             "duplicate grid point",
             file=p,
-            key=f"row {int(linenos[k])}",
+            key=f"row {line_of(k)}",
             value=(float(pts[k, 0]), float(pts[k, 1])),
             expected="each (speed, torque) once",
         )

@@ -321,21 +321,36 @@ def test_uniform_axes_are_found_once_and_give_the_searched_result(e2o):
 @pytest.mark.parametrize("name", ["e2o_asm", "bmw_i3_psm"])
 def test_the_fast_map_reader_reads_what_the_checked_one_reads(name):
     """The array reader (issue 15) and the row-by-row one agree on every bundled map, row for row."""
-    from evsim.inputs.motor_maps import _checked_rows, _fast_rows
+    from evsim.inputs.motor_maps import _checked_rows, _data_lines, _fast_rows
     from evsim.resources import data_dir
 
     p = data_dir("motors") / f"{name}.csv"
     text = p.read_text(encoding="utf-8")
-    fast = _fast_rows(text)
-    assert fast is not None
-    linenos, values = fast
+    values = _fast_rows(text)
+    assert values is not None
     rows = _checked_rows(p, text)
-    assert linenos.tolist() == [r[0] for r in rows]
+    assert _data_lines(text).tolist() == [r[0] for r in rows]
     np.testing.assert_array_equal(values, np.array([r[1:] for r in rows]))
+    crlf = text.replace("\n", "\r\n")  # as a spreadsheet on Windows saves it
+    np.testing.assert_array_equal(_fast_rows(crlf), values)
 
 
 @pytest.mark.parametrize(
-    "bad", ["1_0,5,0.9", "١,5,0.9", "10,5", "10,5,nan", "-1,5,0.9", "10,5,1.2", "10,x,0.9"]
+    "bad",
+    [
+        "1_0,5,0.9",
+        "١,5,0.9",
+        "10,5",
+        "10,5,nan",
+        "-1,5,0.9",
+        "10,5,1.2",
+        "10,x,0.9",
+        "10,5,0.9 # a comment after the data",
+        "10,5,0.9\x0c",  # a form feed: a line break to str.splitlines, not to numpy
+        "10,5,0.9\r20,5,0.9",  # a lone carriage return: the same
+        "10,5,0.9,1",
+        "10,,0.9",
+    ],
 )
 def test_the_fast_map_reader_leaves_every_fault_to_the_checked_one(bad):
     """Any row the checked reader would refuse makes the fast one step aside (None)."""
