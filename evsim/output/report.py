@@ -34,6 +34,7 @@ do not get it, and their reports stay byte for byte as they were.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import platform
@@ -212,11 +213,36 @@ def _typst_finalize(value: object) -> str:
 
 
 @functools.cache
+def _template_cache(directory: str | None = None) -> jinja2.BytecodeCache | None:
+    """jinja2's cache of compiled templates, in ``directory`` (default: jinja2's per-user
+    temporary folder).
+
+    Compiling the two report templates to Python took 0.4-0.8 s of every run
+    (issue 15); jinja2 keys each cached template on its source's checksum and
+    the Python version, so an edited template is compiled again. The cache is
+    only a cache: a folder jinja2 deems unsafe, or one that cannot be written,
+    means compiling as before, never a failed report.
+    """
+    import jinja2
+
+    class _Cache(jinja2.FileSystemBytecodeCache):
+        def dump_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+            with contextlib.suppress(OSError):
+                super().dump_bytecode(bucket)
+
+    try:
+        return _Cache(directory)
+    except (OSError, RuntimeError):  # RuntimeError: jinja2 finds no safe folder
+        return None
+
+
+@functools.cache
 def html_environment() -> jinja2.Environment:
     import jinja2
 
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(TEMPLATES),
+        bytecode_cache=_template_cache(),
         autoescape=True,
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
@@ -254,6 +280,7 @@ def typst_environment() -> jinja2.Environment:
 
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(TEMPLATES),
+        bytecode_cache=_template_cache(),
         autoescape=False,
         finalize=_typst_finalize,
         undefined=jinja2.StrictUndefined,

@@ -504,3 +504,28 @@ def test_a_result_with_little_in_it_renders(paper_result, tmp_path) -> None:  # 
     assert f"{quiet.result.range_km['80']:.2f}" in text
     pdf = pdf_text(tmp_path / "r.pdf")
     assert f"{quiet.result.range_km['80']:.2f}" in pdf
+
+
+def test_compiled_templates_are_cached_and_a_cache_that_cannot_be_written_is_no_failure(
+    tmp_path: Path,
+) -> None:
+    """jinja2's bytecode cache (0.3-0.8 s a run, issue 15): a template compiled once is
+    loaded from the cache; a cache folder that cannot be written costs only the compile."""
+    import jinja2
+
+    from evsim.output import report
+
+    def render(cache: jinja2.BytecodeCache | None) -> str:
+        env = jinja2.Environment(
+            loader=jinja2.FileSystemLoader(report.TEMPLATES), bytecode_cache=cache
+        )
+        return env.get_template("report.typ.j2").filename or ""
+
+    good = report._template_cache(str(tmp_path))
+    assert good is not None
+    assert render(good).endswith("report.typ.j2")
+    assert len(list(tmp_path.glob("__jinja2_*.cache"))) == 1  # written once compiled
+    missing = report._template_cache(str(tmp_path / "no" / "such" / "folder"))
+    assert missing is not None
+    assert render(missing).endswith("report.typ.j2")  # compiled anyway, nothing raised
+    assert report.html_environment().bytecode_cache is report._template_cache()
