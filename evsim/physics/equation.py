@@ -69,6 +69,24 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
+def cpu_flags() -> set[str]:
+    """This CPU's instruction-set features as Linux lists them (``/proc/cpuinfo``); empty elsewhere.
+
+    The ahead-of-time module is compiled for the CPU of the machine that builds
+    it (on Linux; generic code elsewhere), and its manifest lists that CPU's
+    features: a module carried to a CPU without one of them would stop at an
+    illegal instruction, so it is not used there.
+    """
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
 def _flag(name: str) -> bool:
     return os.environ.get(name, "").strip() not in ("", "0")
 
@@ -91,6 +109,12 @@ def _load_aot() -> tuple[Any, str]:
         return (
             None,
             "the ahead-of-time module is older than the sources: numba compiles just in time",
+        )
+    missing = sorted(set(manifest.get("cpu_flags") or ()) - cpu_flags())
+    if missing:  # built for the CPU of the machine that built it, not this one
+        return None, (
+            "the ahead-of-time module was built for a CPU with features this one lacks "
+            f"({', '.join(missing[:6])}): numba compiles just in time"
         )
     try:
         module = importlib.import_module(AOT_MODULE)
@@ -281,14 +305,13 @@ def _check(name: str, i: int, value: Any, want: Any) -> None:
             isinstance(value, np.ndarray)
             and value.dtype == dtype
             and value.ndim == ndim
-            and value.flags.c_contiguous
-            and value.flags.writeable
+            and value.flags.carray
         ):
             raise _argument_error(
                 name,
                 i,
                 value,
-                f"a writable C-contiguous {np.dtype(dtype)} array of {ndim} dimension(s)",
+                f"a writable, aligned, C-contiguous {np.dtype(dtype)} array of {ndim} dimension(s)",
             )
     elif want[0] == "tuple":
         if not (isinstance(value, tuple) and len(value) == want[1]):
@@ -302,6 +325,23 @@ def _check(name: str, i: int, value: Any, want: Any) -> None:
         raise _argument_error(name, i, value, want[1])
 
 
+def _accepts(want: Any) -> Callable[[Any], bool]:
+    """:func:`_check`'s test of one argument kind as one fast predicate (no message)."""
+    if want[0] == "array":
+        dtype, ndim = np.dtype(want[1]), want[2]
+        # flags.carray: C-contiguous, aligned and writeable
+        return lambda v: (
+            isinstance(v, np.ndarray) and v.dtype == dtype and v.ndim == ndim and v.flags.carray
+        )
+    if want[0] == "tuple":
+        n, inner = want[1], _accepts(want[2])
+        return lambda v: isinstance(v, tuple) and len(v) == n and all(inner(x) for x in v)
+    if want[1] == "boolean":
+        return lambda v: isinstance(v, bool | np.bool_)
+    types = _SCALAR_TYPES[want[1]]
+    return lambda v: isinstance(v, types) and not isinstance(v, bool | np.bool_)
+
+
 def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str) -> Any:
     """``native`` behind a check that every argument has the signature's exact type.
 
@@ -311,12 +351,16 @@ def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str)
     """
     kinds = _argument_kinds(signature)
     name = fn.__name__
+    tests = [_accepts(want) for want in kinds]
 
     def call(*args: Any) -> Any:
         if len(args) != len(kinds):
             raise TypeError(f"{name} takes {len(kinds)} arguments, {len(args)} given")
-        for i, (value, want) in enumerate(zip(args, kinds, strict=True)):
-            _check(name, i, value, want)
+        for test, value in zip(tests, args, strict=True):
+            if not test(value):  # the slow path says what is wrong
+                for i, (v, want) in enumerate(zip(args, kinds, strict=True)):
+                    _check(name, i, v, want)
+                raise TypeError(f"{name}: arguments of other types than {signature}")
         return native(*args)
 
     call.__name__ = name

@@ -66,9 +66,10 @@ def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
     with tempfile.TemporaryDirectory(prefix="evsim-aot-") as scratch:
         cc = CC(equation.AOT_MODULE.rsplit(".", 1)[1])
         cc.output_dir = scratch
-        cc.target_cpu = (
-            "host"  # built where it runs (pip builds the wheel on the installing machine)
-        )
+        # this CPU's instruction set where its features can be listed (Linux: the manifest
+        # lists them, and a CPU lacking one does not use the module), generic code elsewhere
+        flags = sorted(equation.cpu_flags())
+        cc.target_cpu = "host" if flags else ""
         cc.verbose = verbose
         for c in entries:
             cc.export(c.name, c.signature)(c.py_func)
@@ -97,6 +98,8 @@ def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
             "built": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
             "seconds": round(time.perf_counter() - t0, 1),
             "functions": [c.name for c in entries],
+            "target_cpu": cc.target_cpu or "generic",
+            "cpu_flags": flags,
         }
         for old in folder.glob(cc.name + ".*"):
             if old.suffix != ".json":

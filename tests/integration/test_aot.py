@@ -41,9 +41,32 @@ def _env(root: Path | None, **extra: str) -> dict[str, str]:
     return {**env, "MPLBACKEND": "Agg", **extra}
 
 
+def _missing_build_tools() -> str | None:
+    """What numba's pycc lacks here to build the module (a C compiler, Python's headers,
+    setuptools), or None."""
+    import importlib.util
+    import sysconfig
+
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) is None:
+        return f"no C compiler ({cc})"
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").exists():
+        return "no Python.h (python3-dev)"
+    if importlib.util.find_spec("setuptools") is None:
+        return "no setuptools"
+    return None
+
+
 @pytest.fixture(scope="module")
 def aot_copy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A copy of the package with the module built into it (the sources as checked out)."""
+    missing = _missing_build_tools()
+    if missing:  # the wheel build then ships numba's cache instead (hatch_build.py)
+        if os.environ.get("EVSIM_REQUIRE_ALL_TESTS"):
+            pytest.fail(
+                f"{missing}: cannot build the ahead-of-time module; EVSIM_REQUIRE_ALL_TESTS is set"
+            )
+        pytest.skip(f"{missing}: cannot build the ahead-of-time module")
     root = tmp_path_factory.mktemp("aot") / "src"
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "_compiled*")
     shutil.copytree(PKG, root / "evsim", ignore=ignore)
@@ -188,8 +211,9 @@ def test_the_module_refuses_what_numbas_signatures_refuse(aot_copy: Path) -> Non
 
 
 def test_an_edited_source_is_never_run_on_the_old_module(aot_copy: Path, tmp_path: Path) -> None:
-    """The module's manifest holds the digest of the sources it was built from: an edited
-    equation makes evsim compile just in time (and say why) instead of using it."""
+    """The module's manifest holds the digest of the sources it was built from and the
+    features of the CPU it was built for: an edited equation, or a CPU lacking one of
+    those features, makes evsim compile just in time (and say why) instead of using it."""
     edited = tmp_path / "src"
     shutil.copytree(aot_copy, edited)
     road = edited / "evsim" / "physics" / "road_load.py"
@@ -197,6 +221,15 @@ def test_an_edited_source_is_never_run_on_the_old_module(aot_copy: Path, tmp_pat
     p = _probe(edited, NUMBA_DISABLE_JIT="0")
     assert p["mode"] == "jit", p
     assert "older than the sources" in str(p["why"])
+    other_cpu = tmp_path / "other_cpu"
+    shutil.copytree(aot_copy, other_cpu)
+    manifest = other_cpu / "evsim" / "_compiled.json"
+    m = json.loads(manifest.read_text("utf-8"))
+    m["cpu_flags"] = [*m["cpu_flags"], "a_feature_no_cpu_has"]  # built on another CPU
+    manifest.write_text(json.dumps(m), encoding="utf-8")
+    p = _probe(other_cpu)
+    assert p["mode"] == "jit", p
+    assert "a CPU with features this one lacks (a_feature_no_cpu_has)" in str(p["why"])
     (edited / "evsim" / "_compiled.json").write_text("{not json", encoding="utf-8")
     p = _probe(edited)
     assert p["mode"] == "jit", p
