@@ -98,7 +98,10 @@ def _load_aot() -> tuple[Any, str]:
     if _flag("EVSIM_JIT"):
         return None, "EVSIM_JIT is set: numba compiles just in time"
     if not AOT_MANIFEST.exists():
-        return None, "no ahead-of-time module (an editable install): numba compiles just in time"
+        return None, (
+            "no ahead-of-time module (an editable install, or a wheel built without a C "
+            "compiler): numba compiles just in time"
+        )
     try:
         manifest = json.loads(AOT_MANIFEST.read_text(encoding="utf-8"))
         if not isinstance(manifest, dict):
@@ -366,7 +369,20 @@ def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str)
     call.__name__ = name
     call.__doc__ = fn.__doc__
     call.__wrapped__ = fn  # type: ignore[attr-defined]
+    call.__unchecked__ = native  # type: ignore[attr-defined]
     return call
+
+
+def unchecked(fn: F) -> F:
+    """A compiled function without the ahead-of-time module's argument check (:func:`_checked`).
+
+    For the engine's own calls on its hot path only (three per run, 50-100 us of
+    checks on a 0.5 ms run): the arrays it passes are copies it made contiguous,
+    writable and float64 itself (``evsim.sim.engine._plain``, ``Packed``), and the
+    same calls run against numba's explicit signatures, which refuse any other
+    type, in every test run just in time. Just in time, ``fn`` itself.
+    """
+    return getattr(fn, "__unchecked__", fn)  # type: ignore[no-any-return]
 
 
 #: what :func:`elementwise` takes as one point, besides a 0-d array

@@ -1020,7 +1020,7 @@ def _run_segment(
         ]
     )
     ba = veh.battery
-    cum, sums = _compiled.accumulate(rows, a0, a1, offsets, ba.initial_soc, ba.capacity_c)
+    cum, sums = _compiled.accumulate_unchecked(rows, a0, a1, offsets, ba.initial_soc, ba.capacity_c)
     return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, rows, flags, cum, sums)
 
 
@@ -1564,7 +1564,7 @@ def _mode_and_limit_events(
     carried over; so is the last mode (in ``st``).
     """
     k = seg.k
-    values, codes, counts = _compiled.segment_events(
+    values, codes, counts = _compiled.segment_events_unchecked(
         seg.rows,
         seg.flags,
         k["mode"],

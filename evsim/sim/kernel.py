@@ -38,7 +38,7 @@ from evsim.physics import hvac as hvac_mod
 from evsim.physics import motor as mot
 from evsim.physics import road_load as rl
 from evsim.physics import tables
-from evsim.physics.equation import MODE, compiled
+from evsim.physics.equation import MODE, compiled, unchecked
 
 Array = NDArray[np.float64]
 
@@ -379,7 +379,7 @@ def run_kernel(
     debt0: float = -1.0,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
     """(floats[FLOAT_COLUMNS, n], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
-    return kernel(
+    return kernel_unchecked(
         packed.params,
         packed.speed_grid,
         packed.torque_grid,
@@ -1283,3 +1283,10 @@ def first_reaching(
                 hit[r] = True
                 break
     return k, hit
+
+
+#: the engine's per-run calls, without the ahead-of-time module's argument check
+#: (:func:`evsim.physics.equation.unchecked`: the engine passes its own plain arrays)
+kernel_unchecked = unchecked(kernel)
+accumulate_unchecked = unchecked(accumulate)
+segment_events_unchecked = unchecked(segment_events)
