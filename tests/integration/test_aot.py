@@ -191,6 +191,9 @@ for name, args in bad.items():
         assert "first_reaching" in str(e), (name, e)
     else:
         raise AssertionError(name + " was accepted")
+# the engine's own calls go to the module's entry points directly (equation.unchecked)
+import evsim._compiled as native
+assert kernel.kernel_unchecked is native.kernel and kernel.kernel is not native.kernel
 print("ok")
 """
 
