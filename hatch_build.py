@@ -58,6 +58,21 @@ _NOT_FOR_THE_SESSION = ("rerun-sdk", "typst")
 _FOR_PYCC = ("setuptools",)
 
 
+def _in_scratch(
+    args: list[str], scratch: Path, env: dict[str, str]
+) -> subprocess.CompletedProcess[str]:
+    """This Python with ``args`` in the scratch copy, on numba's just-in-time path, output kept."""
+    return subprocess.run(
+        [sys.executable, *args],
+        cwd=scratch,
+        env={**env, "EVSIM_JIT": "1"},
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        check=False,
+    )
+
+
 class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
     PLUGIN_NAME = "custom"
 
@@ -110,15 +125,7 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
     ) -> bool:
         """Compile the kernel into evsim/_compiled (evsim.sim.aot) and add it; False if that failed."""
         t = time.perf_counter()
-        r = subprocess.run(
-            [sys.executable, "-m", "evsim.sim.aot", str(scratch / "evsim")],
-            cwd=scratch,
-            env={**env, "EVSIM_JIT": "1"},
-            capture_output=True,
-            text=True,
-            timeout=1800,
-            check=False,
-        )
+        r = _in_scratch(["-m", "evsim.sim.aot", str(scratch / "evsim")], scratch, env)
         files = sorted((scratch / "evsim").glob("_compiled*"))
         if r.returncode != 0 or len(files) != 2:
             print(
@@ -142,15 +149,7 @@ class PrecompileHook(BuildHookInterface):  # type: ignore[misc]
     def _numba_cache(self, scratch: Path, env: dict[str, str], build_data: dict[str, Any]) -> None:
         """The fallback: run a first session in the scratch copy and add numba's cache files."""
         t = time.perf_counter()
-        r = subprocess.run(
-            [sys.executable, "-c", _FIRST_SESSION],
-            cwd=scratch,
-            env={**env, "EVSIM_JIT": "1"},
-            capture_output=True,
-            text=True,
-            timeout=1800,
-            check=False,
-        )
+        r = _in_scratch(["-c", _FIRST_SESSION], scratch, env)
         if r.returncode != 0:
             print(
                 "evsim build: WARNING: compiling the numba code failed; the wheel carries "

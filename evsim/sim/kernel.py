@@ -417,6 +417,11 @@ _BOOL = "boolean"
 _INT = "int64"
 
 
+#: the vehicle's packed inputs after its parameter row(s): the map's speed and torque axes,
+#: its motoring and recuperation tables, the battery's 1-D and 2-D tables (Packed)
+_PACKED = (_F1, _F1, _F2, _F2, _T1, _T2)
+
+
 def _sig(result: tuple[str, ...], *args: str) -> str:
     """A numba signature string: ``Tuple((result...))(args...)``."""
     return f"Tuple(({', '.join(result)}))({', '.join(args)})"
@@ -426,12 +431,7 @@ def _sig(result: tuple[str, ...], *args: str) -> str:
     _sig(
         (_F2, _B2, _I8),
         _F1,
-        _F1,
-        _F1,
-        _F2,
-        _F2,
-        _T1,
-        _T2,
+        *_PACKED,
         _F1,
         _F1,
         _F1,
@@ -1041,12 +1041,7 @@ _F3 = "float64[:, :, ::1]"
     _sig(
         (_F2, _F2, _F3),
         _F2,
-        _F1,
-        _F1,
-        _F2,
-        _F2,
-        _T1,
-        _T2,
+        *_PACKED,
         _F1,
         _F1,
         _F1,
@@ -1185,12 +1180,7 @@ def lap_sums(
     _sig(
         (_F2, _B2),
         _F2,
-        _F1,
-        _F1,
-        _F2,
-        _F2,
-        _T1,
-        _T2,
+        *_PACKED,
         _F1,
         _F1,
         _F1,
