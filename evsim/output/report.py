@@ -1300,12 +1300,9 @@ def report_figures(
     ``drawn``: where the scenario's figures come from when another process draws
     them (it returns :func:`draw_scenario_figures`'s pair); None: drawn here.
     """
-    if drawn is None:
-        figs = F.scenario_figures(sr, timings)
-    else:
-        figs, drawn_times = drawn()
-        if timings is not None:
-            timings.update(drawn_times)
+    figs, drawn_times = draw_scenario_figures(sr) if drawn is None else drawn()
+    if timings is not None:
+        timings.update(drawn_times)
     by: dict[str, list[ReportFigure]] = {k: [] for k in FIGURE_SECTIONS}
     place = {
         "motor_map": "vehicle",

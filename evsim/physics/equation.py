@@ -29,6 +29,7 @@ second time in numpy.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import json
@@ -50,6 +51,7 @@ AOT_MODULE = "evsim._compiled"
 AOT_MANIFEST = _PACKAGE / "_compiled.json"
 
 
+@functools.cache
 def source_digest() -> str:
     """SHA-256 over the sources the compiled code is made of.
 
@@ -92,7 +94,7 @@ def _flag(name: str) -> bool:
 
 
 def _load_aot() -> tuple[Any, str]:
-    """The ahead-of-time module if it may be used here, and why it is or is not (for ``evsim check``)."""
+    """The ahead-of-time module if it may be used here, and why it is or is not (``evsim --version``)."""
     if _flag("NUMBA_DISABLE_JIT"):
         return None, "NUMBA_DISABLE_JIT is set: plain Python"
     if _flag("EVSIM_JIT"):
@@ -167,12 +169,15 @@ if MODE != "aot":
     _numba_array_support_without_blas()
 
 
-def _njit(fn: F, **options: Any) -> F:
-    """numba's ``njit`` with ``cache=True``; a cache that can be written nowhere is an output error."""
+def _njit(fn: F, signature: str | None = None, **options: Any) -> F:
+    """numba's ``njit`` with ``cache=True`` (for ``signature`` only, if given); a cache that can
+    be written nowhere is an output error."""
     from numba import njit  # lazy: a process on the ahead-of-time module never imports numba
 
     try:
-        return njit(cache=True, **options)(fn)  # type: ignore[no-any-return]
+        if signature is None:
+            return njit(cache=True, **options)(fn)  # type: ignore[no-any-return]
+        return njit(signature, cache=True, **options)(fn)  # type: ignore[no-any-return]
     except RuntimeError as e:
         if "cannot cache function" not in str(e):
             raise
@@ -226,27 +231,16 @@ def compiled(signature: str | None = None, *, nogil: bool = False) -> Callable[[
             if signature is None:
                 return fn  # inlined into the module's functions; Python never calls it
             return _checked(fn, getattr(_AOT, fn.__name__), signature)
-        options: dict[str, Any] = {"error_model": "numpy", "nogil": nogil}
-        if signature is None:
-            return _njit(fn, **options)
-        return _njit_signature(fn, signature, options)
+        return _njit(fn, signature, error_model="numpy", nogil=nogil)
 
     return wrap
 
 
-def _njit_signature(fn: F, signature: str, options: dict[str, Any]) -> F:
-    from numba import njit  # lazy: see _njit
-
-    try:
-        return njit(signature, cache=True, **options)(fn)  # type: ignore[no-any-return]
-    except RuntimeError as e:
-        if "cannot cache function" not in str(e):
-            raise
-        raise no_kernel_cache_error() from None
-
-
-#: numba's scalar type names in signatures -> what an argument must be
-_SCALAR_TYPES = {"float64": (float, int, np.floating, np.integer), "int64": (int, np.integer)}
+#: what :func:`elementwise` takes as one point (besides a 0-d array), and what a compiled
+#: function's float64 argument may be
+_SCALARS = (float, int, np.floating, np.integer)
+#: numba's scalar type names in signatures -> what an argument must be (never a bool)
+_SCALAR_TYPES = {"float64": _SCALARS, "int64": (int, np.integer)}
 _ARRAY_DTYPES = {"float64": np.float64, "boolean": np.bool_, "int8": np.int8, "int64": np.int64}
 
 
@@ -257,10 +251,9 @@ def _argument_kinds(signature: str) -> list[Any]:
     Only the forms the kernel's signatures use are understood; anything else is
     a ``ValueError`` at import, not a silent pass.
     """
-    args = signature[signature.index(")(") + 2 : -1] if signature.startswith("Tuple(") else None
-    if args is None:
-        args = signature[signature.index("(") + 1 : -1]
-    kinds: list[Any] = []
+    # the arguments' parentheses: after the result's, which a Tuple result has of its own
+    opening = signature.index(")(") + 1 if signature.startswith("Tuple(") else signature.index("(")
+    args = signature[opening + 1 : -1]
     depth, start = 0, 0
     parts: list[str] = []
     for i, ch in enumerate(args):
@@ -290,8 +283,7 @@ def _argument_kinds(signature: str) -> list[Any]:
             return ("scalar", text)
         raise ValueError(f"{signature}: argument type {text!r} is not understood")
 
-    kinds = [kind(p) for p in parts if p]
-    return kinds
+    return [kind(p) for p in parts if p]
 
 
 def _argument_error(name: str, i: int, value: Any, want: Any) -> TypeError:
@@ -301,35 +293,19 @@ def _argument_error(name: str, i: int, value: Any, want: Any) -> TypeError:
     )
 
 
-def _check(name: str, i: int, value: Any, want: Any) -> None:
+def _describe(want: Any) -> str:
+    """What an argument of kind ``want`` (:func:`_argument_kinds`) must be, in words."""
     if want[0] == "array":
-        _, dtype, ndim = want
-        if not (
-            isinstance(value, np.ndarray)
-            and value.dtype == dtype
-            and value.ndim == ndim
-            and value.flags.carray
-        ):
-            raise _argument_error(
-                name,
-                i,
-                value,
-                f"a writable, aligned, C-contiguous {np.dtype(dtype)} array of {ndim} dimension(s)",
-            )
-    elif want[0] == "tuple":
-        if not (isinstance(value, tuple) and len(value) == want[1]):
-            raise _argument_error(name, i, value, f"a tuple of {want[1]}")
-        for v in value:
-            _check(name, i, v, want[2])
-    elif want[1] == "boolean":
-        if not isinstance(value, bool | np.bool_):
-            raise _argument_error(name, i, value, "a bool")
-    elif not isinstance(value, _SCALAR_TYPES[want[1]]) or isinstance(value, bool | np.bool_):
-        raise _argument_error(name, i, value, want[1])
+        return (
+            f"a writable, aligned, C-contiguous {np.dtype(want[1])} array of {want[2]} dimension(s)"
+        )
+    if want[0] == "tuple":
+        return f"a tuple of {want[1]}, each {_describe(want[2])}"
+    return "a bool" if want[1] == "boolean" else f"a {want[1]} (not a bool)"
 
 
 def _accepts(want: Any) -> Callable[[Any], bool]:
-    """:func:`_check`'s test of one argument kind as one fast predicate (no message)."""
+    """Whether an argument is of kind ``want`` (:func:`_argument_kinds`), as one predicate."""
     if want[0] == "array":
         dtype, ndim = np.dtype(want[1]), want[2]
         # flags.carray: C-contiguous, aligned and writeable
@@ -350,7 +326,7 @@ def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str)
 
     numba's dispatcher refuses an argument of another type; the extension
     module's entry point would reinterpret it (a strided array read as a
-    contiguous one), so the check is done here, a microsecond a call.
+    contiguous one), so the check is done here: a few microseconds a call.
     """
     kinds = _argument_kinds(signature)
     name = fn.__name__
@@ -359,11 +335,9 @@ def _checked(fn: Callable[..., Any], native: Callable[..., Any], signature: str)
     def call(*args: Any) -> Any:
         if len(args) != len(kinds):
             raise TypeError(f"{name} takes {len(kinds)} arguments, {len(args)} given")
-        for test, value in zip(tests, args, strict=True):
-            if not test(value):  # the slow path says what is wrong
-                for i, (v, want) in enumerate(zip(args, kinds, strict=True)):
-                    _check(name, i, v, want)
-                raise TypeError(f"{name}: arguments of other types than {signature}")
+        for i, (test, value) in enumerate(zip(tests, args, strict=True)):
+            if not test(value):
+                raise _argument_error(name, i, value, _describe(kinds[i]))
         return native(*args)
 
     call.__name__ = name
@@ -383,10 +357,6 @@ def unchecked(fn: F) -> F:
     type, in every test run just in time. Just in time, ``fn`` itself.
     """
     return getattr(fn, "__unchecked__", fn)  # type: ignore[no-any-return]
-
-
-#: what :func:`elementwise` takes as one point, besides a 0-d array
-_SCALARS = (float, int, np.floating, np.integer)
 
 
 def _one_point(a: Any) -> bool:

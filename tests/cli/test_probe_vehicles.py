@@ -29,6 +29,22 @@ def _validate(root: Path, old: str, new: str) -> tuple[int, str, str]:
     return r.returncode, r.stdout, r.stderr
 
 
+def _run_car(root: Path, car: str, run: str) -> dict:
+    """``car`` as car.toml, one run (``run``: its [[runs]] keys) through ``evsim``, its
+    results.json run (the run must succeed)."""
+    import json
+
+    (root / "car.toml").write_text(car, encoding="utf-8")
+    (root / "s.toml").write_text(
+        '[vehicle]\npreset = "car.toml"\n[[runs]]\n' + run, encoding="utf-8"
+    )
+    args = ("s.toml", "--out", "out", "--no-rrd", "--no-pdf", "--no-html", "-q")
+    r = evsim_process.run_evsim(root, *args, env=dict(os.environ), timeout=120)
+    assert r.returncode == 0, r.stderr
+    (only,) = json.loads((root / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
+    return only  # type: ignore[no-any-return]
+
+
 #: (id, replacement of the i3's OCV list, the message's key, value and expected value)
 FALLING_OCV = [
     (
@@ -96,31 +112,12 @@ def test_a_misspelled_sources_path_is_an_input_error(tmp_path: Path) -> None:
 def test_the_battery_limit_warning_names_the_tables_that_set_the_pack(tmp_path: Path) -> None:
     """A pack whose resistance table is 100x too high: the warning sent the user to
     open_circuit_voltage_v and resistance_ohm, which the tables replace."""
-    import json
 
     rows = "[0.6799, 0.3665, 0.2063, 0.1208, 0.0733, 0.0459]"
     big = "[67.99, 36.65, 20.63, 12.08, 7.33, 4.59]"
-    (tmp_path / "car.toml").write_text(I3.replace(rows, big), encoding="utf-8")
-    (tmp_path / "s.toml").write_text(
-        '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "b05"\ncycle = "tum_i3/TripB05"\n'
-        "repeat = false\n",
-        encoding="utf-8",
+    run = _run_car(
+        tmp_path, I3.replace(rows, big), 'id = "b05"\ncycle = "tum_i3/TripB05"\nrepeat = false\n'
     )
-    r = evsim_process.run_evsim(
-        tmp_path,
-        "s.toml",
-        "--out",
-        "out",
-        "--no-rrd",
-        "--no-pdf",
-        "--no-html",
-        "-q",
-        env=dict(os.environ),
-        timeout=120,
-    )
-
-    assert r.returncode == 0, r.stderr
-    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
     (line,) = [w for w in run["warnings"] if "than the battery can deliver" in w]
     assert line.endswith(
         "the energy drawn is cut at that limit, so the energy per km and the range are not "
@@ -155,32 +152,13 @@ def test_a_pack_too_large_for_its_soc_to_move_is_costed_not_run(
 def test_a_run_to_an_empty_pack_never_reports_a_negative_soc(tmp_path: Path) -> None:
     """The i3 with a lossless pack (its resistance table all 0) ended at SOC -4.4e-16 in
     results.json and the series: the threshold's round-off, below what a pack can hold."""
-    import json
 
     import polars as pl
 
     rows = "[0.6799, 0.3665, 0.2063, 0.1208, 0.0733, 0.0459]"
-    (tmp_path / "car.toml").write_text(
-        I3.replace(rows, "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), encoding="utf-8"
+    run = _run_car(
+        tmp_path, I3.replace(rows, "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), 'id = "a"\ncycle = "nedc"\n'
     )
-    (tmp_path / "s.toml").write_text(
-        '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "a"\ncycle = "nedc"\n', encoding="utf-8"
-    )
-    r = evsim_process.run_evsim(
-        tmp_path,
-        "s.toml",
-        "--out",
-        "out",
-        "--no-rrd",
-        "--no-pdf",
-        "--no-html",
-        "-q",
-        env=dict(os.environ),
-        timeout=120,
-    )
-
-    assert r.returncode == 0, r.stderr
-    (run,) = json.loads((tmp_path / "out" / "results.json").read_text(encoding="utf-8"))["runs"]
     assert run["stop_reason"] == "lowest SOC threshold"
     assert run["final_soc"] == 0.0
     soc = pl.read_parquet(tmp_path / "out" / "timeseries" / "a.parquet")["soc"]
