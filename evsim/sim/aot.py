@@ -42,12 +42,18 @@ PACKAGE = Path(__file__).resolve().parents[1]
 def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
     """Compile the kernel into ``folder/_compiled<ext>`` and write its manifest; returns the module's path.
 
-    ``folder`` is the ``evsim`` package folder the module belongs to (this
-    one by default). The module and its manifest replace any earlier ones only
-    once both are complete.
+    ``folder`` is the ``evsim`` package folder the module belongs to: the one
+    this process imported (the digest is of its sources), by default its own
+    path. The old manifest goes first and the new one is written last, so no
+    manifest ever vouches for a module built from other sources.
     """
     if os.environ.get("NUMBA_DISABLE_JIT", "").strip() not in ("", "0"):
         raise RuntimeError("NUMBA_DISABLE_JIT is set: numba cannot compile the module")
+    if folder.resolve() != PACKAGE.resolve():
+        raise RuntimeError(
+            f"{folder} is not the evsim package this process imported ({PACKAGE}): run "
+            "python -m evsim.sim.aot with that folder's parent first on PYTHONPATH"
+        )
     if equation.MODE != "jit":
         raise RuntimeError(
             "the kernel was loaded from the ahead-of-time module; build with EVSIM_JIT=1 "
@@ -68,8 +74,8 @@ def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
         cc.output_dir = scratch
         # this CPU's instruction set where its features can be listed (Linux: the manifest
         # lists them, and a CPU lacking one does not use the module), generic code elsewhere
-        flags = sorted(equation.cpu_flags())
-        cc.target_cpu = "host" if flags else ""
+        features = sorted(equation.cpu_flags())
+        cc.target_cpu = "host" if features else ""
         cc.verbose = verbose
         for c in entries:
             cc.export(c.name, c.signature)(c.py_func)
@@ -99,17 +105,18 @@ def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
             "seconds": round(time.perf_counter() - t0, 1),
             "functions": [c.name for c in entries],
             "target_cpu": cc.target_cpu or "generic",
-            "cpu_flags": flags,
+            "cpu_flags": features,
         }
+        manifest_path = folder / equation.AOT_MANIFEST.name
+        manifest_path.unlink(missing_ok=True)
         for old in folder.glob(cc.name + ".*"):
-            if old.suffix != ".json":
-                old.unlink()
+            old.unlink()
         tmp_module = folder / (built.name + ".tmp")
         shutil.copyfile(built, tmp_module)
         os.replace(tmp_module, target)
-        tmp_manifest = folder / "_compiled.json.tmp"
+        tmp_manifest = manifest_path.with_name(manifest_path.name + ".tmp")
         tmp_manifest.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-        os.replace(tmp_manifest, folder / "_compiled.json")
+        os.replace(tmp_manifest, manifest_path)
     return target
 
 
