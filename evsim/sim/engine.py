@@ -107,8 +107,9 @@ def run_steps(
 
     Runs the compiled kernel (:func:`evsim.sim.kernel.kernel`, one pass per
     step over the equations of :mod:`evsim.physics`). Returns the columns by
-    name (SI, unit-suffixed; views of two blocks: float rows and flag rows,
-    also returned), with ``mode`` and the limit flags. ``ext`` holds per-step
+    name (SI, unit-suffixed; views of two blocks, also returned: the floats,
+    step-major ``(n, N_FLOAT)``, whose columns are strided views, and the flag
+    rows), with ``mode`` and the limit flags. ``ext`` holds per-step
     inputs (rows: extra auxiliary power [W], pack and ambient temperature [°C];
     :data:`evsim.sim.kernel.NO_EXT` or None for the vehicle's defaults); ``q0``
     is the charge drawn before the first step [C], which sets the SOC a
@@ -143,8 +144,9 @@ def run_steps(
 
 
 def _columns(f: Array, flags: NDArray[np.bool_], mode: NDArray[np.int8]) -> dict[str, Array]:
-    """The kernel's columns by name: views of its rows (FLOAT_COLUMNS, ``mode``, FLAG_COLUMNS)."""
-    return dict(zip(_column_names(), [*f, mode, *flags], strict=True))
+    """The kernel's columns by name: views of its blocks (FLOAT_COLUMNS: the columns of the
+    step-major floats; ``mode``; FLAG_COLUMNS: the flag rows)."""
+    return dict(zip(_column_names(), [*f.T, mode, *flags], strict=True))
 
 
 @functools.cache
@@ -915,7 +917,8 @@ class _Segment:
     v1: Array
     grade: Array | None
     k: dict[str, Array]
-    #: the blocks ``k``'s columns are views of (evsim.sim.kernel.FLOAT_COLUMNS, FLAG_COLUMNS rows)
+    #: the blocks ``k``'s columns are views of: the step-major floats (their columns are
+    #: evsim.sim.kernel.FLOAT_COLUMNS) and the FLAG_COLUMNS rows
     rows: Array
     flags: NDArray[np.bool_]
     #: evsim.sim.kernel.accumulate's rows, the run's states at each step's end (energies,

@@ -378,7 +378,7 @@ def run_kernel(
     independent: bool = False,
     debt0: float = -1.0,
 ) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
-    """(floats[FLOAT_COLUMNS, n], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
+    """(floats[n, FLOAT_COLUMNS], flags[FLAG_COLUMNS, n], mode[n]) of the steps; see :func:`kernel`."""
     return kernel_unchecked(
         packed.params,
         packed.speed_grid,
@@ -509,15 +509,20 @@ def kernel(
     where the vehicle only does what the pack allows, and the batch, which
     hands battery-limited variants to the engine.
 
-    Returns the rows of :data:`FLOAT_COLUMNS` and :data:`FLAG_COLUMNS` and the
-    drive mode of each step. Scalars (payload, auxiliary load) hold for every
+    Returns ``(n, N_FLOAT)`` floats (step ``i``'s :data:`FLOAT_COLUMNS` side by
+    side in row ``i``), the ``(N_FLAG, n)`` rows of :data:`FLAG_COLUMNS` and the
+    drive mode of each step. The floats are step-major because the loop writes
+    40 values per step: into 40 rows, each store needs a row pointer of its own,
+    more than the registers hold, and the spilled pointers cost a quarter of the
+    kernel's time (130 -> 101 ns per step on UDDS, e2o, interleaved; issue 15);
+    the engine reads a quantity as the column ``floats[:, k]``. Scalars (payload, auxiliary load) hold for every
     step; ``slope`` has one value per step; ``ext`` (rows :data:`EXT_AUX`,
     :data:`EXT_TBATT`, :data:`EXT_TAMB`) one per step, or no columns for the
     vehicle's defaults. When the curtailed recuperation changes the motor's
     operating point its efficiency is the one read at the uncurtailed point.
     """
     n = v0.size
-    out = np.empty((N_FLOAT, n))
+    out = np.empty((n, N_FLOAT))  # step-major (see the docstring)
     flags = np.empty((N_FLAG, n), dtype=np.bool_)
     mode = np.empty(n, dtype=np.int8)
     mass = p[0] + payload_kg
@@ -710,43 +715,43 @@ def kernel(
         else:
             m = _BRAKING
         mode[i] = m
-        out[_DT, i] = h
-        out[_V, i] = v
-        out[_A, i] = acc
-        out[_M, i] = mass
-        out[_SLOPE, i] = s
-        out[_FR, i] = f_r
-        out[_FAERO, i] = f_aero
-        out[_FROLL, i] = f_roll
-        out[_FBEAR, i] = f_bear
-        out[_FGRADE, i] = f_grade
-        out[_FINERT, i] = f_inert
-        out[_FTOT, i] = f_total
-        out[_NSHAFT, i] = n_shaft
-        out[_TSHAFT, i] = drv.shaft_torque_nm(f_total, radius)
-        out[_PSHAFT, i] = p_wheel
-        out[_PBRAKE, i] = p_brake
-        out[_GBLOSS, i] = gb_loss
-        out[_NMOT, i] = n_motor
-        out[_TMOT, i] = t_motor
-        out[_TMAX, i] = t_env
-        out[_PMECH, i] = p_motor
-        out[_PELEC, i] = p_elec
-        out[_ETA, i] = eta if moving else 0.0
-        out[_MLOSS, i] = p_elec - p_motor
-        out[_AUX, i] = aux
-        out[_PBATT, i] = p_batt
-        out[_UNMET, i] = demand - p_batt
-        out[_CUR, i] = current
-        out[_VOLT, i] = bat.terminal_voltage_v(u0, r_batt, current)
-        out[_OCV, i] = u0
-        out[_BLOSS, i] = bat.resistive_loss_w(r_batt, current)
-        out[_PCELL, i] = bat.cell_power_w(u0, current)
-        out[_RBATT, i] = r_batt
-        out[_TBATT, i] = t_b
-        out[_TAMB, i] = t_a
-        out[_HVAC, i] = hvac
-        out[_CURTAIL, i] = curtailed
+        out[i, _DT] = h
+        out[i, _V] = v
+        out[i, _A] = acc
+        out[i, _M] = mass
+        out[i, _SLOPE] = s
+        out[i, _FR] = f_r
+        out[i, _FAERO] = f_aero
+        out[i, _FROLL] = f_roll
+        out[i, _FBEAR] = f_bear
+        out[i, _FGRADE] = f_grade
+        out[i, _FINERT] = f_inert
+        out[i, _FTOT] = f_total
+        out[i, _NSHAFT] = n_shaft
+        out[i, _TSHAFT] = drv.shaft_torque_nm(f_total, radius)
+        out[i, _PSHAFT] = p_wheel
+        out[i, _PBRAKE] = p_brake
+        out[i, _GBLOSS] = gb_loss
+        out[i, _NMOT] = n_motor
+        out[i, _TMOT] = t_motor
+        out[i, _TMAX] = t_env
+        out[i, _PMECH] = p_motor
+        out[i, _PELEC] = p_elec
+        out[i, _ETA] = eta if moving else 0.0
+        out[i, _MLOSS] = p_elec - p_motor
+        out[i, _AUX] = aux
+        out[i, _PBATT] = p_batt
+        out[i, _UNMET] = demand - p_batt
+        out[i, _CUR] = current
+        out[i, _VOLT] = bat.terminal_voltage_v(u0, r_batt, current)
+        out[i, _OCV] = u0
+        out[i, _BLOSS] = bat.resistive_loss_w(r_batt, current)
+        out[i, _PCELL] = bat.cell_power_w(u0, current)
+        out[i, _RBATT] = r_batt
+        out[i, _TBATT] = t_b
+        out[i, _TAMB] = t_a
+        out[i, _HVAC] = hvac
+        out[i, _CURTAIL] = curtailed
         flags[0, i] = limited
         flags[1, i] = over_torque
         flags[2, i] = over_speed
@@ -760,28 +765,28 @@ def kernel(
 @compiled()
 def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
     """Step ``i``'s rows of :func:`accumulate` into ``e`` [J, m, C] (see there)."""
-    h = f[_DT, i]
-    v = f[_V, i]
-    e[0] = f[_FAERO, i] * v * h
-    e[1] = f[_FROLL, i] * v * h
-    e[2] = f[_FBEAR, i] * v * h
-    e[3] = f[_FGRADE, i] * v * h
-    e[4] = f[_FINERT, i] * v * h
-    e[5] = f[_PBRAKE, i] * h
-    e[6] = f[_GBLOSS, i] * h
-    e[7] = f[_MLOSS, i] * h
-    e[8] = f[_BLOSS, i] * h
-    e[9] = f[_AUX, i] * h
-    e[10] = -f[_UNMET, i] * h
-    e[CUM_TERMINAL] = f[_PBATT, i] * h
-    e[CUM_CELL] = f[_PCELL, i] * h
-    pm = f[_PMECH, i]
+    h = f[i, _DT]
+    v = f[i, _V]
+    e[0] = f[i, _FAERO] * v * h
+    e[1] = f[i, _FROLL] * v * h
+    e[2] = f[i, _FBEAR] * v * h
+    e[3] = f[i, _FGRADE] * v * h
+    e[4] = f[i, _FINERT] * v * h
+    e[5] = f[i, _PBRAKE] * h
+    e[6] = f[i, _GBLOSS] * h
+    e[7] = f[i, _MLOSS] * h
+    e[8] = f[i, _BLOSS] * h
+    e[9] = f[i, _AUX] * h
+    e[10] = -f[i, _UNMET] * h
+    e[CUM_TERMINAL] = f[i, _PBATT] * h
+    e[CUM_CELL] = f[i, _PCELL] * h
+    pm = f[i, _PMECH]
     e[CUM_RECOVERED] = (-pm if pm < 0 else 0.0) * h
-    ps = f[_PSHAFT, i]
+    ps = f[i, _PSHAFT]
     e[CUM_TRACTION] = (ps if ps > 0 else 0.0) * h
     e[CUM_DISTANCE] = v * h
     e[CUM_TARGET_DISTANCE] = 0.5 * (vt0 + vt1) * h
-    e[CUM_CHARGE] = f[_CUR, i] * h
+    e[CUM_CHARGE] = f[i, _CUR] * h
 
 
 @compiled(
@@ -790,7 +795,7 @@ def _step_energies(f: Array, i: int, vt0: float, vt1: float, e: Array) -> None:
 def accumulate(
     f: Array, vt0: Array, vt1: Array, offsets: Array, soc0: float, capacity_c: float
 ) -> tuple[Array, Array]:
-    """Cumulative states of a segment from the kernel's rows ``f``.
+    """Cumulative states of a segment from the kernel's floats ``f`` (``(n, N_FLOAT)``).
 
     Returns (cum[N_CUM + 1, n], sums[N_CUM]) where row ``r < N_CUM`` is
     ``offsets[r] + cumsum(x_r)`` (the run's state at the segment's start plus
@@ -803,7 +808,7 @@ def accumulate(
     ``(v_t0 + v_t1)/2 dt`` and charge ``I dt``. The last row is the SOC,
     ``soc0 - Q / Q_N`` (eq. 14). ``sums[r]`` is the segment's own sum.
     """
-    n = f.shape[1]
+    n = f.shape[0]
     cum = np.empty((N_CUM + 1, n))
     run = np.zeros(N_CUM)
     e = np.empty(N_CUM)
@@ -946,13 +951,13 @@ def segment_events(
         m1 = int(mode[j])
         if with_modes and m1 != prev_mode:
             tm1 = 0.5 * (t0[j] + t1[j])
-            pb = f[_PSHAFT, j]
+            pb = f[j, _PSHAFT]
             if j == 0:
                 ta, pa, acc_a = t_all[0], pb, math.nan
             else:
-                ta, pa, acc_a = 0.5 * (t0[j - 1] + t1[j - 1]), f[_PSHAFT, j - 1], f[_A, j - 1]
+                ta, pa, acc_a = 0.5 * (t0[j - 1] + t1[j - 1]), f[j - 1, _PSHAFT], f[j - 1, _A]
             crossing = ((pa > 0) != (pb > 0)) and pa != pb
-            acc_b = f[_A, j]
+            acc_b = f[j, _A]
             smooth = (
                 crossing
                 and prev_mode != _STANDSTILL
@@ -976,8 +981,8 @@ def segment_events(
                     if v1[j] > v0[j] and v0[j] < v_top:
                         tt = t0[j] + (t1[j] - t0[j]) * (v_top - v0[j]) / (v1[j] - v0[j])
                 elif r == 0 and j > 0:  # over torque
-                    m_a = f[_TMAX, j - 1] - f[_TMOT, j - 1]
-                    m_b = f[_TMAX, j] - f[_TMOT, j]
+                    m_a = f[j - 1, _TMAX] - f[j - 1, _TMOT]
+                    m_b = f[j, _TMAX] - f[j, _TMOT]
                     if m_a > 0 > m_b:
                         tm0 = 0.5 * (t0[j - 1] + t1[j - 1])
                         tm1 = 0.5 * (t0[j] + t1[j])
@@ -1011,9 +1016,9 @@ def segment_events(
                 vals[k, 4] = float(m1)
                 vals[k, 5] = 0.0
             elif c == EV_START[0]:
-                vals[k, 3] = f[_TMOT, j]
-                vals[k, 4] = f[_TMAX, j]
-                vals[k, 5] = f[_NMOT, j]
+                vals[k, 3] = f[j, _TMOT]
+                vals[k, 4] = f[j, _TMAX]
+                vals[k, 5] = f[j, _NMOT]
             else:
                 vals[k, 3] = vt1[j]
                 vals[k, 4] = 0.0
@@ -1242,7 +1247,7 @@ def variant_steps(
             -1.0,
         )
         for q in range(N_FLOAT):
-            out[q, r] = f[q, 0]
+            out[q, r] = f[0, q]
         for q in range(N_FLAG):
             fl[q, r] = flags[q, 0]
     return out, fl

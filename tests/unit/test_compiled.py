@@ -22,6 +22,7 @@ from scipy.interpolate import RegularGridInterpolator
 
 from evsim.model.components import EfficiencyMap, LossModel, Regen, Vehicle
 from evsim.sim.engine import run_steps
+from evsim.sim.kernel import FLOAT_COLUMNS
 
 #: Relative tolerance of each relation: a few roundings of float64 apart (the kernel and
 #: numpy may order operations differently, and libm's atan, cos, sin differ from numpy's in
@@ -109,7 +110,9 @@ def _check_step_model(veh, v0, v1, dt, slope, payload, aux) -> None:
     against scipy's independent interpolation.
     """
     k, rows, _ = run_steps(veh, v0, v1, dt, slope, payload, aux)
-    assert rows.shape[1] == v0.size
+    # step-major: step i's floats side by side in row i, the named columns are its columns
+    assert rows.shape == (v0.size, len(FLOAT_COLUMNS))
+    assert all(np.shares_memory(k[c], rows) for c in FLOAT_COLUMNS)
     ch, ty, gb, mo, ba, rg, env = (
         veh.chassis,
         veh.tyres,
