@@ -126,11 +126,45 @@ def _cycle_runs(veh: object, repeats: int) -> dict[str, dict[str, float]]:
     return out
 
 
-def alike_runs(repeats: int) -> dict[str, dict[str, float]]:
-    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals."""
-    from evsim.inputs.vehicle import load_vehicle
+_CYCLE_RUNS = """
+import json, sys
+sys.path.insert(0, @BENCH@)
+from run import _cycle_runs
+from evsim.inputs.vehicle import load_vehicle
+print(json.dumps(_cycle_runs(load_vehicle(@VEHICLE@), @REPEATS@)))
+"""
 
-    return _cycle_runs(load_vehicle(BENCH / "e2o_fastsim_alike.toml"), repeats)
+
+def fresh_cycle_runs(vehicle: str, repeats: int, processes: int = 2) -> dict[str, object]:
+    """:func:`_cycle_runs` of ``vehicle`` in ``processes`` fresh processes, the faster one kept.
+
+    The rule FASTSim's side gets (:func:`fastsim_figures` runs twice, the
+    process with the faster UDDS is compared): this VM draws one of two speed
+    modes per process (bench/FASTSIM.md), so one process per side compares the
+    draw as much as the code. Returns the kept figures (``"cycles"``) and each
+    process's UDDS median (``"udds_s"``, in the order run).
+    """
+    code = (
+        _CYCLE_RUNS.replace("@BENCH@", repr(str(BENCH)))
+        .replace("@VEHICLE@", repr(vehicle))
+        .replace("@REPEATS@", repr(repeats))
+    )
+    runs = []
+    for _ in range(processes):
+        _wall, _rss, out = measure_isolated([sys.executable, "-c", code], cwd=ROOT)
+        runs.append(json.loads(next(ln for ln in out.splitlines() if ln.startswith("{"))))
+    kept = min(runs, key=lambda r: r["udds"]["time_s"])
+    return {"cycles": kept, "udds_s": [r["udds"]["time_s"] for r in runs]}
+
+
+def _ms(seconds: list[float]) -> str:
+    return ", ".join(f"{x * 1e3:.2f}" for x in seconds)
+
+
+def alike_runs(repeats: int) -> dict[str, object]:
+    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals
+    (:func:`fresh_cycle_runs`)."""
+    return fresh_cycle_runs(str(BENCH / "e2o_fastsim_alike.toml"), repeats)
 
 
 def paper_range_runs(repeats: int) -> dict[str, float]:
@@ -319,12 +353,11 @@ def compiled_startup() -> dict[str, float]:
     return d
 
 
-def state_battery_runs(repeats: int) -> dict[str, dict[str, float]]:
+def state_battery_runs(repeats: int) -> dict[str, object]:
     """One run of the BMW i3 preset (OCV over SOC, resistance over temperature, the charge
-    limit: the state-dependent battery of the i3 issue) on NEDC, UDDS and HWFET, series kept."""
-    from evsim.inputs.vehicle import load_vehicle
-
-    return _cycle_runs(load_vehicle("bmw_i3_60ah"), repeats)
+    limit: the state-dependent battery of the i3 issue) on NEDC, UDDS and HWFET, series kept
+    (:func:`fresh_cycle_runs`)."""
+    return fresh_cycle_runs("bmw_i3_60ah", repeats)
 
 
 def i3_trips_time(repeats: int = 5) -> dict[str, object]:
@@ -580,9 +613,18 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     for k, v in paper_range_runs(repeats).items():
         print(f"   {k:<14} {v * 1e3:8.1f} ms")
 
-    print("\n3. batch throughput of a study (grid of variants on NEDC, one process per figure)")
+    print(
+        "\n3. batch throughput of a study (grid of variants on NEDC; two processes per figure, "
+        "the faster kept, as for FASTSim's loop)"
+    )
     for n in (200, 2000) if a.quick else (1000, 10_000, 100_000):
-        b = batch_throughput(n)
+        both = [batch_throughput(n) for _ in range(2)]
+        b = max(both, key=lambda r: r["cells_per_s"])
+        print(
+            f"   {n:>7} variants in 2 processes: "
+            + ", ".join(f"{r['cells_per_s'] / 1e6:.2f}" for r in both)
+            + " M kernel cells/s"
+        )
         print(
             f"   {n:>7} variants: {b['time_s']:6.2f} s; {b['cells_per_s'] / 1e6:5.2f} M kernel cells/s, "
             f"{b['variant_steps_per_s'] / 1e6:6.1f} M engine-steps/s equivalent; "
@@ -616,7 +658,9 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     )
 
     print("\n5b. the i3's state-dependent battery (issue 15 item 4; evsim side, median)")
-    sb = state_battery_runs(repeats)
+    sb_runs = state_battery_runs(repeats)
+    sb = sb_runs["cycles"]
+    print(f"   in 2 processes, UDDS {_ms(sb_runs['udds_s'])} ms: the faster one is kept")
     for k, v in sb.items():
         print(
             f"   {k:<7}{v['steps']:>6.0f} steps {v['time_s'] * 1e3:8.3f} ms (best {v['time_min_s'] * 1e3:.3f})"
@@ -634,17 +678,18 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     print(
         f"\n6. FASTSim {FASTSIM_VERSION} side by side (same cycles; configured alike: bench/FASTSIM.md)"
     )
-    # This VM runs each process in one of two speed modes (bench/FASTSIM.md): FASTSim runs in
-    # two processes and the faster one is compared (which favours FASTSim), on medians and on
-    # best runs.
+    # This VM runs each process in one of two speed modes (bench/FASTSIM.md): each side runs in
+    # two processes and the one with the faster UDDS is compared, on medians and on best runs.
     runs = [fastsim_figures(repeats, 100 if not a.quick else 20) for _ in range(2)]
     fs = min(runs, key=lambda r: r["cycles"]["udds"]["time_per_run_s"])
-    alike = alike_runs(repeats)
+    alike_runs_ = alike_runs(repeats)
+    alike = alike_runs_["cycles"]
     print(
         f"   FASTSim run with RUST_BACKTRACE={fs.get('rust_backtrace')} (found {fs.get('rust_backtrace_on_entry')!r} on entry)"
     )
-    udds_ms = ", ".join(f"{r['cycles']['udds']['time_per_run_s'] * 1e3:.2f}" for r in runs)
+    udds_ms = _ms([r["cycles"]["udds"]["time_per_run_s"] for r in runs])
     print(f"   FASTSim in 2 processes, UDDS {udds_ms} ms: the faster one is compared")
+    print(f"   evsim (alike e2o) in 2 processes, UDDS {_ms(alike_runs_['udds_s'])} ms: the same")
     print(
         f"   {'cycle':<7}{'evsim ms':>10}{'FASTSim ms':>12}{'speed-up':>10}{'best runs':>18}{'speed-up':>10}"
         f"{'evsim Wh/km':>13}{'FASTSim Wh/km':>15}{'ratio':>9}"
