@@ -107,10 +107,13 @@ Array = NDArray[np.float64]
 
 #: Default bound on the kernel cells (variants x steps) of one chunk: each cell keeps its
 #: step's charge and the cumulative charge (two float64) and 1/CHECKPOINT_STEPS of the
-#: running sums, about 10 MB per worker. Large enough that a chunk's fixed cost (the
-#: threshold search, the split step, in numpy over the chunk's variants) is a few per cent
-#: of its kernel time: at 131,072 cells (111 NEDC variants) it was about a third.
-CHUNK_CELLS = 524_288
+#: running sums, about 40 MB per worker. Large enough that a chunk's fixed cost (the
+#: threshold search, the split step, in numpy over the chunk's variants) is small beside
+#: its kernel time: at 131,072 cells (111 NEDC variants) it was about a third, and at
+#: 524,288 (444) still a fifth once the kernel had become 23 % faster (issue 15: 4,000
+#: NEDC variants in one thread, 5 alternating rounds, 5.99 -> 6.63 M cells/s with this
+#: bound; a worker's peak RSS 54 -> 78 MB at 10,000 variants).
+CHUNK_CELLS = 2_097_152
 #: Longest run of steps the compiled kernel evaluates at once for one variant (its working
 #: memory: about 40 rows of this length).
 KERNEL_BLOCK_STEPS = 65_536
