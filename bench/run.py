@@ -161,12 +161,6 @@ def _ms(seconds: list[float]) -> str:
     return ", ".join(f"{x * 1e3:.2f}" for x in seconds)
 
 
-def alike_runs(repeats: int) -> dict[str, object]:
-    """evsim with the FASTSim-alike vehicle: time per run and energy per km at the terminals
-    (:func:`fresh_cycle_runs`)."""
-    return fresh_cycle_runs(str(BENCH / "e2o_fastsim_alike.toml"), repeats)
-
-
 def paper_range_runs(repeats: int) -> dict[str, float]:
     from evsim.inputs.scenario import load_scenario
     from evsim.runs.runner import _VehicleCache, run_one
@@ -425,6 +419,8 @@ TARGET_BATCH_RATIO = 30.0
 TARGET_STATE_BATTERY_RATIO = 5.0
 TARGET_E2E_S = 3.0
 TARGET_E2E_RSS_MB = 1024.0
+#: rounds of section 6: one process of each side per round (see there)
+FASTSIM_ROUNDS = 3
 
 
 def _row(figure: str, target: str, value: float | None, fmt: str, ok: bool | None, note: str = ""):
@@ -615,7 +611,7 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
 
     print(
         "\n3. batch throughput of a study (grid of variants on NEDC; two processes per figure, "
-        "the faster kept, as for FASTSim's loop)"
+        "the faster kept; the ratio to FASTSim is measured beside it, in 6)"
     )
     for n in (200, 2000) if a.quick else (1000, 10_000, 100_000):
         both = [batch_throughput(n) for _ in range(2)]
@@ -678,18 +674,35 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     print(
         f"\n6. FASTSim {FASTSIM_VERSION} side by side (same cycles; configured alike: bench/FASTSIM.md)"
     )
-    # This VM runs each process in one of two speed modes (bench/FASTSIM.md): each side runs in
-    # two processes and the one with the faster UDDS is compared, on medians and on best runs.
-    runs = [fastsim_figures(repeats, 100 if not a.quick else 20) for _ in range(2)]
+    # This VM runs each process in one of two speed modes and drifts between them over minutes
+    # (bench/FASTSIM.md), so the two sides of a ratio are measured in the same rounds, one
+    # process each per round (FASTSim's; evsim's alike e2o, its i3, its batch), and each side's
+    # fastest is compared: the process with the faster UDDS for the runs, the most cells or
+    # steps per second for the batch. The same number of draws on both sides, close in time.
+    sizes = [int(k.split("_")[1]) for k in single if k.startswith("batch_")]
+    rounds = []
+    for _ in range(FASTSIM_ROUNDS):
+        rounds.append(
+            {
+                "fastsim": fastsim_figures(repeats, 100 if not a.quick else 20),
+                "alike": fresh_cycle_runs(str(BENCH / "e2o_fastsim_alike.toml"), repeats, 1),
+                "i3": fresh_cycle_runs("bmw_i3_60ah", repeats, 1),
+                "batch": {n: batch_throughput(n) for n in sizes},
+            }
+        )
+    runs = [r["fastsim"] for r in rounds]
     fs = min(runs, key=lambda r: r["cycles"]["udds"]["time_per_run_s"])
-    alike_runs_ = alike_runs(repeats)
-    alike = alike_runs_["cycles"]
+    alike = min((r["alike"]["cycles"] for r in rounds), key=lambda c: c["udds"]["time_s"])
+    i3 = min((r["i3"]["cycles"] for r in rounds), key=lambda c: c["udds"]["time_s"])
     print(
         f"   FASTSim run with RUST_BACKTRACE={fs.get('rust_backtrace')} (found {fs.get('rust_backtrace_on_entry')!r} on entry)"
     )
-    udds_ms = _ms([r["cycles"]["udds"]["time_per_run_s"] for r in runs])
-    print(f"   FASTSim in 2 processes, UDDS {udds_ms} ms: the faster one is compared")
-    print(f"   evsim (alike e2o) in 2 processes, UDDS {_ms(alike_runs_['udds_s'])} ms: the same")
+    print(
+        f"   {FASTSIM_ROUNDS} rounds, one process of each side per round; UDDS per run [ms]: "
+        f"FASTSim {_ms([r['cycles']['udds']['time_per_run_s'] for r in runs])}; "
+        f"evsim alike e2o {_ms([r['alike']['udds_s'][0] for r in rounds])}; "
+        f"evsim i3 {_ms([r['i3']['udds_s'][0] for r in rounds])}: each side's faster is compared"
+    )
     print(
         f"   {'cycle':<7}{'evsim ms':>10}{'FASTSim ms':>12}{'speed-up':>10}{'best runs':>18}{'speed-up':>10}"
         f"{'evsim Wh/km':>13}{'FASTSim Wh/km':>15}{'ratio':>9}"
@@ -705,11 +718,11 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
         )
     print("   the i3 preset (state-dependent battery) against FASTSim's alike e2o:")
     for c in ("nedc", "udds", "hwfet"):
-        ratio = fs["cycles"][c]["time_per_run_s"] / sb[c]["time_s"]
+        ratio = fs["cycles"][c]["time_per_run_s"] / i3[c]["time_s"]
         figures[f"state_battery_ratio_{c}"] = ratio
         print(
-            f"   {c:<7} evsim {sb[c]['time_s'] * 1e3:.3f} ms, FASTSim {fs['cycles'][c]['time_per_run_s'] * 1e3:.3f} ms: "
-            f"{ratio:.2f}x"
+            f"   {c:<7} evsim {i3[c]['time_s'] * 1e3:.3f} ms (best {i3[c]['time_min_s'] * 1e3:.3f}), "
+            f"FASTSim {fs['cycles'][c]['time_per_run_s'] * 1e3:.3f} ms: {ratio:.2f}x"
         )
     fl = fastsim_long()
     el = long_input(str(BENCH / "e2o_fastsim_alike.toml"), 20000.0, None)
@@ -725,20 +738,31 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     if fb:
         # FASTSim's best batch figure: a Python loop keeping no history (it has no batch API)
         fsps = fb["no_history"]["steps_per_s"]
-        for k in single:
-            if k.startswith("batch_"):
-                figures[f"batch_cells_ratio_{k.split('_')[1]}"] = single[k]["cells_per_s"] / fsps
+        best = {
+            n: max((r["batch"][n] for r in rounds), key=lambda b: b["cells_per_s"]) for n in sizes
+        }
+        for n in sizes:
+            figures[f"batch_cells_ratio_{n}"] = best[n]["cells_per_s"] / fsps
+        per_round = "; ".join(
+            f"{n:,} variants "
+            + ", ".join(f"{r['batch'][n]['cells_per_s'] / 1e6:.2f}" for r in rounds)
+            for n in sizes
+        )
         print(
-            f"   FASTSim batch loop: {fsps / 1e6:.2f} M steps/s; evsim batch / FASTSim: "
+            "   FASTSim batch loop per round: "
             + ", ".join(
-                f"{single[k]['variant_steps_per_s'] / fsps:.0f}x ({k.split('_')[1]} variants)"
-                for k in single
-                if k.startswith("batch_")
+                f"{(r.get('batch') or {}).get('no_history', {}).get('steps_per_s', 0) / 1e6:.2f}"
+                for r in runs
+            )
+            + f" M steps/s; evsim batch per round [M kernel cells/s]: {per_round}"
+        )
+        print(
+            f"   fastest of each: FASTSim {fsps / 1e6:.2f} M steps/s; evsim batch / FASTSim: "
+            + ", ".join(
+                f"{best[n]['variant_steps_per_s'] / fsps:.0f}x ({n} variants)" for n in sizes
             )
             + " in engine steps; in kernel cells "
-            + ", ".join(
-                f"{single[k]['cells_per_s'] / fsps:.1f}x" for k in single if k.startswith("batch_")
-            )
+            + ", ".join(f"{best[n]['cells_per_s'] / fsps:.1f}x" for n in sizes)
         )
     return i3_trips_section(a)
 
