@@ -514,9 +514,11 @@ def kernel(
     drive mode of each step. The floats are step-major because the loop writes
     40 values per step: into 40 rows, each store needs a row pointer of its own,
     more than the registers hold, and the spilled pointers cost a quarter of the
-    kernel's time (130 -> 101 ns per step on UDDS, e2o, interleaved; issue 15);
-    the engine reads a quantity as the column ``floats[:, k]``. Scalars (payload, auxiliary load) hold for every
-    step; ``slope`` has one value per step; ``ext`` (rows :data:`EXT_AUX`,
+    kernel's time (e2o on UDDS, the two layouts interleaved in one process: 130
+    -> 101 ns per step on numba's JIT, 136 -> 104 on the ahead-of-time module;
+    issue 15). The engine reads a quantity as the column ``floats[:, k]``.
+    Scalars (payload, auxiliary load) hold for every step; ``slope`` has one
+    value per step; ``ext`` (rows :data:`EXT_AUX`,
     :data:`EXT_TBATT`, :data:`EXT_TAMB`) one per step, or no columns for the
     vehicle's defaults. When the curtailed recuperation changes the motor's
     operating point its efficiency is the one read at the uncurtailed point.
