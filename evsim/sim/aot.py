@@ -47,7 +47,7 @@ def build(folder: Path = PACKAGE, *, verbose: bool = False) -> Path:
     path. The old manifest goes first and the new one is written last, so no
     manifest ever vouches for a module built from other sources.
     """
-    if os.environ.get("NUMBA_DISABLE_JIT", "").strip() not in ("", "0"):
+    if equation.MODE == "python":
         raise RuntimeError("NUMBA_DISABLE_JIT is set: numba cannot compile the module")
     if folder.resolve() != PACKAGE.resolve():
         raise RuntimeError(

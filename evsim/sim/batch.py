@@ -115,7 +115,7 @@ Array = NDArray[np.float64]
 #: bound; a worker's peak RSS 54 -> 78 MB at 10,000 variants).
 CHUNK_CELLS = 2_097_152
 #: Longest run of steps the compiled kernel evaluates at once for one variant (its working
-#: memory: about 40 rows of this length).
+#: memory: about 40 floats for each of these steps).
 KERNEL_BLOCK_STEPS = 65_536
 #: Running sums are kept every this many steps of the first pass, so the second (the partial
 #: lap before a stop) evaluates at most this many steps per variant (half on average: with
@@ -600,9 +600,10 @@ def kernel_threads() -> int:
         text = os.environ.get("NUMBA_NUM_THREADS", "").strip()
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         try:
-            return max(1, int(text)) if text else max(1, cores or 1)
+            n = int(text) if text else cores
         except ValueError:
-            return max(1, cores or 1)
+            n = cores
+        return max(1, n or 1)
     from numba import config  # lazy: numba's configuration, imported where it runs the kernel
 
     return max(1, int(config.NUMBA_NUM_THREADS))

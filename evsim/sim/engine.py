@@ -919,7 +919,7 @@ class _Segment:
     k: dict[str, Array]
     #: the blocks ``k``'s columns are views of: the step-major floats (their columns are
     #: evsim.sim.kernel.FLOAT_COLUMNS) and the FLAG_COLUMNS rows
-    rows: Array
+    floats: Array
     flags: NDArray[np.bool_]
     #: evsim.sim.kernel.accumulate's rows, the run's states at each step's end (energies,
     #: distance, target distance, charge, SOC); ``sums`` the segment's own sum of each row.
@@ -1005,11 +1005,11 @@ def _run_segment(
         vt0, vt1 = _plain(vt0), _plain(vt1)
         v0, v1, a0, a1 = vt0, vt1, vt0, vt1
     ext = _ext(grade)
-    k, rows, flags = run_steps(
+    k, floats, flags = run_steps(
         veh, v0, v1, dt, slope, p.payload_kg, p.auxiliary_w, ext=ext, q0=st.q, debt0=st.debt
     )
     if s.trace_miss == "follow":
-        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k, ext)  # fixes rows in place
+        k, v0, v1 = _follow(veh, st, dt, vt0, vt1, v0, v1, slope, k, ext)  # fixes floats in place
     offsets = np.array(
         [
             *st.cum.values(),
@@ -1023,8 +1023,10 @@ def _run_segment(
         ]
     )
     ba = veh.battery
-    cum, sums = _compiled.accumulate_unchecked(rows, a0, a1, offsets, ba.initial_soc, ba.capacity_c)
-    return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, rows, flags, cum, sums)
+    cum, sums = _compiled.accumulate_unchecked(
+        floats, a0, a1, offsets, ba.initial_soc, ba.capacity_c
+    )
+    return _Segment(t0, t1, vt0, vt1, v0, v1, grade, k, floats, flags, cum, sums)
 
 
 def _feasible(k: dict[str, Array]) -> NDArray[np.bool_]:
@@ -1568,7 +1570,7 @@ def _mode_and_limit_events(
     """
     k = seg.k
     values, codes, counts = _compiled.segment_events_unchecked(
-        seg.rows,
+        seg.floats,
         seg.flags,
         k["mode"],
         _plain(seg.t0),

@@ -49,7 +49,7 @@ if MODE == "jit":
 
     _cache.install()
 
-#: Float columns of the kernel, in the order of the rows of its output (names as step_kernel's).
+#: Float columns of the kernel, in the order of the columns of its output (names as step_kernel's).
 FLOAT_COLUMNS = (
     "dt_s",
     "speed_mean_mps",
