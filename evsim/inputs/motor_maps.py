@@ -147,12 +147,38 @@ def _read_map_csv(p: Path) -> EfficiencyMap:
     return _assemble(p, raw, values, lambda: _data_lines(text))
 
 
-#: a whole-line comment (the checked reader's ``line.strip().startswith("#")``)
-_COMMENT_LINE = re.compile(r"(?m)^[ \t]*#[^\n]*")
 #: the first line with something on it
 _FIRST_LINE = re.compile(r"(?m)^[ \t]*\S[^\n]*")
-#: line breaks of str.splitlines() that numpy's reader does not split at
-_OTHER_BREAKS = re.compile(r"[\x0b\x0c\x1c\x1d\x1e]|\r(?!\n)")
+#: line breaks of str.splitlines() that numpy's reader does not split at (and a lone ``\r``)
+_OTHER_BREAKS = "\x0b\x0c\x1c\x1d\x1e"
+
+
+def _blank_comments(text: str) -> str:
+    """``text`` without its whole-line comments: each run of spaces or tabs, ``#`` and the
+    rest of its line up to ``\n`` removed (the checked reader's ``line.strip().startswith("#")``).
+
+    The same as ``re.sub(r"(?m)^[ \t]*#[^\n]*", "", text)``, found from each ``#`` instead
+    of tried at every position: 0.5 ms for the e2o's map (16,000 rows), not 6 ms.
+    """
+    parts: list[str] = []
+    done = 0  # text[:done] is handled
+    k = text.find("#")
+    while k >= 0:
+        start = text.rfind("\n", 0, k) + 1
+        end = text.find("\n", k)
+        end = len(text) if end < 0 else end
+        if start >= done and not text[start:k].strip(" \t"):
+            parts.append(text[done:start])
+            done = end
+        k = text.find("#", max(k + 1, done))
+    parts.append(text[done:])
+    return "".join(parts)
+
+
+def _other_breaks(text: str) -> bool:
+    """Whether ``text`` holds a line break of str.splitlines() that numpy's reader does not
+    split at: one of :data:`_OTHER_BREAKS`, or a ``\r`` not followed by ``\n``."""
+    return any(c in text for c in _OTHER_BREAKS) or text.count("\r") != text.count("\r\n")
 
 
 def _fast_rows(text: str) -> np.ndarray | None:
@@ -160,8 +186,9 @@ def _fast_rows(text: str) -> np.ndarray | None:
     :func:`_checked_rows` must look.
 
     A map is 16,000 rows; checking each cell in Python took 0.3 s of every
-    process that loads the bundled e2o, and splitting it into Python floats
-    still 30-60 ms (issue 15). Here the whole-line comments are blanked (they may
+    process that loads the bundled e2o, splitting it into Python floats
+    still 30-60 ms, and this reader 35 ms while it scanned the text with
+    regular expressions; now 18 ms, 14 of them numpy's reader (issue 15). Here the whole-line comments are blanked (they may
     hold anything), the rest must be ASCII without ``_``, ``#`` or a line break
     numpy does not know (``float`` reads "1_0", "١٢" and "１２"; the checked
     reader takes ``#`` only as a whole line), the header must be evsim's,
@@ -170,12 +197,12 @@ def _fast_rows(text: str) -> np.ndarray | None:
     returns None, and the row-by-row reader runs instead to name the row and
     the value: the same map or the same error.
     """
-    body = _COMMENT_LINE.sub("", text)
+    body = _blank_comments(text) if "#" in text else text
     header = _FIRST_LINE.search(body)
     if header is None or tuple(c.strip() for c in header.group(0).split(",")) != HEADER:
         return None
     data = body[header.end() :]
-    if not data.isascii() or "_" in data or "#" in data or _OTHER_BREAKS.search(text):
+    if not data.isascii() or "_" in data or "#" in data or _other_breaks(text):
         return None
     try:
         with warnings.catch_warnings():

@@ -11,6 +11,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from evsim.errors import InputError, MapError
 from evsim.inputs.motor_maps import read_map_csv, write_map_csv
@@ -359,6 +361,22 @@ def test_the_fast_map_reader_leaves_every_fault_to_the_checked_one(bad):
     text = "# a comment with ü and _\nspeed_rpm,torque_nm,efficiency\n0,0,0.5\n" + bad + "\n"
     assert _fast_rows(text) is None
     assert _fast_rows(text.replace(bad, "10,5,0.9")) is not None
+
+
+_MAP_CHARS = " \t#\n\r\x0b\x0c\x1c\x1d\x1e,x1._ü"
+
+
+@given(st.text(alphabet=_MAP_CHARS, max_size=60))
+@settings(max_examples=600, deadline=None)
+def test_the_map_readers_text_scans_are_the_regular_expressions_they_replace(text):
+    """The fast reader finds comments from each ``#`` and breaks with ``str.count`` (issue
+    15: 20 ms less a map); on any text they say what the regular expressions said."""
+    import re
+
+    from evsim.inputs.motor_maps import _blank_comments, _other_breaks
+
+    assert _blank_comments(text) == re.sub(r"(?m)^[ \t]*#[^\n]*", "", text)
+    assert _other_breaks(text) == bool(re.search(r"[\x0b\x0c\x1c\x1d\x1e]|\r(?!\n)", text))
 
 
 def test_a_duplicate_point_names_its_own_row_with_recuperation_rows_before_it(tmp_path):
