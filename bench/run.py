@@ -51,9 +51,16 @@ def median_time(fn, repeats: int, warmup: int = 2, times: list[float] | None = N
 
 
 def measure_isolated(
-    cmd: list[str], cwd: Path | None = None, env: dict[str, str] | None = None
+    cmd: list[str],
+    cwd: Path | None = None,
+    env: dict[str, str] | None = None,
+    usage: dict[str, float] | None = None,
 ) -> tuple[float, float, str]:
-    """Run ``cmd`` under a tiny wrapper that reports the child's own peak RSS (os.wait4)."""
+    """Run ``cmd`` under a tiny wrapper that reports the child's own peak RSS (os.wait4).
+
+    ``usage`` (if given) receives ``cpu_s``: the child's user + system CPU seconds,
+    its threads and the processes it forked and reaped included (os.wait4's rusage).
+    """
     wrapper = (
         "import os,sys,subprocess,time,json;"
         "t=time.perf_counter();p=subprocess.Popen(sys.argv[1:],stdout=subprocess.PIPE,stderr=subprocess.PIPE);"
@@ -61,7 +68,7 @@ def measure_isolated(
         "out=[];th=[threading.Thread(target=lambda s=s,b=b:b.append(s.read())) for s,b in ((p.stdout,out),)];"
         "[x.start() for x in th];err=p.stderr.read();[x.join() for x in th];"
         "_,st,ru=os.wait4(p.pid,0);"
-        "sys.stdout.write(json.dumps({'wall':time.perf_counter()-t,'rss_mb':ru.ru_maxrss/1024,'rc':os.waitstatus_to_exitcode(st),"
+        "sys.stdout.write(json.dumps({'wall':time.perf_counter()-t,'rss_mb':ru.ru_maxrss/1024,'cpu_s':ru.ru_utime+ru.ru_stime,'rc':os.waitstatus_to_exitcode(st),"
         "'out':out[0].decode(),'err':err.decode()[-3000:]}))"
     )
     r = subprocess.run(
@@ -75,6 +82,8 @@ def measure_isolated(
     d = json.loads(r.stdout)
     if d["rc"] != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({d['rc']}): {d['err']}")
+    if usage is not None:
+        usage["cpu_s"] = d["cpu_s"]
     return d["wall"], d["rss_mb"], d["out"] + d["err"]
 
 
@@ -226,13 +235,20 @@ def end_to_end() -> dict[str, object]:
         "--out",
         str(out_dir),
     ]
+    usage: dict[str, float] = {}
     try:
-        wall, rss, text = measure_isolated(cmd, cwd=out_dir)
+        wall, rss, text = measure_isolated(cmd, cwd=out_dir, usage=usage)
         line = [ln for ln in text.splitlines() if ln.startswith("wrote ")]
         sizes = {p.name: p.stat().st_size for p in out_dir.iterdir() if p.is_file()}
     finally:  # about 80 MB (the recording): not left in /tmp on every bench run
         shutil.rmtree(out_dir, ignore_errors=True)
-    return {"wall_s": wall, "peak_rss_mb": rss, "summary": line[-1] if line else "", "sizes": sizes}
+    return {
+        "wall_s": wall,
+        "cpu_s": usage["cpu_s"],
+        "peak_rss_mb": rss,
+        "summary": line[-1] if line else "",
+        "sizes": sizes,
+    }
 
 
 LONG_STEPS = 864_000
@@ -471,7 +487,9 @@ def summary_rows(f: dict[str, object]) -> list[tuple[str, str, str, str]]:
             f.get("e2e_s"),
             ".2f",
             le("e2e_s", TARGET_E2E_S),
-            " s",
+            " s"
+            if f.get("e2e_cpu_s") is None
+            else f" s (CPU {f['e2e_cpu_s']:.1f} s over {f.get('cores', 1)} cores)",
         ),
         _row(
             "2 its peak RSS",
@@ -631,7 +649,13 @@ def _sections(a: argparse.Namespace, repeats: int, figures: dict[str, object]) -
     print("\n4. evsim scenarios/paper_e2o.toml end to end")
     e2e = end_to_end()
     figures["e2e_s"], figures["e2e_rss_mb"] = e2e["wall_s"], e2e["peak_rss_mb"]
-    print(f"   wall {e2e['wall_s']:.2f} s, peak RSS {e2e['peak_rss_mb']:.0f} MB")
+    cores = os.cpu_count() or 1
+    figures["e2e_cpu_s"], figures["cores"] = e2e["cpu_s"], cores
+    print(
+        f"   wall {e2e['wall_s']:.2f} s, peak RSS {e2e['peak_rss_mb']:.0f} MB; CPU {e2e['cpu_s']:.2f} s "
+        f"in all (its processes and threads): on {cores} core(s) no schedule takes less than "
+        f"{e2e['cpu_s'] / cores:.2f} s"
+    )
     print(f"   {e2e['summary']}")
     for name, size in sorted(e2e["sizes"].items()):
         print(f"   {name:<16} {size / 1e6:7.2f} MB")

@@ -56,3 +56,13 @@ def test_bounds_are_read_on_the_right_side(run):
     rows = _by_figure(run.summary_rows(f))
     first = next(k for k in rows if k.startswith("1 first `evsim paper_e2o`"))
     assert rows[first][1:] == ("<= 8 s", "8.00 s", "yes")
+
+
+def test_the_end_to_end_row_shows_the_cpu_it_took_beside_the_wall(run):
+    """The wall time against a 3 s target reads with the CPU seconds of all the run's
+    processes: on two cores no schedule takes less than half of them."""
+    rows = _by_figure(run.summary_rows({"e2e_s": 7.5, "e2e_cpu_s": 14.84, "cores": 2}))
+    e2e = next(k for k in rows if k.startswith("2 paper scenario end to end"))
+    assert rows[e2e][1:] == ("<= 3 s", "7.50 s (CPU 14.8 s over 2 cores)", "NO")
+    rows = _by_figure(run.summary_rows({"e2e_s": 2.5}))
+    assert rows[e2e][1:] == ("<= 3 s", "2.50 s", "yes")
