@@ -40,15 +40,21 @@ def load_module(path: Path) -> ModuleType:
     return mod
 
 
-def _same(a: tuple, b: tuple) -> bool:
+def _same(a: tuple, b: tuple, rtol: float = 0.0) -> bool:
+    """Whether two builds' results agree: bit for bit, or within ``rtol`` of the floats
+    (flags and modes always exactly)."""
     fa, fb = np.asarray(a[0]), np.asarray(b[0])
     if fa.shape != fb.shape:
         fb = fb.T
-    return (
-        fa.shape == fb.shape
-        and np.array_equal(fa, fb, equal_nan=True)
-        and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:], strict=True))
-    )
+    if fa.shape != fb.shape:
+        return False
+    if rtol > 0.0:
+        close = np.allclose(fa, fb, rtol=rtol, atol=0.0, equal_nan=True)
+        diff = np.abs(fa - fb) / np.maximum(np.abs(fa), np.finfo(float).tiny)
+        print(f"   largest relative difference of the floats: {np.nanmax(diff):.2e}")
+    else:
+        close = np.array_equal(fa, fb, equal_nan=True)
+    return close and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:], strict=True))
 
 
 def main() -> int:
@@ -57,6 +63,12 @@ def main() -> int:
     ap.add_argument("--cycle", default="udds", help="a bundled cycle (default udds)")
     ap.add_argument("--rounds", type=int, default=40)
     ap.add_argument("--calls", type=int, default=30, help="kernel calls per round")
+    ap.add_argument(
+        "--rtol",
+        type=float,
+        default=0.0,
+        help="accept floats this close (a change that rounds differently); 0: bit for bit",
+    )
     a = ap.parse_args()
 
     from evsim.inputs.cycles import load_bundled
@@ -91,7 +103,7 @@ def main() -> int:
             False,
             -1.0,
         )
-        if not _same(mods[0].kernel(*args), mods[1].kernel(*args)):
+        if not _same(mods[0].kernel(*args), mods[1].kernel(*args), a.rtol):
             raise SystemExit(f"{name}: the two builds' results differ")
         ns: list[list[float]] = [[], []]
         for _ in range(a.rounds):
