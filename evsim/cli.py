@@ -765,7 +765,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     say(f"  {sc.title}: checking its inputs (vehicle, cycles, motor maps)")
     preflight(sc)  # every file read before the first result is printed
-    _warm_up_polars()
+    if sc.studies:  # their tables are polars frames, made while simulating
+        _warm_up_polars()
     # the output folder is locked from here on: a second run on it fails at once
     with Staging(out) as stage:
         extra = f" and {len(sc.variations)} variation(s)" if sc.variations else ""
@@ -898,6 +899,9 @@ def _write_outputs(
             timings["recording start"] = time.perf_counter() - t
         if "parquet" in want:
             t = time.perf_counter()
+            # polars is loaded here, once the children above are forked (0.3 s of import off
+            # the path to the figures), unless the studies loaded it before the runs
+            _warm_up_polars()
             # lazy: a command imports only what it runs (start-up time)
             from evsim.output.tables import series_frame, write_parquet
 
@@ -955,17 +959,32 @@ def _interrupt_behind(e: BaseException) -> KeyboardInterrupt | None:
 
 
 def _warm_up_polars() -> None:
-    """Make polars load NumPy's C API now, not at the first Parquet file.
+    """Import polars and make it load NumPy's C API now, not inside the first Parquet file.
 
     polars (Rust) loads it by running Python code the first time it reads a NumPy
     array; a Ctrl-C that lands there raises inside that code, and the Rust side
-    panics (a traceback, and no clean exit 130). Once loaded, no Python code runs
-    inside those calls, so a KeyboardInterrupt arrives between statements as usual.
+    panics (a traceback, and no clean exit 130). So SIGINT, SIGTERM and SIGHUP are
+    held while it happens (:func:`evsim.output.artefacts.hold_signals`: a blocked
+    signal would still reach Python through another thread) and delivered once it
+    is done; afterwards no Python code runs inside those calls.
     """
+    global _polars_warm
+    if _polars_warm:  # once per process is enough
+        return
     import numpy as np
-    import polars as pl
 
-    pl.Series("warm_up", np.zeros(1))
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.output.artefacts import hold_signals, signal_message
+
+    with hold_signals() as held:
+        import polars as pl
+
+        pl.Series("warm_up", np.zeros(1))
+        _polars_warm = True
+    held.deliver(signal_message)
+
+
+_polars_warm = False
 
 
 def _safe(run_id: str) -> str:

@@ -16,7 +16,6 @@ from evsim.inputs.scenario import Scenario
 from evsim.runs.claims import check_claims
 from evsim.runs.results import RunOutcome, ScenarioResult
 from evsim.runs.runner import preflight, run_one, run_variations, vehicle_warnings
-from evsim.studies.study import run_studies
 
 
 def run_scenario(
@@ -75,6 +74,9 @@ def run_scenario(
     if sc.claims:
         sr.claims = check_claims(sr)
     if sc.studies:
+        # lazy: the studies bring polars (0.3 s of import); a scenario without one does not wait for it
+        from evsim.studies.study import run_studies
+
         t4 = time.perf_counter()
         sr.studies = run_studies(sc, sr, log=say)
         timings["studies"] = time.perf_counter() - t4

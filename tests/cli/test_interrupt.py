@@ -319,3 +319,38 @@ def test_ctrl_c_during_the_moves_is_held_until_the_outputs_are_complete(
     new_sha = hashlib.sha256((previous / "quick.toml").read_bytes()).hexdigest()
     assert doc["scenario"]["sha256"] == new_sha
     assert staging_left(previous) == []
+
+
+_WARM_UP_UNDER_CTRL_C = """
+import os, signal
+import polars
+from evsim import cli
+real = polars.Series
+seen = []
+def series(*a, **k):  # where polars first reads a NumPy array: a Ctrl-C lands here
+    os.kill(os.getpid(), signal.SIGINT)
+    for _ in range(1000):  # Python code runs on: the signal's handler has its turn
+        seen.append(1)
+    return real(*a, **k)
+polars.Series = series
+try:
+    cli._warm_up_polars()
+    print("no interrupt", seen)
+except KeyboardInterrupt as e:
+    print("interrupt after the warm-up:", cli._polars_warm, len(seen), e)
+cli._warm_up_polars()  # once per process: no second round
+print("calls", len(seen))
+"""
+
+
+def test_a_ctrl_c_during_the_polars_warm_up_waits_until_it_is_done() -> None:
+    """The warm-up moved after the runs (issue 15), where a Ctrl-C may well come: it is
+    held while polars loads NumPy's C API and raised once that is done, in Python."""
+    r = subprocess.run(
+        [sys.executable, "-c", _WARM_UP_UNDER_CTRL_C], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == [
+        "interrupt after the warm-up: True 1000 interrupted; earlier outputs are untouched",
+        "calls 1000",
+    ], r.stdout + r.stderr
