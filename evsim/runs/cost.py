@@ -285,6 +285,8 @@ def check_study_work(
     base, elasticity and tornado variants of a sweep are counted as in
     :func:`_parts`.
     """
+    if not sc.studies:  # nothing to cost, and no batch (nor polars, 0.3 s) to import
+        return
     # lazy: the batch (and polars) only once a scenario with studies is costed
     from evsim.sim.batch import needs_simulate
 

@@ -377,3 +377,37 @@ def test_ctrl_c_ends_a_study_at_once(tmp_path):
     assert "interrupted" in p.stderr.read()
     assert not any(_alive(k) for k in kids)
     assert elapsed < 5.0
+
+
+_NO_POLARS_UNTIL_OUTPUTS = """
+import sys
+from evsim import cli
+from evsim.pipeline import run_scenario
+seen = {}
+real = cli._warm_up_polars
+def warm_up():  # the first polars of the process: after the runs, before the Parquet files
+    seen["at warm-up"] = "polars" in sys.modules
+    real()
+cli._warm_up_polars = warm_up
+rc = cli.main(sys.argv[1:])
+print(rc, seen)
+"""
+
+
+@pytest.mark.parametrize(
+    ("scenario", "before_runs"), [("paper_e2o", False), ("study_oat_e2o", True)]
+)
+def test_polars_is_imported_after_the_runs_unless_a_study_needs_it(tmp_path, scenario, before_runs):
+    """Issue 15: polars' import (0.3 s) is not on the path to the first result of a scenario
+    without studies (the costing of studies, the pipeline's import of them); with studies
+    it is warmed up before the runs, which make its tables."""
+    cmd = [
+        sys.executable,
+        "-c",
+        _NO_POLARS_UNTIL_OUTPUTS,
+        str(ROOT / "scenarios" / f"{scenario}.toml"),
+    ]
+    cmd += ["--out", str(tmp_path / "out"), "--no-rrd", "--no-pdf", "--no-html", "-q"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == f"0 {{'at warm-up': {before_runs}}}", r.stdout[-2000:]
