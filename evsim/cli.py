@@ -768,7 +768,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if sc.studies:  # their tables are polars frames, made while simulating
         _warm_up_polars()
     # the output folder is locked from here on: a second run on it fails at once
-    with Staging(out) as stage:
+    with Staging(out) as stage, contextlib.ExitStack() as children:
+        figures = _figures_early(args, sc, children)
         extra = f" and {len(sc.variations)} variation(s)" if sc.variations else ""
         say(f"  simulating {len(sc.runs)} run(s){extra}")
         command = (
@@ -778,8 +779,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         sr = run_scenario(sc, log=say, command=command)
         t_sim = time.perf_counter() - t_start
+        if figures is not None:
+            figures.give(sr)
         timings = _write_outputs(
-            args, sc, sr, stage, results_document, say if interactive else None
+            args,
+            sc,
+            sr,
+            stage,
+            results_document,
+            say if interactive else None,
+            figures=None if figures is None else figures.result,
         )
         written = stage.commit()
     _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
@@ -847,6 +856,44 @@ def _artefact_paths(args: argparse.Namespace, sc: Any) -> list[str]:
     return paths
 
 
+def _figures_early(args: argparse.Namespace, sc: Any, children: contextlib.ExitStack) -> Any:
+    """The child that draws the report's figures, forked now, before the runs (None: no report).
+
+    It imports matplotlib (about 1 s) on the core the runs leave idle, then waits
+    for the results (:func:`evsim.output.alongside.early`); it draws while this
+    process writes the Parquet files and the report's tables and another child
+    the recording. ``EVSIM_FIGURES_INLINE=1`` draws them in this process instead.
+    """
+    want = _wanted(args, sc)
+    if "html" not in want and "pdf" not in want:
+        return None
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.output.alongside import early
+
+    return children.enter_context(
+        early(
+            _prepare_figures,
+            _draw_figures,
+            "drawing the report's figures",
+            inline=os.environ.get("EVSIM_FIGURES_INLINE") == "1",
+        )
+    )
+
+
+def _prepare_figures() -> None:
+    # lazy: the report (jinja2, matplotlib) is loaded in the child that draws its figures
+    from evsim.output.report import prepare_figures
+
+    prepare_figures()
+
+
+def _draw_figures(sr: Any) -> Any:
+    # lazy: as above
+    from evsim.output.report import draw_scenario_figures
+
+    return draw_scenario_figures(sr)
+
+
 def _write_outputs(
     args: argparse.Namespace,
     sc: Any,
@@ -854,10 +901,14 @@ def _write_outputs(
     stage: Any,
     results_document: Any,
     say: Any = None,
+    *,
+    figures: Any = None,
 ) -> dict[str, float]:
     """Write every requested artefact to the staging folder; return the time of each kind.
 
     ``say`` (progress on a terminal; None: none) hears of each stage as it starts.
+    ``figures``: where the report's figures come from (:func:`_figures_early`'s job's
+    result; None: drawn here, by the report).
     """
     progress = say is not None
     say = say or (lambda s: None)
@@ -869,22 +920,6 @@ def _write_outputs(
             stage.write_json(_ARTEFACT_FILES["results"], results_document(sr))
     with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
         waited: dict[str, float] = {}
-        figures = None
-        if "html" in want or "pdf" in want:
-            # lazy: a command imports only what it runs (start-up time)
-            from evsim.output.alongside import alongside
-            from evsim.output.report import draw_scenario_figures
-
-            # another child draws the figures (matplotlib, all under the GIL) while this
-            # process writes the Parquet files and the report's tables, and the recording's
-            # child encodes; the report asks for them when it places them
-            figures = recording.enter_context(
-                alongside(
-                    lambda: draw_scenario_figures(sr),
-                    "drawing the report's figures",
-                    inline=os.environ.get("EVSIM_FIGURES_INLINE") == "1",
-                )
-            ).result
         if "rrd" in want:
             t = time.perf_counter()
             # lazy: a command imports only what it runs (start-up time)

@@ -21,20 +21,29 @@ is that child, for any function of what is already in memory:
 Where ``os.fork`` is missing (Windows), or the caller says ``inline``, the work
 runs in this process when its result is first asked for: the same result,
 without the overlap.
+
+:func:`early` is the same child forked before its input exists: it prepares
+(imports its libraries, on a core the runs leave idle) and then waits; the
+input is handed to it once made (:meth:`EarlyJob.give`: pickled once into an
+anonymous file the child maps, its arrays read in place), and from there on it
+is :func:`alongside`'s child. An input that cannot be pickled is worked on in
+this process instead, with the same result.
 """
 
 from __future__ import annotations
 
 import contextlib
+import mmap
 import os
 import pickle
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
-__all__ = ["Job", "alongside", "can_fork"]
+__all__ = ["EarlyJob", "Job", "alongside", "can_fork", "early"]
 
 T = TypeVar("T")
 
@@ -124,6 +133,167 @@ def alongside(work: Callable[[], T], what: str, *, inline: bool = False) -> Iter
         job._kill()
         raise
     job.result()
+
+
+class EarlyJob(Job[T]):
+    """The work of :func:`early`: forked before its input exists, handed it by :meth:`give`."""
+
+    def __init__(self, prepare: Callable[[], object], work: Callable[[Any], T], what: str) -> None:
+        super().__init__(self._here, what)
+        self._prepare = prepare
+        self._work_on = work
+        self._go = -1  # write end of the pipe that tells the child where its input is
+        self._handoff = -1  # the anonymous file the input is written to
+        self._given = False
+        self._payload: Any = None
+
+    def _start(self) -> None:
+        handoff = _handoff_file()
+        r_go, w_go = os.pipe()
+        r, w = os.pipe()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            os.close(w_go)
+            prepare, work = self._prepare, self._work_on
+            _run_and_exit(
+                r, w, lambda: _prepare_then_work(r_go, handoff, prepare, work), self.what, parent
+            )
+        os.close(w)
+        os.close(r_go)
+        self._pid, self._fd, self._go, self._handoff = pid, r, w_go, handoff
+
+    def give(self, payload: Any) -> None:
+        """Hand the work its input: the child (or, inline, :meth:`result`) works on it."""
+        if self._given:
+            raise RuntimeError(f"{self.what}: its input was given twice")
+        self._given = True
+        if self._pid is None:
+            self._payload = payload
+            return
+        try:
+            where = _write_payload(self._handoff, payload)
+        except (pickle.PicklingError, TypeError, AttributeError, BufferError):
+            # an input that cannot travel is worked on here, when its result is asked for
+            self._kill()
+            self._payload = payload
+            return
+        os.write(self._go, where)
+        self._close_handoff()
+
+    def result(self) -> T:
+        if not self._given:
+            raise RuntimeError(f"{self.what}: its result was asked for before it had its input")
+        return super().result()
+
+    def _here(self) -> T:
+        self._prepare()
+        return self._work_on(self._payload)
+
+    def _close_handoff(self) -> None:
+        for fd in (self._go, self._handoff):
+            if fd >= 0:
+                os.close(fd)
+        self._go = self._handoff = -1
+
+    def _kill(self) -> None:
+        self._close_handoff()
+        super()._kill()
+
+
+@contextlib.contextmanager
+def early(
+    prepare: Callable[[], object], work: Callable[[Any], T], what: str, *, inline: bool = False
+) -> Iterator[EarlyJob[T]]:
+    """A forked child that runs ``prepare()`` now and ``work(input)`` once given the input.
+
+    As :func:`alongside` (``what`` names it in errors; ``inline`` runs both in
+    this process, when the result is asked for), but forked before the input
+    exists, so that ``prepare`` (imports) overlaps what this process does until
+    it calls :meth:`EarlyJob.give`. Leaving the block normally waits for the
+    result (a job never given its input is ended instead); leaving it by an
+    exception kills the child.
+    """
+    job: EarlyJob[T] = EarlyJob(prepare, work, what)
+    if not inline and can_fork():
+        job._start()
+    try:
+        yield job
+    except BaseException:
+        job._kill()
+        raise
+    if job._given:
+        job.result()
+    else:
+        job._kill()
+
+
+#: alignment of each array in the hand-off file (numpy's widest natural alignment, and more)
+_ALIGN = 64
+
+
+def _handoff_file() -> int:
+    """An anonymous file for :meth:`EarlyJob.give` (memory on Linux; a deleted temp file else)."""
+    if hasattr(os, "memfd_create"):
+        return os.memfd_create("evsim-handoff", os.MFD_CLOEXEC)
+    with tempfile.TemporaryFile() as f:
+        return os.dup(f.fileno())
+
+
+def _write_payload(fd: int, payload: Any) -> bytes:
+    """Pickle ``payload`` into ``fd``: its out-of-band buffers (arrays) first, each aligned,
+    then the pickle and their places; returns the line that tells the child where that is."""
+    buffers: list[pickle.PickleBuffer] = []
+    head = pickle.dumps(payload, protocol=5, buffer_callback=buffers.append)
+    spans: list[tuple[int, int]] = []
+    pos = 0
+    for b in buffers:
+        raw = b.raw()
+        _pwrite_all(fd, raw, pos)
+        spans.append((pos, raw.nbytes))
+        pos += -(-raw.nbytes // _ALIGN) * _ALIGN
+    index = pickle.dumps((head, spans), protocol=5)
+    _pwrite_all(fd, index, pos)
+    return f"{pos} {len(index)}\n".encode()
+
+
+def _pwrite_all(fd: int, data: Any, offset: int) -> None:
+    view = memoryview(data).cast("B")
+    while view.nbytes:
+        n = os.pwrite(fd, view, offset)
+        view, offset = view[n:], offset + n
+
+
+def _read_payload(fd: int, where: bytes) -> Any:
+    """The payload :func:`_write_payload` put in ``fd``, its arrays read in place (a private,
+    copy-on-write mapping: writable, and nothing written goes back to the file)."""
+    pos, size = (int(x) for x in where.split())
+    view = memoryview(mmap.mmap(fd, 0, access=mmap.ACCESS_COPY))
+    head, spans = pickle.loads(view[pos : pos + size])
+    return pickle.loads(head, buffers=[view[a : a + n] for a, n in spans])
+
+
+def _prepare_then_work(
+    go: int, handoff: int, prepare: Callable[[], object], work: Callable[[Any], object]
+) -> object:
+    """The child of :func:`early`: prepare, wait for the input, work on it.
+
+    A failure to prepare is raised once the input comes (the parent hears it then,
+    as it would inline); a parent that goes on without giving it ends the child.
+    """
+    failed: Exception | None = None
+    try:
+        prepare()
+    except Exception as e:
+        failed = e
+    with os.fdopen(go, "rb") as pipe:
+        where = pipe.readline()
+    if not where:  # the pipe closed without an input: nothing to do
+        os._exit(0)
+    payload = _read_payload(handoff, where)
+    if failed is not None:
+        raise failed
+    return work(payload)
 
 
 def _run_and_exit(r: int, w: int, work: Callable[[], object], what: str, parent: int) -> None:

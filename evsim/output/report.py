@@ -1282,6 +1282,14 @@ def _energy(sr: ScenarioResult) -> dict[str, Any]:
 FIGURE_SECTIONS = ("vehicle", "table2", "validation", "timeseries", "table3", "other")
 
 
+def prepare_figures() -> None:
+    """Load what drawing the figures needs (matplotlib, its SVG writer: about 1 s of import):
+    what a process forked before the runs does while they run (:func:`evsim.output.alongside.early`)."""
+    import cycler  # noqa: F401
+    import matplotlib.backends.backend_svg
+    import matplotlib.figure  # noqa: F401
+
+
 def draw_scenario_figures(sr: ScenarioResult) -> tuple[list[ReportFigure], dict[str, float]]:
     """The scenario's figures (:func:`evsim.output.figures.scenario_figures`) and the time
     each took [s]: what a process drawing them for :func:`render_report` hands back."""

@@ -8,10 +8,11 @@ import signal
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from evsim.cli import main
-from evsim.output.alongside import alongside, can_fork
+from evsim.output.alongside import alongside, can_fork, early
 
 pytestmark = pytest.mark.skipif(not can_fork(), reason="os.fork: POSIX only")
 
@@ -84,6 +85,96 @@ def test_inline_runs_here_when_asked_for():
     with alongside(os.getpid, "here", inline=True) as job:
         pass
     assert job.result() == os.getpid()
+
+
+def _wait_for(path: Path, limit_s: float = 60.0) -> None:
+    t = time.perf_counter()
+    while not path.exists():
+        assert time.perf_counter() - t < limit_s, f"{path} never appeared"
+        time.sleep(0.01)
+
+
+def test_an_early_child_prepares_before_its_input_and_reads_the_arrays_in_place(tmp_path):
+    """early(): forked before the input exists, ``prepare`` runs at once (the marker appears
+    before ``give``); the input's arrays arrive equal, writable, and writing them changes
+    nothing here; shared references stay shared."""
+    marker = tmp_path / "prepared"
+    a = np.arange(1_000_000, dtype=np.float64)
+    strided = np.arange(30.0).reshape(10, 3)[:, 1]  # not contiguous: pickled in the stream
+    payload = {"a": a, "again": a, "strided": strided, "text": "é" * 5}
+
+    def work(p: dict) -> tuple:
+        p["a"][0] = -1.0  # the child's copy only
+        return os.getpid(), float(p["a"].sum()), p["again"] is p["a"], p["strided"].tolist()
+
+    with early(lambda: marker.write_text(str(os.getpid())), work, "test") as job:
+        _wait_for(marker)
+        job.give(payload)
+        pid, total, shared, col = job.result()
+    assert pid == int(marker.read_text()) != os.getpid()
+    assert total == float(a.sum()) - 1.0
+    assert shared is True
+    assert col == strided.tolist()
+    assert a[0] == 0.0
+
+
+def test_an_early_childs_failure_to_prepare_is_raised_with_its_result():
+    def prepare() -> None:
+        raise ImportError("no matplotlib here")
+
+    with pytest.raises(ImportError, match="no matplotlib here"), early(prepare, abs, "x") as job:
+        job.give(1)
+
+
+def test_an_early_child_never_given_its_input_ends_with_the_block(tmp_path):
+    marker = tmp_path / "pid"
+    t = time.perf_counter()
+    with early(lambda: marker.write_text(str(os.getpid())), lambda p: p, "waiting") as job:
+        _wait_for(marker)
+    assert time.perf_counter() - t < 30
+    with pytest.raises(ProcessLookupError):  # ended and reaped
+        os.kill(int(marker.read_text()), 0)
+    with pytest.raises(RuntimeError, match="before it had its input"):
+        job.result()
+
+
+def test_an_input_that_cannot_be_pickled_is_worked_on_here():
+    with early(lambda: None, lambda p: (os.getpid(), p()), "here") as job:
+        job.give(lambda: 42)  # a lambda does not pickle
+        assert job.result() == (os.getpid(), 42)
+
+
+def test_leaving_an_early_block_by_an_exception_kills_the_child(tmp_path):
+    marker = tmp_path / "pid"
+
+    def work(p: object) -> None:
+        time.sleep(60)
+
+    def given_then_fail(job) -> None:
+        _wait_for(marker)
+        job.give(0)
+        raise KeyError("stop")
+
+    t = time.perf_counter()
+    with (
+        pytest.raises(KeyError),
+        early(lambda: marker.write_text(str(os.getpid())), work, "x") as job,
+    ):
+        given_then_fail(job)
+    assert time.perf_counter() - t < 30
+    with pytest.raises(ProcessLookupError):
+        os.kill(int(marker.read_text()), 0)
+
+
+def test_an_early_job_inline_prepares_and_works_here_when_asked():
+    seen: list[str] = []
+    with early(
+        lambda: seen.append("prepared"), lambda p: (os.getpid(), p), "here", inline=True
+    ) as job:
+        job.give("input")
+        assert seen == []  # nothing until the result is asked for
+        assert job.result() == (os.getpid(), "input")
+    assert seen == ["prepared"]
 
 
 SCENARIO = """\
