@@ -662,6 +662,10 @@ class _Walk:
             while next_cut is not None and next_cut[0] <= t_arr[idx0] + 1e-9:
                 _apply(st, next_cut[1], self.events)
                 next_cut = next(cut_iter, None)
+            # and the distance events already reached: at 0 km, or at the distance where
+            # the one before them cut the lap (a segment only cuts for one beyond st.d)
+            while self.dist_events and self.dist_events[0].value <= st.d:
+                _apply(st, self.dist_events.pop(0), self.events)
             idx1 = len(t_arr) - 1
             if next_cut is not None:
                 idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))

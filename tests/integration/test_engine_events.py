@@ -446,3 +446,43 @@ def test_a_distance_event_beyond_the_stop_does_not_carry_the_run_past_it(e2o, st
         assert r.final_soc > 0.0
     assert r.final_soc >= -1e-9  # never below an empty pack
     assert not [e for e in r.events if e.kind == "scheduled"]  # 130 km is never reached
+
+
+def _c50_run(e2o, events):
+    t = np.arange(0.0, 601.0)
+    return simulate(
+        e2o,
+        Trace(t, np.full(t.size, V50), name="c50"),
+        RunSettings(params=StepParams(auxiliary_w=350.0), max_laps=2, events=events),
+    )
+
+
+def test_a_distance_event_at_0_km_applies_from_the_first_step(e2o):
+    """BUG (probe): ``at_distance_km = 0`` was never applied (a segment cut only for an
+    event beyond the distance reached), with a warning saying so; 0 km is reached at the
+    start, as ``at_time_s = 0`` is, and both runs are the same run."""
+    at_0_km = _c50_run(e2o, (ScheduledEvent("distance", 0.0, {"slope_pct": 2.0}, "hill"),))
+    at_0_s = _c50_run(e2o, (ScheduledEvent("time", 0.0, {"slope_pct": 2.0}, "hill"),))
+    assert np.all(at_0_km.series["slope_pct"] == 2.0)
+    np.testing.assert_array_equal(at_0_km.series["energy_cell_j"], at_0_s.series["energy_cell_j"])
+    (ev,) = [e for e in at_0_km.events if e.kind == "scheduled"]
+    assert (ev.time_s, ev.distance_m) == (0.0, 0.0)
+
+
+def test_two_distance_events_at_the_same_distance_both_apply_there(e2o):
+    """BUG (probe): the second of two events at one distance was never applied (after the
+    first cut the lap there, the run stood at that distance, not before it)."""
+    both = (
+        ScheduledEvent("distance", 1234.5, {"slope_pct": 2.0}, "hill"),
+        ScheduledEvent("distance", 1234.5, {"payload_kg": 100.0}, "passenger"),
+    )
+    r = _c50_run(e2o, both)
+    s = r.series
+    j = int(np.argmin(np.abs(s["distance_m"] - 1234.5)))
+    assert abs(s["distance_m"][j] - 1234.5) < EXACT_CUT
+    assert (s["slope_pct"][j], s["mass_kg"][j]) == (0.0, 1000.0)
+    assert np.all(s["slope_pct"][j + 1 :] == 2.0)
+    assert np.all(s["mass_kg"][j + 1 :] == 1100.0)
+    applied = [e for e in r.events if e.kind == "scheduled"]
+    assert len(applied) == 2
+    assert all(e.distance_m == pytest.approx(1234.5, abs=EXACT_CUT) for e in applied)
