@@ -152,7 +152,7 @@ def _run_args(r: argparse.ArgumentParser) -> None:
         "--workers",
         type=int,
         default=None,
-        help="local worker processes for studies (default: all cores)",
+        help="local worker processes for studies (default and at most: all cores)",
     )
     r.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
 

@@ -139,7 +139,7 @@ STUDY_SPEC = Table(
         ),
         "threshold": Str(doc='Range label ranked in the tornado (default "80")', default="80"),
         "workers": Num(
-            doc="Local processes (default: evsim --workers or all cores)",
+            doc="Local processes, at most the machine's cores (default: evsim --workers or all cores)",
             integer=True,
             minimum=1,
             default=None,

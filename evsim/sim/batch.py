@@ -1138,6 +1138,13 @@ def summarise(r: RunResult) -> dict[str, Any]:
 # --------------------------------------------------------------------------- running chunks
 
 
+def max_local_workers() -> int:
+    """Most local processes a batch starts: the cores (at least 2). The kernel is CPU-bound,
+    so more add nothing but memory, and a ``workers`` of a million must not start a process
+    per chunk (a probe asked for 60 on 2 cores and got 63 processes)."""
+    return max(os.cpu_count() or 1, 2)
+
+
 def default_workers() -> int:
     """``EVSIM_WORKERS`` (set by ``evsim --workers``) or all cores."""
     env = os.environ.get("EVSIM_WORKERS", "").strip()
@@ -1587,6 +1594,7 @@ def _workers_and_scheduler(cells: int, workers: int | None, scheduler: Any) -> t
         nw = default_workers() if cells >= SMALL_BATCH_CELLS else 1
     else:
         nw = max(1, int(workers))
+    nw = min(nw, max_local_workers())
     if scheduler is None:
         env = os.environ.get("EVSIM_DASK_SCHEDULER", "").strip()
         scheduler = env or None

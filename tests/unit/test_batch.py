@@ -269,3 +269,20 @@ def test_with_values_builds_what_load_vehicle_builds(e2o):
     vs = variant_set({"vehicle.mass_kg": [1000.0, 1100.0]}, e2o)
     assert vs.vehicle(1).chassis.mass_kg == 1100.0
     assert math.isclose(vs.vehicle(0).chassis.mass_kg, 1000.0)
+
+
+def test_local_workers_are_capped_at_the_cores(monkeypatch):
+    """BUG (probe): ``workers = 60`` on 2 cores started 63 processes, one per chunk up to
+    the number asked; a million would fork one per chunk. More processes than cores add
+    nothing to a CPU-bound kernel, so the pool is at most the cores (at least 2)."""
+    from evsim.sim import batch
+
+    monkeypatch.setattr(batch.os, "cpu_count", lambda: 2)
+    assert batch._workers_and_scheduler(10**9, 1_000_000, None)[0] == 2
+    assert batch._workers_and_scheduler(10**9, 1, None)[0] == 1
+    monkeypatch.setenv("EVSIM_WORKERS", "500")
+    assert batch._workers_and_scheduler(10**9, None, None)[0] == 2
+    monkeypatch.setattr(batch.os, "cpu_count", lambda: 1)  # a pool still possible on one core
+    assert batch._workers_and_scheduler(10**9, 8, None)[0] == 2
+    monkeypatch.setattr(batch.os, "cpu_count", lambda: 64)
+    assert batch._workers_and_scheduler(10**9, 48, None)[0] == 48
