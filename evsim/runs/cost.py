@@ -10,6 +10,8 @@ refused at once with one line that names the key, the estimate and the limit:
 
 * a run needing more than the engine's ``max_steps`` steps (the runaway guard
   of :class:`evsim.sim.engine.RunSettings`): its stop lies too far away;
+* a run needing more than the engine's ``max_walk_laps`` laps: its lap is so
+  short (seconds) that walking lap after lap to the stop takes minutes;
 * a scenario needing more memory than the budget (:func:`memory_budget`);
 * a study needing more than :data:`STUDY_MAX_STEPS` engine steps in all
   (:func:`check_study_work`: its variants times each base run's steps).
@@ -29,7 +31,8 @@ Memory, in bytes (sizes measured on evsim's own runs, rounded up):
   columns, about 490 bytes a step, twice: the series and the frames and
   files the outputs make from it);
 * every run, recorded or not, costs :data:`RUN_BYTES` (its result, events,
-  tables, report rows and figures);
+  tables, report rows and figures), and :data:`LAP_BYTES` a lap (its mode
+  events, and the pieces of a recorded series before they are joined);
 * a study keeps :data:`STUDY_BYTES_PER_VARIANT` per variant (its row of
   parameters and summaries, in the batch's columns and the study's tables),
   plus the series of the variants it records.
@@ -67,6 +70,9 @@ SERIES_BYTES_PER_STEP = 1024
 #: Bytes every run costs whatever its length (result, events, tables, its share of the
 #: outputs): 10,000 runs of a 20 s cycle were measured at 15 GB with every output.
 RUN_BYTES = 1_500_000
+#: Bytes a walked lap keeps whatever its length: a 2-step lap repeated to an empty pack
+#: was measured at 9.8 kB a lap recorded, 3.2 kB not (mode events, series pieces).
+LAP_BYTES = 10_000
 #: Bytes a study keeps per variant: 40,000 variants of a random study were measured at
 #: about 5.7 kB each (batch columns, variant table, summaries); rounded up.
 STUDY_BYTES_PER_VARIANT = 8192
@@ -103,7 +109,7 @@ class RunCost:
     @property
     def bytes(self) -> float:
         series = self.steps * SERIES_BYTES_PER_STEP if self.record else 0.0
-        return RUN_BYTES + series
+        return RUN_BYTES + self.laps * LAP_BYTES + series
 
 
 def memory_budget(sc: Scenario) -> tuple[float, str]:
@@ -194,7 +200,11 @@ def _ceil(laps: float) -> float:
 
 
 def _within(c: RunCost, settings: RunSettings, budget_bytes: float) -> bool:
-    return c.steps <= settings.max_steps and c.bytes <= budget_bytes
+    return (
+        c.steps <= settings.max_steps
+        and c.laps <= settings.max_walk_laps
+        and c.bytes <= budget_bytes
+    )
 
 
 def _soc_laps(veh: Vehicle, trace: Trace, settings: RunSettings) -> tuple[float, str, str] | None:
@@ -255,6 +265,17 @@ def check_costs(
                 value=c.stop_value,
                 expected="a nearer stop (stop.laps, stop.time_s, stop.distance_km or a higher "
                 "SOC threshold), a larger dt_s or a shorter input",
+            )
+        lap_limit = settings_of(rid).max_walk_laps if settings_of is not None else math.inf
+        if c.laps > lap_limit:
+            raise ScenarioError(
+                f"this run needs about {_num(c.laps)} laps of {c.steps_per_lap} step(s) (laps "
+                f"from {c.laps_from}); the engine walks at most {_num(lap_limit)} laps a run",
+                file=sc.file,
+                key=f"{c.where}.{c.stop_key}",
+                value=c.stop_value,
+                expected="a nearer stop (stop.laps, stop.time_s, stop.distance_km or a higher "
+                "SOC threshold) or a longer input (a lap of a few minutes, not seconds)",
             )
     parts = _parts(sc, costs)
     total = sum(p[0] for p in parts)

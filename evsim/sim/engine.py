@@ -234,6 +234,10 @@ class RunSettings:
     keep_series: bool = True
     #: Give up after this many steps (guards against inputs that never reach a stop).
     max_steps: int = 50_000_000
+    #: Give up after walking this many laps: a lap costs some 0.5 ms of the walk's Python
+    #: and 3-10 kB of events and series pieces whatever its length, so a 2-step lap
+    #: repeated to an empty pack (181,000 laps: 85 s, 1.8 GB) is refused instead (a probe).
+    max_walk_laps: int = 20_000
     #: Longest block of steps evaluated at once: bounds the kernel's working memory
     #: (about 40 arrays of this length) whatever the length of the input.
     block_steps: int = 65_536
@@ -528,6 +532,14 @@ def simulate(
         if lap >= settings.max_laps:
             stop_reason = f"{settings.max_laps:g} laps"
             break
+        if lap >= settings.max_walk_laps:
+            raise InputError(
+                f"stopped after {settings.max_walk_laps} laps without reaching the stop "
+                f"condition (a lap of {walk.lap_duration:g} s)",
+                key="stop",
+                expected="a nearer stop (laps, time, distance or a higher SOC threshold) or a "
+                "longer input (a lap of a few minutes, not seconds)",
+            )
         walk.lap = lap
         reason = walk.walk_lap(t_lap, v_lap, g_lap, dt_lap)
         if progress is not None:
@@ -741,6 +753,15 @@ class _Walk:
                 key="stop",
                 expected="a nearer stop (laps, time, distance or a higher SOC threshold), "
                 "a larger dt_s or a shorter input",
+            )
+        if 1.0 + more > s.max_walk_laps:
+            raise InputError(
+                f"this run would need about {1.0 + more:.3g} laps of {self.lap_duration:g} s "
+                f"({st.steps} steps each, projected from the first); the limit is "
+                f"{s.max_walk_laps} laps",
+                key="stop",
+                expected="a nearer stop (laps, time, distance or a higher SOC threshold) or a "
+                "longer input (a lap of a few minutes, not seconds)",
             )
 
     def _time_cuts(

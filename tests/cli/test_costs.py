@@ -55,6 +55,7 @@ cycle = "{cycle}"
 
 def scenario(tmp: Path, *, stop="distance_km = 1.0", cycle="nedc", vehicle="", run="", tail=""):
     (tmp / "idle.csv").write_text("time_s,speed_kmh\n0,0\n600,0\n")
+    (tmp / "blip.csv").write_text("time_s,speed_kmh\n0,0\n1,1\n2,0\n")
     p = tmp / "c.toml"
     p.write_text(HEAD.format(stop=stop, cycle=cycle, vehicle=vehicle, run=run) + tail)
     return p
@@ -100,6 +101,14 @@ CASES = {
         },
         {},
         ("runs[0] (base).stop.soc", "the first lap's draw", "the engine's limit is 5e+07 steps"),
+    ),
+    # a 2 s lap (to 1 km/h and back) repeated to an empty pack: ~49,000 laps of 2 steps,
+    # within the step limit, but the walk costs per lap (a probe's own car on such a lap:
+    # 90,000 laps, 85 s and 1.8 GB, where the estimate said 0.19 GB)
+    "short_lap_to_empty": (
+        {"stop": "soc = [0.2, 0.0]", "cycle": "blip.csv"},
+        {},
+        ("runs[0] (base).stop.soc", "laps of 2 step(s)", "the engine walks at most 20000 laps"),
     ),
     # an idle run to 1e15 s: 1e15 steps at 1 s
     "idle_huge_time": (
@@ -214,8 +223,8 @@ def test_a_time_stop_is_costed_by_hand(tmp_path):
     c = _costs(p)["c"]
     assert (c.steps_per_lap, c.laps, c.steps) == (3600, 10, 36000)
     assert c.stop_key == "stop.time_s"
-    # recorded: 1024 bytes a step on top of the run's 1.5 MB
-    assert c.bytes == cost.RUN_BYTES + 36000 * cost.SERIES_BYTES_PER_STEP
+    # recorded: 1024 bytes a step and 10 kB a lap on top of the run's 1.5 MB
+    assert c.bytes == cost.RUN_BYTES + 10 * cost.LAP_BYTES + 36000 * cost.SERIES_BYTES_PER_STEP
 
 
 def test_the_soc_estimate_from_the_first_lap_matches_the_run(tmp_path):

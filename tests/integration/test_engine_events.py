@@ -11,10 +11,12 @@ Tolerances:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from evsim.errors import InputError
 from evsim.inputs.cycles import load_bundled
 from evsim.inputs.scenario import load_scenario
 from evsim.pipeline import run_scenario
@@ -486,3 +488,19 @@ def test_two_distance_events_at_the_same_distance_both_apply_there(e2o):
     applied = [e for e in r.events if e.kind == "scheduled"]
     assert len(applied) == 2
     assert all(e.distance_m == pytest.approx(1234.5, abs=EXACT_CUT) for e in applied)
+
+
+def test_a_run_of_too_many_short_laps_is_refused_after_the_first(e2o):
+    """A 2 s lap to an empty pack is some 90,000 laps (a probe: 85 s and 1.8 GB of the walk,
+    whose cost is per lap): projected from the first lap and refused, naming the limit; with
+    a scheduled event (no projection) the walk itself stops at the limit."""
+    t = np.array([0.0, 1.0, 2.0])
+    blip = Trace(t, np.array([0.0, 1.0 / 3.6, 0.0]), name="blip")  # 1 km/h and back
+    settings = RunSettings(params=StepParams(auxiliary_w=350.0), soc_thresholds=(0.2, 0.0))
+    with pytest.raises(InputError, match=r"about [0-9.e+]+ laps of 2 s .* the limit is 20000 laps"):
+        simulate(e2o, blip, settings)
+    later = ScheduledEvent("time", 1e9, {"slope_pct": 1.0}, "never")
+    small = replace(settings, events=(later,), max_walk_laps=500)
+    with pytest.raises(InputError, match="stopped after 500 laps without reaching the stop"):
+        simulate(e2o, blip, small)
+    assert simulate(e2o, blip, replace(settings, max_laps=500)).stop_reason == "500 laps"
