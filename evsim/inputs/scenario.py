@@ -28,9 +28,9 @@ from evsim.inputs.spec import (
     Table,
     flatten,
 )
-from evsim.inputs.study_spec import STUDY_SPEC, check_studies
+from evsim.inputs.study_spec import STUDY_SPEC, check_studies, same_label
 from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
-from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams
+from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams, threshold_label
 
 #: The vehicle parameter a run's ``initial_soc`` sets (and a logged trip's first SOC sample).
 INITIAL_SOC = "battery.initial_soc"
@@ -459,6 +459,24 @@ def _stop(d: dict[str, Any] | None, default: dict[str, Any], file: str, key: str
     return out
 
 
+def _check_reference_labels(
+    reference: dict[str, Any] | None, labels: list[str], file: str, key: str
+) -> None:
+    """Refuse a reference range at a label the run reports no range at (a typo would
+    otherwise print an empty column and compare nothing)."""
+    for lab in (reference or {}).get("range_km") or {}:
+        if not any(same_label(lab, own) for own in labels):
+            raise ScenarioError(
+                "the run reports no range at this label",
+                file=file,
+                key=f"{key}.range_km.{lab}",
+                value=lab,
+                expected=f"one of {', '.join(map(repr, labels))} (its stop.soc as % consumed)"
+                if labels
+                else "a SOC stop (stop.soc) for the run, or no range_km",
+            )
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read, validate and resolve a scenario file. Raises ScenarioError (one line)."""
     p = Path(path)
@@ -626,6 +644,16 @@ def load_scenario(path: str | Path) -> Scenario:
                 key=f"{key}.stop",
                 expected="soc, distance_km, time_s or laps",
             )
+    if not runs:
+        raise ScenarioError(
+            "a scenario needs at least one run",
+            file=f,
+            key="runs",
+            expected='a [[runs]] table, e.g. id = "nedc" and cycle = "nedc"',
+        )
+    labels = {r.id: [threshold_label(x) for x in r.soc_thresholds] for r in runs}
+    for i, r in enumerate(runs):
+        _check_reference_labels(r.reference, labels[r.id], f, f"runs[{i}] ({r.id}).reference")
     ids = [r.id for r in runs]
     for i, v in enumerate(data["variations"]):
         key = f"variations[{i}]"
@@ -642,7 +670,7 @@ def load_scenario(path: str | Path) -> Scenario:
                     value=rid,
                     expected=f"one of {', '.join(ids)}",
                 )
-    check_studies(data["studies"], ids, f)
+    check_studies(data["studies"], ids, f, labels)
     return Scenario(
         name=name,
         title=meta["title"] or name,

@@ -137,7 +137,11 @@ STUDY_SPEC = Table(
             maximum=50.0,
             default=1.0,
         ),
-        "threshold": Str(doc='Range label ranked in the tornado (default "80")', default="80"),
+        "threshold": Str(
+            doc='Range label ranked in the tornado, one of its runs\' (default "80" where they '
+            "have it, else their first)",
+            default=None,
+        ),
         "workers": Num(
             doc="Local processes, at most the machine's cores (default: evsim --workers or all cores)",
             integer=True,
@@ -175,8 +179,25 @@ LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
 # --------------------------------------------------------------------------- checking
 
 
-def check_studies(studies: list[dict[str, Any]], run_ids: list[str], file: str) -> None:
-    """Semantic checks of the studies of a scenario (the spec has checked the form)."""
+def same_label(a: str, b: str) -> bool:
+    """Whether two range labels ("80", "80.0", "99.5") name one threshold."""
+    try:
+        return abs(float(a) - float(b)) < 1e-9
+    except ValueError:
+        return False
+
+
+def check_studies(
+    studies: list[dict[str, Any]],
+    run_ids: list[str],
+    file: str,
+    run_labels: dict[str, list[str]] | None = None,
+) -> None:
+    """Semantic checks of the studies of a scenario (the spec has checked the form).
+
+    ``run_labels``: each run's range labels (its SOC thresholds as % consumed), against
+    which a study's ``threshold`` is checked (None: not checked).
+    """
     paths = all_parameter_paths()
     names: set[str] = set()
     for i, st in enumerate(studies):
@@ -208,6 +229,20 @@ def check_studies(studies: list[dict[str, Any]], run_ids: list[str], file: str) 
                     value=rid,
                     expected=f"one of {', '.join(run_ids)}",
                 )
+        thr = st.get("threshold")
+        if thr is not None and run_labels is not None:
+            for rid in st["runs"]:
+                labels = run_labels.get(rid, [])
+                if not any(same_label(thr, lab) for lab in labels):
+                    raise ScenarioError(
+                        f"run {rid!r} reports no range at this label",
+                        file=file,
+                        key=f"{key}.threshold",
+                        value=thr,
+                        expected=f"one of {', '.join(map(repr, labels))} (its stop.soc as % consumed)"
+                        if labels
+                        else "a run with a SOC stop (stop.soc), or no threshold",
+                    )
         seen: set[str] = set()
         kind = st["kind"]
         for j, p in enumerate(st["parameters"]):

@@ -56,7 +56,7 @@ from evsim.inputs.study_spec import (
 from evsim.inputs.vehicle import resolve_vehicle_path
 from evsim.jsonutil import jsonable
 from evsim.sim.batch import CHUNK_CELLS, parameter_value, run_batch, variant_set
-from evsim.sim.engine import MODE_NAMES, Trace, simulate
+from evsim.sim.engine import MODE_NAMES, Trace, simulate, threshold_label
 from evsim.studies.calibration import (
     Case,
     FreeParameter,
@@ -405,7 +405,7 @@ class SweepStudy:
         At the study's ``threshold``, or the first one the runs report; none for
         runs that report no range (a distance or time stop without a SOC threshold).
         """
-        thr = self.spec["threshold"]
+        thr = self.spec["threshold"] or "80"  # checked against the runs' labels at load
         if f"range_{thr}_km" not in df.columns and not labels:
             return []
         col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
@@ -570,7 +570,8 @@ class SweepStudy:
                 f"{tp['engine_steps'] / sec:.3g} variant-steps/s ({tp['kernel_cells'] / sec:.3g} kernel cells/s)"
             )
         if self.elasticities:
-            lab = self.spec["threshold"]
+            # the tornado's label: the study's threshold, or the one it fell back to
+            lab = self.spec["threshold"] or next((t["threshold"] for t in self.tornado), "80")
             key = f"elasticity_range_{lab}"
             print(
                 f"  {'run':<10}{'parameter':<36}{'base':>10}{'elasticity ' + lab + ' %':>18}{'Wh/km':>9}"
@@ -1108,7 +1109,12 @@ def run_studies(
 ) -> list[Any]:
     """Run every study of a scenario (called by :func:`evsim.pipeline.run_scenario`)."""
     say = log or (lambda s: None)
-    check_studies(list(sc.studies), [r.id for r in sc.runs], sc.file)
+    check_studies(
+        list(sc.studies),
+        [r.id for r in sc.runs],
+        sc.file,
+        {r.id: [threshold_label(x) for x in r.soc_thresholds] for r in sc.runs},
+    )
     out: list[Any] = []
     for spec in sc.studies:
         t0 = time.perf_counter()

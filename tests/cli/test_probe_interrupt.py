@@ -37,9 +37,10 @@ I3 = (data_dir("vehicles") / "bmw_i3_60ah.toml").read_text(encoding="utf-8")
 def test_a_signal_inside_a_compiled_call_is_the_interrupt(
     tmp_path: Path, sig: int, status: int, message: str
 ) -> None:
-    # a 100,000 Ah i3: about 16,000 NEDC laps to SOC 0, each walked with its own kernel calls
+    # a 50,000 Ah i3: some 10,000 NEDC laps to SOC 0 (within the 20,000 laps a run may walk),
+    # each walked with its own kernel calls
     (tmp_path / "car.toml").write_text(
-        I3.replace("capacity_ah = 61.79", "capacity_ah = 100000"), encoding="utf-8"
+        I3.replace("capacity_ah = 61.79", "capacity_ah = 50000"), encoding="utf-8"
     )
     (tmp_path / "s.toml").write_text(
         '[vehicle]\npreset = "car.toml"\n[[runs]]\nid = "a"\ncycle = "nedc"\nrecord = false\n',

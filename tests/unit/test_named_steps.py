@@ -128,6 +128,7 @@ def test_laps_needed_hand_calculation():
 
 def test_workers_and_scheduler(monkeypatch):
     monkeypatch.delenv("EVSIM_DASK_SCHEDULER", raising=False)
+    monkeypatch.setattr("evsim.sim.batch.os.cpu_count", lambda: 8)  # 3 workers, within the cores
     assert _workers_and_scheduler(SMALL_BATCH_CELLS - 1, None, None) == (1, None)
     assert _workers_and_scheduler(10, 3, None) == (3, None)
     assert _workers_and_scheduler(10, 0, None) == (1, None)
