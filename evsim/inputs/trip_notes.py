@@ -52,6 +52,9 @@ TRIP_INDEX = "trips.csv"
 WET_WEATHER = re.compile(r"rain|drizzl|shower|sleet|snow|\bwet\b", re.IGNORECASE)
 #: An extra load in a note: ``+ 160 kg``, ``+70kg``, ``+ 12.5 kg``.
 EXTRA_LOAD = re.compile(r"\+\s*(\d+(?:\.\d+)?)\s*kg\b", re.IGNORECASE)
+#: The most a note's extra loads may add up to [kg]: the bound of ``loads.payload_kg``,
+#: which the note stands for (a scenario's own 1e8 kg is refused; a note's must be too).
+MAX_EXTRA_LOAD_KG = 1e5
 #: The largest index read [bytes]: a trip index is a few kB; a larger file is not one.
 MAX_INDEX_BYTES = 8 * 1024 * 1024
 
@@ -161,6 +164,14 @@ def _notes(index: Path, line: int, row: list[str], col: dict[str, int]) -> TripN
 
     weather, note, season = cell("weather"), cell("note"), cell("season").lower()
     loads = [float(m) for m in EXTRA_LOAD.findall(note)]
+    if loads and not sum(loads) <= MAX_EXTRA_LOAD_KG:  # a digit string of 400 nines is inf
+        raise CycleError(
+            f"line {line}: the note's extra load adds up to {sum(loads):g} kg",
+            file=index,
+            value=note,
+            expected=f"at most {MAX_EXTRA_LOAD_KG:g} kg ('+ 160 kg'), as loads.payload_kg, or "
+            f"loads.trip_notes = 'ignore' for the run of {row[col['trip']].strip()}",
+        )
     return TripNotes(
         index=index,
         line=line,

@@ -145,3 +145,27 @@ def test_a_bundled_trip_by_its_source_and_cycles_without_notes():
     assert (n.payload_kg, n.season, n.index) == (160.0, "winter", BUNDLED / "trips.csv")
     assert trip_notes("bundled:nedc") is None  # a drive cycle: no index
     assert trip_notes("constant:50") is None
+
+
+@pytest.mark.parametrize(
+    ("note", "total"),
+    [
+        ("+ 99999999 kg", "1e+08"),
+        ("+ " + "9" * 400 + " kg", "inf"),
+        ("+ 60000 kg + 50000 kg", "110000"),
+    ],
+)
+def test_an_extra_load_beyond_loads_payload_kgs_bound_is_refused(tmp_path, note, total):
+    """BUG (probe): a note's '+ N kg' skipped the bound a scenario's payload_kg has
+    (<= 100,000 kg): 1e8 kg ran as a 100,000-tonne car, 400 nines (inf) crashed the report.
+    Now one line names the index file, its line and the total; 100,000 kg itself is fine."""
+    trip = dataset(tmp_path, f'TripX01,winter,cloudy,"{note}"\n')
+    with pytest.raises(CycleError) as e:
+        trip_notes(trip)
+    msg = str(e.value)
+    assert msg.startswith(
+        f"{tmp_path / 'trips.csv'}: line 2: the note's extra load adds up to {total} kg"
+    )
+    assert "at most 100000 kg" in msg and "loads.trip_notes = 'ignore'" in msg
+    (tmp_path / "trips.csv").write_text(HEADER + 'TripX01,winter,cloudy,"+ 100000 kg"\n', "utf-8")
+    assert trip_notes(trip).payload_kg == 100000.0
