@@ -18,6 +18,7 @@ pipeline (:mod:`evsim.pipeline`) fill it; studies, claims and every output read 
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -473,10 +474,14 @@ class ScenarioResult:
 
 
 def pct_change(value: float | None, ref: float | None) -> float | None:
-    """``value`` against ``ref`` in per cent (None where either is missing or ref is 0)."""
+    """``value`` against ``ref`` in per cent (None where either is missing or ref is 0, and
+    where the ratio is not a number: a ref so small (1e-319 Wh, a probe's log of 1e-320 A)
+    that it overflows; such a change has no per cent to tell, and the report's axes none
+    to scale to)."""
     if value is None or ref is None or ref == 0:
         return None
-    return (value / ref - 1.0) * 100.0
+    out = (value / ref - 1.0) * 100.0
+    return out if math.isfinite(out) else None
 
 
 def results_document(sr: ScenarioResult) -> dict[str, Any]:

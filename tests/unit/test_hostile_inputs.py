@@ -115,3 +115,31 @@ def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
 def test_run_ids_keep_every_digit_that_tells_values_apart(value: float, text: str) -> None:
     assert _id_number(value) == text
     assert float(_id_number(value)) == value
+
+
+def test_a_trip_logged_with_a_subnormal_current_gets_its_report(tmp_path: Path) -> None:
+    """BUG (probe): a log whose current is 1e-320 A on every row measures 3.2e-319 Wh; the
+    energy deviation overflowed to inf and the report's figure crashed (exit 1, axis limits
+    NaN or Inf). A change against such a reference has no per cent: None, as against 0."""
+    from evsim.cli import main
+    from evsim.inputs.cycles import bundled_trip_file
+    from evsim.runs.results import pct_change
+
+    assert pct_change(1.0, 3.2e-319) is None
+    assert pct_change(1.0, 0.0) is None
+    assert pct_change(3.0, 2.0) == 50.0
+    lines = bundled_trip_file("tum_i3/TripA03").read_text(encoding="utf-8").splitlines()[:301]
+    col = lines[0].split(",").index("battery_current_a")
+    rows = [
+        ",".join("1e-320" if i == col else x for i, x in enumerate(ln.split(",")))
+        for ln in lines[1:]
+    ]
+    (tmp_path / "trip.csv").write_text("\n".join([lines[0], *rows]) + "\n", encoding="utf-8")
+    (tmp_path / "s.toml").write_text(
+        '[vehicle]\npreset = "bmw_i3_60ah"\n[[runs]]\nid = "t"\ncycle = "trip.csv"\n'
+        'repeat = false\nloads = { hvac = "measured" }\n',
+        encoding="utf-8",
+    )
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "s.toml"), "--out", str(out), "--no-rrd", "--no-pdf", "-q"]) == 0
+    assert "Validation against measured trips" in (out / "report.html").read_text(encoding="utf-8")

@@ -166,6 +166,7 @@ def test_an_extra_load_beyond_loads_payload_kgs_bound_is_refused(tmp_path, note,
     assert msg.startswith(
         f"{tmp_path / 'trips.csv'}: line 2: the note's extra load adds up to {total} kg"
     )
-    assert "at most 100000 kg" in msg and "loads.trip_notes = 'ignore'" in msg
+    assert "at most 100000 kg" in msg
+    assert "loads.trip_notes = 'ignore'" in msg
     (tmp_path / "trips.csv").write_text(HEADER + 'TripX01,winter,cloudy,"+ 100000 kg"\n', "utf-8")
     assert trip_notes(trip).payload_kg == 100000.0
