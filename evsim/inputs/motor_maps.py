@@ -314,7 +314,14 @@ def _assemble(
     if regen.size:
         mirrored = regen.copy()
         mirrored[:, 1] = -mirrored[:, 1]
-        regen_eff, s2, t2 = _grid(p, mirrored, lambda k: int(linenos()[np.flatnonzero(~up)[k]]))
+        rows = np.flatnonzero(~up)
+        if torques[0] == 0.0:
+            # the 0 N m rows (where no power flows) are both quadrants' edge: a measured map
+            # holds them once, among the motoring rows, and the recuperation grid takes them too
+            zero = np.flatnonzero(arr[:, 1] == 0.0)
+            mirrored = np.concatenate((arr[zero], mirrored))
+            rows = np.concatenate((zero, rows))
+        regen_eff, s2, t2 = _grid(p, mirrored, lambda k: int(linenos()[rows[k]]))
         same = (
             s2.shape == speeds.shape
             and t2.shape == torques.shape
@@ -324,12 +331,20 @@ def _assemble(
         if not same:
             raise MapError(
                 f"negative-torque rows do not mirror the positive grid ({s2.size} speeds x "
-                f"{t2.size} |torques| against {speeds.size} x {torques.size})",
+                f"|torques| {_few(t2)} N m against {speeds.size} x {_few(torques)} N m)",
                 file=p,
-                expected="the same speeds and |torques| as the motoring rows",
+                expected="the same speeds and |torques| as the motoring rows (the 0 N m row, "
+                "if any, serves both)",
             )
     digest = hashlib.sha256(raw).hexdigest()
     return EfficiencyMap(speeds, torques, eff, regen_eff, source=f"{p} (sha256 {digest[:12]})")
+
+
+def _few(x: np.ndarray, most: int = 6) -> str:
+    """An axis for a message: its values, or its count and ends when there are many."""
+    if x.size <= most:
+        return ", ".join(f"{v:g}" for v in x)
+    return f"{x.size} from {x[0]:g} to {x[-1]:g}"
 
 
 def _sorted_unique(x: np.ndarray) -> np.ndarray:

@@ -1107,8 +1107,9 @@ CASES = [
     run(
         "map_regen_not_mirrored",
         "maps/regen_not_mirrored.csv",
-        "do not mirror the positive grid (2 speeds x 3 |torques| against 2 x 2)",
-        "the same speeds and |torques| as the motoring rows",
+        "do not mirror the positive grid (2 speeds x |torques| 0, 20, 40, 60 N m against "
+        "2 x 0, 60 N m)",
+        "the same speeds and |torques| as the motoring rows (the 0 N m row, if any, serves both)",
     ),
     run(
         "cycle_symlink_loop",

@@ -394,3 +394,32 @@ def test_a_duplicate_point_names_its_own_row_with_recuperation_rows_before_it(tm
         read_map_csv(p)
     assert "row 10" in str(e.value)
     assert "(1000.0, 5.0)" in str(e.value)
+
+
+def test_a_recuperation_map_shares_the_motoring_maps_0_nm_row(tmp_path):
+    """BUG (probe): a map with a 0 N m row (as measured maps and the bundled ones start)
+    could hold no recuperation rows at all: the 0 N m row counted as motoring only, so the
+    mirrored grid lacked it and was refused. The row is both quadrants' edge: the
+    recuperation grid takes it, and reads the map's own negative rows elsewhere."""
+    p = tmp_path / "map.csv"
+    p.write_text(
+        "speed_rpm,torque_nm,efficiency\n"
+        + "".join(
+            f"{n},{t},{e}\n"
+            for n in (0, 12000)
+            for t, e in (
+                (-250, 0.7),
+                (-100, 0.75),
+                (0, 0.8 if n == 0 else 0.9),
+                (100, 0.85),
+                (250, 0.88),
+            )
+        ),
+        encoding="utf-8",
+    )
+    m = read_map_csv(p)
+    np.testing.assert_array_equal(m.torque_nm, [0.0, 100.0, 250.0])
+    np.testing.assert_array_equal(m.efficiency, [[0.8, 0.85, 0.88], [0.9, 0.85, 0.88]])
+    np.testing.assert_array_equal(m.regen_efficiency, [[0.8, 0.75, 0.7], [0.9, 0.75, 0.7]])
+    eta, _ = m.lookup(6000.0, 175.0, regen=True)
+    assert float(eta) == pytest.approx(0.725, rel=1e-12)  # between the regen rows, not motoring
