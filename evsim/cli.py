@@ -593,11 +593,75 @@ def cmd_init(folder: Path, preset: str) -> int:
 VIEWER_BIND = "127.0.0.1"
 
 
-def _has_display() -> bool:
-    """False on Linux (and other X11/Wayland systems) without DISPLAY or WAYLAND_DISPLAY."""
+def _display_problem() -> str | None:
+    """Why the viewer has no display to open on (None: one answers, or macOS or Windows).
+
+    On Linux (and other X11/Wayland systems) DISPLAY or WAYLAND_DISPLAY must be set, and
+    one of them must answer: a stale DISPLAY (an SSH session's forwarding that ended, a
+    display number with no X server) would otherwise start the viewer, which fails with
+    a page of its own log.
+    """
     if sys.platform == "darwin" or sys.platform.startswith("win"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        return None
+    x, wayland = os.environ.get("DISPLAY", ""), os.environ.get("WAYLAND_DISPLAY", "")
+    if not x and not wayland:
+        return "no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset)"
+    tried: list[str] = []
+    if wayland:
+        runtime = os.environ.get("XDG_RUNTIME_DIR", "")
+        path = wayland if os.path.isabs(wayland) or not runtime else os.path.join(runtime, wayland)
+        if _answers(path):
+            return None
+        tried.append(f"WAYLAND_DISPLAY={wayland!r}: no compositor at {path}")
+    if x:
+        where = _x11_address(x)
+        if where is not None and _answers(where):
+            return None
+        at = (
+            "" if where is None else f" at {where if isinstance(where, str) else _host_port(where)}"
+        )
+        tried.append(f"DISPLAY={x!r}: no X server answers{at}")
+    return "no display answers (" + "; ".join(tried) + ")"
+
+
+def _x11_address(display: str) -> str | tuple[str, int] | None:
+    """Where the X server of ``display`` (``[host]:number[.screen]``) listens: its local
+    socket, or (host, 6000 + number) over TCP as SSH's forwarding gives; None: not a display."""
+    host, sep, rest = display.rpartition(":")
+    number = rest.split(".", 1)[0]
+    if not sep or not number.isdigit():
+        return None
+    if host in ("", "unix"):
+        return f"/tmp/.X11-unix/X{number}"
+    return host, 6000 + int(number)
+
+
+def _host_port(where: tuple[str, int]) -> str:
+    return f"{where[0]}:{where[1]}"
+
+
+def _answers(where: str | tuple[str, int], timeout_s: float = 1.0) -> bool:
+    """Whether something accepts a connection at ``where`` (a socket path, or host and port;
+    on Linux an X server's socket path may also be an abstract one)."""
+    import socket
+
+    if isinstance(where, tuple):
+        try:
+            with socket.create_connection(where, timeout=timeout_s):
+                return True
+        except OSError:
+            return False
+    if not hasattr(socket, "AF_UNIX"):
+        return False
+    for address in (where, "\0" + where):
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+            sock.settimeout(timeout_s)
+            try:
+                sock.connect(address)
+                return True
+            except OSError:
+                continue
+    return False
 
 
 def _recording_path(target: Path) -> Path:
@@ -623,9 +687,10 @@ def cmd_view(target: Path) -> int:
     import subprocess
 
     rrd = _recording_path(target)
-    if not _has_display():
+    problem = _display_problem()
+    if problem is not None:
         raise InputError(
-            "no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset)",
+            problem,
             file=rrd,
             expected="a desktop session, or copy the .rrd to a machine with one and run "
             "'rerun FILE.rrd' there",

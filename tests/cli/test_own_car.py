@@ -429,7 +429,7 @@ def test_view_starts_the_viewer_on_this_machine_only(
 
     calls: list[list[str]] = []
     monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
-    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(cli, "_display_problem", lambda: None)  # a display that answers
     assert cli.main(["view", str(recording)]) == 0
     (argv,) = calls
     assert argv[1:] == ["--bind", "127.0.0.1", str(recording / "recording.rrd")]
@@ -453,3 +453,41 @@ def test_view_without_a_display_or_a_recording_is_one_line(
     assert "not a Rerun recording" in _one_error(capsys)
     assert cli.main(["view", str(recording.parent)]) == 2  # a folder without recording.rrd
     assert "no recording.rrd" in _one_error(capsys)
+
+
+def test_view_needs_a_display_that_answers(
+    recording: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """BUG (probe): a stale DISPLAY (an ended SSH forwarding, a display with no X server)
+    started the viewer, which failed with exit 1 and a page of its own log. Now the display
+    must answer: one line, exit 2, naming what was tried; a socket that listens will do."""
+    import socket
+    import subprocess
+
+    calls: list[list[str]] = []
+    monkeypatch.setattr(subprocess, "call", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(cli.sys, "platform", "linux")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("DISPLAY", ":9999")
+    assert cli.main(["view", str(recording)]) == 2
+    assert "DISPLAY=':9999': no X server answers at /tmp/.X11-unix/X9999" in _one_error(capsys)
+    with socket.socket() as server:  # an X server by TCP, as SSH forwards one: port 6000 + n
+        for n in range(100, 400):
+            try:
+                server.bind(("127.0.0.1", 6000 + n))
+                break
+            except OSError:
+                continue
+        server.listen()
+        monkeypatch.setenv("DISPLAY", f"127.0.0.1:{n}.0")
+        assert cli.main(["view", str(recording)]) == 0
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.setenv("WAYLAND_DISPLAY", str(recording / "no-compositor"))
+    assert cli.main(["view", str(recording)]) == 2
+    assert "no compositor at" in _one_error(capsys)
+    with socket.socket(socket.AF_UNIX) as compositor:
+        compositor.bind(str(recording / "wayland-0"))
+        compositor.listen()
+        monkeypatch.setenv("WAYLAND_DISPLAY", str(recording / "wayland-0"))
+        assert cli.main(["view", str(recording)]) == 0
+    assert len(calls) == 2
