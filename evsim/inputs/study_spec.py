@@ -113,7 +113,9 @@ STUDY_SPEC = Table(
             maximum=MAX_VARIANTS,
             default=None,
         ),
-        "seed": Num(doc="random: seed of the generator", integer=True, minimum=0, default=0),
+        "seed": Num(
+            doc="random: seed of the generator (default 0)", integer=True, minimum=0, default=None
+        ),
         "record": List(
             item=AnyOf(
                 options=(
@@ -177,6 +179,30 @@ LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
 
 
 # --------------------------------------------------------------------------- checking
+
+
+#: A parameter's keys that say how it is varied, by study kind (path and label are any
+#: kind's): a key of another kind would be ignored, so it is refused (a probe's random
+#: parameter with values = [1, 2] ran on, its values never read nor checked).
+_PARAMETER_KEYS_OF = {
+    "oat": ("values", "range"),
+    "grid": ("values", "range"),
+    "random": ("distribution", "mean", "std", "median", "sigma", "mode", "low", "high"),
+    "calibration": ("low", "high", "initial"),
+}
+_PARAMETER_KEYS_ANY = tuple(dict.fromkeys(k for ks in _PARAMETER_KEYS_OF.values() for k in ks))
+#: A study's keys that only some kinds read (those without a default; the others' defaults
+#: cannot be told from a value written out).
+_STUDY_KEYS_OF = {
+    "samples": ("random",),
+    "seed": ("random",),
+    "targets": ("calibration",),
+    "vehicle_name": ("calibration",),
+}
+
+
+def _an(word: str) -> str:
+    return ("an " if word[:1] in "aeiou" else "a ") + word
 
 
 def same_label(a: str, b: str) -> bool:
@@ -245,9 +271,28 @@ def check_studies(
                     )
         seen: set[str] = set()
         kind = st["kind"]
+        for k, kinds in _STUDY_KEYS_OF.items():
+            if st.get(k) is not None and kind not in kinds:
+                raise ScenarioError(
+                    f"{k} does not apply to {_an(kind)} study",
+                    file=file,
+                    key=f"{key}.{k}",
+                    value=st[k],
+                    expected=f"{k} in a study of kind {' or '.join(map(repr, kinds))}, or no {k}",
+                )
         for j, p in enumerate(st["parameters"]):
             pk = f"{key}.parameters[{j}]"
             path = p["path"]
+            unused = [k for k in _PARAMETER_KEYS_ANY if p.get(k) is not None]
+            unused = [k for k in unused if k not in _PARAMETER_KEYS_OF[kind]]
+            if unused:
+                raise ScenarioError(
+                    f"{unused[0]} does not apply to a parameter of {_an(kind)} study",
+                    file=file,
+                    key=f"{pk}.{unused[0]}",
+                    value=p[unused[0]],
+                    expected=f"for kind = {kind!r}: {', '.join(_PARAMETER_KEYS_OF[kind])}",
+                )
             if path not in paths and path not in BOOL_PATHS:
                 raise ScenarioError(
                     f"unknown parameter{did_you_mean(path, [*paths, *BOOL_PATHS])}",

@@ -226,7 +226,7 @@ class SweepStudy:
             roles = ["grid"] * len(labels)
         else:
             n = int(self.spec["samples"])
-            draws = sample(params, n, int(self.spec["seed"]))
+            draws = sample(params, n, int(self.spec["seed"] or 0))
             for p in params:
                 cols[p["path"]] = list(draws[p["path"]])
             labels = [f"sample {i}" for i in range(n)]
@@ -532,7 +532,7 @@ class SweepStudy:
                     for p in self.spec["parameters"]
                 ],
                 "samples": self.spec["samples"],
-                "seed": self.spec["seed"] if self.kind == "random" else None,
+                "seed": (self.spec["seed"] or 0) if self.kind == "random" else None,
                 "variants": tp.get("variants"),
                 "evaluations": tp.get("evaluations"),
                 "kernel_cells": tp.get("kernel_cells"),

@@ -470,6 +470,19 @@ CASES = [
         "expected one of '80', '100'",
     ),
     run(
+        "study_key_of_another_kind",
+        "scenarios/study_key_of_another_kind.toml",
+        "studies[0].samples: samples does not apply to an oat study",
+        "got 10",
+        "expected samples in a study of kind 'random', or no samples",
+    ),
+    run(
+        "study_parameter_key_of_another_kind",
+        "scenarios/study_parameter_key_of_another_kind.toml",
+        "studies[0].parameters[0].values: values does not apply to a parameter of a random study",
+        "expected for kind = 'random': distribution, mean, std, median, sigma, mode, low, high",
+    ),
+    run(
         "no_runs",
         "scenarios/no_runs.toml",
         "runs: a scenario needs at least one run",
