@@ -219,6 +219,8 @@ def _emit(
             lines.append(f"{key} = {_toml(value)}")
         else:
             ex = examples.get(full)
+            if ex is None and getattr(node, "choices", None):  # a word: its first choice
+                ex = node.choices[0]
             lines.append(f"# {key} = {_toml(ex) if ex is not None else ''}".rstrip())
     for key, node in subtables:
         full = f"{path}.{key}" if path else key

@@ -169,6 +169,24 @@ def test_init_writes_a_scenario_that_runs_as_written(
     assert doc["vehicle"]["name"] == "My car"
 
 
+def test_every_commented_out_key_of_init_is_a_value_to_uncomment(tmp_path: Path) -> None:
+    """BUG (probe): the scenario wrote '# trip_notes =' with no value, and uncommented as its
+    header invites it is a TOML syntax error. Every '# key = ...' line of both files must
+    parse once its '# ' is taken away."""
+    import re
+    import tomllib
+
+    assert cli.main(["init", str(tmp_path / "car")]) == 0
+    for name in ("scenario.toml", "vehicle.toml"):
+        lines = (tmp_path / "car" / name).read_text(encoding="utf-8").splitlines()
+        keys = [
+            m for ln in lines if (m := re.fullmatch(r"# ([A-Za-z_][\w.]*|\"[^\"]+\") = ?(.*)", ln))
+        ]
+        assert len(keys) > 10, name
+        for m in keys:
+            tomllib.loads(f"{m.group(1)} = {m.group(2)}")  # raises on '# key =' with no value
+
+
 def test_init_prints_a_command_that_runs_as_printed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
