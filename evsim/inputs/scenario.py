@@ -189,7 +189,7 @@ OVERRIDES = Table(
 RUN_SPEC = Table(
     doc="One run: a cycle or a constant speed, repeated until the stop",
     fields={
-        "id": Str(doc="Identifier (letters, digits, _ and -)", max_chars=MAX_NAME_CHARS),
+        "id": Str(doc="Identifier (letters, digits, _, - and .)", max_chars=MAX_NAME_CHARS),
         "name": Str(doc="Display name", default=None),
         "cycle": Str(
             doc="A bundled cycle name (evsim cycles), a bundled logged trip "
@@ -257,7 +257,8 @@ def scenario_spec() -> Table:
                 doc="About this scenario",
                 fields={
                     "name": Str(
-                        doc="Name (default: the file name); names the output folder",
+                        doc="Name (letters, digits, _, - and .; default: the file name); names "
+                        "the output folder",
                         default=None,
                         max_chars=MAX_NAME_CHARS,
                     ),
