@@ -183,7 +183,10 @@ CONSTANT_SPEC = Table(
 OVERRIDES = Table(
     doc='Vehicle parameters by path, e.g. "drivetrain.gear_ratio" = 10.5',
     values=AnyOf(
-        options=(Num(allow_inf=True), Str(), Bool()), expected="a number, string or boolean"
+        # a list: a table's axis or values ("battery.ocv_table.soc" = [0.0, 1.0]), which
+        # schema --parameters lists as overridable; checked against the vehicle's own key
+        options=(Num(allow_inf=True), Str(), Bool(), List(item=Num(allow_inf=True))),
+        expected="a number, string, boolean or list of numbers",
     ),
 )
 RUN_SPEC = Table(

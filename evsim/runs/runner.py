@@ -44,7 +44,8 @@ class _VehicleCache:
 
     def get(self, overrides: dict[str, Any]) -> Vehicle:
         merged = {**self.sc.vehicle_overrides, **overrides}
-        key = tuple(sorted(merged.items()))
+        # a table's axis is a list: a tuple in the key
+        key = tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in merged.items()))
         if key not in self.cache:
             self.cache[key] = load_vehicle(
                 self.sc.vehicle_preset, merged, base_dir=self.sc.base_dir, file=self.sc.file

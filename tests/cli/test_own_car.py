@@ -15,6 +15,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import polars as pl
 import pytest
 
 from evsim import cli
@@ -509,3 +510,29 @@ def test_view_needs_a_display_that_answers(
         monkeypatch.setenv("WAYLAND_DISPLAY", str(recording / "wayland-0"))
         assert cli.main(["view", str(recording)]) == 0
     assert len(calls) == 2
+
+
+def test_a_table_of_the_vehicle_can_be_overridden_as_schema_parameters_lists_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """BUG (probe): 'evsim schema --parameters' lists battery.ocv_table.soc and .ocv_v as
+    overrides, but [vehicle.overrides] took only numbers, strings and booleans. A list is
+    now checked against the vehicle's own key, and the overridden table is the one used:
+    a flat 350 V OCV table gives 350 V at every step."""
+    head = '[vehicle]\npreset = "bmw_i3_60ah"\n[vehicle.overrides]\n'
+    run = '[[runs]]\nid = "u"\ncycle = "udds"\nstop = { laps = 1 }\n'
+    (tmp_path / "table.toml").write_text(
+        head
+        + '"battery.ocv_table.soc" = [0.0, 1.0]\n"battery.ocv_table.ocv_v" = [350.0, 350.0]\n'
+        + run
+    )
+    (tmp_path / "bad.toml").write_text(head + '"battery.ocv_table.soc" = [0.0, "x"]\n' + run)
+    assert cli.main(["validate", str(tmp_path / "bad.toml")]) == 2
+    assert "expected a number, string, boolean or list of numbers" in _one_error(capsys)
+    assert (
+        cli.main([str(tmp_path / "table.toml"), "--out", str(tmp_path / "o"), "-q", *NO_EXTRAS])
+        == 0
+    )
+    u = np.asarray(pl.read_parquet(tmp_path / "o" / "timeseries" / "u.parquet")["battery_ocv_v"])
+    assert u.size > 1000
+    assert np.all(u == 350.0)  # the bundled i3's OCV rises with SOC: this is the override's
