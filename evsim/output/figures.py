@@ -47,6 +47,7 @@ import math
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -1198,9 +1199,39 @@ def trip_season(o: RunOutcome) -> str | None:
     return (notes.season or None) if notes is not None else None
 
 
+def trip_labels(outcomes: Sequence[RunOutcome]) -> dict[str, str]:
+    """Each logged trip's label by its source: its name (the file's stem), or, where two
+    different files share one (a logger writing log.csv into dated folders), the name
+    with as many of its folders as tell them apart ("day1/log", "day2/log")."""
+    sources: dict[str, list[str]] = {}
+    for o in outcomes:
+        names = sources.setdefault(o.cycle.name, [])
+        if str(o.cycle.source) not in names:
+            names.append(str(o.cycle.source))
+    out: dict[str, str] = {}
+    for name, srcs in sources.items():
+        if len(srcs) == 1:
+            out[srcs[0]] = name
+            continue
+        parts = [Path(s).with_suffix("").parts for s in srcs]
+        depth = next(
+            (
+                k
+                for k in range(1, max(map(len, parts)) + 1)
+                if len({p[-k:] for p in parts}) == len(parts)
+            ),
+            max(map(len, parts)),
+        )
+        for src, p in zip(srcs, parts, strict=True):
+            out[src] = "/".join(p[-depth:])
+    return out
+
+
 def validation_rows(sr: ScenarioResult) -> list[TripRow]:
     """One row per run of a logged trip (``measured`` in results.json), in run order."""
     rows = []
+    logged = [o for o in sr.runs if o.cycle.measured is not None]
+    labels = trip_labels(logged)
     for o in sr.runs:
         if o.cycle.measured is None:
             continue
@@ -1210,7 +1241,7 @@ def validation_rows(sr: ScenarioResult) -> list[TripRow]:
             TripRow(
                 outcome=o,
                 run=o.spec.name or o.id,
-                trip=o.cycle.name,
+                trip=labels[str(o.cycle.source)],
                 season=trip_season(o),
                 hvac=str(sim["hvac"]),
                 distance_km=meas["distance_km"],

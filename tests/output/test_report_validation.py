@@ -202,3 +202,30 @@ def test_the_paper_report_has_no_validation(paper_result: ScenarioResult) -> Non
     assert ctx["validation"] is None
     assert not F.validation_rows(paper_result)
     assert not any(TITLE in f["text"] for f in ctx["findings"])
+
+
+def test_trips_of_one_file_name_in_different_folders_are_told_apart() -> None:
+    """BUG (probe): two logs named log.csv in day1/ and day2/ were one trip to the report
+    ("1 measured trip(s) (2 run(s))", both rows "log"). A label takes as many folders as
+    tell the files apart; a trip run twice (another HVAC load) is still one trip."""
+    from types import SimpleNamespace as NS
+
+    def run(src: str) -> Any:
+        return NS(cycle=NS(name=Path(src).stem, source=Path(src)))
+
+    runs = [
+        run("/d/day1/log.csv"),
+        run("/d/day2/log.csv"),
+        run("/d/day1/log.csv"),
+        run("/t/TripA03.csv"),
+    ]
+    assert F.trip_labels(runs) == {
+        "/d/day1/log.csv": "day1/log",
+        "/d/day2/log.csv": "day2/log",
+        "/t/TripA03.csv": "TripA03",
+    }
+    deep = [run("/a/x/day1/log.csv"), run("/b/x/day1/log.csv")]
+    assert F.trip_labels(deep) == {
+        "/a/x/day1/log.csv": "a/x/day1/log",
+        "/b/x/day1/log.csv": "b/x/day1/log",
+    }
