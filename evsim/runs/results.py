@@ -29,7 +29,14 @@ from evsim import __version__
 from evsim.analysis.check import check_json
 from evsim.inputs.cycles import Cycle
 from evsim.inputs.scenario import RunSpec, Scenario
-from evsim.inputs.trips import MAX_GAP_S, Gap, MeasuredLog, elevation_summary, measured_totals
+from evsim.inputs.trips import (
+    MAX_GAP_S,
+    MAX_ROAD_GRADE_PCT,
+    Gap,
+    MeasuredLog,
+    elevation_summary,
+    measured_totals,
+)
 from evsim.jsonutil import jsonable
 from evsim.model.components import Vehicle
 from evsim.sim.engine import ENERGY_KINDS, RunResult
@@ -175,6 +182,8 @@ class RunOutcome:
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
         * gaps: each stretch of the input without samples longer than its limit
           (:func:`gap_warnings`) that the run drove over;
+        * grade: a logged trip's elevation steeper than the grade evsim drives
+          (:func:`grade_warnings`): the run climbs less than the log;
         * resampling: ``dt_s`` coarser than the input's samples (:meth:`_resampling`);
         * events: scheduled events the run ended before (:meth:`_events_missed`),
           which never changed anything;
@@ -209,6 +218,7 @@ class RunOutcome:
             )
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
+        out += grade_warnings(self.cycle)
         out += self._late_soc()
         out += self._resampling()
         out += self._events_missed()
@@ -389,6 +399,25 @@ def speed_warning(speed_mps: float, veh: Vehicle, policy: str) -> list[str]:
         f"the input asks for {speed_mps * 3.6:.1f} km/h, beyond the vehicle's top speed of "
         f"{top * 3.6:.1f} km/h (the motor's speed_max_rpm, {veh.motor.speed_max_rpm:g} rpm); "
         f"policy '{policy}'"
+    ]
+
+
+def grade_warnings(cycle: Cycle) -> list[str]:
+    """The line for a logged trip whose filtered elevation is steeper than the grade evsim
+    drives (:data:`evsim.inputs.trips.MAX_ROAD_GRADE_PCT`) somewhere ([]: nowhere).
+
+    The grade is clipped there, so the road the run climbs is not the profile's (which
+    it otherwise integrates back to exactly): a probe's log rising 2 m a second climbed
+    429 of its 596 m, with only ``clipped_intervals`` in results.json to say so.
+    """
+    log = cycle.measured
+    if log is None or log.elevation is None or not log.elevation.clipped:
+        return []
+    src = cycle.source.removeprefix("bundled:")
+    return [
+        f"{src}: the filtered elevation is steeper than +-{MAX_ROAD_GRADE_PCT:g} % on "
+        f"{log.elevation.clipped} interval(s): the grade is clipped there, so the run climbs "
+        "less than the log's profile (measured.elevation in results.json)"
     ]
 
 

@@ -30,7 +30,13 @@ from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
 from evsim.physics.hvac import hvac_power_w
 from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost
-from evsim.runs.results import RunOutcome, gap_warnings, pct_change, speed_warning
+from evsim.runs.results import (
+    RunOutcome,
+    gap_warnings,
+    grade_warnings,
+    pct_change,
+    speed_warning,
+)
 from evsim.sim.engine import RunSettings, Trace, simulate
 
 
@@ -461,8 +467,13 @@ def first_laps(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> FirstLap
 
 
 def _input_warnings(p: PreparedRun) -> list[str]:
-    """A run's warnings known before it runs: its input's top speed and its gaps."""
-    return speed_warning(p.cyc.max_speed_mps, p.veh, p.settings.trace_miss) + gap_warnings(p.cyc)
+    """A run's warnings known before it runs: its input's top speed, its gaps, a logged
+    trip's clipped grade."""
+    return (
+        speed_warning(p.cyc.max_speed_mps, p.veh, p.settings.trace_miss)
+        + gap_warnings(p.cyc)
+        + grade_warnings(p.cyc)
+    )
 
 
 def run_one(

@@ -143,3 +143,34 @@ def test_a_trip_logged_with_a_subnormal_current_gets_its_report(tmp_path: Path) 
     out = tmp_path / "out"
     assert main([str(tmp_path / "s.toml"), "--out", str(out), "--no-rrd", "--no-pdf", "-q"]) == 0
     assert "Validation against measured trips" in (out / "report.html").read_text(encoding="utf-8")
+
+
+def test_a_logged_climb_steeper_than_the_driven_grade_is_said(tmp_path: Path) -> None:
+    """A log rising 2 m a second (a probe: 197 intervals over 15 %) is driven at the clipped
+    grade, so the run climbs less than the log's profile, which the docs say the grade
+    integrates back to: the run now says so, with the count; the bundled trips do not clip."""
+    from evsim.inputs.cycles import bundled_trip_file
+    from evsim.inputs.scenario import load_scenario
+    from evsim.pipeline import run_scenario
+
+    lines = bundled_trip_file("tum_i3/TripA03").read_text(encoding="utf-8").splitlines()[:301]
+    col = lines[0].split(",").index("elevation_m")
+    rows = [
+        ",".join(f"{500 + 2 * k}" if i == col else x for i, x in enumerate(ln.split(",")))
+        for k, ln in enumerate(lines[1:])
+    ]
+    (tmp_path / "trip.csv").write_text("\n".join([lines[0], *rows]) + "\n", encoding="utf-8")
+    (tmp_path / "s.toml").write_text(
+        '[vehicle]\npreset = "bmw_i3_60ah"\n[[runs]]\nid = "t"\ncycle = "trip.csv"\n'
+        "repeat = false\n",
+        encoding="utf-8",
+    )
+    (o,) = run_scenario(load_scenario(tmp_path / "s.toml")).runs
+    clipped = o.cycle.measured.elevation.clipped
+    assert clipped > 100
+    said = [w for w in o.warnings() if "steeper than +-15 %" in w]
+    assert said == [
+        f"{tmp_path / 'trip.csv'}: the filtered elevation is steeper than +-15 % on {clipped} "
+        "interval(s): the grade is clipped there, so the run climbs less than the log's "
+        "profile (measured.elevation in results.json)"
+    ]
