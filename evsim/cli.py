@@ -835,6 +835,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # the output folder is locked from here on: a second run on it fails at once
     with Staging(out) as stage, contextlib.ExitStack() as children:
         figures = _figures_early(args, sc, children)
+        recording = _recording_early(args, sc, stage, children)
         extra = f" and {len(sc.variations)} variation(s)" if sc.variations else ""
         say(f"  simulating {len(sc.runs)} run(s){extra}")
         command = (
@@ -844,8 +845,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         sr = run_scenario(sc, log=say, command=command)
         t_sim = time.perf_counter() - t_start
-        if figures is not None:
-            figures.give(sr)
+        for child in (figures, recording):
+            if child is not None:
+                child.give(sr)
         timings = _write_outputs(
             args,
             sc,
@@ -854,6 +856,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             results_document,
             say if interactive else None,
             figures=None if figures is None else figures.result,
+            recording=recording,
         )
         written = stage.commit()
     _print_summary(sr, out, written, t_sim, timings, time.perf_counter() - t_start)
@@ -945,6 +948,20 @@ def _figures_early(args: argparse.Namespace, sc: Any, children: contextlib.ExitS
     )
 
 
+def _recording_early(
+    args: argparse.Namespace, sc: Any, stage: Any, children: contextlib.ExitStack
+) -> Any:
+    """The child that writes the Rerun recording, forked now, before the runs (None: none
+    asked for): it imports Rerun while they run (:func:`evsim.output.recording.recording_early`)."""
+    if "rrd" not in _wanted(args, sc):
+        return None
+    # lazy: a command imports only what it runs (start-up time)
+    from evsim.output.recording import recording_early
+
+    with stage.writing("the Rerun recording"):  # an unwritable target fails here, at once
+        return children.enter_context(recording_early(stage.path(_ARTEFACT_FILES["rrd"])))
+
+
 def _prepare_figures() -> None:
     # lazy: the report (jinja2, matplotlib) is loaded in the child that draws its figures
     from evsim.output.report import prepare_figures
@@ -968,12 +985,15 @@ def _write_outputs(
     say: Any = None,
     *,
     figures: Any = None,
+    recording: Any = None,
 ) -> dict[str, float]:
     """Write every requested artefact to the staging folder; return the time of each kind.
 
     ``say`` (progress on a terminal; None: none) hears of each stage as it starts.
     ``figures``: where the report's figures come from (:func:`_figures_early`'s job's
-    result; None: drawn here, by the report).
+    result; None: drawn here, by the report). ``recording``: the child writing the
+    recording (:func:`_recording_early`, given the results) when one is wanted, waited
+    for at the end.
     """
     progress = say is not None
     say = say or (lambda s: None)
@@ -983,20 +1003,11 @@ def _write_outputs(
         say("  writing results.json")
         with stage.writing(_ARTEFACT_FILES["results"]):
             stage.write_json(_ARTEFACT_FILES["results"], results_document(sr))
-    with stage.writing("the Rerun recording"), contextlib.ExitStack() as recording:
-        waited: dict[str, float] = {}
+    with stage.writing("the Rerun recording"):
         if "rrd" in want:
-            t = time.perf_counter()
-            # lazy: a command imports only what it runs (start-up time)
-            from evsim.output.recording import recording_alongside
-
+            # its child (forked before the runs, given the results) writes it while this
+            # process makes the Parquet files and the report; waited for below
             say("  writing the Rerun recording (recording.rrd), alongside the report")
-            # a child process writes it while this one makes the report (two cores, half the
-            # time); leaving this block waits for it and raises what it failed with
-            waited = recording.enter_context(
-                recording_alongside(sr, stage.path(_ARTEFACT_FILES["rrd"]))
-            )
-            timings["recording start"] = time.perf_counter() - t
         if "parquet" in want:
             t = time.perf_counter()
             # polars is loaded here, once the children above are forked (0.3 s of import off
@@ -1034,8 +1045,8 @@ def _write_outputs(
             timings["report"] = time.perf_counter() - t
         if "rrd" in want:
             say("  finishing the Rerun recording")
-    if "rrd" in want:
-        timings["recording wait"] = waited.get("recording wait", 0.0)
+            recording.result()  # raises what it failed with (a full disk: exit 2, above)
+            timings["recording wait"] = recording.waited_s
     return timings
 
 

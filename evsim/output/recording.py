@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim import __version__
-from evsim.output.alongside import alongside, can_fork
+from evsim.output.alongside import EarlyJob, alongside, can_fork, early
 from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
@@ -470,11 +470,7 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
     The dict yielded receives ``"recording wait"``: the seconds spent waiting.
     """
     timings: dict[str, float] = {}
-    if (
-        not can_fork()
-        or os.environ.get("EVSIM_RECORDING_INLINE") == "1"
-        or "rerun_bindings" in sys.modules
-    ):
+    if _write_here():
         load_rerun()
         with open_recording(sr, path):
             yield timings
@@ -487,6 +483,39 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
         yield timings
         job.result()
         timings["recording wait"] = job.waited_s
+
+
+@contextlib.contextmanager
+def recording_early(path: Path | str) -> Iterator[EarlyJob[None]]:
+    """:func:`recording_alongside` for results not made yet: the child is forked now and
+    imports Rerun (about 0.8 s) while this process runs the scenario, then writes ``path``
+    once given them (:meth:`evsim.output.alongside.EarlyJob.give`; ``evsim`` does this).
+
+    The file is created here first, so that an unwritable target fails at once. Where
+    :func:`recording_alongside` would write in this process (no ``os.fork``,
+    ``EVSIM_RECORDING_INLINE=1``, Rerun already loaded), so does this, when the job's
+    result is asked for.
+    """
+    target = Path(path)
+    _create(target)  # a file that cannot be created fails here, before any work
+    with early(
+        load_rerun,
+        lambda sr: write_recording(sr, target),
+        "writing the recording",
+        inline=_write_here(),
+    ) as job:
+        yield job
+
+
+def _write_here() -> bool:
+    """Whether the recording is written in this process rather than a forked child: no
+    ``os.fork`` (Windows), ``EVSIM_RECORDING_INLINE=1``, or Rerun already loaded here (its
+    threads do not survive a fork: a child would wait for them; rerun-io/rerun#6223)."""
+    return (
+        not can_fork()
+        or os.environ.get("EVSIM_RECORDING_INLINE") == "1"
+        or "rerun_bindings" in sys.modules
+    )
 
 
 def _write_in_child(sr: ScenarioResult, target: Path) -> None:

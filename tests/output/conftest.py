@@ -18,7 +18,7 @@ from evsim.runs.results import ScenarioResult
 @dataclass(frozen=True)
 class Recording:
     path: Path
-    #: Wall-clock time of the first ``write_recording`` in this process [s] (imports included).
+    #: Wall-clock time of the ``evsim`` process that wrote it [s] (its runs included).
     write_s: float
 
 
@@ -26,13 +26,32 @@ class Recording:
 def paper_recording(
     paper_result: ScenarioResult, tmp_path_factory: pytest.TempPathFactory
 ) -> Recording:
-    """``recording.rrd`` of ``scenarios/paper_e2o.toml``, as ``evsim`` writes it."""
-    from evsim.output.recording import write_recording
+    """``recording.rrd`` of ``scenarios/paper_e2o.toml`` as ``evsim`` writes it, by ``evsim``
+    itself in a fresh process: there (on POSIX) a child forked before the runs is handed the
+    results, pickled, and writes it. The tests compare it with ``paper_result``, run here:
+    the same runs, bit for bit (the engine is deterministic)."""
+    import subprocess
 
-    path = tmp_path_factory.mktemp("recording") / "recording.rrd"
+    out = tmp_path_factory.mktemp("recording") / "out"
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "paper_e2o.toml"
     t0 = time.perf_counter()
-    write_recording(paper_result, path)
-    return Recording(path, time.perf_counter() - t0)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "evsim",
+            str(scenario),
+            "--out",
+            str(out),
+            "--no-pdf",
+            "--no-html",
+            "-q",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    return Recording(out / "recording.rrd", time.perf_counter() - t0)
 
 
 def skip_or_fail(reason: str) -> None:
