@@ -105,6 +105,10 @@ class Job(Generic[T]):
         else:
             self._error = payload
 
+    def _finish(self) -> None:
+        """The block ended normally: wait for the result (and raise what the work raised)."""
+        self.result()
+
     def _kill(self) -> None:
         if self._fd >= 0:
             os.close(self._fd)
@@ -124,7 +128,17 @@ def alongside(work: Callable[[], T], what: str, *, inline: bool = False) -> Iter
     block normally waits for the child and raises what the work raised, if
     :meth:`Job.result` has not already; leaving it by an exception kills the child.
     """
-    job: Job[T] = Job(work, what)
+    with _forked(Job(work, what), inline) as job:
+        yield job
+
+
+J = TypeVar("J", bound="Job[Any]")
+
+
+@contextlib.contextmanager
+def _forked(job: J, inline: bool) -> Iterator[J]:
+    """Start ``job``'s child (unless ``inline`` or no fork) for the block; leaving it by an
+    exception kills the child, leaving it normally finishes the job (:meth:`Job._finish`)."""
     if not inline and can_fork():
         job._start()
     try:
@@ -132,7 +146,7 @@ def alongside(work: Callable[[], T], what: str, *, inline: bool = False) -> Iter
     except BaseException:
         job._kill()
         raise
-    job.result()
+    job._finish()
 
 
 class EarlyJob(Job[T]):
@@ -190,6 +204,12 @@ class EarlyJob(Job[T]):
         self._prepare()
         return self._work_on(self._payload)
 
+    def _finish(self) -> None:
+        if self._given:
+            self.result()
+        else:  # never given its input: nothing to wait for
+            self._kill()
+
     def _close_handoff(self) -> None:
         for fd in (self._go, self._handoff):
             if fd >= 0:
@@ -214,18 +234,8 @@ def early(
     result (a job never given its input is ended instead); leaving it by an
     exception kills the child.
     """
-    job: EarlyJob[T] = EarlyJob(prepare, work, what)
-    if not inline and can_fork():
-        job._start()
-    try:
+    with _forked(EarlyJob(prepare, work, what), inline) as job:
         yield job
-    except BaseException:
-        job._kill()
-        raise
-    if job._given:
-        job.result()
-    else:
-        job._kill()
 
 
 #: alignment of each array in the hand-off file (numpy's widest natural alignment, and more)
