@@ -192,7 +192,8 @@ class EarlyJob(Job[T]):
             self._kill()
             self._payload = payload
             return
-        os.write(self._go, where)
+        with contextlib.suppress(BrokenPipeError):  # a child gone already: result() says how
+            os.write(self._go, where)
         self._close_handoff()
 
     def result(self) -> T:

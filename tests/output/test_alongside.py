@@ -201,3 +201,22 @@ def test_the_report_with_figures_drawn_alongside_is_the_inline_one(tmp_path, mon
         assert forked == (tmp_path / "inline" / name).read_bytes(), name
     assert forked.startswith(b"%PDF")
     assert b"<svg" in (tmp_path / "forked" / "report.html").read_bytes()
+
+
+def test_an_early_child_that_died_before_its_input_is_an_error_naming_the_work(tmp_path):
+    """A child gone before the input is given (killed: the OOM killer, a signal) makes
+    give() go on (no BrokenPipeError, which the CLI takes for a closed stdout) and the
+    result the error that names the work and the child's end."""
+    marker = tmp_path / "pid"
+
+    def killed_then_given(job) -> None:
+        _wait_for(marker)
+        os.kill(int(marker.read_text()), signal.SIGKILL)
+        time.sleep(0.2)
+        job.give(-1)
+
+    with (
+        pytest.raises(RuntimeError, match=r"^drawing: its process ended with wait status 9$"),
+        early(lambda: marker.write_text(str(os.getpid())), abs, "drawing") as job,
+    ):
+        killed_then_given(job)
