@@ -28,7 +28,7 @@ from evsim.inputs.spec import (
     Table,
     flatten,
 )
-from evsim.inputs.study_spec import STUDY_SPEC, check_studies, same_label
+from evsim.inputs.study_spec import STUDY_SPEC, check_studies, labels_expected, same_label
 from evsim.inputs.vehicle import VEHICLE_SPEC, parameter_paths, read_toml
 from evsim.sim.engine import RunSettings, ScheduledEvent, StepParams, threshold_label
 
@@ -403,6 +403,11 @@ class RunSpec:
     #: a logged trip's notes: TRIP_NOTES_MODES
     trip_notes: str = "use"
 
+    @property
+    def range_labels(self) -> list[str]:
+        """The labels the run reports ranges at: its SOC thresholds as % consumed ("80")."""
+        return [threshold_label(x) for x in self.soc_thresholds]
+
     def settings(self, auxiliary_w: float, tolerance_mps: float) -> RunSettings:
         return RunSettings(
             trace_miss=self.trace_miss,  # type: ignore[arg-type]
@@ -475,9 +480,9 @@ def _check_reference_labels(
                 file=file,
                 key=f"{key}.range_km.{lab}",
                 value=lab,
-                expected=f"one of {', '.join(map(repr, labels))} (its stop.soc as % consumed)"
-                if labels
-                else "a SOC stop (stop.soc) for the run, or no range_km",
+                expected=labels_expected(
+                    labels, "a SOC stop (stop.soc) for the run, or no range_km"
+                ),
             )
 
 
@@ -655,7 +660,7 @@ def load_scenario(path: str | Path) -> Scenario:
             key="runs",
             expected='a [[runs]] table, e.g. id = "nedc" and cycle = "nedc"',
         )
-    labels = {r.id: [threshold_label(x) for x in r.soc_thresholds] for r in runs}
+    labels = {r.id: r.range_labels for r in runs}
     for i, r in enumerate(runs):
         _check_reference_labels(r.reference, labels[r.id], f, f"runs[{i}] ({r.id}).reference")
     ids = [r.id for r in runs]

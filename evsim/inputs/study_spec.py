@@ -213,6 +213,14 @@ def same_label(a: str, b: str) -> bool:
         return False
 
 
+def labels_expected(labels: list[str], otherwise: str) -> str:
+    """What a label must be, for a refusal: one of the run's ``labels``, or ``otherwise``
+    when it reports none."""
+    if not labels:
+        return otherwise
+    return f"one of {', '.join(map(repr, labels))} (its stop.soc as % consumed)"
+
+
 def check_studies(
     studies: list[dict[str, Any]],
     run_ids: list[str],
@@ -265,9 +273,9 @@ def check_studies(
                         file=file,
                         key=f"{key}.threshold",
                         value=thr,
-                        expected=f"one of {', '.join(map(repr, labels))} (its stop.soc as % consumed)"
-                        if labels
-                        else "a run with a SOC stop (stop.soc), or no threshold",
+                        expected=labels_expected(
+                            labels, "a run with a SOC stop (stop.soc), or no threshold"
+                        ),
                     )
         seen: set[str] = set()
         kind = st["kind"]

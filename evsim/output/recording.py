@@ -49,7 +49,6 @@ import functools
 import math
 import os
 import sys
-import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim import __version__
-from evsim.output.alongside import EarlyJob, alongside, can_fork, early
+from evsim.output.alongside import EarlyJob, can_fork, early
 from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
@@ -452,34 +451,23 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
     The recording costs some 4 s of CPU for the paper scenario (sending 6 M
     values, Rerun's encoder, the file) and the report about as much, all of it
     in Python or under the GIL; on two cores they take half as long side by
-    side. The child (:func:`evsim.output.alongside.alongside`) is a copy of
-    this process (the results need no pickling); it imports rerun and writes
-    the file exactly as :func:`write_recording` would. The file is created
-    here first, so that an unwritable target fails at once. Leaving the block
-    waits for the child; an exception it raised (an ``OSError`` of a full
-    disk, ...) is raised here, so the caller's error handling sees what it
-    would inline. If the block is left by an exception (Ctrl-C, a failed
-    report), the child is killed and reaped: nothing writes to the output once
-    the caller cleans up.
+    side. The child is :func:`recording_early`'s, handed ``sr`` at once: it
+    imports rerun and writes the file exactly as :func:`write_recording` would.
+    The file is created here first, so that an unwritable target fails at once.
+    Leaving the block waits for the child; an exception it raised (an
+    ``OSError`` of a full disk, ...) is raised here, so the caller's error
+    handling sees what it would inline. If the block is left by an exception
+    (Ctrl-C, a failed report), the child is killed and reaped: nothing writes to
+    the output once the caller cleans up.
 
     Where ``os.fork`` is missing (Windows), ``EVSIM_RECORDING_INLINE=1``, or Rerun
-    is already loaded in this process (its threads do not survive a fork: a
-    child would wait for them; rerun-io/rerun#6223), the recording is written in
-    this process, the way :func:`open_recording` does. ``evsim`` itself never
-    loads Rerun before this point, so its runs always take the child.
-    The dict yielded receives ``"recording wait"``: the seconds spent waiting.
+    is already loaded in this process (:func:`_write_here`), the recording is
+    written in this process as the block ends. The dict yielded receives
+    ``"recording wait"``: the seconds spent waiting for the child.
     """
     timings: dict[str, float] = {}
-    if _write_here():
-        load_rerun()
-        with open_recording(sr, path):
-            yield timings
-            t = time.perf_counter()
-        timings["recording wait"] = time.perf_counter() - t
-        return
-    target = Path(path)
-    _create(target)  # a file that cannot be created fails here, before any work
-    with alongside(lambda: _write_in_child(sr, target), "writing the recording") as job:
+    with recording_early(path) as job:
+        job.give(sr)
         yield timings
         job.result()
         timings["recording wait"] = job.waited_s
@@ -487,14 +475,14 @@ def recording_alongside(sr: ScenarioResult, path: Path | str) -> Iterator[dict[s
 
 @contextlib.contextmanager
 def recording_early(path: Path | str) -> Iterator[EarlyJob[None]]:
-    """:func:`recording_alongside` for results not made yet: the child is forked now and
-    imports Rerun (about 0.8 s) while this process runs the scenario, then writes ``path``
-    once given them (:meth:`evsim.output.alongside.EarlyJob.give`; ``evsim`` does this).
+    """The recording's child, forked now, before the results exist: it imports Rerun (about
+    0.8 s) while this process runs the scenario, then writes ``path`` once given them
+    (:meth:`evsim.output.alongside.EarlyJob.give`; ``evsim`` does this, and
+    :func:`recording_alongside` for results already made).
 
     The file is created here first, so that an unwritable target fails at once. Where
-    :func:`recording_alongside` would write in this process (no ``os.fork``,
-    ``EVSIM_RECORDING_INLINE=1``, Rerun already loaded), so does this, when the job's
-    result is asked for.
+    the recording is written in this process instead (:func:`_write_here`), it is
+    written when the job's result is asked for.
     """
     target = Path(path)
     _create(target)  # a file that cannot be created fails here, before any work
@@ -516,12 +504,6 @@ def _write_here() -> bool:
         or os.environ.get("EVSIM_RECORDING_INLINE") == "1"
         or "rerun_bindings" in sys.modules
     )
-
-
-def _write_in_child(sr: ScenarioResult, target: Path) -> None:
-    """The child of :func:`recording_alongside`: Rerun is loaded here, never in the parent."""
-    load_rerun()
-    write_recording(sr, target)
 
 
 def _create(path: Path) -> None:

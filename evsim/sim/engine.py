@@ -218,6 +218,13 @@ class ScheduledEvent:
     label: str = ""
 
 
+#: What a run refused for its laps (:attr:`RunSettings.max_walk_laps`) needs instead.
+_FEWER_LAPS = (
+    "a nearer stop (laps, time, distance or a higher SOC threshold) or a longer input "
+    "(a lap of a few minutes, not seconds)"
+)
+
+
 @dataclass(frozen=True)
 class RunSettings:
     trace_miss: TraceMiss = "ignore"
@@ -537,8 +544,7 @@ def simulate(
                 f"stopped after {settings.max_walk_laps} laps without reaching the stop "
                 f"condition (a lap of {walk.lap_duration:g} s)",
                 key="stop",
-                expected="a nearer stop (laps, time, distance or a higher SOC threshold) or a "
-                "longer input (a lap of a few minutes, not seconds)",
+                expected=_FEWER_LAPS,
             )
         walk.lap = lap
         reason = walk.walk_lap(t_lap, v_lap, g_lap, dt_lap)
@@ -760,8 +766,7 @@ class _Walk:
                 f"({st.steps} steps each, projected from the first); the limit is "
                 f"{s.max_walk_laps} laps",
                 key="stop",
-                expected="a nearer stop (laps, time, distance or a higher SOC threshold) or a "
-                "longer input (a lap of a few minutes, not seconds)",
+                expected=_FEWER_LAPS,
             )
 
     def _time_cuts(

@@ -56,7 +56,7 @@ from evsim.inputs.study_spec import (
 from evsim.inputs.vehicle import resolve_vehicle_path
 from evsim.jsonutil import jsonable
 from evsim.sim.batch import CHUNK_CELLS, parameter_value, run_batch, variant_set
-from evsim.sim.engine import MODE_NAMES, Trace, simulate, threshold_label
+from evsim.sim.engine import MODE_NAMES, Trace, simulate
 from evsim.studies.calibration import (
     Case,
     FreeParameter,
@@ -1113,7 +1113,7 @@ def run_studies(
         list(sc.studies),
         [r.id for r in sc.runs],
         sc.file,
-        {r.id: [threshold_label(x) for x in r.soc_thresholds] for r in sc.runs},
+        {r.id: r.range_labels for r in sc.runs},
     )
     out: list[Any] = []
     for spec in sc.studies:
