@@ -946,8 +946,18 @@ def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:
 
 def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
     out: list[dict[str, str]] = []
-    if sr.check is not None:
-        rows = [r for r in sr.check if r["deviation_pct"] is not None]
+    rows = [r for r in sr.check or () if r["deviation_pct"] is not None]
+    if sr.check is not None and not rows:
+        # another car than the paper's (or another speed): the paper printed no value to compare
+        out.append(
+            {
+                "text": f"Analytic check at {ctx['check']['speed_kmh']} km/h: evsim's values of the "
+                f"{len(sr.check)} quantities for this vehicle, with no deviations: the reference "
+                "values are the e2o's.",
+                "cls": "",
+            }
+        )
+    elif sr.check is not None:
         worst = max(rows, key=lambda r: abs(r["deviation_pct"]))
         ex = [r for r in sr.check if r["deviation_exact_pct"] is not None]
         worst_ex = max(ex, key=lambda r: abs(r["deviation_exact_pct"])) if ex else None

@@ -176,3 +176,23 @@ def test_every_warning_is_in_both_reports(tmp_path: Any) -> None:
     for w in lines:
         assert " ".join(w.split()) in text, w
         assert " ".join(w.split())[:40] in pdf, w
+
+
+def test_analytic_check_of_own_car(tmp_path: Any) -> None:
+    """``[analytic_check]`` on a car that is not the paper's: its values, no deviations, no
+    crash (a probe: ``max()`` of the empty list of deviations was an internal error, exit 1)."""
+    (tmp_path / "mycar.toml").write_text(VEHICLE, encoding="utf-8")
+    (tmp_path / "commute.toml").write_text(
+        SCENARIO + "\n[analytic_check]\nspeed_kmh = 50.0\n", encoding="utf-8"
+    )
+    sr = run_scenario(load_scenario(tmp_path / "commute.toml"))
+    assert sr.check is not None
+    assert all(r["deviation_pct"] is None for r in sr.check)
+    render_report(sr, tmp_path / "report.html", tmp_path / "report.pdf")
+    text = _visible_text((tmp_path / "report.html").read_text(encoding="utf-8"))
+    n = len(sr.check)
+    assert f"Analytic check at 50 km/h: evsim's values of the {n} quantities" in text
+    assert "with no deviations: the reference values are the e2o's" in text
+    f_l = next(r["value"] for r in sr.check if r["symbol"] == "F_L")
+    # F_L = rho/2 A c_w v^2 of this car at 50 km/h, by hand
+    assert f_l == pytest.approx(0.5 * 1.2 * 2.2 * 0.31 * (50 / 3.6) ** 2, rel=1e-12)
