@@ -118,6 +118,26 @@ def run_steps(
     energy the pack could not deliver and recuperation has not yet paid back
     [J] (negative: none is kept; see :func:`evsim.sim.kernel.kernel`).
     """
+    f, flags, mode = _kernel_blocks(
+        veh, v0, v1, dt, slope_pct, payload_kg, auxiliary_w, ext, q0, independent, debt0
+    )
+    return _columns(f, flags, mode), f, flags
+
+
+def _kernel_blocks(
+    veh: Vehicle,
+    v0: Array,
+    v1: Array,
+    dt: Array,
+    slope_pct: Array | float,
+    payload_kg: float,
+    auxiliary_w: float,
+    ext: Array | None,
+    q0: float,
+    independent: bool,
+    debt0: float,
+) -> tuple[Array, NDArray[np.bool_], NDArray[np.int8]]:
+    """:func:`run_steps`' kernel call: its blocks (floats, flag rows, mode), not yet named."""
     kern = _compiled or compiled_kernels()
     packed = _packed.get(veh)
     if packed is None:
@@ -127,7 +147,7 @@ def run_steps(
     else:  # one slope for every step (np.full's array, filled without its overhead)
         slope = np.empty(v0.shape)
         slope.fill(float(slope_pct))
-    f, flags, mode = kern.run_kernel(
+    return kern.run_kernel(  # type: ignore[no-any-return]
         packed,
         _plain(v0),
         _plain(v1),
@@ -140,7 +160,6 @@ def run_steps(
         independent,
         debt0,
     )
-    return _columns(f, flags, mode), f, flags
 
 
 def _columns(f: Array, flags: NDArray[np.bool_], mode: NDArray[np.int8]) -> dict[str, Array]:
@@ -633,6 +652,14 @@ class _Walk:
             v_top=veh.top_speed_from_motor_mps,
             acc=_Acc(settings.keep_series),
         )
+        if settings.trace_miss == "follow" and trace.speed_mps.size:
+            v_first = float(trace.speed_mps[0])
+            if v_first > walk.v_top:
+                # an input that starts beyond the top speed (a constant 60 km/h for a car
+                # of 50): the car starts at its top speed, not above it (from above, every
+                # end speed of the first step is over the limit and the walk stopped the
+                # car dead within a second)
+                walk.st.v_actual = walk.v_top
         if walk.lap_duration <= 0:
             raise InputError(
                 "input has no duration",
@@ -1172,27 +1199,31 @@ def _best_reachable(
 
     def feasible(x: Array) -> NDArray[np.bool_]:
         e = None if ext is None else np.repeat(ext, x.size, axis=1)
-        kk, *_ = run_steps(
-            veh,
-            np.full(x.shape, v_start),
-            x,
-            np.full(x.shape, dt),
-            slope,
-            p.payload_kg,
-            p.auxiliary_w,
-            ext=e,
-            q0=q0,
-            independent=True,
+        starts, steps = np.empty(x.shape), np.empty(x.shape)
+        starts.fill(v_start)
+        steps.fill(dt)
+        _f, flags, _mode = _kernel_blocks(
+            veh, starts, x, steps, slope, p.payload_kg, p.auxiliary_w, e, q0, True, -1.0
         )
-        return _feasible(kk)
+        # FLAG_COLUMNS[0], "limited": over the torque envelope, the speed limit or the pack's
+        # power (_feasible's three flags), read without naming every column of the kernel
+        return ~flags[0]  # type: ignore[no-any-return]
 
     if feasible(np.array([target]))[0]:
         return float(target)
     lo = 0.0
     hi = float(target)
+    v_top = veh.top_speed_from_motor_mps
+    if target > v_top:
+        # every end speed beyond the motor's speed limit is infeasible: the top speed is the
+        # answer where it is feasible (exact, and one evaluation rather than the bisection's)
+        if feasible(np.array([v_top]))[0]:
+            return v_top
+        hi = v_top
     # braking harder is always possible (friction brakes), so the floor is a full stop
     for _ in range(3):
-        xs = np.linspace(lo, hi, 33)
+        xs = _GRID_33 * ((hi - lo) / 32) + lo  # np.linspace(lo, hi, 33), bit for bit
+        xs[-1] = hi
         f = feasible(xs)
         good = np.flatnonzero(f)
         if good.size == 0:
@@ -1203,6 +1234,10 @@ def _best_reachable(
             return hi
         hi = float(xs[j + 1])
     return lo
+
+
+#: np.linspace's steps of 33 points, its first factor (np.arange(33.0))
+_GRID_33 = np.arange(33, dtype=np.float64)
 
 
 def _time_at_distance(seg: _Segment, d0: float, d_target: float) -> float:

@@ -335,3 +335,30 @@ def test_unreachable_soc_stop_raises_instead_of_looping(e2o):
 def test_input_without_duration_is_an_input_error(e2o):
     with pytest.raises(InputError, match="no duration"):
         simulate(e2o, Trace(np.array([0.0]), np.array([0.0])), settings())
+
+
+@pytest.mark.parametrize("power_w", [None, 6000.0])
+def test_follow_from_beyond_the_top_speed_starts_at_it(e2o_const, power_w):
+    """A constant input beyond the top speed under ``follow``: the car starts at its top speed.
+
+    (A probe: from above the motor's speed limit every end speed of the first step was over
+    it, and the walk stopped the car dead in one second, then drove off from rest.) With the
+    power to hold it the car stays at the top speed exactly; with 6 kW it slows to where its
+    power meets the road load, never below, and never over the speed limit.
+    """
+    veh = e2o_const
+    if power_w is not None:
+        veh = veh.with_(motor=replace(veh.motor, power_max_w=power_w))
+    v_top = veh.top_speed_from_motor_mps
+    r = simulate(veh, const_trace(1.2 * v_top, 600.0), settings(trace_miss="follow", repeat=False))
+    s = r.series
+    assert s is not None
+    assert r.flags["over_speed_steps"] == 0
+    assert s["speed_mps"].max() <= v_top
+    if power_w is None:
+        np.testing.assert_array_equal(s["speed_mps"], v_top)
+    else:
+        v = s["speed_mps"]
+        assert v[0] > 0.99 * v_top  # not a dead stop
+        assert np.all(np.diff(v) <= 0.0)  # slowing down monotonically to its cruising speed
+        assert v[-1] > 0.5 * v_top
