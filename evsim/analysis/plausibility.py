@@ -52,6 +52,13 @@ checked for being right, only for being a road vehicle's. Each bound's reason:
 
 A value outside a bound gives one line naming the parameter path, the value,
 the range and a hint at the likely slip.
+
+A motor map that ends short of the motor's own ``speed_max_rpm`` or
+``torque_max_nm`` (by more than 1 %) gets one line too
+(:func:`map_coverage`): beyond its last row or column every operating point
+takes the map's edge efficiency, which a run flags step by step
+(``outside_map``), and an axis that ends below a fifth of ``speed_max_rpm`` but would reach half
+of it in rad/s is named as likely in rad/s.
 """
 
 from __future__ import annotations
@@ -63,7 +70,7 @@ import numpy as np
 from evsim.model.components import Vehicle
 from evsim.physics.road_load import rolling_coefficient
 
-__all__ = ["BOUNDS", "ROLLING_CHECK_SPEED_KMH", "Bound", "implausible_values"]
+__all__ = ["BOUNDS", "ROLLING_CHECK_SPEED_KMH", "Bound", "implausible_values", "map_coverage"]
 
 
 @dataclass(frozen=True)
@@ -178,4 +185,42 @@ def implausible_values(veh: Vehicle) -> list[str]:
             f"{what} = {value:.4g}{unit} is outside what road vehicles have ({_range(b)}): "
             f"{b.hint} The run goes on with it."
         )
-    return out
+    return out + map_coverage(veh)
+
+
+#: A motor map may end this far short of the motor's limits before it is named (rounding
+#: of a measured grid's last row).
+MAP_SHORT_SHARE = 0.01
+_RPM_PER_RADPS = 30.0 / np.pi
+
+
+def map_coverage(veh: Vehicle) -> list[str]:
+    """One line when ``veh``'s motor map ends short of its ``speed_max_rpm`` or ``torque_max_nm``.
+
+    Beyond the map's last speed or torque the kernel takes the edge value (and flags
+    the step ``outside_map``): a map whose speeds were written in rad/s under
+    ``speed_rpm`` (838 for 8000 rpm) prices nearly every step at its top row.
+    """
+    mo = veh.motor
+    m = mo.efficiency_map
+    if m is None or mo.constant_efficiency is not None:
+        return []
+    short = []
+    n_top = float(np.max(m.speed_rpm))
+    t_top = float(np.max(m.torque_nm))
+    if n_top < (1.0 - MAP_SHORT_SHARE) * mo.speed_max_rpm:
+        hint = ""
+        if n_top < 0.2 * mo.speed_max_rpm <= 0.4 * n_top * _RPM_PER_RADPS:
+            hint = f" (speeds in rad/s? {n_top:g} rad/s is {n_top * _RPM_PER_RADPS:.0f} rpm)"
+        short.append(
+            f"speeds up to {n_top:g} rpm, short of speed_max_rpm = {mo.speed_max_rpm:g}{hint}"
+        )
+    if t_top < (1.0 - MAP_SHORT_SHARE) * mo.torque_max_nm:
+        short.append(f"torques up to {t_top:g} N m, short of torque_max_nm = {mo.torque_max_nm:g}")
+    if not short:
+        return []
+    return [
+        f"motor.map ({mo.map_file or 'the efficiency map'}) covers {' and '.join(short)}: "
+        "beyond it every operating point takes the map's edge efficiency (flagged outside_map). "
+        "The run goes on with it."
+    ]

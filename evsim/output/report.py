@@ -728,7 +728,8 @@ def _assumptions(sr: ScenarioResult) -> list[dict[str, Any]]:
             "topic": "Recuperation",
             "text": (
                 "Unlimited: all braking power at the shaft flows back through gearbox and motor-inverter "
-                "(fraction 1, no torque, power or envelope limit, no fade at low speed); friction brakes take nothing."
+                "(fraction 1, no torque, power or envelope limit, no fade at low speed); friction brakes take only what "
+                "a full pack or the pack's charge limit turns away (flagged step by step; a full pack is also a warning)."
                 if unlimited
                 else f"Fraction {fmt(rg.fraction, 'g')}; torque limit {_param_value(rg.max_torque_nm)} N m; "
                 f"power limit {_param_value(rg.max_power_w)} W; fade below {fmt(rg.fade_speed_kmh, 'g')} km/h; "

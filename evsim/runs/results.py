@@ -177,6 +177,12 @@ class RunOutcome:
           that did not do the drive (a pack voltage typed as 5.36 V for 53.6 V
           gives a few Wh/km): a physically impossible result, said as loudly as
           the torque one;
+        * map: at least :data:`BATTERY_WARNING_SHARE` of the steps run outside the
+          motor map's speeds or torques (their efficiency is the map's edge value);
+        * behind: a ``follow`` run fell behind its input beyond the tolerance
+          (:meth:`_behind`);
+        * full pack: recuperation curtailed by a pack at its upper SOC limit
+          (:meth:`_full_pack`), with the energy the brakes took;
         * speed: the input asks for more than the vehicle's top speed, the speed
           at which the motor reaches its ``speed_max_rpm``
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
@@ -198,7 +204,7 @@ class RunOutcome:
         if over:
             out.append(
                 f"{over} of {steps} steps demand more torque than the motor has "
-                f"(slope {self.spec.slope_pct:g} %); policy '{self.spec.trace_miss}'"
+                f"({self._slope_text()}); policy '{self.spec.trace_miss}'"
                 + (
                     ": computed anyway (a backward model: the input's speeds are driven as given)"
                     if self.spec.trace_miss == "ignore"
@@ -216,6 +222,16 @@ class RunOutcome:
                 "energy per km and the range are not those of this drive; check the battery's "
                 f"{u0} and {ri}"
             )
+        outside = r.flags.get("outside_map_steps", 0)
+        if steps and outside >= BATTERY_WARNING_SHARE * steps:
+            out.append(
+                f"{outside} of {steps} steps ({100.0 * outside / steps:.0f} %) run outside the "
+                "motor map's speeds or torques: their efficiency is the map's edge value, so the "
+                "motor's losses there are a guess; check that the map covers the motor's "
+                "speed_max_rpm and torque_max_nm"
+            )
+        out += self._behind()
+        out += self._full_pack()
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
         out += grade_warnings(self.cycle)
@@ -232,6 +248,55 @@ class RunOutcome:
                 "until the stop)"
             )
         return out
+
+    def _slope_text(self) -> str:
+        """The road the run drove, for a warning: its slope, and where the grade came from."""
+        text = f"slope {self.spec.slope_pct:g} %"
+        if self.cycle.grade_pct is not None:
+            text += " plus the input's grade"
+        if any("slope_pct" in e.set for e in self.spec.events):
+            text += ", changed by its events"
+        return text
+
+    def _behind(self) -> list[str]:
+        """One line when a ``follow`` run fell behind its input beyond the tolerance.
+
+        Under ``follow`` the car drives what its drive allows: its energy per km
+        and range are those of a slower drive than the input's, and the line says
+        by how much (the summary's ``trace`` numbers).
+        """
+        r = self.result
+        t_out = r.trace["time_out_of_tolerance_s"]
+        if self.spec.trace_miss != "follow" or not t_out > 0.0:
+            return []
+        return [
+            f"the vehicle fell behind the input (trace_miss = 'follow'): up to "
+            f"{r.trace['max_speed_deficit_mps'] * 3.6:.1f} km/h slower, {t_out:g} s beyond the "
+            f"tolerance, {r.trace['distance_deficit_m'] / 1000.0:.2f} km short of the input's "
+            "distance; its energy per km and range are those of the drive it managed"
+        ]
+
+    def _full_pack(self) -> list[str]:
+        """One line when a full pack turned recuperation away (``full_pack`` steps).
+
+        At the pack's upper SOC limit the motor's recuperation is curtailed and the
+        friction brakes take it (:mod:`evsim.sim.kernel`): energy a pack with room
+        would have stored. The energy is summed from the series where the run kept it.
+        """
+        r = self.result
+        n = r.flags.get("full_pack_steps", 0)
+        if not n:
+            return []
+        lost = ""
+        s = r.series
+        if s is not None and "recuperation_curtailed_w" in s and "full_pack" in s:
+            w = s["recuperation_curtailed_w"] * s["dt_s"]
+            lost = f": {float(w[s['full_pack']].sum()) / 3600.0:.1f} Wh went to the friction brakes"
+        return [
+            f"recuperation curtailed on {n} of {r.n_steps} steps by a full pack (SOC at its "
+            f"upper limit, battery.soc_max = {self.vehicle.battery.soc_max:g}){lost}; a lower "
+            "initial_soc leaves the pack room for it"
+        ]
 
     def _late_soc(self) -> list[str]:
         """One line when a trip run starts from a ``soc_pct`` sample logged after t = 0.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -298,9 +299,17 @@ def test_first_laps_stop_after_two_laps():
 def test_all_warnings_lists_a_variant_only_for_what_its_base_does_not_say(paper_result):
     listed = paper_result.all_warnings()
     # the paper's 10 variant runs repeat their base runs' torque and speed warnings with
-    # other counts: a report lists the base runs' 4 lines only
-    assert sum(len(o.warnings()) for o in paper_result.variation_runs) == 10
-    assert [rid for rid, _ in listed] == ["nedc", "nedc", "japanese", "japanese"]
+    # other counts: a report lists the base runs' 4 lines only, and the one line no base run
+    # has: the gear ratio 10.5 turns the motor past the map's 10,000 rpm on NEDC's 120 km/h
+    assert sum(len(o.warnings()) for o in paper_result.variation_runs) == 11
+    assert [rid for rid, _ in listed] == [
+        "nedc",
+        "nedc",
+        "japanese",
+        "japanese",
+        "nedc@drivetrain.gear_ratio=10.5",
+    ]
+    assert "run outside the motor map" in listed[-1][1]
 
 
 def test_validate_prepares_the_variation_runs(tmp_path, capsys):
@@ -345,3 +354,82 @@ def test_a_run_prints_each_warning_once(tmp_path, capsys):
     doc = json.loads((out_dir / "results.json").read_text(encoding="utf-8"))
     assert len(doc["warnings"]) == 1
     assert len([w for w in doc["runs"][0]["warnings"] if "120.0 km/h" in w]) == 1
+
+
+# --------------------------------------------------------------------------- probes of 2026-12-17
+
+
+def test_a_map_short_of_the_motor_is_named():
+    """A map ending below speed_max_rpm (or torque_max_nm) is a vehicle warning; rad/s is guessed."""
+    assert any(
+        "covers speeds up to 10000 rpm, short of speed_max_rpm = 20000" in w
+        for w in implausible_values(load_vehicle("e2o", {"motor.speed_max_rpm": 20000.0}))
+    )
+    assert any(
+        "torques up to 80 N m, short of torque_max_nm = 100" in w
+        for w in implausible_values(load_vehicle("e2o", {"motor.torque_max_nm": 100.0}))
+    )
+    veh = load_vehicle("e2o")
+    m = veh.motor.efficiency_map
+    assert m is not None
+    radps = replace(m, speed_rpm=m.speed_rpm * math.pi / 30.0)  # the axis written in rad/s
+    lines = implausible_values(veh.with_(motor=replace(veh.motor, efficiency_map=radps)))
+    assert any("(speeds in rad/s? 1047.2 rad/s is 10000 rpm)" in w for w in lines), lines
+
+
+_RUN = '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
+
+
+def test_follow_behind_the_input_is_a_warning(tmp_path):
+    """Under follow, a car slower than its input says by how much (a probe: it said nothing)."""
+    f = _write(
+        tmp_path / "s.toml",
+        _RUN + '[[runs]]\nid = "c"\nconstant = { speed_kmh = 100, duration_s = 600 }\n'
+        'repeat = false\ntrace_miss = "follow"\n',
+    )
+    sr = run_scenario(load_scenario(f))
+    o = sr.runs[0]
+    v_top_kmh = o.vehicle.top_speed_from_motor_mps * 3.6
+    np.testing.assert_array_equal(o.result.series["speed_mps"], v_top_kmh / 3.6)  # holds it
+    (line,) = [w for w in o.warnings() if "fell behind" in w]
+    assert f"up to {100 - v_top_kmh:.1f} km/h slower, 600 s beyond the tolerance" in line
+    assert f"{(100 - v_top_kmh) / 3.6 * 600 / 1000:.2f} km short" in line
+
+
+def test_a_full_pack_turning_recuperation_away_is_a_warning(tmp_path):
+    """Downhill from a full pack: the energy the brakes took instead, against a pack with room.
+
+    At 50 km/h on -6 % both runs drive the same steps; the one from SOC 0.9 stores all its
+    recuperation (no step is curtailed), so its brakes take less by exactly the energy the
+    full pack turned away.
+    """
+    f = _write(
+        tmp_path / "s.toml",
+        _RUN + '[[runs]]\nid = "full"\nconstant = { speed_kmh = 50, duration_s = 600 }\n'
+        "repeat = false\nroad = { slope_pct = -6.0 }\n"
+        '[[runs]]\nid = "room"\nconstant = { speed_kmh = 50, duration_s = 600 }\n'
+        "repeat = false\nroad = { slope_pct = -6.0 }\ninitial_soc = 0.9\n",
+    )
+    sr = run_scenario(load_scenario(f))
+    full, room = sr.runs
+    assert room.result.flags["full_pack_steps"] == 0
+    assert not any("full pack" in w for w in room.warnings())
+    n = full.result.flags["full_pack_steps"]
+    assert n == full.result.n_steps  # a constant speed from SOC 1: every step
+    (line,) = [w for w in full.warnings() if "full pack" in w]
+    lost_wh = (full.result.totals_j["brake"] - room.result.totals_j["brake"]) / 3600.0
+    assert lost_wh > 100.0
+    assert f"curtailed on {n} of {n} steps by a full pack" in line
+    assert f": {lost_wh:.1f} Wh went to the friction brakes" in line
+
+
+def test_the_torque_warning_names_a_slope_set_by_events(tmp_path):
+    f = _write(
+        tmp_path / "s.toml",
+        _RUN + '[[runs]]\nid = "c"\nconstant = { speed_kmh = 50, duration_s = 600 }\n'
+        "repeat = false\n"
+        "[[runs.events]]\nat_time_s = 60\nset = { slope_pct = 25.0 }\n",
+    )
+    (o,) = run_scenario(load_scenario(f)).runs
+    (line,) = [w for w in o.warnings() if "more torque" in w]
+    assert "(slope 0 %, changed by its events)" in line
