@@ -816,6 +816,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario_file = _scenario_path(args.scenario)
     sc = _load(args, scenario_file)
     out = _out_dir(args, sc, scenario_file)
+    if not _wanted(args, sc):
+        # lazy: loaded with the scenario above
+        from evsim.inputs.scenario import ARTEFACTS
+
+        off = [f"--no-{k}" for k in ("rrd", "pdf", "html") if getattr(args, f"no_{k}")]
+        raise InputError(
+            f"nothing to write: {' '.join(off)} turn{'s' if len(off) == 1 else ''} off every "
+            "artefact the scenario asks for",
+            key="outputs.artefacts",
+            value=list(sc.artefacts),
+            expected="at least one artefact left to write (drop an option, or add one of "
+            + ", ".join(ARTEFACTS)
+            + " to outputs.artefacts); evsim validate checks a scenario without writing",
+        )
     check_output_dir(out, sc.file, force=args.force, writes=_artefact_paths(args, sc))
     if args.workers is not None and args.workers < 1:
         raise InputError(

@@ -192,7 +192,10 @@ OVERRIDES = Table(
 RUN_SPEC = Table(
     doc="One run: a cycle or a constant speed, repeated until the stop",
     fields={
-        "id": Str(doc="Identifier (letters, digits, _, - and .)", max_chars=MAX_NAME_CHARS),
+        "id": Str(
+            doc="Identifier (letters, digits, _, - and ., not starting with .)",
+            max_chars=MAX_NAME_CHARS,
+        ),
         "name": Str(doc="Display name", default=None),
         "cycle": Str(
             doc="A bundled cycle name (evsim cycles), a bundled logged trip "
@@ -514,9 +517,10 @@ def load_scenario(path: str | Path) -> Scenario:
     for i, r in enumerate(data["runs"]):
         key = f"runs[{i}]"
         rid = r["id"]
-        if not _ident(rid):
+        if not _ident(rid) or rid.startswith("."):
+            # a leading dot names a hidden file (timeseries/..parquet for the id ".")
             raise ScenarioError(
-                "run id may hold only letters, digits, '_', '-' and '.'",
+                "run id may hold only letters, digits, '_', '-' and '.', and not start with '.'",
                 file=f,
                 key=f"{key}.id",
                 value=rid,

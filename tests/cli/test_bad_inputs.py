@@ -1303,6 +1303,13 @@ CASES = [
         "reports/<name>",
         args=("scenarios/name_dotdot.toml", *NO_EXTRAS),
     ),
+    run("run_id_dots", "runs[0].id", "not start with '.'", "got '..'"),
+    run(
+        "artefacts_all_turned_off",
+        "outputs.artefacts",
+        "nothing to write: --no-rrd --no-pdf --no-html turn off every artefact",
+        "got ['html']",
+    ),
     run(
         "artefacts_empty",
         "scenarios/artefacts_empty.toml",
