@@ -943,7 +943,8 @@ def fig_energy(sr: ScenarioResult) -> ReportFigure | None:
         "Where the energy goes, per run",
         "Energy drawn from the cells per km over each full run, split by where it ends up "
         "(the engine's energy balance; numbers: the total). The hatched bar left of zero is the "
-        "energy recuperation returned to the battery, already netted out of the stack on the right.",
+        "energy recuperation fed into the motor at its shaft (before the motor's and the pack's "
+        "losses), already netted out of the stack on the right.",
         _svg(fig),
     )
 

@@ -945,6 +945,15 @@ def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------- findings
 
 
+def _recovered_pct(o: RunOutcome) -> float | None:
+    """Recovered energy as a share of the traction energy [%]; None for a run with no traction
+    (downhill all the way: a share of nothing, once printed as 5e17 %)."""
+    r = o.result
+    if not r.traction_j > 1e-9 * max(abs(r.cell_energy_j), abs(r.recovered_j), 1.0):
+        return None
+    return r.recovered_j / r.traction_j * 100.0
+
+
 def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
     out: list[dict[str, str]] = []
     rows = [r for r in sr.check or () if r["deviation_pct"] is not None]
@@ -1018,19 +1027,28 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
     if er:
         per_km = [(o.result.cell_energy_j / 3600.0 / km, o) for o, km in er]
         lo, hi = min(per_km, key=lambda p: p[0]), max(per_km, key=lambda p: p[0])
-        rec = max(er, key=lambda p: p[0].result.recovered_j / max(p[0].result.traction_j, 1e-9))[0]
-        share = rec.result.recovered_j / max(rec.result.traction_j, 1e-9) * 100.0
+        shares = [(p, o) for o, _ in er if (p := _recovered_pct(o)) is not None]
+        share, rec = max(shares, key=lambda x: x[0]) if shares else (None, None)
         if len(er) == 1:
             text = (
                 f"Energy from the cells: {lo[0]:.1f} Wh/km ({lo[1].spec.name or lo[1].id}); "
-                f"recuperation returns {share:.0f} % of the traction energy. "
-                f"Where it goes: {ctx['table2']['title']}, the energy table and figure."
+                + (
+                    f"recuperation returns {share:.0f} % of the traction energy. "
+                    if share is not None
+                    else "it delivered no traction energy to the wheels. "
+                )
+                + f"Where it goes: {ctx['table2']['title']}, the energy table and figure."
             )
         else:
             text = (
                 f"Energy from the cells: {lo[0]:.1f} Wh/km ({lo[1].spec.name or lo[1].id}) to "
-                f"{hi[0]:.1f} Wh/km ({hi[1].spec.name or hi[1].id}); recuperation returns up to "
-                f"{share:.0f} % of the traction energy ({rec.spec.name or rec.id}). "
+                f"{hi[0]:.1f} Wh/km ({hi[1].spec.name or hi[1].id}); "
+                + (
+                    f"recuperation returns up to {share:.0f} % of the traction energy "
+                    f"({rec.spec.name or rec.id}). "
+                    if share is not None and rec is not None
+                    else "no run delivered traction energy to the wheels. "
+                )
                 + (
                     "Where it goes, run by run: Table II's energy table and figure."
                     if ctx["table2"]["title"].startswith("Table II")
@@ -1271,9 +1289,7 @@ def _energy(sr: ScenarioResult) -> dict[str, Any]:
                 "values": [fmt(o.result.totals_j[k] / 3600.0 / km, ".1f") for k, _ in kinds],
                 "total": fmt(o.result.cell_energy_j / 3600.0 / km, ".1f"),
                 "recovered": fmt(o.result.recovered_j / 3600.0 / km, ".1f"),
-                "recovered_pct": fmt(
-                    o.result.recovered_j / max(o.result.traction_j, 1e-9) * 100.0, ".0f"
-                ),
+                "recovered_pct": fmt(_recovered_pct(o), ".0f"),
             }
         )
     note = (
@@ -1281,8 +1297,9 @@ def _energy(sr: ScenarioResult) -> dict[str, Any]:
         "energy balance): aero = aerodynamic drag, rolling = rolling resistance, bearing = bearing "
         "friction, grade = climbing, kinetic = net change of kinetic energy, brakes = friction brakes, "
         "battery R = loss in the internal resistance, unmet = demand the pack could not deliver. "
-        "Recovered: energy recuperation returned to the battery, already netted in the columns; "
-        "recovered / traction: its share of the energy delivered to the wheels."
+        "Recovered: energy recuperation fed into the motor at its shaft (before the motor's and "
+        "the pack's losses), already netted in the columns; recovered / traction: its share of "
+        "the energy delivered to the wheels (\u2013 for a run that delivered none)."
     )
     return {"kinds": [lab for _, lab in kinds], "rows": rows, "note": note}
 

@@ -196,3 +196,24 @@ def test_analytic_check_of_own_car(tmp_path: Any) -> None:
     f_l = next(r["value"] for r in sr.check if r["symbol"] == "F_L")
     # F_L = rho/2 A c_w v^2 of this car at 50 km/h, by hand
     assert f_l == pytest.approx(0.5 * 1.2 * 2.2 * 0.31 * (50 / 3.6) ** 2, rel=1e-12)
+
+
+def test_recovered_share_of_a_run_without_traction(tmp_path: Any) -> None:
+    """All downhill: no traction energy, so no share of it (a probe: 516421723448340800 %)."""
+    (tmp_path / "mycar.toml").write_text(VEHICLE, encoding="utf-8")
+    (tmp_path / "down.toml").write_text(
+        '[scenario]\nname = "down"\n[vehicle]\npreset = "mycar.toml"\n[[runs]]\nid = "down"\n'
+        "constant = { speed_kmh = 60.0, duration_s = 600 }\nrepeat = false\ninitial_soc = 0.9\n"
+        "road = { slope_pct = -4.0 }\n",
+        encoding="utf-8",
+    )
+    sr = run_scenario(load_scenario(tmp_path / "down.toml"))
+    (o,) = sr.runs
+    assert o.result.traction_j == 0.0
+    assert o.result.recovered_j > 0.0
+    ctx = report_context(sr)
+    (row,) = ctx["energy"]["rows"]
+    assert row["recovered_pct"] == "\u2013"
+    energy = next(f["text"] for f in ctx["findings"] if f["text"].startswith("Energy"))
+    assert "it delivered no traction energy to the wheels" in energy
+    assert "%" not in energy
