@@ -945,6 +945,17 @@ def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------- findings
 
 
+def _trace_miss_meaning(policies: set[str]) -> str:
+    """What a run that asks for more than its car can do reports, under each policy it uses."""
+    said = {
+        "ignore": "under 'ignore' a run prices the speeds the car cannot drive",
+        "follow": "under 'follow' a run drives what the car can, slower and shorter than its "
+        "input (the largest speed deficit is in the table)",
+    }
+    text = "; ".join(said[p] for p in sorted(policies) if p in said)
+    return text[:1].upper() + text[1:]
+
+
 def _recovered_pct(o: RunOutcome) -> float | None:
     """Recovered energy as a share of the traction energy [%]; None for a run with no traction
     (downhill all the way: a share of nothing, once printed as 5e17 %)."""
@@ -1082,7 +1093,9 @@ def _findings(ctx: dict[str, Any], sr: ScenarioResult) -> list[dict[str, str]]:
                     for r in miss
                 )
                 + (f"; and {len(miss_v)} Table III variant run(s)" if miss_v else "")
-                + ". Such runs price speeds the car cannot drive; see Trace miss.",
+                + ". "
+                + _trace_miss_meaning({r["policy"] for r in miss + miss_v})
+                + "; see Trace miss.",
                 "cls": "warn",
             }
         )

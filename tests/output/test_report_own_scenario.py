@@ -217,3 +217,22 @@ def test_recovered_share_of_a_run_without_traction(tmp_path: Any) -> None:
     energy = next(f["text"] for f in ctx["findings"] if f["text"].startswith("Energy"))
     assert "it delivered no traction energy to the wheels" in energy
     assert "%" not in energy
+
+
+def test_trace_miss_finding_says_what_each_policy_did(tmp_path: Any) -> None:
+    """A follow run beyond the top speed drove slower; an ignore run priced it (a probe: the
+    summary said every such run priced speeds the car cannot drive)."""
+    (tmp_path / "mycar.toml").write_text(VEHICLE, encoding="utf-8")
+    runs = "".join(
+        f'[[runs]]\nid = "{p}"\nconstant = {{ speed_kmh = 200.0, duration_s = 60 }}\n'
+        f'repeat = false\ntrace_miss = "{p}"\n'
+        for p in ("follow", "ignore")
+    )
+    (tmp_path / "fast.toml").write_text(
+        '[scenario]\nname = "fast"\n[vehicle]\npreset = "mycar.toml"\n' + runs, encoding="utf-8"
+    )
+    ctx = report_context(run_scenario(load_scenario(tmp_path / "fast.toml")))
+    text = next(f["text"] for f in ctx["findings"] if f["text"].startswith("Trace miss"))
+    assert "(policy 'follow')" in text
+    assert "Under 'follow' a run drives what the car can, slower and shorter than its input" in text
+    assert "under 'ignore' a run prices the speeds the car cannot drive" in text
