@@ -614,6 +614,13 @@ def results_document(sr: ScenarioResult) -> dict[str, Any]:
         doc["claims"] = sr.claims
     if sr.studies:
         doc["studies"] = [s.summary() for s in sr.studies]
+        if "parquet" not in sr.scenario.artefacts:
+            # the studies' files are written with the runs' Parquet series: without those
+            # none exists, and none is named
+            for d in doc["studies"]:
+                d["files"] = []
+                if "vehicle_file" in d:
+                    d["vehicle_file"] = None
     if sr.warnings:
         doc["warnings"] = list(sr.warnings)
     return jsonable(doc)

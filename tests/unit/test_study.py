@@ -351,3 +351,19 @@ low = 0.006
         ),
     )
     assert row["range_80_km"] == pytest.approx(r.range_km["80"], rel=1e-9)
+
+
+def test_results_json_names_no_study_file_it_does_not_write(oat):
+    """Without "parquet" in outputs.artefacts the study's files are not written (the CLI writes
+    them with the runs' series), so results.json names none (a probe found one named)."""
+    from dataclasses import replace
+
+    from evsim.runs.results import results_document
+
+    _, sr, _ = oat
+    assert results_document(sr)["studies"][0]["files"] == [
+        "studies/oat.parquet",
+        "studies/oat_series.parquet",
+    ]
+    without = replace(sr, scenario=replace(sr.scenario, artefacts=("results", "html")))
+    assert results_document(without)["studies"][0]["files"] == []
