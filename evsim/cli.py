@@ -450,6 +450,7 @@ def scenario_schema() -> dict[str, Any]:
     from evsim.inputs.parameters import all_parameter_paths
     from evsim.inputs.scenario import scenario_spec
     from evsim.inputs.vehicle import override_paths
+    from evsim.model.components import BOOL_PATHS
 
     schema: dict[str, Any] = {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -462,7 +463,7 @@ def scenario_schema() -> dict[str, Any]:
         (("vehicle", "overrides"), "properties", overrides),
         (("runs", "*", "overrides"), "properties", overrides),
         (("variations", "*", "parameter"), "enum", paths),
-        (("studies", "*", "parameters", "*", "path"), "enum", paths),
+        (("studies", "*", "parameters", "*", "path"), "enum", [*paths, *BOOL_PATHS]),
     ):
         node: Any = schema
         for part in where:
@@ -489,9 +490,15 @@ def cmd_schema(parameters: bool) -> int:
         kind, unit, bounds, default, meaning = describe_node(node)
         use = "all" if path in numeric else "overrides"
         rows.append([path, unit or "-", kind if bounds == "" else bounds, default, use, meaning])
+    # lazy: as above
+    from evsim.model.components import BOOL_PATHS
+    from evsim.sim.engine import LOAD_PATHS
+
     print(
         "Parameter paths: [vehicle.overrides] and [runs.overrides] take any of them; "
-        "[[variations]], [[runs.events]] and [[studies]] the numeric ones (use: all)."
+        "[[variations]] the numeric ones (use: all); [[studies]] those and the switches "
+        f"{' and '.join(BOOL_PATHS)}; [[runs.events]] set the loads "
+        f"{', '.join(p.split('.')[-1] for p in LOAD_PATHS)} (set = {{ slope_pct = 2.0 }})."
     )
     headers = ["path", "unit", "bounds", "default", "use", "meaning"]
     for line in _table(headers, rows, "<<<<<<", wrap={2: 30, 5: 60}):

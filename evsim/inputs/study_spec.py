@@ -15,6 +15,7 @@ import numpy as np
 from evsim.errors import ScenarioError, did_you_mean
 from evsim.inputs.parameters import all_parameter_paths
 from evsim.inputs.spec import MAX_NAME_CHARS, AnyOf, Bool, List, Num, Str, Table
+from evsim.model.components import BOOL_PATHS
 
 KINDS = ("oat", "grid", "random", "calibration")
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
@@ -173,9 +174,6 @@ STUDY_SPEC = Table(
         "vehicle_name": Str(doc="calibration: name of the calibrated vehicle", default=None),
     },
 )
-
-BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
-LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
 
 
 # --------------------------------------------------------------------------- checking

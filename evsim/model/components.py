@@ -21,6 +21,11 @@ from evsim.physics.equation import elementwise
 Array = NDArray[np.float64]
 
 
+#: The vehicle's switches, by parameter path: a study varies them as false/true, and the
+#: batch engine groups variants by their value (the kernel branches on them).
+BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
+
+
 @dataclass(frozen=True)
 class Chassis:
     """Body and mass. mass_kg includes everything carried (the paper's 1000 kg)."""

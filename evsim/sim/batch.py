@@ -89,10 +89,20 @@ from numpy.typing import NDArray
 
 from evsim.constants import RPM_TO_RADPS
 from evsim.errors import InputError, did_you_mean
-from evsim.model.components import Battery, Chassis, Gearbox, Motor, Regen, Tyres, Vehicle
+from evsim.model.components import (
+    BOOL_PATHS,
+    Battery,
+    Chassis,
+    Gearbox,
+    Motor,
+    Regen,
+    Tyres,
+    Vehicle,
+)
 from evsim.physics.equation import MODE
 from evsim.sim.engine import (
     ENERGY_KINDS,
+    LOAD_PATHS,
     RunResult,
     RunSettings,
     StepParams,
@@ -186,10 +196,6 @@ PATH_FIELDS: dict[str, tuple[str | None, str]] = {
     "regen.fade_speed_kmh": ("regen", "fade_speed_kmh"),
     "regen.limit_to_envelope": ("regen", "limit_to_envelope"),
 }
-#: Per-step loads, by their scenario paths (they go to the kernel, not into the vehicle).
-LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
-#: Switches the kernel branches on: variants are grouped by their value.
-BOOL_PATHS = ("vehicle.rotating_mass_in_inertia", "regen.limit_to_envelope")
 #: Fields the kernel reads in a Python ``if`` in some versions; probed by :func:`scalar_only_parameters`.
 _PROBED = ("regen.fade_speed_kmh", "battery.resistance_ohm", "motor.constant_efficiency")
 #: Fields that do not enter the physics (reported only).

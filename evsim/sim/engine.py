@@ -76,6 +76,11 @@ TraceMiss = Literal["ignore", "follow"]
 # --------------------------------------------------------------------------- kernel
 
 
+#: The scenario paths of :class:`StepParams`' per-step loads (they go to the kernel, not
+#: into the vehicle): what events set, and what a study varies besides the vehicle.
+LOAD_PATHS = ("road.slope_pct", "loads.payload_kg", "loads.auxiliary_w")
+
+
 @dataclass(frozen=True)
 class StepParams:
     """What may change during a run (by scheduled events)."""

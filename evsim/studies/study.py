@@ -48,13 +48,10 @@ import polars as pl
 from evsim import __version__
 from evsim.errors import InputError, ScenarioError
 from evsim.inputs.parameters import all_parameter_paths
-from evsim.inputs.study_spec import (
-    BOOL_PATHS,
-    check_studies,
-    parameter_values,
-)
+from evsim.inputs.study_spec import check_studies, parameter_values
 from evsim.inputs.vehicle import resolve_vehicle_path
 from evsim.jsonutil import jsonable
+from evsim.model.components import BOOL_PATHS
 from evsim.sim.batch import CHUNK_CELLS, parameter_value, run_batch, variant_set
 from evsim.sim.engine import MODE_NAMES, Trace, simulate
 from evsim.studies.calibration import (

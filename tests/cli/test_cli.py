@@ -279,3 +279,24 @@ def test_control_characters_of_a_title_are_escaped_on_the_terminal(
     assert not any(c in out for c in "\x1b\x07\x9b")
     assert cli._printable("a\nb\tc") == "a\nb\\tc"
     assert cli._printable("a\nb", one_line=True) == "a\\nb"
+
+
+def test_schema_enums_admit_what_the_bundled_scenarios_use() -> None:
+    """Every study parameter path and variation parameter of a bundled scenario is in the
+    schema's enum (a probe: study_oat_e2o's vehicle.rotating_mass_in_inertia was not)."""
+    import tomllib
+
+    from evsim.cli import scenario_schema
+
+    schema = scenario_schema()["properties"]
+    study_paths = schema["studies"]["items"]["properties"]["parameters"]["items"]
+    study_enum = set(study_paths["properties"]["path"]["enum"])
+    variation_enum = set(schema["variations"]["items"]["properties"]["parameter"]["enum"])
+    used_study, used_variation = set(), set()
+    for f in sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml")):
+        doc = tomllib.loads(f.read_text(encoding="utf-8"))
+        used_study |= {p["path"] for s in doc.get("studies", []) for p in s.get("parameters", [])}
+        used_variation |= {v["parameter"] for v in doc.get("variations", [])}
+    assert "vehicle.rotating_mass_in_inertia" in used_study
+    assert used_study <= study_enum
+    assert used_variation <= variation_enum
