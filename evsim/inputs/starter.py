@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from evsim.inputs.cycles import read_cycle_csv
+from evsim.inputs.motor_maps import is_map_name
 from evsim.inputs.scenario import Scenario, load_scenario, scenario_spec
 from evsim.inputs.spec import REQUIRED, AnyOf, Bool, List, Node, Num, Str, Table
 from evsim.inputs.vehicle import (
@@ -252,6 +253,16 @@ def starter_vehicle_toml(preset: str = DEFAULT_PRESET) -> str:
     sources = dict(raw.get("sources") or {})
     title = data["name"]
     data = {**data, "name": "My car", "description": f"Started from evsim's {title} ({preset})"}
+    mp = (data.get("motor") or {}).get("map")
+    if (
+        isinstance(mp, str)
+        and mp
+        and not is_map_name(mp)
+        and not Path(mp).expanduser().is_absolute()
+    ):
+        # a map path is relative to the file it is written in: from a vehicle file elsewhere
+        # (--from path/to/car.toml) it would not be found beside the new one
+        data = {**data, "motor": {**data["motor"], "map": str((path.parent / mp).resolve())}}
     lines = [
         "# A vehicle file for your own car (evsim vehicle format; docs/vehicles.md).",
         f"# Written by 'evsim init --from {preset}': the values are those of {title}.",

@@ -203,6 +203,29 @@ def test_init_prints_a_command_that_runs_as_printed(
     assert (tmp_path / argv[1]).is_file()
 
 
+def test_init_from_a_vehicle_file_keeps_its_map_reachable(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--from a vehicle file whose map path is relative to it (a probe: the path was copied
+    as written, and the new vehicle file's map was not found beside it)."""
+    from evsim.inputs.vehicle import load_vehicle
+    from evsim.resources import data_dir
+
+    car = tmp_path / "old"
+    (car / "maps").mkdir(parents=True)
+    shutil.copyfile(data_dir("motors") / "e2o_asm.csv", car / "maps" / "mine.csv")
+    assert cli.main(["init", str(car / "start")]) == 0
+    text = (car / "start" / "vehicle.toml").read_text(encoding="utf-8")
+    (car / "car.toml").write_text(text.replace('map = "e2o_asm"', 'map = "maps/mine.csv"'))
+    assert cli.main(["init", str(tmp_path / "new"), "--from", str(car / "car.toml")]) == 0
+    capsys.readouterr()
+    new = tmp_path / "new" / "vehicle.toml"
+    assert f'map = "{car / "maps" / "mine.csv"}"' in new.read_text(encoding="utf-8")
+    m = load_vehicle(str(new)).motor.efficiency_map
+    assert m is not None
+    assert m.efficiency.shape == load_vehicle("e2o").motor.efficiency_map.efficiency.shape
+
+
 def test_init_never_overwrites(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "scenario.toml").write_text("# mine\n", encoding="utf-8")
     assert cli.main(["init", str(tmp_path)]) == 2
