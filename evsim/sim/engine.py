@@ -347,8 +347,14 @@ def _decode(values: Array, codes: NDArray[np.int64], ignored: str, v_top: float)
             text += f" (target {x * 3.6:.1f} km/h, top speed {v_top * 3.6:.1f} km/h)"
         elif name == "over_torque":
             text += f" ({x:.1f} N m > {y:.1f} N m at {z:.0f} rpm)"
-        out.append(Event(t, d, soc, name, level, text + ignored))
+        # the policy's note belongs to the limits it prices anyway (torque, speed, the pack's
+        # power), not to a step outside the map or a full pack, which no policy changes
+        out.append(Event(t, d, soc, name, level, text + (ignored if name in _PRICED else "")))
     return out
+
+
+#: The limits whose steps the 'ignore' trace-miss policy prices anyway (its events say so).
+_PRICED = ("over_torque", "over_speed", "over_battery")
 
 
 @dataclass

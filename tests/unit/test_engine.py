@@ -362,3 +362,15 @@ def test_follow_from_beyond_the_top_speed_starts_at_it(e2o_const, power_w):
         assert v[0] > 0.99 * v_top  # not a dead stop
         assert np.all(np.diff(v) <= 0.0)  # slowing down monotonically to its cruising speed
         assert v[-1] > 0.5 * v_top
+
+
+def test_only_the_priced_limits_carry_the_ignore_note(e2o):
+    """'[trace miss: ignored]' on torque/speed/pack-power events, not on a full pack (a probe)."""
+    down = settings(params=StepParams(slope_pct=-6.0, auxiliary_w=350.0), repeat=False)
+    r = simulate(e2o, const_trace(V50, 60.0), down)
+    full = [e for e in r.events if e.kind == "full_pack"]
+    assert full  # downhill from SOC 1: the pack is full at once
+    assert all("trace miss" not in e.message for e in full)
+    r = simulate(e2o, const_trace(1.3 * e2o.top_speed_from_motor_mps, 10.0), settings(repeat=False))
+    (over,) = [e for e in r.events if e.kind == "over_speed"]
+    assert over.message.endswith(" [trace miss: ignored]")
