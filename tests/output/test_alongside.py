@@ -88,8 +88,10 @@ def test_inline_runs_here_when_asked_for():
 
 
 def _wait_for(path: Path, limit_s: float = 60.0) -> None:
+    """Until the child has written ``path`` (created is not enough: write_text creates the file
+    empty, then writes; a child killed in between left '' to read, a flake under load)."""
     t = time.perf_counter()
-    while not path.exists():
+    while not path.exists() or not path.read_text():
         assert time.perf_counter() - t < limit_s, f"{path} never appeared"
         time.sleep(0.01)
 
