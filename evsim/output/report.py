@@ -402,12 +402,13 @@ def _check(sr: ScenarioResult) -> dict[str, Any] | None:
 
 
 def _labels(runs: Iterable[RunOutcome]) -> list[str]:
+    """The runs' range labels, in increasing order ("80" before "100", as the terminal prints)."""
     out: list[str] = []
     for o in runs:
         for t in o.result.thresholds:
             if t.label not in out:
                 out.append(t.label)
-    return out
+    return sorted(out, key=float)
 
 
 def _refs(sr: ScenarioResult) -> dict[str, Any]:

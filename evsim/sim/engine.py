@@ -1580,7 +1580,7 @@ def _reached_here(
                 thr.soc,
                 "soc_threshold",
                 "WARN",
-                f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {st.d / 1000:.3f} km",
+                f"SOC reached {thr.soc:g} (range {thr.label} %) after {st.d / 1000:.3f} km",
             )
         )
     pending.clear()
@@ -1624,7 +1624,7 @@ def _cross_thresholds(
                     thr.soc,
                     "soc_threshold",
                     "WARN",
-                    f"SOC reached {thr.soc:g} ({thr.label} % consumed) after {dd / 1000:.3f} km",
+                    f"SOC reached {thr.soc:g} (range {thr.label} %) after {dd / 1000:.3f} km",
                 )
             )
             pending.remove(thr)
