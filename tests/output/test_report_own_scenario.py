@@ -236,3 +236,20 @@ def test_trace_miss_finding_says_what_each_policy_did(tmp_path: Any) -> None:
     assert "(policy 'follow')" in text
     assert "Under 'follow' a run drives what the car can, slower and shorter than its input" in text
     assert "under 'ignore' a run prices the speeds the car cannot drive" in text
+
+
+def test_range_labels_increase_and_the_event_names_the_range(tmp_path: Any) -> None:
+    """Columns 10, 20, 30 % whatever order the runs name them in; the event names the range
+    label, not '10 % consumed' (a run from SOC 0.95 to 0.9 consumed 5 %; a probe)."""
+    (tmp_path / "mycar.toml").write_text(VEHICLE, encoding="utf-8")
+    runs = (
+        '[[runs]]\nid = "a"\ncycle = "nedc"\nstop = { soc = [0.8, 0.7] }\n'
+        '[[runs]]\nid = "b"\ncycle = "nedc"\nstop = { soc = [0.9] }\ninitial_soc = 0.95\n'
+    )
+    (tmp_path / "s.toml").write_text(
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "mycar.toml"\n' + runs, encoding="utf-8"
+    )
+    sr = run_scenario(load_scenario(tmp_path / "s.toml"))
+    assert report_context(sr)["table2"]["labels"] == ["10", "20", "30"]
+    (ev,) = [e for e in sr.runs[1].result.events if e.kind == "soc_threshold"]
+    assert ev.message.startswith("SOC reached 0.9 (range 10 %) after ")
