@@ -183,6 +183,8 @@ class RunOutcome:
           (:meth:`_behind`);
         * full pack: recuperation curtailed by a pack at its upper SOC limit
           (:meth:`_full_pack`), with the energy the brakes took;
+        * payload: a scheduled payload change while the car moves, whose kinetic
+          energy the pack never paid for (``evsim.sim.engine._apply``);
         * speed: the input asks for more than the vehicle's top speed, the speed
           at which the motor reaches its ``speed_max_rpm``
           (``Vehicle.top_speed_from_motor_mps``), with the speed and the limit;
@@ -232,6 +234,11 @@ class RunOutcome:
             )
         out += self._behind()
         out += self._full_pack()
+        out += [
+            f"event at {e.time_s:g} s ({e.distance_m / 1000.0:.3f} km): {e.message}"
+            for e in r.events
+            if e.kind == "scheduled" and e.level == "WARN"
+        ]
         out += speed_warning(r.trace["max_target_speed_mps"], self.vehicle, self.spec.trace_miss)
         out += gap_warnings(self.cycle, r.duration_s)
         out += grade_warnings(self.cycle)

@@ -716,12 +716,12 @@ class _Walk:
         while idx0 < len(t_arr) - 1:
             # apply the time events that are due at this sample
             while next_cut is not None and next_cut[0] <= t_arr[idx0] + 1e-9:
-                _apply(st, next_cut[1], self.events)
+                _apply(st, next_cut[1], self.events, self.veh)
                 next_cut = next(cut_iter, None)
             # and the distance events already reached: at 0 km, or at the distance where
             # the one before them cut the lap (a segment only cuts for one beyond st.d)
             while self.dist_events and self.dist_events[0].value <= st.d:
-                _apply(st, self.dist_events.pop(0), self.events)
+                _apply(st, self.dist_events.pop(0), self.events, self.veh)
             idx1 = len(t_arr) - 1
             if next_cut is not None:
                 idx1 = int(np.searchsorted(t_arr, next_cut[0] - 1e-9))
@@ -832,7 +832,7 @@ class _Walk:
         if stop_here or stop_now:
             return "lowest SOC threshold" if stop_here else reason
         self.dist_events.pop(0)
-        _apply(st, e, self.events)
+        _apply(st, e, self.events, self.veh)
         return None
 
     def _finish(self, seg: _Segment, block: _Block) -> tuple[bool, bool, str]:
@@ -1492,12 +1492,33 @@ def _split_cut_time(veh: Vehicle, st: _State, seg: _Segment, j: int, need: float
     return t0 + hi
 
 
-def _apply(st: _State, e: ScheduledEvent, events: EventLog) -> None:
-    changes = {**st.params.__dict__, **e.set}
-    st.params = StepParams(**changes)
+def _apply(st: _State, e: ScheduledEvent, events: EventLog, veh: Vehicle) -> None:
+    """Apply a scheduled event's loads from now on, and log it.
+
+    A payload that changes while the car moves enters (or leaves) at its speed:
+    its kinetic energy, ``lambda dm v^2 / 2`` [J] (eq. 5's inertia factor), is
+    not drawn from the pack, and later braking can recuperate it. The event is
+    then logged as a warning with that energy, which the run's warnings repeat.
+    """
+    old = st.params
+    st.params = StepParams(**{**old.__dict__, **e.set})
     what = ", ".join(f"{k} = {v:g}" for k, v in e.set.items())
+    level, note = "INFO", ""
+    dm = st.params.payload_kg - old.payload_kg
+    v = st.v_actual or 0.0
+    if dm != 0.0 and v > 0.0:
+        ch = veh.chassis
+        lam = ch.rotating_mass_factor if ch.rotating_mass_in_inertia else 1.0
+        level = "WARN"
+        note = (
+            f" while moving at {v * 3.6:.1f} km/h: the payload's kinetic energy "
+            f"({0.5 * lam * dm * v * v / 1000.0:+.1f} kJ, lambda dm v^2 / 2) is not drawn from "
+            "the pack; schedule a payload change where the car stands"
+        )
     events.append(
-        Event(st.t, st.d, st.soc, "scheduled", "INFO", f"{e.label or 'scheduled event'}: {what}")
+        Event(
+            st.t, st.d, st.soc, "scheduled", level, f"{e.label or 'scheduled event'}: {what}{note}"
+        )
     )
 
 

@@ -433,3 +433,24 @@ def test_the_torque_warning_names_a_slope_set_by_events(tmp_path):
     (o,) = run_scenario(load_scenario(f)).runs
     (line,) = [w for w in o.warnings() if "more torque" in w]
     assert "(slope 0 %, changed by its events)" in line
+
+
+def test_a_payload_change_while_moving_is_a_warning_with_its_kinetic_energy(tmp_path):
+    """A probe: +300 kg at 5 km into NEDC made 62 kJ of kinetic energy from nothing.
+
+    Over NEDC, from rest to rest, the kinetic term telescopes: sum of lambda m (v1^2 - v0^2)/2
+    is -lambda dm v_e^2 / 2 for a mass that grew by dm at speed v_e, the energy the warning
+    names (with the opposite sign: the pack never paid it).
+    """
+    f = _write(
+        tmp_path / "s.toml",
+        _RUN + '[[runs]]\nid = "c"\ncycle = "nedc"\nrepeat = false\n'
+        "[[runs.events]]\nat_distance_km = 5.0\nset = { payload_kg = 300.0 }\n",
+    )
+    (o,) = run_scenario(load_scenario(f)).runs
+    (line,) = [w for w in o.warnings() if "kinetic energy" in w]
+    kj = float(line.split("kinetic energy (")[1].split(" kJ")[0])
+    assert kj == pytest.approx(-o.result.totals_j["kinetic"] / 1000.0, abs=0.05)
+    assert kj > 50.0
+    assert line.startswith("event at ")
+    assert "schedule a payload change where the car stands" in line
