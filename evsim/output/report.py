@@ -303,6 +303,12 @@ def typst_environment() -> jinja2.Environment:
 
 
 def _unit_of(path: str) -> str:
+    """The unit of a parameter path as the report prints it: the vehicle format's own (its
+    spec), else the path's suffix (a table's columns). The suffixes alone gave no unit to a
+    temperature's ``_c`` and m/s to a coast-down's N/(m/s) (a probe)."""
+    unit = getattr(_override_nodes().get(path), "unit", None)
+    if unit is not None:
+        return _pretty_unit(unit)
     for suf, unit in (
         ("_kg", "kg"),
         ("_m2", "m\u00b2"),
@@ -323,6 +329,21 @@ def _unit_of(path: str) -> str:
         if path.endswith(suf):
             return unit
     return ""
+
+
+@functools.cache
+def _override_nodes() -> dict[str, Any]:
+    # lazy: the vehicle format's spec, read once per process
+    from evsim.inputs.vehicle import override_paths
+
+    return override_paths()
+
+
+def _pretty_unit(unit: str) -> str:
+    """A spec's unit as printed: ``m^2`` as m², ``ohm`` as Ω, ``-`` (dimensionless) as nothing."""
+    if unit == "-":
+        return ""
+    return unit.replace("^2", "\u00b2").replace("^3", "\u00b3").replace("ohm", "\u03a9")
 
 
 def _param_value(v: Any) -> str:
@@ -742,12 +763,18 @@ def _assumptions(sr: ScenarioResult) -> list[dict[str, Any]]:
     )
     m = v.motor
     if m.efficiency_map is not None:
+        header = _motor_map_header(sr)
         out.append(
             {
                 "topic": "Motor-inverter efficiency map",
-                "text": f"Map file {m.efficiency_map.source}. How it was made (the file's header):",
+                "text": f"Map file {m.efficiency_map.source}. "
+                + (
+                    "How it was made (the file's header):"
+                    if header
+                    else "Its file has no header saying how it was made."
+                ),
                 "source": src.get("motor.map", ""),
-                "lines": _motor_map_header(sr),
+                "lines": header,
             }
         )
     elif m.loss_model is not None:

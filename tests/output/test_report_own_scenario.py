@@ -253,3 +253,18 @@ def test_range_labels_increase_and_the_event_names_the_range(tmp_path: Any) -> N
     assert report_context(sr)["table2"]["labels"] == ["10", "20", "30"]
     (ev,) = [e for e in sr.runs[1].result.events if e.kind == "soc_threshold"]
     assert ev.message.startswith("SOC reached 0.9 (range 10 %) after ")
+
+
+def test_parameter_units_come_from_the_vehicle_format() -> None:
+    """The parameter table's units are the format's: a temperature's _c had none, and a
+    coast-down's N/(m/s) was printed as m/s (a probe)."""
+    from evsim.output.report import _unit_of
+
+    assert _unit_of("battery.temperature_c") == "\u00b0C"
+    assert _unit_of("environment.ambient_temperature_c") == "\u00b0C"
+    assert _unit_of("vehicle.coastdown.b_n_per_mps") == "N/(m/s)"
+    assert _unit_of("vehicle.coastdown.c_n_per_mps2") == "N/(m/s)\u00b2"
+    assert _unit_of("vehicle.frontal_area_m2") == "m\u00b2"
+    assert _unit_of("drivetrain.gear_ratio") == ""
+    assert _unit_of("battery.ocv_table.ocv_v") == "V"  # a table's column: by its suffix
+    assert _unit_of("loads.payload_kg") == "kg"  # not a vehicle path
