@@ -400,7 +400,15 @@ def _validate_csv(path: Path) -> int:
             raw = f.read(4096).removeprefix(b"\xef\xbb\xbf")  # a byte-order mark is accepted
             lines = [ln.decode("utf-8", "replace").strip() for ln in raw.splitlines()]
         head = next((ln for ln in lines if ln and not ln.startswith("#")), "")
-    if [c.strip() for c in head.split(",")] == list(HEADER):
+    cols = [c.strip().lower() for c in head.split(",")]
+    # a map's words in a header without a cycle's time_s (a map with its columns in another
+    # order, in rad/s, in per cent, with losses, ...): read as a map, whose error names the
+    # header it expects, rather than as a cycle, whose error would offer cycle columns (a
+    # probe); a trip log may log motor_torque_nm beside its time_s
+    map_words = ("rpm", "torque", "efficiency", "radps", "rad/s", "loss")
+    if cols == list(HEADER) or (
+        "time_s" not in cols and any(w in c for c in cols for w in map_words)
+    ):
         m = read_map_csv(path)
         print(
             f"{path}: valid motor map, {m.speed_rpm.size} speeds x {m.torque_nm.size} torques"

@@ -76,6 +76,19 @@ def test_validate_reads_cycle_and_map_csv_files(tmp_path: Path) -> None:
     assert r.returncode == 2
     assert "bad.csv" in r.stderr
     assert "nan" in r.stderr
+    # a map with its columns in another order is read as a map (a probe: it was read as a
+    # cycle and offered cycle columns); a trip log's motor_torque_nm beside time_s stays a cycle
+    swapped = tmp_path / "swapped.csv"
+    swapped.write_text("torque_nm,speed_rpm,efficiency\n0,0,0.5\n")
+    r = _evsim("validate", str(swapped), cwd=tmp_path)
+    assert r.returncode == 2
+    assert "wrong header; got 'torque_nm,speed_rpm,efficiency'" in r.stderr
+    assert "expected speed_rpm,torque_nm,efficiency" in r.stderr
+    log = tmp_path / "log.csv"
+    log.write_text("time_s,speed_kmh,motor_torque_nm\n0,0,0\n1,3.6,10\n")
+    r = _evsim("validate", str(log), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "valid cycle, 1 s" in r.stdout
 
 
 def test_an_empty_pack_ends_a_run_whose_stop_lies_beyond_it() -> None:
