@@ -610,7 +610,28 @@ def apply_overrides(
                 target[part] = {}
             target = target[part]
         target[parts[-1]] = checked
+    # an override of the motor's efficiency model replaces the file's model: the three are
+    # exclusive, so 'motor.constant_efficiency = 0.9' on a car with a map means the constant
+    # (a probe: "efficiency given 2 ways", and no way to unset the map)
+    chosen = {m for p in overrides for m in _EFFICIENCY_MODELS if p.startswith(f"motor.{m}")}
+    if len(chosen) > 1:
+        raise ScenarioError(
+            f"the overrides give the motor {len(chosen)} efficiency models",
+            file=file,
+            key=key_prefix,
+            value=sorted(f"motor.{m}" for m in chosen),
+            expected="one of motor.map, motor.loss_model, motor.constant_efficiency (it "
+            "replaces the vehicle file's)",
+        )
+    if chosen and isinstance(out.get("motor"), dict):
+        for m in _EFFICIENCY_MODELS:
+            if m not in chosen:
+                out["motor"][m] = None
     return out
+
+
+#: The motor's efficiency models, exactly one per vehicle (motor.map, .loss_model, ...).
+_EFFICIENCY_MODELS = ("map", "loss_model", "constant_efficiency")
 
 
 def _first_out_of_order(a: NDArray[np.float64], *, strict: bool) -> int | None:
@@ -747,7 +768,7 @@ def build_vehicle(data: dict[str, Any], *, file: str, base_dir: Path) -> Vehicle
             expected="tyres.size or tyres.diameter_m",
         )
     _check_efficiencies(data, file)
-    chosen = [k for k in ("map", "loss_model", "constant_efficiency") if mo.get(k) is not None]
+    chosen = [k for k in _EFFICIENCY_MODELS if mo.get(k) is not None]
     if len(chosen) != 1:
         raise ScenarioError(
             f"motor efficiency given {len(chosen)} ways ({', '.join(chosen) or 'none'})",

@@ -19,6 +19,7 @@ import polars as pl
 import pytest
 
 from evsim import cli
+from evsim.errors import ScenarioError
 from evsim.inputs.cycles import read_cycle_csv
 from evsim.inputs.parameters import all_parameter_paths
 from evsim.inputs.starter import starter_vehicle_toml, write_starter
@@ -208,7 +209,6 @@ def test_init_from_a_vehicle_file_keeps_its_map_reachable(
 ) -> None:
     """--from a vehicle file whose map path is relative to it (a probe: the path was copied
     as written, and the new vehicle file's map was not found beside it)."""
-    from evsim.inputs.vehicle import load_vehicle
     from evsim.resources import data_dir
 
     car = tmp_path / "old"
@@ -559,3 +559,23 @@ def test_a_table_of_the_vehicle_can_be_overridden_as_schema_parameters_lists_it(
     u = np.asarray(pl.read_parquet(tmp_path / "o" / "timeseries" / "u.parquet")["battery_ocv_v"])
     assert u.size > 1000
     assert np.all(u == 350.0)  # the bundled i3's OCV rises with SOC: this is the override's
+
+
+def test_an_override_of_the_efficiency_model_replaces_the_files() -> None:
+    """A probe: 'motor.constant_efficiency' over a map was 'efficiency given 2 ways'."""
+
+    v = load_vehicle("e2o", {"motor.constant_efficiency": 0.9})
+    assert v.motor.constant_efficiency == 0.9
+    assert v.motor.efficiency_map is None
+    lm = {
+        "motor.loss_model.copper_w_per_nm2": 1.8,
+        "motor.loss_model.iron_w_per_radps": 0.003,
+        "motor.loss_model.windage_w_per_radps3": 0.0,
+        "motor.loss_model.constant_w": 450.0,
+        "motor.loss_model.base_speed_rpm": 4000.0,
+    }
+    v = load_vehicle("e2o", lm)
+    assert v.motor.loss_model is not None
+    assert v.motor.efficiency_map is None
+    with pytest.raises(ScenarioError, match="the overrides give the motor 2 efficiency models"):
+        load_vehicle("e2o", {**lm, "motor.constant_efficiency": 0.9})
