@@ -160,9 +160,11 @@ def grade_from_gps_elevation(
 
     1. Distance ``s_i`` [m], the trapezoidal integral of the speed.
     2. Steps: an increment ``|h_(i+1) - h_i| > 2 m + 0.30 ds_i`` (a rise
-       steeper than 30 % plus 2 m of slack for noise, which no road has) is a
-       GPS level step. It is removed: every later sample is shifted by it.
-       (TripB02 has one: 27.6 m within 5 m of driving.)
+       steeper than 30 % plus 2 m of slack for noise, which no road has) that
+       persists (the medians of the 5 samples on either side, the jump's own
+       two left out, differ in its direction by that allowance and by half the
+       jump, :func:`_persists`) is a GPS level step. It is removed: every later sample is shifted by it. (TripB02 has
+       one: 27.6 m within 5 m of driving.)
     3. One elevation per distance: the samples logged while the car stands
        still share one ``s``; their median is the elevation there.
     4. Resampled linearly onto a uniform grid of :data:`ELEVATION_GRID_M` (5 m).
@@ -220,6 +222,7 @@ def grade_from_gps_elevation(
     dh = np.diff(h_v)
     ds_v = np.diff(s_v)
     is_step = np.abs(dh) > ELEVATION_STEP_M + ELEVATION_STEP_GRADE * ds_v
+    is_step &= _persists(s_v, h_v, is_step)
     h_v = h_v - np.concatenate(([0.0], np.cumsum(np.where(is_step, dh, 0.0))))
     steps = tuple(int(idx[k]) for k in np.flatnonzero(is_step))
     # 3. one elevation per distance (s is non-decreasing: equal values are consecutive)
@@ -245,6 +248,58 @@ def grade_from_gps_elevation(
     clipped = int(np.count_nonzero(np.abs(interval) > MAX_ROAD_GRADE_PCT))
     interval = np.clip(interval, -MAX_ROAD_GRADE_PCT, MAX_ROAD_GRADE_PCT)
     return GpsGrade(np.append(interval, interval[-1]), big_h, steps, clipped)
+
+
+#: Samples on each side of a candidate step whose medians must differ by a step too.
+ELEVATION_STEP_SAMPLES = 5
+
+
+def _persists(s: np.ndarray, h: np.ndarray, candidate: np.ndarray) -> np.ndarray:
+    """Which candidate steps ``h[i] -> h[i+1]`` persist: a level step, not noise.
+
+    A receiver that changes its fix shifts every later sample: the median of the
+    :data:`ELEVATION_STEP_SAMPLES` samples after the jump (from ``h[i+2]``)
+    differs from that of the ones before it (up to ``h[i-1]``) in the jump's
+    direction, by the step test's allowance and by half the jump at least. The
+    jump's own two samples are left out of the medians, which noise would
+    otherwise pull its way. Noise does not persist: a phone's 3 m of scatter at
+    1 Hz passed the two-sample test on one interval in nine, and removing each
+    such "step" shifted the rest of the trip by a random amount (a probe's 32 km
+    log: 165 steps, its net rise of 320 m read as 264 m).
+    """
+    out = np.zeros(candidate.size, dtype=bool)
+    n, k = h.size, ELEVATION_STEP_SAMPLES
+    for i in np.flatnonzero(candidate):
+        before = h[max(i - k, 0) : i] if i > 0 else h[:1]
+        after = h[i + 2 : i + 2 + k] if i + 2 < n else h[n - 1 :]
+        dh = float(h[i + 1] - h[i])
+        jump = float(np.median(after) - np.median(before))
+        allowance = ELEVATION_STEP_M + ELEVATION_STEP_GRADE * float(s[i + 1] - s[i])
+        out[i] = jump * dh > 0.0 and abs(jump) > max(allowance, 0.5 * abs(dh)) + _NOISE_SIGMAS * (
+            _scatter(before, after)
+        )
+    return out
+
+
+#: A persisting jump must also exceed this many standard deviations of the difference of
+#: two 5-sample medians of the local noise (4 sigma: about 1 in 30,000 by chance).
+_NOISE_SIGMAS = 4.0
+
+
+def _scatter(before: np.ndarray, after: np.ndarray) -> float:
+    """Standard deviation of the difference of the two windows' medians from their noise [m].
+
+    The noise of a sample is read off the differences of neighbours inside each window
+    (robustly: 1.4826 times their median absolute deviation, over sqrt(2)); a median of m
+    samples scatters by about 1.25 sigma / sqrt(m). 0 for a log without scatter (the
+    development trips' profiles, interpolated between fixes at 0.1 m).
+    """
+    d = np.concatenate([np.diff(before), np.diff(after)])
+    if d.size < 2:
+        return 0.0
+    sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+    m = max(min(before.size, after.size), 1)
+    return math.sqrt(2.0) * 1.25 * sigma / math.sqrt(m)
 
 
 def _points(span_m: float) -> int:

@@ -316,6 +316,31 @@ def test_filter_clips_to_a_road_maximum() -> None:
     assert np.abs(out.grade_pct).max() == MAX_ROAD_GRADE_PCT
 
 
+def test_filter_keeps_the_net_rise_of_a_noisy_phone_log() -> None:
+    """3 m of white noise at 1 Hz is not a train of level steps (a probe's phone log).
+
+    32 km at 10 m/s climbing 320 m: the two-sample step test alone passed the noise on one
+    interval in nine, and each removal shifted the rest of the log (net rise read as
+    264 m). Only steps whose medians persist are removed now; a real 25 m fix jump still is.
+    """
+    rng = np.random.default_rng(20261217)
+    t = np.arange(3201, dtype=float)
+    v = np.full(t.size, 10.0)
+    s = 10.0 * t
+    road = 0.01 * s
+    h = road + rng.normal(0.0, 3.0, t.size)
+    out = grade_from_gps_elevation(t, v, h)
+    rise_m = float(np.sum(out.grade_pct[:-1] / 100.0 * np.diff(s)))
+    # the ends keep their samples' noise (mirrored ends): sqrt(2) 3 m one sigma; 10 m is 3.3
+    assert rise_m == pytest.approx(320.0, abs=10.0)
+    assert out.steps == ()  # 4 sigma of the local scatter: noise is never a step
+    jumped = h + np.where(t > 1600.0, 25.0, 0.0)  # the receiver's fix jumps 25 m, for good
+    out = grade_from_gps_elevation(t, v, jumped)
+    assert 1600 in out.steps
+    rise_m = float(np.sum(out.grade_pct[:-1] / 100.0 * np.diff(s)))
+    assert rise_m == pytest.approx(320.0, abs=10.0)
+
+
 def test_filter_without_motion_or_elevation_is_flat() -> None:
     t = np.arange(5, dtype=float)
     out = grade_from_gps_elevation(t, np.zeros(5), np.array([1.0, 2.0, 3.0, 2.0, 1.0]))
