@@ -168,9 +168,11 @@ class Cycle:
     gap_limit_s : float
         The limit ``gaps`` were found with [s].
     resampled_from : tuple of float or None
-        For a cycle made by :func:`resample`: the original's distance [m] and
-        the median spacing of its samples [s], which say what the resampling
-        changed; None for a cycle as read.
+        For a cycle made by :func:`resample`: the original's distance [m], the
+        median and the smallest spacing of its samples [s], and how many of its
+        intervals are shorter than the new spacing (their speed changes are
+        left out), which say what the resampling changed; None for a cycle as
+        read.
 
     Notes
     -----
@@ -188,7 +190,7 @@ class Cycle:
     measured: MeasuredLog | None = None
     gaps: tuple[Gap, ...] = ()
     gap_limit_s: float = MAX_CYCLE_GAP_S
-    resampled_from: tuple[float, float] | None = None
+    resampled_from: tuple[float, float, float, int] | None = None
 
     def __post_init__(self) -> None:
         time_s = _frozen_array(self.time_s)
@@ -1074,6 +1076,14 @@ def constant_speed(
     )
 
 
+def _resampled_from(cycle: Cycle, dt_s: float) -> tuple[float, float, float, int]:
+    """What :func:`resample` changes: the original's distance [m], median and smallest
+    spacing [s], and its intervals shorter than ``dt_s`` (a relative 1e-9 is rounding)."""
+    steps = np.diff(cycle.time_s)
+    shorter = int(np.count_nonzero(steps < dt_s * (1.0 - 1e-9)))
+    return cycle.distance_m, float(np.median(steps)), float(steps.min()), shorter
+
+
 def resample(cycle: Cycle, dt_s: float) -> Cycle:
     """Resample a cycle onto a uniform time grid.
 
@@ -1096,6 +1106,7 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         and measured log (on its own time axis, unchanged); ``resampled_from``
         holds the original's distance and sample spacing.
     """
+    _positive("dt_s", dt_s, "s")
     time_s = _uniform_grid(cycle.duration_s, _positive("dt_s", dt_s, "s"))
     speed_mps = np.maximum(np.interp(time_s, cycle.time_s, cycle.speed_mps), 0.0)
     grade_pct = None
@@ -1113,8 +1124,7 @@ def resample(cycle: Cycle, dt_s: float) -> Cycle:
         measured=cycle.measured,
         gaps=cycle.gaps,
         gap_limit_s=cycle.gap_limit_s,
-        resampled_from=cycle.resampled_from
-        or (cycle.distance_m, float(np.median(np.diff(cycle.time_s)))),
+        resampled_from=cycle.resampled_from or _resampled_from(cycle, dt_s),
     )
 
 

@@ -326,24 +326,29 @@ class RunOutcome:
         ]
 
     def _resampling(self) -> list[str]:
-        """One line when ``dt_s`` resampled the input more coarsely than it was sampled.
+        """One line when ``dt_s`` resampled some of the input's intervals more coarsely.
 
-        The resampled input is another input: its speed changes between the new
-        samples are gone (accelerations smoothed away) and it covers another
+        The resampled input is another input: its speed changes inside the new
+        intervals are gone (accelerations smoothed away) and it covers another
         distance, which the line gives. A ``dt_s`` at or below the input's
-        spacing only adds points.
+        smallest spacing only adds points; above it, even a 1 s resampling of a
+        log with a few shorter intervals leaves speed changes out (a probe's
+        phone log: 708 intervals under 1 s, its energy 2 % lower).
         """
         orig = self.cycle.resampled_from
         dt = self.spec.dt_s
-        if orig is None or dt is None or dt <= orig[1] * (1.0 + 1e-9):
+        if orig is None or dt is None or not orig[3]:
             return []
-        d0, d1 = orig[0], self.cycle.distance_m
+        d0, median, smallest, shorter = orig
+        d1 = self.cycle.distance_m
         change = f" ({100.0 * (d1 / d0 - 1.0):+.2f} %)" if d0 > 0.0 else ""
         return [
-            f"dt_s = {dt:g} s resamples the input, whose samples are {orig[1]:g} s apart: the "
-            f"resampled speeds cover {d1 / 1000.0:.3f} km where the input's cover "
-            f"{d0 / 1000.0:.3f} km{change}, and its speed changes between the new samples are "
-            "left out; a dt_s at or below the input's spacing keeps them"
+            f"dt_s = {dt:g} s resamples the input, {shorter} of whose intervals are shorter "
+            f"(its samples are {median:g} s apart in the median, {smallest:g} s at the least): "
+            f"the resampled speeds cover {d1 / 1000.0:.3f} km where the input's cover "
+            f"{d0 / 1000.0:.3f} km{change}, and the speed changes inside the new intervals are "
+            f"left out, the accelerations (and their energy) with them; a dt_s of "
+            f"{smallest:g} s or less keeps them"
         ]
 
     def _events_missed(self) -> list[str]:

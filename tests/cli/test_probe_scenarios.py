@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import evsim_process
+import numpy as np
 import pytest
 
 from evsim.resources import data_dir
@@ -231,11 +232,33 @@ def test_a_dt_s_that_changes_the_inputs_distance_is_a_warning(tmp_path: Path) ->
     (run,) = _results(tmp_path)["runs"]
     assert run["distance_km"] == pytest.approx(coarse.distance_m / 1000.0, rel=1e-9)
     assert [w for w in run["warnings"] if w.startswith("dt_s")] == [
-        f"dt_s = 60 s resamples the input, whose samples are 1 s apart: the resampled speeds "
+        "dt_s = 60 s resamples the input, 1180 of whose intervals are shorter (its samples "
+        "are 1 s apart in the median, 1 s at the least): the resampled speeds "
         f"cover {coarse.distance_m / 1000.0:.3f} km where the input's cover "
-        f"{nedc.distance_m / 1000.0:.3f} km ({change:+.2f} %), and its speed changes between "
-        "the new samples are left out; a dt_s at or below the input's spacing keeps them"
+        f"{nedc.distance_m / 1000.0:.3f} km ({change:+.2f} %), and the speed changes inside "
+        "the new intervals are left out, the accelerations (and their energy) with them; a "
+        "dt_s of 1 s or less keeps them"
     ]
+
+
+def test_a_dt_s_at_the_median_spacing_of_an_uneven_log_is_a_warning(tmp_path: Path) -> None:
+    """A log with some intervals under 1 s, resampled at 1 s (a probe: its energy changed by
+    2 % without a word, as the median spacing was 1 s)."""
+    t = np.cumsum(np.r_[0.0, np.where(np.arange(300) % 3 == 0, 0.4, 1.0)])
+    v = 30.0 + 20.0 * np.sin(t / 7.0)
+    (tmp_path / "log.csv").write_text(
+        "time_s,speed_kmh\n" + "".join(f"{a:.3f},{b:.4f}\n" for a, b in zip(t, v, strict=True))
+    )
+    code, _, err = _run(
+        tmp_path, '[[runs]]\nid = "a"\ncycle = "log.csv"\nrepeat = false\ndt_s = 1.0\n'
+    )
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    (line,) = [w for w in run["warnings"] if w.startswith("dt_s")]
+    assert line.startswith(
+        "dt_s = 1 s resamples the input, 100 of whose intervals are shorter (its samples are "
+        "1 s apart in the median, 0.4 s at the least)"
+    )
 
 
 def test_a_dt_s_finer_than_the_input_gives_no_warning(tmp_path: Path) -> None:
