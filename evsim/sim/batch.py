@@ -675,7 +675,13 @@ def _eval_chunk(task: _Task) -> dict[str, NDArray[Any]]:
         "n_steps": np.full(nv, -1, dtype=np.int64),
     }
     reason = np.full(nv, "lowest SOC threshold", dtype=object)
-    if ch.lowest is None:
+    if ch.lowest is None and not ch.settings.repeat:
+        # every threshold at or above the initial SOC (met at the start): a single pass
+        # drives to the end of its input, as the engine does (a probe's study of a logged
+        # trip from its SOC had no distance, energy or elasticity at all)
+        reason[:] = "end of input"
+        ch._end_of_input(np.ones(nv, dtype=bool), totals, stop)
+    elif ch.lowest is None:
         reason[:] = "no threshold below the initial SOC"
     else:
         reason = ch.stop_at_lowest(ch.lowest, out, totals, stop, reason)

@@ -111,6 +111,21 @@ def test_batch_equals_simulate(e2o, cycle):
     assert_agrees(df, reference("e2o", table, tr, s))
 
 
+def test_a_single_pass_below_every_threshold_drives_to_the_end_of_its_input(e2o):
+    """Every threshold at or above the initial SOC, repeat = false: the engine drives the
+    input to its end; the batch gave no distance, energy or reason (a probe's study of a
+    logged trip that starts below its stop)."""
+    table = pl.DataFrame({"vehicle.mass_kg": [950.0, 1100.0], "battery.initial_soc": [0.15, 0.18]})
+    tr = trace("nedc")
+    s = RunSettings(params=AUX, soc_thresholds=(0.2,), repeat=False)
+    df = run_batch(table, tr, s, vehicle=e2o, workers=1)
+    assert df["engine"].unique().to_list() == ["batch"]
+    runs = reference("e2o", table, tr, s)
+    assert [r.stop_reason for r in runs] == ["end of input", "end of input"]
+    assert_agrees(df, runs)
+    assert df["distance_km"][0] == pytest.approx(11.0132, abs=1e-4)
+
+
 def test_graded_input_thresholds_initial_soc_and_payload(e2o):
     cyc = load_bundled("idc")
     grade = np.where(np.arange(cyc.time_s.size) % 200 < 100, 1.5, -1.0)
