@@ -312,6 +312,10 @@ def starter_vehicle_toml(preset: str = DEFAULT_PRESET) -> str:
     }
     notes = {
         "motor.map": "exactly one of motor.map, [motor.loss_model], motor.constant_efficiency",
+        # the e2o's recuperation is the paper's idealisation: a real car's is limited (a probe
+        # took a Leaf's range from the template as it came: 72 % of the traction recovered)
+        "regen.fraction": "1 with no limits is the paper's idealisation; the bmw_i3_60ah "
+        "preset's fitted recuperation is fraction 0.68, max_power_w 50 kW, a fade below 5 km/h",
     }
     body: list[str] = []
     _emit(body, VEHICLE_SPEC, data, "", notes=notes, examples=examples, skip=("sources",))
