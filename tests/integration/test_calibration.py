@@ -157,12 +157,18 @@ def test_the_shipped_preset_is_the_fit_from_the_physical_default(paper_fit):
         (REPO / "evsim" / "data" / "vehicles" / "e2o_calibrated.toml").read_text()
     )
     fitted = tomllib.loads(st.vehicle_text())
+    # The fit is reproducible to its convergence, not to the last bit: on this project's VM
+    # of 2026-12-17 (another CPU than the one the preset was fitted on) it stopped 4.3e-6
+    # away on its least identified parameter (motor.loss_model.iron_w_per_radps) and within
+    # 6e-8 on the others, and the preset's ranges agree with the fit's to 1e-6 (next test).
+    # Last-bit differences of the floats between CPUs (numpy picks its SIMD routines by the
+    # CPU's features) move the optimizer's stopping point that far; 1e-4 holds it to the fit.
     for p in st.free:
         sec, *rest = p.path.split(".")
         a, b = shipped[sec], fitted[sec]
         for k in rest:
             a, b = a[k], b[k]
-        assert a == pytest.approx(b, rel=1e-9), p.path
+        assert a == pytest.approx(b, rel=1e-4), p.path
     # start: the physical default (the bundled map's loss model), not the answer
     starts = {p.path: p.initial for p in st.free}
     assert starts["motor.loss_model.copper_w_per_nm2"] == 0.942413
