@@ -54,6 +54,7 @@ import numpy as np
 
 from evsim.errors import CycleError
 from evsim.inputs.trip_notes import trip_notes
+from evsim.output import MAX_RUN_FIGURES
 from evsim.sim.engine import ENERGY_KINDS, MODE_NAMES
 
 if TYPE_CHECKING:
@@ -715,8 +716,20 @@ def fig_time_series(
         "figures",
         f"{o.spec.name or o.id}: speed, shaft force, powers, battery power and SOC (first lap)",
         f"First lap: {o.cycle.name}, {o.cycle.duration_s:g} s, {o.cycle.distance_m / 1000:.2f} km, "
-        f"{o.result.laps:.2f} laps in the whole run{what}.",
+        f"{o.result.laps:.2f} laps in the whole run{what}.{_more_runs(sr, o)}",
         svg,
+    )
+
+
+def _more_runs(sr: ScenarioResult, o: RunOutcome) -> str:
+    """On the last time-series figure drawn, the cycle runs left without one."""
+    runs = _cycle_runs(sr)
+    if len(runs) <= MAX_RUN_FIGURES or o is not runs[MAX_RUN_FIGURES - 1]:
+        return ""
+    return (
+        f" The report draws these curves for the first {MAX_RUN_FIGURES} of the "
+        f"{len(runs)} cycle runs; the other {len(runs) - MAX_RUN_FIGURES} are in the tables, "
+        "the SOC figure, the Parquet time series and the recording."
     )
 
 
@@ -1548,7 +1561,8 @@ def scenario_figures(
             canvas.append(_TimeSeriesCanvas())
         return fig_time_series(sr, o, canvas[0])
 
-    for o in _cycle_runs(sr):
+    drawn = _cycle_runs(sr)
+    for o in drawn[:MAX_RUN_FIGURES]:
         makers.append((f"ts:{o.id}", lambda o=o: time_series(o)))
     makers += [
         ("soc", lambda: fig_soc(sr)),

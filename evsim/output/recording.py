@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 
 from evsim import __version__
 from evsim.output.alongside import EarlyJob, can_fork, early
+from evsim.runs.cost import MAX_RUN_TABS
 from evsim.sim.engine import MODE_NAMES
 
 if TYPE_CHECKING:
@@ -432,6 +433,12 @@ def open_recording(sr: ScenarioResult, path: Path | str) -> Iterator[None]:
         _send_properties(rec, sr, outcomes, keys)
         for o, key in zip(outcomes, keys, strict=True):
             _send_run(rec, o, key)
+        if untabbed(sr):
+            rec.log(
+                UNTABBED_ENTITY,
+                rr.TextDocument(_untabbed_text(sr), media_type=rr.MediaType.MARKDOWN),
+                static=True,
+            )
         # active as well as default: opening the file shows this layout, not a stale one
         rec.send_blueprint(blueprint(sr), make_active=True, make_default=True)
         yield
@@ -1040,7 +1047,10 @@ def blueprint(sr: ScenarioResult) -> rrb.Blueprint:
     A tab per run (the paper's figures, the motor map, the mode lane and the
     events; for the scenario's own runs also every signal), a tab comparing the
     runs, and a tab for Table III (SOC before and after each change; then each
-    variation run).
+    variation run). Only the first :data:`~evsim.runs.cost.MAX_RUN_TABS` runs and
+    variation runs get a tab of their own; a last tab names the others (their
+    entities are all in the recording, and the compare and Table III plots show
+    them all).
     """
     import rerun.blueprint as rrb
 
@@ -1052,13 +1062,20 @@ def blueprint(sr: ScenarioResult) -> rrb.Blueprint:
         if o.result.series and len(o.result.series.get("time_s", ())) > 0
     }
     n = len(sr.runs)
+    shown = min(n, MAX_RUN_TABS)
     tabs: list[rrb.Container | rrb.View] = [
-        _run_tab(o, k, layouts) for o, k in zip(sr.runs, keys[:n], strict=True)
+        _run_tab(o, k, layouts) for o, k in zip(sr.runs[:shown], keys[:shown], strict=True)
     ]
     if n > 1:
         tabs.append(_compare_tab(sr.runs, keys[:n], layouts))
     if sr.variation_runs:
         tabs.append(_variations_tab(sr, keys, layouts))
+    if untabbed(sr):
+        tabs.append(
+            rrb.TextDocumentView(
+                name=f"{len(untabbed(sr))} runs without a tab", origin=UNTABBED_ENTITY
+            )
+        )
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=0),
         rrb.TimePanel(timeline=TIME_TIMELINE, play_state="paused", state="collapsed"),
@@ -1067,6 +1084,43 @@ def blueprint(sr: ScenarioResult) -> rrb.Blueprint:
         auto_layout=False,
         auto_views=False,
     )
+
+
+#: Entity of the text naming the runs that have no tab of their own.
+UNTABBED_ENTITY = "/runs_without_a_tab"
+
+
+def untabbed(sr: ScenarioResult) -> list[tuple[str, str]]:
+    """(key, name) of the runs and variation runs beyond :data:`MAX_RUN_TABS` of each."""
+    keys = run_keys([*sr.runs, *sr.variation_runs])
+    n = len(sr.runs)
+    pairs = [
+        *zip(sr.runs[MAX_RUN_TABS:], keys[MAX_RUN_TABS:n], strict=True),
+        *zip(sr.variation_runs[MAX_RUN_TABS:], keys[n + MAX_RUN_TABS :], strict=True),
+    ]
+    return [
+        (k, o.spec.name or o.id if o.variant_of is None else f"{o.variant_of}: {o.label or k}")
+        for o, k in pairs
+    ]
+
+
+def _untabbed_text(sr: ScenarioResult) -> str:
+    """Markdown: why these runs have no tab, where their signals are, and the list."""
+    rows = untabbed(sr)
+    lines = [
+        f"# {len(rows)} runs without a tab of their own",
+        "",
+        f"The layout gives the first {MAX_RUN_TABS} runs and the first {MAX_RUN_TABS} "
+        "variation runs a tab each: hundreds of tabs make the file large and slow to open "
+        "and read as nothing. Every run below is in the recording all the same: 'compare "
+        "runs' and 'Table III' plot it beside the others, and its signals are under its "
+        f"entity `/{RUNS_ROOT}/<run>` in the streams panel (drag one into a view).",
+        "",
+        "| run | entity |",
+        "|---|---|",
+    ]
+    lines += [f"| {name} | `{run_path(k)}` |" for k, name in rows]
+    return "\n".join(lines)
 
 
 def _first_lap_s(o: RunOutcome) -> float:
@@ -1255,9 +1309,14 @@ def _variations_tab(
     contents: list[rrb.Container | rrb.View] = []
     if panels:
         contents.append(rrb.Grid(*panels, name="SOC before/after"))
+    shown = min(len(sr.variation_runs), MAX_RUN_TABS)
     contents.extend(
         _run_tab(o, k, layouts, all_signals=False)
-        for o, k in zip(sr.variation_runs, keys[len(sr.runs) :], strict=True)
+        for o, k in zip(
+            sr.variation_runs[:shown],
+            keys[len(sr.runs) : len(sr.runs) + shown],
+            strict=True,
+        )
     )
     return rrb.Tabs(*contents, name="Table III", active_tab=0)
 

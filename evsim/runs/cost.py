@@ -28,11 +28,16 @@ stops do not already bound the run within the limits.
 Memory, in bytes (sizes measured on evsim's own runs, rounded up):
 
 * a recorded run keeps :data:`SERIES_BYTES_PER_STEP` per step (its ~70 series
-  columns, about 490 bytes a step, twice: the series and the frames and
-  files the outputs make from it);
+  columns, about 490 bytes a step, and the frames and files the outputs make
+  from it), and :data:`RRD_BYTES_PER_STEP` more when the Rerun recording is
+  written (Rerun's columns, its encoder's buffers and the file, in memory);
+* the recording's layout costs :data:`RRD_TAB_BYTES` a tab (one for each of the
+  first :data:`MAX_RUN_TABS` runs and variation runs);
 * every run, recorded or not, costs :data:`RUN_BYTES` (its result, events,
-  tables, report rows and figures), and :data:`LAP_BYTES` a lap (its mode
-  events, and the pieces of a recorded series before they are joined);
+  tables, report rows and figures), :data:`RRD_RUN_BYTES` more with a Rerun
+  recording (its motor map, lanes, events and properties), and
+  :data:`LAP_BYTES` a lap (its mode events, and the pieces of a recorded
+  series before they are joined);
 * a study keeps :data:`STUDY_BYTES_PER_VARIANT` per variant (its row of
   parameters and summaries, in the batch's columns and the study's tables),
   plus the series of the variants it records.
@@ -65,11 +70,27 @@ DEFAULT_BUDGET_FRACTION = 0.5
 BUDGET_ENV = "EVSIM_MEMORY_BUDGET_GB"
 #: The scenario key that sets it.
 BUDGET_KEY = "[simulation] memory_budget_gb"
-#: Bytes a recorded run keeps per step: ~70 series columns (492 bytes a step), twice.
+#: Bytes a recorded run keeps per step without a Rerun recording: a run of 600,000
+#: steps was measured at 700 bytes a step with results.json only, 850 with the
+#: Parquet series and the reports (peak of the process tree, less its start).
 SERIES_BYTES_PER_STEP = 1024
+#: Bytes a step adds when the Rerun recording is written: the same run, 1,820 more.
+RRD_BYTES_PER_STEP = 2048
 #: Bytes every run costs whatever its length (result, events, tables, its share of the
-#: outputs): 10,000 runs of a 20 s cycle were measured at 15 GB with every output.
+#: outputs): 300 one-lap ECE 15 runs were measured at 0.55 MB each without a recording
+#: (less their series), and 10,000 runs of a 20 s cycle at 1.5 MB each.
 RUN_BYTES = 1_500_000
+#: Bytes a run adds when the Rerun recording is written (its own process): 1,000 runs of
+#: 20 steps were measured at 2.1 MB each, the 300 runs at 2.4 MB each less their steps.
+RRD_RUN_BYTES = 2_500_000
+#: Runs given a tab of their own in the recording's layout (:mod:`evsim.output.recording`;
+#: and variation runs, in its Table III tab): 48 keeps every tab of the bundled scenarios
+#: (40 logged trips), and hundreds of tabs would read as nothing. The runs beyond are in
+#: the compare and Table III plots and the recording's entity tree; a last tab names them.
+MAX_RUN_TABS = 48
+#: Bytes a run's tab adds to the recording's process: 150 one-lap runs were measured
+#: at 4.7 MB a tab (the layout of its views, Rerun's blueprint store).
+RRD_TAB_BYTES = 5_000_000
 #: Bytes a walked lap keeps whatever its length: a 2-step lap repeated to an empty pack
 #: was measured at 9.8 kB a lap recorded, 3.2 kB not (mode events, series pieces).
 LAP_BYTES = 10_000
@@ -101,6 +122,8 @@ class RunCost:
     record: bool
     #: the binding stop's value, as the scenario gives it
     stop_value: object = None
+    #: whether the scenario writes the Rerun recording (``rrd`` in its artefacts)
+    rrd: bool = True
 
     @property
     def steps(self) -> float:
@@ -108,8 +131,23 @@ class RunCost:
 
     @property
     def bytes(self) -> float:
-        series = self.steps * SERIES_BYTES_PER_STEP if self.record else 0.0
-        return RUN_BYTES + self.laps * LAP_BYTES + series
+        series = self.steps * step_bytes(self.rrd) if self.record else 0.0
+        return run_bytes(self.rrd) + self.laps * LAP_BYTES + series
+
+
+def step_bytes(rrd: bool) -> float:
+    """Bytes a recorded step keeps, with or without the Rerun recording."""
+    return float(SERIES_BYTES_PER_STEP + (RRD_BYTES_PER_STEP if rrd else 0))
+
+
+def run_bytes(rrd: bool) -> float:
+    """Bytes a run keeps whatever its length, with or without the Rerun recording."""
+    return float(RUN_BYTES + (RRD_RUN_BYTES if rrd else 0))
+
+
+def writes_rrd(sc: Scenario) -> bool:
+    """Whether ``sc`` writes the Rerun recording (its costliest output in memory)."""
+    return "rrd" in sc.artefacts
 
 
 def memory_budget(sc: Scenario) -> tuple[float, str]:
@@ -145,8 +183,13 @@ def run_cost(
     trace: Trace,
     settings: RunSettings,
     budget_bytes: float,
+    *,
+    rrd: bool = True,
 ) -> RunCost:
-    """Estimate one run's steps and memory (one lap evaluated only when needed)."""
+    """Estimate one run's steps and memory (one lap evaluated only when needed).
+
+    ``rrd``: whether the scenario writes the Rerun recording (:func:`writes_rrd`).
+    """
     n = max(int(cyc.time_s.size) - 1, 1)
 
     values = {
@@ -158,7 +201,7 @@ def run_cost(
     }
 
     def cost(laps: float, key: str, src: str) -> RunCost:
-        return RunCost(where, key, n, laps, src, spec.record, values.get(key))
+        return RunCost(where, key, n, laps, src, spec.record, values.get(key), rrd)
 
     if not spec.repeat:
         return cost(1.0, "repeat", "one pass (repeat = false)")
@@ -248,7 +291,7 @@ def check_costs(
     """Refuse a scenario over a limit (see the module docstring); its estimated bytes otherwise.
 
     ``costs`` maps run ids to their :class:`RunCost`. With None, only what is
-    known before any input is read is costed (each run at :data:`RUN_BYTES`,
+    known before any input is read is costed (each run at :func:`run_bytes`,
     the studies' variants): a lower bound that refuses 10,000 runs or a
     billion variants before their files are read.
     """
@@ -360,28 +403,36 @@ def _positive_env(name: str, text: str, unit: str, expected: str) -> float:
 def _parts(sc: Scenario, costs: dict[str, RunCost] | None) -> list[tuple[float, str, str]]:
     """The scenario's memory, part by part: (bytes, key, what)."""
 
-    def run_bytes(rid: str) -> float:
-        return costs[rid].bytes if costs is not None else float(RUN_BYTES)
+    rrd = writes_rrd(sc)
+
+    def bytes_of(rid: str) -> float:
+        return costs[rid].bytes if costs is not None else run_bytes(rrd)
 
     def run_steps(rid: str) -> float:
         return costs[rid].steps if costs is not None else 0.0
 
     parts: list[tuple[float, str, str]] = []
+    if rrd:
+        tabs = min(len(sc.runs), MAX_RUN_TABS) + min(
+            sum(2 * len(v["runs"]) for v in sc.variations), MAX_RUN_TABS
+        )
+        parts.append((tabs * RRD_TAB_BYTES, "outputs.artefacts", f"{tabs} tabs of the recording"))
     if costs is None:
-        parts.append((len(sc.runs) * float(RUN_BYTES), "runs", f"{len(sc.runs)} runs"))
+        parts.append((len(sc.runs) * run_bytes(rrd), "runs", f"{len(sc.runs)} runs"))
     else:
         for c in costs.values():
             parts.append((c.bytes, c.where, f"{_num(c.steps)} steps"))
     for i, var in enumerate(sc.variations):
         for rid in var["runs"]:
-            parts.append((2 * run_bytes(rid), f"variations[{i}]", f"2 runs of {rid}"))
+            parts.append((2 * bytes_of(rid), f"variations[{i}]", f"2 runs of {rid}"))
     for i, st in enumerate(sc.studies):
         nv = variant_count(st)
         if st["kind"] != "calibration":
             nv += DERIVED_BASE + DERIVED_PER_PARAMETER * len(st["parameters"])
-        rec = len(st["record"]) + 1  # the base is recorded for the figures
+        # the base is recorded for the figures; studies are not in the Rerun recording
+        rec = len(st["record"]) + 1
         for rid in st["runs"]:
-            b = nv * STUDY_BYTES_PER_VARIANT + rec * run_steps(rid) * SERIES_BYTES_PER_STEP
+            b = nv * STUDY_BYTES_PER_VARIANT + rec * run_steps(rid) * step_bytes(False)
             parts.append((b, f"studies[{i}]", f"{_num(nv)} variants of {rid}"))
     return parts
 

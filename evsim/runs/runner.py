@@ -29,7 +29,7 @@ from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
 from evsim.physics.hvac import hvac_power_w
-from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost
+from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost, writes_rrd
 from evsim.runs.results import (
     RunOutcome,
     gap_warnings,
@@ -265,7 +265,9 @@ def preflight(sc: Scenario, *, keep_prepared: bool = False) -> _VehicleCache:
         where = _where(sc, r).split(": ", 1)[1]
         settings[r.id] = p.settings
         try:  # the costing may evaluate one lap: its input errors name the run, as run_one's
-            costs[r.id] = run_cost(where, r, p.cyc, p.veh, p.trace, p.settings, budget)
+            costs[r.id] = run_cost(
+                where, r, p.cyc, p.veh, p.trace, p.settings, budget, rrd=writes_rrd(sc)
+            )
         except InputError as e:
             raise type(e)(f"{_where(sc, r)}: {e}") from None
     check_costs(sc, costs, settings.__getitem__)

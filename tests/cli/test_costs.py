@@ -134,11 +134,16 @@ CASES = {
         {},
         ("studies[0].samples", "got 2000000", "<= 1e+06"),
     ),
-    # a grid of 10^6 under a budget of 1 GB from the environment: 8.2 GB of summaries
+    # a grid of 10^6 under a budget of 1 GB from the environment: 8.19 GB of summaries
+    # (8192 bytes a variant) and the base run (4 MB with its recording, and its series)
     "grid_over_budget_env": (
         {"tail": study("grid", MASS_1000, GEAR_1000)},
         {cost.BUDGET_ENV: "1"},
-        ("studies[0]", "needs about 8.19 GB", "the budget is 1 GB (EVSIM_MEMORY_BUDGET_GB=1"),
+        (
+            "studies[0]",
+            "needs about 8.2 GB (the most, 8.19 GB, for 1e+06 variants",
+            "the budget is 1 GB (EVSIM_MEMORY_BUDGET_GB=1",
+        ),
     ),
     # the budget variable must be a number
     "budget_not_a_number": (
@@ -170,15 +175,21 @@ def test_costly_input_is_refused_at_once(tmp_path, name, command):
 
 
 def test_ten_thousand_small_runs_are_refused_over_the_budget(tmp_path):
-    """10,000 runs needed 15 GB: at 1.5 MB a run they are refused at once under 8 GB."""
+    """10,000 runs needed 15 GB: at 4 MB a run (1.5 MB, 2.5 MB more for the recording)
+    they are refused at once under 8 GB; without the recording at 1.5 MB a run."""
     runs = "".join(f'\n[[runs]]\nid = "r{i}"\ncycle = "nedc"\n' for i in range(9999))
     p = scenario(tmp_path, tail=runs)
     r = evsim(tmp_path, "validate", p.name, env={cost.BUDGET_ENV: "8"})
     assert r.returncode == 2, r.stderr
     line = r.stderr.strip()
-    # 10,000 runs x 1.5 MB = 15.0 GB (the tester's measurement), over 8 GB
-    assert "runs: this scenario needs about 15 GB" in line
+    # 10,000 runs x 4 MB and 48 tabs x 5 MB = 40.2 GB (measured: 15 GB; 1,000 runs of 20
+    # steps 2.7 GB), over 8 GB
+    assert "runs: this scenario needs about 40.2 GB" in line
     assert "the budget is 8 GB (EVSIM_MEMORY_BUDGET_GB=8" in line
+    p.write_text(p.read_text() + '\n[outputs]\nartefacts = ["results", "html"]\n')
+    r = evsim(tmp_path, "validate", p.name, env={cost.BUDGET_ENV: "8"})
+    assert r.returncode == 2, r.stderr
+    assert "runs: this scenario needs about 15 GB" in r.stderr  # 10,000 x 1.5 MB
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.name)
@@ -209,7 +220,9 @@ def _costs(p: Path) -> dict[str, cost.RunCost]:
     out = {}
     for r in sc.runs:
         pr = prepare_run(sc, r, cache)
-        out[r.id] = cost.run_cost("runs[0]", r, pr.cyc, pr.veh, pr.trace, pr.settings, 1e12)
+        out[r.id] = cost.run_cost(
+            "runs[0]", r, pr.cyc, pr.veh, pr.trace, pr.settings, 1e12, rrd=cost.writes_rrd(sc)
+        )
     return out
 
 
@@ -223,8 +236,16 @@ def test_a_time_stop_is_costed_by_hand(tmp_path):
     c = _costs(p)["c"]
     assert (c.steps_per_lap, c.laps, c.steps) == (3600, 10, 36000)
     assert c.stop_key == "stop.time_s"
-    # recorded: 1024 bytes a step and 10 kB a lap on top of the run's 1.5 MB
-    assert c.bytes == cost.RUN_BYTES + 10 * cost.LAP_BYTES + 36000 * cost.SERIES_BYTES_PER_STEP
+    # recorded, every output: 1024 + 2048 bytes a step and 10 kB a lap on top of the
+    # run's 1.5 + 2.5 MB (the Rerun recording is the costliest output in memory)
+    assert c.bytes == 1_500_000 + 2_500_000 + 10 * 10_000 + 36000 * (1024 + 2048)
+    # without the recording, 1024 bytes a step and 1.5 MB a run
+    p.write_text(p.read_text() + '[outputs]\nartefacts = ["results", "parquet", "html"]\n')
+    c = _costs(p)["c"]
+    assert c.bytes == 1_500_000 + 10 * 10_000 + 36000 * 1024
+    # not recorded: the run and its laps only
+    p.write_text(p.read_text().replace('id = "c"\n', 'id = "c"\nrecord = false\n'))
+    assert _costs(p)["c"].bytes == 1_500_000 + 10 * 10_000
 
 
 def test_the_soc_estimate_from_the_first_lap_matches_the_run(tmp_path):

@@ -424,6 +424,44 @@ def test_a_run_without_series_keeps_its_events(
     assert entities == {f"/runs/{o.id}/events"}
 
 
+def test_runs_beyond_the_tab_limit_are_named_in_a_last_tab(
+    paper_result: ScenarioResult, tmp_path: Path
+) -> None:
+    """50 runs: the first 48 get a tab, the other two are named in a text tab (and are in
+    the compare plots and the entity tree), so the layout stays bounded however many runs."""
+    base = copy.copy(paper_result.runs[0])
+    base.result = dataclasses.replace(base.result, series=None)  # events only: a small file
+    runs = []
+    for i in range(50):
+        o = copy.copy(base)
+        o.spec = dataclasses.replace(base.spec, id=f"r{i}", name=f"run {i}")
+        runs.append(o)
+    sr = copy.copy(paper_result)
+    sr.runs, sr.variation_runs, sr.variations = runs, [], []
+    assert R.MAX_RUN_TABS == 48
+    names = [t.name for t in R.blueprint(sr).root_container.contents]
+    assert names[:48] == [f"r{i}" for i in range(48)]
+    assert names[48:] == ["compare runs", "2 runs without a tab"]
+    assert R.untabbed(sr) == [("r48", "run 48"), ("r49", "run 49")]
+    path = tmp_path / "r.rrd"
+    R.write_recording(sr, path)
+    reader = RrdReader(path)
+    (doc,) = [c for c in reader.stream() if c.entity_path == R.UNTABBED_ENTITY]
+    text = doc.to_record_batch().column("TextDocument:text").to_pylist()[0][0]
+    assert "| run 48 | `/runs/r48` |" in text
+    assert "| run 49 | `/runs/r49` |" in text
+    assert "first 48 runs" in text
+    # under the limit: a tab per run, then the compare tab, and no text tab
+    sr.runs = runs[:3]
+    assert [t.name for t in R.blueprint(sr).root_container.contents] == [
+        "r0",
+        "r1",
+        "r2",
+        "compare runs",
+    ]
+    assert R.untabbed(sr) == []
+
+
 # --------------------------------------------------------------------------- speed
 
 

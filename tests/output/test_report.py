@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import html as html_lib
 import io
@@ -417,6 +418,30 @@ def test_figures_take_hostile_names(hostile) -> None:  # type: ignore[no-untyped
     assert "<script" not in svg
     assert "&lt;/td&gt;&lt;script&gt;" in svg  # matplotlib escaped the run name
     assert "$x^2$ and $5" in svg  # no mathtext: the dollars are text
+
+
+def test_time_series_figures_stop_at_the_limit_and_say_so(
+    paper_result: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """14 cycle runs: 12 time-series figures (0.2 s of drawing each), the 12th saying where
+    the other two are; every run is still in the SOC figure."""
+    monkeypatch.setattr(F._TimeSeriesCanvas, "draw", lambda self, sr, o: "<svg></svg>")
+    base = next(o for o in paper_result.runs if o.spec.input.kind == "cycle")
+    runs = []
+    for i in range(14):
+        o = copy.copy(base)
+        o.spec = dataclasses.replace(base.spec, id=f"r{i}", name=f"run {i}")
+        runs.append(o)
+    sr = copy.copy(paper_result)
+    sr.runs, sr.variation_runs, sr.variations = runs, [], []
+    figs = F.scenario_figures(sr)
+    ts = [f for f in figs if f.key.startswith("ts-")]
+    assert F.MAX_RUN_FIGURES == 12
+    assert [f.key for f in ts] == [f"ts-r{i}" for i in range(12)]
+    assert "first 12 of the 14 cycle runs; the other 2 are in the tables" in ts[-1].caption
+    assert all("first 12" not in f.caption for f in ts[:-1])
+    soc = next(f for f in figs if f.key == "soc-full")
+    assert all(f"run {i}" in soc.svg for i in range(14))
 
 
 # --------------------------------------------------------------------------- studies
