@@ -338,6 +338,23 @@ def check_costs(
     return total
 
 
+def series_step_limits(
+    sc: Scenario, costs: dict[str, RunCost], total_bytes: float
+) -> dict[str, float]:
+    """The steps each recorded run's series may keep: its estimate and what the budget
+    leaves over the scenario's estimate (``total_bytes``, :func:`check_costs`).
+
+    The estimate of a run with scheduled events is its first lap's repeated, but the
+    events may change its load for good (a downhill from minute one); the engine stops
+    such a run once its series outgrows this limit
+    (:attr:`evsim.sim.engine.RunSettings.max_series_steps`), instead of walking on to
+    its lap limit with gigabytes kept.
+    """
+    budget, _ = memory_budget(sc)
+    spare = max(budget - total_bytes, 0.0) / step_bytes(writes_rrd(sc))
+    return {rid: c.steps + spare for rid, c in costs.items()}
+
+
 def check_study_work(
     sc: Scenario, costs: dict[str, RunCost], settings_of: Callable[[str], RunSettings]
 ) -> None:

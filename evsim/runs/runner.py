@@ -29,7 +29,14 @@ from evsim.inputs.vehicle import load_vehicle
 from evsim.model.components import Vehicle
 from evsim.physics.equation import elementwise
 from evsim.physics.hvac import hvac_power_w
-from evsim.runs.cost import RunCost, check_costs, memory_budget, run_cost, writes_rrd
+from evsim.runs.cost import (
+    RunCost,
+    check_costs,
+    memory_budget,
+    run_cost,
+    series_step_limits,
+    writes_rrd,
+)
 from evsim.runs.results import (
     RunOutcome,
     gap_warnings,
@@ -47,6 +54,9 @@ class _VehicleCache:
         #: each run's :func:`prepare_run` as :func:`preflight` made it, when asked to keep
         #: them (``evsim validate`` reuses them; a run does not hold its inputs twice)
         self.prepared: dict[str, PreparedRun] = {}
+        #: the steps each run's kept series may reach within the memory budget
+        #: (:func:`evsim.runs.cost.series_step_limits`; set by :func:`preflight`)
+        self.series_steps: dict[str, float] = {}
 
     def get(self, overrides: dict[str, Any]) -> Vehicle:
         merged = {**self.sc.vehicle_overrides, **overrides}
@@ -270,7 +280,8 @@ def preflight(sc: Scenario, *, keep_prepared: bool = False) -> _VehicleCache:
             )
         except InputError as e:
             raise type(e)(f"{_where(sc, r)}: {e}") from None
-    check_costs(sc, costs, settings.__getitem__)
+    total = check_costs(sc, costs, settings.__getitem__)
+    cache.series_steps = series_step_limits(sc, costs, total)
     return cache
 
 
@@ -372,6 +383,10 @@ def prepare_run(sc: Scenario, spec: RunSpec, vehicles: _VehicleCache) -> Prepare
                 "(or trace_miss = 'ignore' to price the demand anyway)",
             )
     settings = spec.settings(aux, sc.tolerance_mps)
+    if vehicles.series_steps:  # costed: a variation run has its base run's id, or the most
+        limits = vehicles.series_steps
+        limit = limits.get(spec.id, max(limits.values()))
+        settings = replace(settings, max_series_steps=limit)
     return PreparedRun(cyc, veh, trace, settings, soc_from, hvac, hvac_note, spec, notes)
 
 

@@ -265,6 +265,11 @@ class RunSettings:
     keep_series: bool = True
     #: Give up after this many steps (guards against inputs that never reach a stop).
     max_steps: int = 50_000_000
+    #: Give up once a kept series (``keep_series``) holds more steps than this: the share
+    #: of the memory budget left for it (:func:`evsim.runs.cost.series_step_limits`). A
+    #: run whose length the costing cannot know (scheduled events change its load) is
+    #: stopped here instead of taking the machine's memory before ``max_walk_laps``.
+    max_series_steps: float = math.inf
     #: Give up after walking this many laps: a lap costs some 0.5 ms of the walk's Python
     #: and 3-10 kB of events and series pieces whatever its length, so a 2-step lap
     #: repeated to an empty pack (181,000 laps: 85 s, 1.8 GB) is refused instead (a probe).
@@ -757,6 +762,16 @@ class _Walk:
                     f"stopped after {s.max_steps} steps without reaching the stop condition",
                     key="stop",
                     expected="a stop the input can reach (a SOC threshold, distance, time or laps)",
+                )
+            if s.keep_series and st.steps > s.max_series_steps:
+                raise InputError(
+                    f"stopped after {st.steps} steps ({self.lap + 1} laps) without reaching "
+                    f"the stop condition: its time series may keep {s.max_series_steps:.3g} "
+                    "steps, what the memory budget leaves it",
+                    key="stop",
+                    expected="a nearer stop (laps, time, distance or a higher SOC threshold), "
+                    "record = false, outputs.artefacts without rrd, or a larger budget "
+                    "(EVSIM_MEMORY_BUDGET_GB or [simulation] memory_budget_gb)",
                 )
         return None
 

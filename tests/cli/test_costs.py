@@ -11,6 +11,7 @@ end a study at once.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import resource
 import signal
@@ -190,6 +191,54 @@ def test_ten_thousand_small_runs_are_refused_over_the_budget(tmp_path):
     r = evsim(tmp_path, "validate", p.name, env={cost.BUDGET_ENV: "8"})
     assert r.returncode == 2, r.stderr
     assert "runs: this scenario needs about 15 GB" in r.stderr  # 10,000 x 1.5 MB
+
+
+def test_a_run_whose_events_keep_it_going_stops_within_the_memory_budget(tmp_path):
+    """ECE 15 to SOC 0.2, with a scheduled 8 % downhill from 10 s: the costing sees the
+    first lap's draw (85 laps), but the downhill makes the pack last past the 20,000-lap
+    limit; recorded, the run took 2 GB of a 0.5 GB budget before that refusal (a probe).
+    Now it stops once its series holds what the budget leaves it: (0.5 GB less the
+    estimate) / 3072 bytes a step, about 160,000 steps."""
+    p = scenario(
+        tmp_path,
+        stop="soc = [0.2]",
+        cycle="ece15",
+        run="[[runs.events]]\nat_time_s = 10\nset = { slope_pct = -8.0 }\n",
+    )
+    r = evsim(tmp_path, p.name, "--out", "out", env={cost.BUDGET_ENV: "0.5"})
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert "\n" not in line
+    assert "runs[0] (base): stop: stopped after" in line
+    assert "what the memory budget leaves it" in line
+    assert "record = false" in line
+    assert not (tmp_path / "out").exists()
+    # the limit is the estimate plus what the budget leaves over the scenario's estimate
+    sc = load_scenario(p)
+    os.environ[cost.BUDGET_ENV] = "0.5"
+    try:
+        cache = preflight(sc)
+        c = _costs(p)["base"]
+        total = cost.check_costs(sc, {"base": c}, lambda rid: RunSettings())
+        limit = cache.series_steps["base"]
+        assert limit == pytest.approx(c.steps + (0.5e9 - total) / (1024 + 2048), rel=1e-12)
+        assert prepare_run(sc, sc.runs[0], cache).settings.max_series_steps == limit
+    finally:
+        del os.environ[cost.BUDGET_ENV]
+    steps = int(line.split("stopped after ")[1].split(" steps")[0])
+    assert limit < steps <= limit + 65_536  # checked once a block of at most 65,536 steps
+
+
+def test_the_series_limit_binds_only_a_kept_series():
+    """The engine stops a run past ``max_series_steps`` only when it keeps its series."""
+    veh = load_vehicle("e2o")
+    t = np.arange(0.0, 2001.0)
+    trace = Trace(t, np.full(t.size, 10.0), None, "flat")
+    kept = RunSettings(max_series_steps=500, repeat=False, soc_thresholds=())
+    with pytest.raises(InputError, match="stopped after 2000 steps"):
+        simulate(veh, trace, kept)
+    res = simulate(veh, trace, dataclasses.replace(kept, keep_series=False))
+    assert res.n_steps == 2000
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.name)
