@@ -570,7 +570,7 @@ def _measured_log(
         kept[col] = values
     elevation = None
     if _ELEVATION in kept:
-        elevation = grade_from_gps_elevation(time_s, speed_mps, kept[_ELEVATION])
+        elevation = grade_from_gps_elevation(time_s, speed_mps, kept[_ELEVATION], file=path)
     return MeasuredLog(
         time_s=time_s,
         speed_mps=speed_mps,

@@ -25,14 +25,18 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from evsim.errors import CycleError
+
 __all__ = [
     "ELEVATION_AVERAGE_M",
     "ELEVATION_GRID_M",
+    "ELEVATION_MAX_GRID_POINTS",
     "ELEVATION_MEDIAN_M",
     "ELEVATION_RANGE_M",
     "ELEVATION_STEP_GRADE",
@@ -106,6 +110,9 @@ ELEVATION_RANGE_M = (-500.0, 9000.0)
 
 #: Spacing of the distance grid the elevation is filtered on [m].
 ELEVATION_GRID_M = 5.0
+#: Most points of that grid: 10,000 km of driving (a long day's log is some 1,000 km), so
+#: the filter's arrays stay within some 100 MB; a longer log is refused.
+ELEVATION_MAX_GRID_POINTS = 2_000_000
 #: Span of the running median over distance [m] (21 grid points).
 ELEVATION_MEDIAN_M = 100.0
 #: Span of the running mean over distance after the median [m] (41 grid points).
@@ -145,7 +152,11 @@ class GpsGrade:
 
 
 def grade_from_gps_elevation(
-    time_s: np.ndarray, speed_mps: np.ndarray, elevation_m: np.ndarray
+    time_s: np.ndarray,
+    speed_mps: np.ndarray,
+    elevation_m: np.ndarray,
+    *,
+    file: str | Path | None = None,
 ) -> GpsGrade:
     """Road grade [%] from a logged GPS elevation: steps removed, smoothed over distance.
 
@@ -167,7 +178,10 @@ def grade_from_gps_elevation(
        one: 27.6 m within 5 m of driving.)
     3. One elevation per distance: the samples logged while the car stands
        still share one ``s``; their median is the elevation there.
-    4. Resampled linearly onto a uniform grid of :data:`ELEVATION_GRID_M` (5 m).
+    4. Resampled linearly onto a uniform grid of :data:`ELEVATION_GRID_M` (5 m),
+       of at most :data:`ELEVATION_MAX_GRID_POINTS` points (10,000 km): a
+       longer log is refused (its grid would take gigabytes: a 101-row file of
+       hour-long steps at 400 km/h took 1.6 GB).
     5. A running median over :data:`ELEVATION_MEDIAN_M` (100 m): removes
        spikes and short excursions (up to about 50 m long) without smearing
        them, which a mean would.
@@ -199,6 +213,8 @@ def grade_from_gps_elevation(
     elevation_m : numpy.ndarray
         GPS elevation at each sample [m]; NaN marks a missing sample (left out;
         the profile is interpolated over distance across it).
+    file : str or Path, optional
+        The log's file, named by the error a log too long to filter raises.
 
     Returns
     -------
@@ -232,6 +248,17 @@ def grade_from_gps_elevation(
         h_u[j] = np.median(h_v[first[j] : first[j] + count[j]])
     # 4. uniform distance grid (from the first valid sample's distance to the last)
     n = max(2, math.ceil((s_u[-1] - s_u[0]) / ELEVATION_GRID_M) + 1)
+    if n > ELEVATION_MAX_GRID_POINTS:
+        raise CycleError(
+            f"the GPS elevation spans {(s_u[-1] - s_u[0]) / 1000:,.0f} km of driving; it is "
+            f"filtered on a {ELEVATION_GRID_M:g} m grid of at most "
+            f"{ELEVATION_MAX_GRID_POINTS:,} points",
+            file=file,
+            key="column elevation_m",
+            expected=f"a logged trip of at most "
+            f"{ELEVATION_MAX_GRID_POINTS * ELEVATION_GRID_M / 1000:,.0f} km (split the log), "
+            "or a file without its elevation_m column",
+        )
     grid = np.linspace(s_u[0], s_u[-1], n)
     h_g = np.interp(grid, s_u, h_u) if s_u.size > 1 else np.full(n, h_u[0])
     # 5.-6. running median, then running mean, mirrored at the ends
@@ -307,12 +334,21 @@ def _points(span_m: float) -> int:
     return 2 * round(span_m / ELEVATION_GRID_M / 2.0) + 1
 
 
+#: Windows the running filters reduce at once: bounds their working copy (np.median
+#: partitions a copy of the windows) to some 20 MB, whatever the log's length.
+_RUNNING_CHUNK = 65_536
+
+
 def _running(x: np.ndarray, k: int, reduce: object) -> np.ndarray:
     """Centred running ``reduce`` (np.median or np.mean) over ``k`` points, odd reflection at the ends."""
     if k <= 1 or x.size < 2:
         return x.copy()
     padded = np.pad(x, k // 2, mode="reflect", reflect_type="odd")
-    return np.asarray(reduce(sliding_window_view(padded, k), axis=1))  # type: ignore[operator]
+    windows = sliding_window_view(padded, k)
+    out = np.empty(x.size)
+    for a in range(0, x.size, _RUNNING_CHUNK):  # each window reduced alone: chunks change nothing
+        out[a : a + _RUNNING_CHUNK] = reduce(windows[a : a + _RUNNING_CHUNK], axis=1)  # type: ignore[operator]
+    return out
 
 
 # --------------------------------------------------------------------------- gaps and the log

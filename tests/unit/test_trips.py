@@ -153,6 +153,14 @@ BAD_TRIPS = [
         "time_s,speed_kmh,soc_pct\n0,0,80\n1,1,high\n",
         ["row 3, column soc_pct", "got 'high'", "a decimal number"],
     ),
+    (
+        # 30 hour-long steps at 400 km/h: 12,000 km, a 5 m grid of 2.4 M points (101 such
+        # rows took 1.6 GB, even under validate)
+        "elevation_over_too_long_a_drive",
+        "time_s,speed_kmh,elevation_m,soc_pct\n"
+        + "".join(f"{3600 * i},400,{100 + i % 7},50\n" for i in range(31)),
+        ["column elevation_m", "spans 12,000 km of driving", "at most 2,000,000 points"],
+    ),
 ]
 
 
@@ -252,6 +260,25 @@ def _road(
     if step_m:
         h[80:] += step_m  # the receiver jumps while the car stands still
     return t, v, h, s
+
+
+def test_filter_takes_its_longest_log_in_chunks_without_changing_a_bit() -> None:
+    """8,991 km at 5 m: 1,798,201 points, within the limit; the running filters
+    reduce their windows in chunks, and each window's value is that of one reduction."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    from evsim.inputs import trips
+
+    t = np.arange(0.0, 9.0 * 3600 * 1.11 + 1, 3600 * 1.11)  # 9 steps of 999 km
+    v = np.full(t.size, 250.0)  # m/s
+    h = 100.0 + 20.0 * np.sin(np.arange(t.size))
+    out = grade_from_gps_elevation(t, v, h)
+    assert np.isfinite(out.grade_pct).all()
+    x = np.random.default_rng(1).normal(size=3 * trips._RUNNING_CHUNK + 17)
+    for k, f in ((21, np.median), (41, np.mean)):
+        padded = np.pad(x, k // 2, mode="reflect", reflect_type="odd")
+        whole = f(sliding_window_view(padded, k), axis=1)
+        assert np.array_equal(trips._running(x, k, f), whole)
 
 
 def test_filter_keeps_a_linear_profile_exactly() -> None:
