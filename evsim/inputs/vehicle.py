@@ -532,6 +532,15 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
         file=path,
         expected=f"a {what} of evsim's format (tables nest a few levels deep)",
     )
+    deep = _deep_dotted_key(text)
+    if deep is not None:  # tomllib takes quadratic time over such a key: 88 s for 200,000 parts
+        raise ScenarioError(
+            f"a dotted key of more than {MAX_NESTING - 1} parts (tables nested more than "
+            f"{MAX_NESTING} deep)",
+            file=path,
+            key=f"line {deep}",
+            expected=f"a {what} of evsim's format (tables nest a few levels deep)",
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -541,6 +550,35 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
     if nesting_depth(data) > MAX_NESTING:  # the checks that walk it recurse too
         raise too_deep
     return data
+
+
+#: A TOML string on one line (its text is no key); replaced by a placeholder part.
+_TOML_STRING = re.compile(r'"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'')
+#: A comment, to the end of its line (after the strings, which may hold a '#').
+_TOML_COMMENT = re.compile(r"#[^\n]*")
+#: A dotted key (or table header) of MAX_NESTING parts or more (below the top table: more
+#: than MAX_NESTING levels), strings as parts.
+#: (From the start of a part only, each part taken whole: linear in the file's length.)
+_DEEP_KEY = re.compile(
+    rf"(?<![A-Za-z0-9_-])(?:[A-Za-z0-9_-]++[ \t]*+\.[ \t]*+){{{MAX_NESTING - 1},}}"
+)
+
+
+def _deep_dotted_key(text: str) -> int | None:
+    """The line of the first dotted key of :data:`MAX_NESTING` parts or more, or None.
+
+    Each dot of a dotted key is a level of tables, which the nesting check after
+    parsing refuses anyway; but tomllib checks every prefix of every such key,
+    so one header of 200,000 parts took 88 s to parse. A key's parts may be
+    quoted strings: they are read as one placeholder part each; comments are
+    left out.
+    """
+    keys = _TOML_COMMENT.sub("", _TOML_STRING.sub("s", text))
+    m = _DEEP_KEY.search(keys)
+    if m is None:
+        return None
+    # the placeholders keep the line breaks: the match's line is the file's
+    return keys.count("\n", 0, m.start()) + 1
 
 
 def _toml_syntax_error(path: Path, text: str, e: tomllib.TOMLDecodeError) -> ScenarioError:

@@ -127,6 +127,15 @@ def fifo(rel: str) -> Setup:
     return make
 
 
+def written(rel: str, text: str) -> Setup:
+    """A file at ``rel`` holding ``text``: one too large to keep in the corpus."""
+
+    def make(root: Path) -> None:
+        (root / rel).write_text(text)
+
+    return make
+
+
 def run(name: str, *fragments: str, setup: Setup | None = None, args: tuple[str, ...] = ()):
     """A case that runs ``scenarios/NAME.toml --out out`` (or the given args)."""
     argv = args or (f"scenarios/{name}.toml", "--out", "out", *NO_EXTRAS)
@@ -1179,6 +1188,18 @@ CASES = [
         "overrides_nested_too_deep",
         "scenarios/overrides_nested_too_deep.toml",
         "nested more than 32 deep",
+    ),
+    # a table header of 200,000 parts: tomllib took 88 s over it before the nesting check
+    run(
+        "dotted_header_too_deep",
+        "scenarios/dotted_header_too_deep.toml",
+        "line 3",
+        "a dotted key of more than 31 parts (tables nested more than 32 deep)",
+        "a scenario file of evsim's format",
+        setup=written(
+            "scenarios/dotted_header_too_deep.toml",
+            '[scenario]\nname = "d"\n[' + ".".join(["a"] * 200_000) + "]\nx = 1\n",
+        ),
     ),
     run(
         "validate_nested_too_deep",

@@ -101,6 +101,20 @@ def test_toml_nested_past_the_limit_is_one_error(tmp_path: Path) -> None:
         read_toml(deep)
 
 
+def test_a_dotted_key_past_the_limit_is_refused_before_parsing(tmp_path: Path) -> None:
+    """32 parts are refused with the line (tomllib is quadratic in them); 31 parse; quoted
+    parts count, dots in strings and comments do not."""
+    parts = ".".join(["a"] * (MAX_NESTING - 1))
+    ok = _write(tmp_path, f'# {"b." * 100}\nn = "{"c." * 100}"\n[{parts}]\nx = 1\n', "ok.toml")
+    assert nesting_depth(read_toml(ok)) == MAX_NESTING
+    for key in (f"[{parts}.z]", f'[{parts}."z"]', f"{parts} . z = 1", f"y = {{ {parts}.z = 1 }}"):
+        deep = _write(tmp_path, f"n = 1\n\n{key}\n", "deep.toml")
+        with pytest.raises(
+            ScenarioError, match=f"line 3: a dotted key of more than {MAX_NESTING - 1} parts"
+        ):
+            read_toml(deep)
+
+
 def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
     (tmp_path / "a").symlink_to("b")
     (tmp_path / "b").symlink_to("a")
