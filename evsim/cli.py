@@ -781,6 +781,22 @@ def _check_environment(args: argparse.Namespace) -> None:
             value=workers,
             expected="an integer >= 1, or unset (all cores)",
         )
+    for key, address in (
+        ("--scheduler", args.scheduler),
+        # the command line wins over the environment
+        ("EVSIM_DASK_SCHEDULER (environment variable)", os.environ.get("EVSIM_DASK_SCHEDULER")),
+    ):
+        if not (address or "").strip():
+            continue
+        if key != "--scheduler" and args.scheduler:
+            continue
+        # lazy: the study format (numpy, the model) only where an address is given
+        from evsim.inputs.study_spec import SCHEDULER_EXPECTED, SCHEDULER_PATTERN
+
+        if re.fullmatch(SCHEDULER_PATTERN, address.strip()) is None:
+            raise InputError(
+                "not a Dask scheduler address", key=key, value=address, expected=SCHEDULER_EXPECTED
+            )
     if args.scheduler:
         try:
             import dask.distributed  # noqa: F401

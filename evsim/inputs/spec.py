@@ -180,6 +180,10 @@ class Str(Node):
     #: Longest string accepted [bytes of UTF-8] (None: any): a name that names an
     #: output file or folder must fit a file name (255 bytes) with its suffixes.
     max_chars: int | None = None
+    #: A regular expression the whole string must match, and what it means (the error's
+    #: "expected"): an address, say.
+    pattern: str | None = None
+    pattern_doc: str = ""
 
     def check(self, value: Any, path: str, file: str) -> Any:
         if not isinstance(value, str):
@@ -210,6 +214,8 @@ class Str(Node):
         if self.choices is not None and value not in self.choices:
             hint = did_you_mean(value, self.choices)
             raise _fail(file, path, value, f"one of {', '.join(self.choices)}{hint}")
+        if self.pattern is not None and re.fullmatch(self.pattern, value) is None:
+            raise _fail(file, path, value, self.pattern_doc or f"a string matching {self.pattern}")
         return value
 
     def json_schema(self) -> dict[str, Any]:
@@ -218,6 +224,8 @@ class Str(Node):
             s["enum"] = list(self.choices)
         if self.max_chars is not None:
             s["maxLength"] = self.max_chars
+        if self.pattern is not None:
+            s["pattern"] = f"^(?:{self.pattern})$"
         if self.doc:
             s["description"] = self.doc
         if self.default not in (REQUIRED, None):

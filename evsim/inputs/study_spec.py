@@ -26,6 +26,17 @@ DISTRIBUTIONS = ("uniform", "normal", "lognormal", "triangular")
 MAX_VARIANTS = 1_000_000
 #: Most values one parameter's ``range`` may expand to (``num``, or (stop - start) / step + 1).
 MAX_RANGE_VALUES = 1_000_000
+#: A Dask scheduler's address as Dask parses it: an optional scheme of those that reach
+#: another process (tcp, tls, ws, wss, ucx), a host name, IPv4 or bracketed IPv6 address,
+#: and a port. Checked before anything runs; an address Dask then cannot reach, or a
+#: server that is not a Dask scheduler, is refused when the study connects.
+SCHEDULER_PATTERN = (
+    r"(?:(?:tcp|tls|ws|wss|ucx)://)?(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\]):[0-9]{1,5}"
+)
+SCHEDULER_EXPECTED = (
+    "a Dask scheduler address, [SCHEME://]HOST:PORT with SCHEME tcp, tls, ws, wss or ucx "
+    "(e.g. tcp://host:8786)"
+)
 
 PARAMETER_SPEC = Table(
     doc="A parameter of a study, by path",
@@ -154,6 +165,9 @@ STUDY_SPEC = Table(
         "scheduler": Str(
             doc="Dask scheduler address, e.g. tcp://host:8786 (evsim --scheduler wins)",
             default=None,
+            pattern=SCHEDULER_PATTERN,
+            pattern_doc=SCHEDULER_EXPECTED,
+            max_chars=1000,
         ),
         "chunk_cells": Num(
             doc="Kernel cells per chunk (bounds memory per worker)",

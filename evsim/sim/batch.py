@@ -136,6 +136,8 @@ CHECKPOINT_STEPS = 32
 SMALL_BATCH_CELLS = 2_000_000
 #: How long to try to reach a Dask scheduler before giving up [s].
 DASK_CONNECT_TIMEOUT_S = 20.0
+#: How much longer the handshake after the connection may take before evsim gives up [s].
+DASK_HANDSHAKE_GRACE_S = 10.0
 
 #: Parameter path -> (component attribute of Vehicle, field). ``None`` component: the Vehicle itself.
 PATH_FIELDS: dict[str, tuple[str | None, str]] = {
@@ -1214,17 +1216,43 @@ def _dask_client(scheduler: Any) -> Any:
             value=str(scheduler),
             expected="pip install 'evsim[dask]', or no scheduler (local processes)",
         ) from None
-    if isinstance(scheduler, str):
+    if not isinstance(scheduler, str):
+        return scheduler
+    # Dask's own timeout bounds the connection, not the handshake after it: a server that
+    # accepts and stays silent kept Client() waiting for good, and one that answers with
+    # something else made it allocate exabytes (a probe). The connection is made in a
+    # thread and given up after the timeout and a grace; any failure is the address's.
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
         try:
-            return Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
-        except OSError as e:
-            raise InputError(
-                f"cannot reach the Dask scheduler: {e}",
-                key="scheduler",
-                value=scheduler,
-                expected="the address of a running dask scheduler, e.g. tcp://host:8786",
-            ) from None
-    return scheduler
+            box["client"] = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
+        except BaseException as e:  # reported below, in the caller's thread
+            box["error"] = e
+
+    thread = threading.Thread(target=connect, name="evsim-dask-connect", daemon=True)
+    thread.start()
+    thread.join(DASK_CONNECT_TIMEOUT_S + DASK_HANDSHAKE_GRACE_S)
+    expected = "the address of a running Dask scheduler, e.g. tcp://host:8786"
+    if "client" in box:
+        return box["client"]
+    if thread.is_alive():
+        why = f"no Dask handshake within {DASK_CONNECT_TIMEOUT_S + DASK_HANDSHAKE_GRACE_S:g} s"
+    else:
+        e = box["error"]
+        if isinstance(e, KeyboardInterrupt):
+            raise e
+        why = (
+            str(e)
+            if isinstance(e, OSError | TimeoutError)
+            else f"its reply is not a Dask scheduler's ({type(e).__name__})"
+        )
+    raise InputError(
+        f"cannot reach the Dask scheduler: {' '.join(why.split())[:300]}",
+        key="scheduler",
+        value=scheduler,
+        expected=expected,
+    )
 
 
 #: How often a local worker checks that its parent is still there [s].
