@@ -50,6 +50,8 @@ STOP_SPEC = Table(
             doc="SOC thresholds, descending (0.2 = 80 % consumed)",
             default=None,
             min_items=1,
+            # a range at every per cent of SOC; each is a column of the range tables
+            max_items=101,
         ),
         "distance_km": Num(
             unit="km",
@@ -229,7 +231,9 @@ RUN_SPEC = Table(
         "road": Table(doc=ROAD_SPEC.doc, fields=ROAD_SPEC.fields, default=None),
         "loads": Table(doc=LOADS_SPEC.doc, fields=LOADS_SPEC.fields, default=None),
         "overrides": Table(doc=OVERRIDES.doc, values=OVERRIDES.values, default=None),
-        "events": List(item=EVENT_SPEC, default=None),
+        # each event applied splits a step and is a segment of the walk: 50,000 in one
+        # NEDC lap took 13 s and 0.8 GB; a route's stops are hundreds
+        "events": List(item=EVENT_SPEC, default=None, max_items=10_000),
         "reference": Table(doc=REFERENCE_SPEC.doc, fields=REFERENCE_SPEC.fields, default=None),
         "record": Bool(doc="Keep the full time series (recording, Parquet, figures)", default=True),
         "note": Str(doc="Free text shown in the report", default=""),
@@ -336,8 +340,11 @@ def scenario_spec() -> Table:
                 doc="Vehicle performance: 0-60 km/h, top speed, gradeability",
                 default=None,
                 fields={
+                    # each slope is a search for the top speed there (some 11 ms) and a row
                     "slopes_pct": List(
-                        item=Num(unit="%", minimum=-30.0, maximum=60.0), default=[0.0, 5.0, 10.0]
+                        item=Num(unit="%", minimum=-30.0, maximum=60.0),
+                        default=[0.0, 5.0, 10.0],
+                        max_items=100,
                     ),
                     "accel_to_kmh": Num(unit="km/h", default=60.0, minimum=1.0, maximum=300.0),
                 },

@@ -265,7 +265,13 @@ class List(Node):
         if len(value) < self.min_items:
             raise _fail(file, path, value, f"a list of at least {self.min_items} item(s)")
         if self.max_items is not None and len(value) > self.max_items:
-            raise _fail(file, path, value, f"a list of at most {self.max_items} item(s)")
+            raise _fail(
+                file,
+                path,
+                value,
+                f"a list of at most {self.max_items} item(s)",
+                f"a list of {len(value)} items",
+            )
         return [self.item.check(v, f"{path}[{i}]", file) for i, v in enumerate(value)]
 
     def json_schema(self) -> dict[str, Any]:

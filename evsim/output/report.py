@@ -355,7 +355,27 @@ def _param_value(v: Any) -> str:
         return "\u221e (no limit)"
     if isinstance(v, float):
         return f"{v:.6g}"
+    if isinstance(v, list | tuple):
+        return _list_value(v)
     return str(v)
+
+
+#: A parameter that is a list (a table's axis or grid) is printed whole up to this many
+#: values, else summarised: a 1000 x 20 resistance table was a cell of 139,000
+#: characters the PDF took 19 s to lay out.
+MAX_PRINTED_VALUES = 24
+
+
+def _list_value(v: list[Any] | tuple[Any, ...]) -> str:
+    """A list parameter: itself when short, else its shape and range (results.json has it all)."""
+    grid = bool(v) and all(isinstance(r, list | tuple) for r in v)
+    flat = [x for r in v for x in r] if grid else list(v)
+    if len(flat) <= MAX_PRINTED_VALUES:
+        return str(list(v))
+    shape = f"{len(v)} \u00d7 {len(v[0])}" if grid else f"{len(v)}"
+    nums = [float(x) for x in flat if isinstance(x, int | float) and not isinstance(x, bool)]
+    span = f", {min(nums):.6g} to {max(nums):.6g}" if nums else ""
+    return f"{shape} values{span} (in full in results.json)"
 
 
 def _vehicle(sr: ScenarioResult) -> dict[str, Any]:

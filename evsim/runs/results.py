@@ -47,6 +47,8 @@ from evsim.sim.engine import ENERGY_KINDS, RunResult
 BATTERY_WARNING_SHARE = 0.01
 #: A run's input gaps each get a line up to this many; more are summarised in one line.
 MAX_GAP_LINES = 5
+#: A warning names at most this many items (events never applied, ...), then "N more".
+MAX_LISTED = 5
 
 
 @dataclass
@@ -375,6 +377,8 @@ class RunOutcome:
                 "lap": ("at_lap", e.value),
             }[e.at]
             names.append(f"{e.label or 'scheduled event'!r} ({key} = {value:g})")
+        if len(names) > MAX_LISTED:  # thousands of names made one line the PDF took 14 s over
+            names = [*names[: MAX_LISTED - 1], f"{len(names) - MAX_LISTED + 1} more"]
         before = (
             " before "
             + (", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0])

@@ -459,7 +459,7 @@ CASES = [
     run(
         "cost_grid_over_budget",
         "scenarios/cost_grid_over_budget.toml",
-        "studies[0]: this scenario needs about 8.19 GB",
+        "studies[0]: this scenario needs about 8.2 GB (the most, 8.19 GB, for 1e+06 variants",
         "the budget is 1 GB",
         "EVSIM_MEMORY_BUDGET_GB",
     ),

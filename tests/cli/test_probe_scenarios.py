@@ -77,6 +77,26 @@ def test_scheduled_events_the_run_never_reaches_are_a_warning(tmp_path: Path) ->
     ]
 
 
+def test_thousands_of_events_never_applied_are_one_short_warning(tmp_path: Path) -> None:
+    """5,000 events beyond the run were named one by one in one warning line: the PDF took
+    14 s to lay it out. Four are named, then how many more."""
+    events = "".join(
+        f"[[runs.events]]\nat_time_s = {5000 + i}\nset = {{ auxiliary_w = {i} }}\n"
+        for i in range(5000)
+    )
+    text = NEDC_ONCE_WITH_EVENTS.split("[[runs.events]]")[0] + events
+    code, _, err = _run(tmp_path, text)
+    assert code == 0, err
+    (run,) = _results(tmp_path)["runs"]
+    (missed,) = [w for w in run["warnings"] if "never applied" in w]
+    assert missed.startswith("5000 of 5000 scheduled events were never applied")
+    assert missed.endswith(
+        "before 'scheduled event' (at_time_s = 5000), 'scheduled event' (at_time_s = 5001), "
+        "'scheduled event' (at_time_s = 5002), 'scheduled event' (at_time_s = 5003) "
+        "and 4996 more"
+    )
+
+
 def test_events_the_run_reaches_give_no_warning(tmp_path: Path) -> None:
     text = NEDC_ONCE_WITH_EVENTS.split("[[runs.events]]\nat_time_s = 5000")[0]
 

@@ -420,6 +420,18 @@ def test_figures_take_hostile_names(hostile) -> None:  # type: ignore[no-untyped
     assert "$x^2$ and $5" in svg  # no mathtext: the dollars are text
 
 
+def test_a_long_table_parameter_is_summarised_not_printed() -> None:
+    """A 1000 x 20 resistance table was one cell of 139,000 characters (19 s of PDF layout):
+    past 24 values a list is its shape and range; shorter ones are printed whole."""
+    from evsim.output.report import MAX_PRINTED_VALUES, _param_value
+
+    assert MAX_PRINTED_VALUES == 24
+    assert _param_value([[0.1, 0.2]] * 12) == str([[0.1, 0.2]] * 12)
+    grid = [[0.1 + 0.001 * j for j in range(20)] for _ in range(1000)]
+    assert _param_value(grid) == "1000 \u00d7 20 values, 0.1 to 0.119 (in full in results.json)"
+    assert _param_value(list(range(25))) == "25 values, 0 to 24 (in full in results.json)"
+
+
 def test_time_series_figures_stop_at_the_limit_and_say_so(
     paper_result: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:

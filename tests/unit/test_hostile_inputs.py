@@ -115,6 +115,47 @@ def test_a_dotted_key_past_the_limit_is_refused_before_parsing(tmp_path: Path) -
             read_toml(deep)
 
 
+@pytest.mark.parametrize(
+    ("where", "key", "n", "limit"),
+    [
+        # each threshold a column of the range tables (5,000: 12 s and 0.7 GB of report)
+        ("[stop]\nsoc = [{items}]\n", "stop.soc", 102, 101),
+        # each slope a top-speed search (11 ms) and a row
+        ("[performance]\nslopes_pct = [{items}]\n", "performance.slopes_pct", 101, 100),
+    ],
+    ids=["soc_thresholds", "slopes"],
+)
+def test_lists_that_cost_per_item_have_a_length_limit(tmp_path, where, key, n, limit) -> None:
+    from evsim.inputs.scenario import load_scenario
+
+    items = ", ".join(f"{0.9 - i / 200:.4f}" for i in range(n))
+    run = '[[runs]]\nid = "a"\ncycle = "nedc"\n'
+    for count, ok in ((limit, True), (n, False)):
+        text = '[scenario]\nname = "l"\n' + where.format(items=items.rsplit(", ", n - count)[0])
+        p = _write(tmp_path, text + run, "l.toml")
+        if ok:
+            load_scenario(p)
+            continue
+        with pytest.raises(ScenarioError) as err:
+            load_scenario(p)
+        msg = str(err.value)
+        assert f"{key}: a list of {n} items" in msg
+        assert f"expected a list of at most {limit} item(s)" in msg
+
+
+def test_a_run_has_at_most_ten_thousand_events(tmp_path: Path) -> None:
+    """50,000 events in one NEDC lap took 13 s and 0.8 GB of simulation."""
+    from evsim.inputs.scenario import load_scenario
+
+    ev = "[[runs.events]]\nat_time_s = 1\nset = { auxiliary_w = 1 }\n"
+    head = '[scenario]\nname = "e"\n[[runs]]\nid = "a"\ncycle = "nedc"\n'
+    assert len(load_scenario(_write(tmp_path, head + ev * 10_000, "e.toml")).runs[0].events) == (
+        10_000
+    )
+    with pytest.raises(ScenarioError, match=r"runs\[0\]\.events: a list of 10001 items"):
+        load_scenario(_write(tmp_path, head + ev * 10_001, "e.toml"))
+
+
 def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
     (tmp_path / "a").symlink_to("b")
     (tmp_path / "b").symlink_to("a")
