@@ -27,6 +27,12 @@ from evsim.inputs.spec import quotable, resolve_path
 from evsim.model.components import EfficiencyMap
 from evsim.resources import data_dir
 
+#: Largest speed [rpm] and |torque| [N m] a map may hold: no traction motor comes within
+#: a factor of 30 of either (some 30,000 rpm; some 20,000 N m at a wheel). The bound is a
+#: guard against a unit mix-up, and keeps the map finite in the recording's float32
+#: (an axis of 1e300 overflowed there).
+MAX_SPEED_RPM = 1_000_000.0
+MAX_TORQUE_NM = 1_000_000.0
 HEADER = ("speed_rpm", "torque_nm", "efficiency")
 MAX_BYTES = 20_000_000
 
@@ -193,7 +199,8 @@ def _fast_rows(text: str) -> np.ndarray | None:
     numpy does not know (``float`` reads "1_0", "١٢" and "１２"; the checked
     reader takes ``#`` only as a whole line), the header must be evsim's,
     :func:`numpy.loadtxt` must read three fields on every line, and the values
-    are checked as arrays (finite, speed >= 0, 0 <= eta <= 1). Any doubt
+    are checked as arrays (finite, 0 <= speed and |torque| within their bounds,
+    0 <= eta <= 1). Any doubt
     returns None, and the row-by-row reader runs instead to name the row and
     the value: the same map or the same error.
     """
@@ -212,8 +219,12 @@ def _fast_rows(text: str) -> np.ndarray | None:
         return None
     if values.shape[0] < 1 or values.shape[1] != 3:
         return None
-    n, eta = values[:, 0], values[:, 2]
-    if not (np.isfinite(values).all() and (n >= 0).all() and ((eta >= 0) & (eta <= 1)).all()):
+    n, t, eta = values[:, 0], values[:, 1], values[:, 2]
+    if not (
+        np.isfinite(values).all()
+        and ((n >= 0) & (n <= MAX_SPEED_RPM) & (np.abs(t) <= MAX_TORQUE_NM)).all()
+        and ((eta >= 0) & (eta <= 1)).all()
+    ):
         return None
     return values
 
@@ -284,6 +295,19 @@ def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
                 key=f"row {lineno}, column speed_rpm",
                 value=cells[0],
                 expected="a speed >= 0 rpm (the map covers |n|)",
+            )
+        if n > MAX_SPEED_RPM or abs(t) > MAX_TORQUE_NM:
+            col, unit, limit = (
+                ("speed_rpm", "rpm", MAX_SPEED_RPM)
+                if n > MAX_SPEED_RPM
+                else ("torque_nm", "N m", MAX_TORQUE_NM)
+            )
+            raise MapError(
+                "beyond any traction motor",
+                file=p,
+                key=f"row {lineno}, column {col}",
+                value=cells[0] if col == "speed_rpm" else cells[1],
+                expected=f"at most {limit:,.0f} {unit} in magnitude (a unit mix-up?)",
             )
         if not 0.0 <= eta <= 1.0:
             raise MapError(

@@ -20,7 +20,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evsim.errors import MapError, ScenarioError, did_you_mean
-from evsim.inputs.motor_maps import grid_row, is_map_name, read_map_csv, resolve_map
+from evsim.inputs.motor_maps import (
+    MAX_SPEED_RPM,
+    MAX_TORQUE_NM,
+    grid_row,
+    is_map_name,
+    read_map_csv,
+    resolve_map,
+)
 from evsim.inputs.spec import (
     MAX_NESTING,
     Bool,
@@ -251,10 +258,15 @@ VEHICLE_SPEC = Table(
                     doc="A constant efficiency instead of a map", default=None, **_eff
                 ),
                 "torque_max_nm": Num(
-                    unit="N m", doc="Torque of the constant-torque region", **_pos
+                    unit="N m",
+                    doc="Torque of the constant-torque region",
+                    **_pos,
+                    maximum=MAX_TORQUE_NM,
                 ),
                 "power_max_w": Num(unit="W", doc="Power of the constant-power region", **_pos),
-                "speed_max_rpm": Num(unit="rpm", doc="Highest motor speed", **_pos),
+                "speed_max_rpm": Num(
+                    unit="rpm", doc="Highest motor speed", **_pos, maximum=MAX_SPEED_RPM
+                ),
             },
         ),
         "battery": Table(

@@ -156,6 +156,26 @@ def test_a_run_has_at_most_ten_thousand_events(tmp_path: Path) -> None:
         load_scenario(_write(tmp_path, head + ev * 10_001, "e.toml"))
 
 
+@pytest.mark.parametrize(
+    ("row", "column", "value"),
+    [("2000000,10,0.9", "speed_rpm", "2000000"), ("10,-1e300,0.9", "torque_nm", "-1e300")],
+)
+def test_a_map_beyond_any_motor_is_refused(tmp_path: Path, row, column, value) -> None:
+    """An axis of 1e300 was read, and overflowed the recording's float32 (a warning on
+    stderr); both readers, numpy's and the row-by-row one, refuse it with the row."""
+    rows = ["0,0,0.5", "0,10,0.5", "10,0,0.5", "10,10,0.5", row]
+    for comment in ("", "# a comment\n"):  # a comment is blanked by the fast reader
+        p = _write(
+            tmp_path, comment + "speed_rpm,torque_nm,efficiency\n" + "\n".join(rows), "m.csv"
+        )
+        with pytest.raises(MapError) as err:
+            read_map_csv(p)
+        msg = str(err.value)
+        assert f"row {6 + bool(comment)}, column {column}: beyond any traction motor" in msg
+        assert f"got '{value}'" in msg
+        assert "at most 1,000,000" in msg
+
+
 def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
     (tmp_path / "a").symlink_to("b")
     (tmp_path / "b").symlink_to("a")
