@@ -88,10 +88,26 @@ def sample(params: list[dict[str, Any]], n: int, seed: int) -> dict[str, np.ndar
             mu = math.log(p["median"])
             a = -np.inf if not lo else (math.log(lo) - mu) / p["sigma"]
             b = np.inf if hi is None else (math.log(hi) - mu) / p["sigma"]
-            x = np.exp(
-                stats.truncnorm.rvs(a, b, loc=mu, scale=p["sigma"], size=n, random_state=rng)
+            z = stats.truncnorm.rvs(a, b, loc=mu, scale=p["sigma"], size=n, random_state=rng)
+            with np.errstate(over="ignore"):  # an overflow is refused below, with the reason
+                x = np.exp(z)
+        x = np.asarray(x, dtype=float)
+        if not np.isfinite(x).all():  # exp past 1.8e308: 'out of bounds, got inf' said nothing
+            shape = (
+                f"median {p['median']:g}, sigma {p['sigma']:g}"
+                if d == "lognormal"
+                else f"mean {p['mean']:g}, std {p['std']:g}"
+                if d == "normal"
+                else f"low {lo:g}, high {hi:g}"
             )
-        out[p["path"]] = np.asarray(x, dtype=float)
+            raise InputError(
+                f"{np.count_nonzero(~np.isfinite(x))} of {n} draws of its {d} distribution "
+                f"({shape}) overflow to infinity",
+                key=p["path"],
+                expected="a narrower distribution (a smaller sigma or median), or low and high "
+                "bounds to truncate it",
+            )
+        out[p["path"]] = x
     return out
 
 
@@ -235,7 +251,10 @@ class SweepStudy:
         params = self.spec["parameters"]
         paths = [p["path"] for p in params]
         workers, scheduler, chunk = _execution(self.spec)
-        main_cols, main_roles, main_labels = self.main_variants()
+        try:
+            main_cols, main_roles, main_labels = self.main_variants()
+        except InputError as e:  # a random study's draws: the parameter's path is its key
+            raise ScenarioError(f"study {self.name!r}: {e}", file=sc.file) from None
         n_main = len(main_roles)
         frames = []
         cells = steps = 0

@@ -157,6 +157,22 @@ def test_sampling_is_seeded_bounded_and_has_the_stated_moments():
     assert (lo, hi) == pytest.approx((10.0 - 1.6449 * 2.0, 10.0 + 1.6449 * 2.0), rel=1e-4)
 
 
+def test_draws_that_overflow_are_the_distributions_fault_not_the_values():
+    """sigma 1e300 made exp() infinite, and the message was 'value out of bounds, got inf'
+    on variant 0; it names the distribution now. Truncated by bounds, it samples."""
+    from evsim.errors import InputError
+
+    wide = _p("vehicle.mass_kg", "lognormal", median=1000.0, sigma=1e300)
+    with pytest.raises(InputError) as err:
+        sample([wide], 20, seed=0)
+    msg = str(err.value)
+    assert msg.startswith("vehicle.mass_kg: ")
+    assert "of 20 draws of its lognormal distribution (median 1000, sigma 1e+300)" in msg
+    assert "overflow to infinity" in msg
+    x = sample([{**wide, "low": 900.0, "high": 1100.0}], 20, seed=0)["vehicle.mass_kg"]
+    assert ((x >= 900.0) & (x <= 1100.0)).all()
+
+
 # --------------------------------------------------------------------------- oat, end to end
 
 
