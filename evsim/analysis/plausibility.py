@@ -58,7 +58,8 @@ A motor map that ends short of the motor's own ``speed_max_rpm`` or
 (:func:`map_coverage`): beyond its last row or column every operating point
 takes the map's edge efficiency, which a run flags step by step
 (``outside_map``), and an axis that ends below a fifth of ``speed_max_rpm`` but would reach half
-of it in rad/s is named as likely in rad/s.
+of it in rad/s is named as likely in rad/s. So does a map whose best efficiency is
+below 0.5 (:func:`map_efficiency`): per cent divided by 100 twice, or losses.
 """
 
 from __future__ import annotations
@@ -70,7 +71,15 @@ import numpy as np
 from evsim.model.components import Vehicle
 from evsim.physics.road_load import rolling_coefficient
 
-__all__ = ["BOUNDS", "ROLLING_CHECK_SPEED_KMH", "Bound", "implausible_values", "map_coverage"]
+__all__ = [
+    "BOUNDS",
+    "MAP_BEST_EFFICIENCY_LOW",
+    "ROLLING_CHECK_SPEED_KMH",
+    "Bound",
+    "implausible_values",
+    "map_coverage",
+    "map_efficiency",
+]
 
 
 @dataclass(frozen=True)
@@ -185,7 +194,33 @@ def implausible_values(veh: Vehicle) -> list[str]:
             f"{what} = {value:.4g}{unit} is outside what road vehicles have ({_range(b)}): "
             f"{b.hint} The run goes on with it."
         )
-    return out + map_coverage(veh)
+    return out + map_coverage(veh) + map_efficiency(veh)
+
+
+#: The best efficiency a motor map must reach somewhere before it is named: motor-inverter
+#: drives reach 0.85 (a small induction drive) to 0.97 (a permanent-magnet machine).
+MAP_BEST_EFFICIENCY_LOW = 0.5
+
+
+def map_efficiency(veh: Vehicle) -> list[str]:
+    """One line when no point of ``veh``'s motor map reaches :data:`MAP_BEST_EFFICIENCY_LOW`.
+
+    A map whose efficiencies were divided by 100 once too often (0.0092 for 92 %), or
+    written as losses, is read as given; every step then draws some ten times the
+    energy, and the range comes out a tenth.
+    """
+    mo = veh.motor
+    m = mo.efficiency_map
+    if m is None or mo.constant_efficiency is not None:
+        return []
+    best = float(np.max(m.efficiency))
+    if best >= MAP_BEST_EFFICIENCY_LOW:
+        return []
+    return [
+        f"motor.map ({mo.map_file or 'the efficiency map'}) reaches an efficiency of "
+        f"{best:.3g} at best, where motor-inverter drives reach 0.85-0.97: efficiencies "
+        "divided by 100 twice, or losses instead of efficiencies? The run goes on with it."
+    ]
 
 
 #: A motor map may end this far short of the motor's limits before it is named (rounding

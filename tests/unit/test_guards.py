@@ -377,6 +377,25 @@ def test_a_map_short_of_the_motor_is_named():
     assert any("(speeds in rad/s? 1047.2 rad/s is 10000 rpm)" in w for w in lines), lines
 
 
+def test_a_map_far_below_any_drive_is_named():
+    """Efficiencies divided by 100 twice (0.0092 for 92 %) are read as given; the best
+    point below 0.5 is a vehicle warning. Every bundled vehicle's map reaches 0.85+."""
+    veh = load_vehicle("e2o")
+    m = veh.motor.efficiency_map
+    assert m is not None
+    assert not [w for w in implausible_values(veh) if "at best" in w]
+    slipped = replace(m, efficiency=m.efficiency / 100.0)
+    lines = implausible_values(veh.with_(motor=replace(veh.motor, efficiency_map=slipped)))
+    best = float(m.efficiency.max()) / 100.0
+    (line,) = [w for w in lines if "at best" in w]
+    assert f"reaches an efficiency of {best:.3g} at best" in line
+    assert "divided by 100 twice" in line
+    for name in ("e2o", "bmw_i3_60ah"):
+        v = load_vehicle(name)
+        if v.motor.efficiency_map is not None:
+            assert float(v.motor.efficiency_map.efficiency.max()) >= 0.85, name
+
+
 _RUN = '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
 
 
