@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import os
 import shutil
 import sys
@@ -12,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from evsim.runs.results import ScenarioResult
+from evsim.runs.results import RunOutcome, ScenarioResult
 
 
 @dataclass(frozen=True)
@@ -118,3 +120,21 @@ def trip_result(tmp_path_factory: pytest.TempPathFactory) -> ScenarioResult:
     path = tmp_path_factory.mktemp("trips") / "trips.toml"
     path.write_text(TRIP_SCENARIO, encoding="utf-8")
     return run_scenario(load_scenario(path))
+
+
+@pytest.fixture(scope="session")
+def many_runs() -> Callable[[ScenarioResult, RunOutcome, int], ScenarioResult]:
+    """A copy of a scenario result whose runs are ``n`` copies of ``base``, ids ``r0``,
+    ``r1``, ... and names ``run 0``, ...; no variations (for the limits on views per run)."""
+
+    def make(sr: ScenarioResult, base: RunOutcome, n: int) -> ScenarioResult:
+        runs = []
+        for i in range(n):
+            o = copy.copy(base)
+            o.spec = dataclasses.replace(base.spec, id=f"r{i}", name=f"run {i}")
+            runs.append(o)
+        out = copy.copy(sr)
+        out.runs, out.variation_runs, out.variations = runs, [], []
+        return out
+
+    return make

@@ -425,19 +425,14 @@ def test_a_run_without_series_keeps_its_events(
 
 
 def test_runs_beyond_the_tab_limit_are_named_in_a_last_tab(
-    paper_result: ScenarioResult, tmp_path: Path
+    paper_result: ScenarioResult, tmp_path: Path, many_runs: Any
 ) -> None:
     """50 runs: the first 48 get a tab, the other two are named in a text tab (and are in
     the compare plots and the entity tree), so the layout stays bounded however many runs."""
     base = copy.copy(paper_result.runs[0])
     base.result = dataclasses.replace(base.result, series=None)  # events only: a small file
-    runs = []
-    for i in range(50):
-        o = copy.copy(base)
-        o.spec = dataclasses.replace(base.spec, id=f"r{i}", name=f"run {i}")
-        runs.append(o)
-    sr = copy.copy(paper_result)
-    sr.runs, sr.variation_runs, sr.variations = runs, [], []
+    sr = many_runs(paper_result, base, 50)
+    runs = sr.runs
     assert R.MAX_RUN_TABS == 48
     names = [t.name for t in R.blueprint(sr).root_container.contents]
     assert names[:48] == [f"r{i}" for i in range(48)]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import html as html_lib
 import io
@@ -433,19 +432,13 @@ def test_a_long_table_parameter_is_summarised_not_printed() -> None:
 
 
 def test_time_series_figures_stop_at_the_limit_and_say_so(
-    paper_result: Any, monkeypatch: pytest.MonkeyPatch
+    paper_result: Any, monkeypatch: pytest.MonkeyPatch, many_runs: Any
 ) -> None:
     """14 cycle runs: 12 time-series figures (0.2 s of drawing each), the 12th saying where
     the other two are; every run is still in the SOC figure."""
     monkeypatch.setattr(F._TimeSeriesCanvas, "draw", lambda self, sr, o: "<svg></svg>")
     base = next(o for o in paper_result.runs if o.spec.input.kind == "cycle")
-    runs = []
-    for i in range(14):
-        o = copy.copy(base)
-        o.spec = dataclasses.replace(base.spec, id=f"r{i}", name=f"run {i}")
-        runs.append(o)
-    sr = copy.copy(paper_result)
-    sr.runs, sr.variation_runs, sr.variations = runs, [], []
+    sr = many_runs(paper_result, base, 14)
     figs = F.scenario_figures(sr)
     ts = [f for f in figs if f.key.startswith("ts-")]
     assert F.MAX_RUN_FIGURES == 12
