@@ -376,7 +376,8 @@ def _full_run_checks(sc: Any, laps: list[Any]) -> list[str]:
     if evented:
         out.append(
             f"whether the stop of runs {', '.join(evented)} can be reached (scheduled events "
-            "may change the load: the engine decides after 1000 laps)"
+            "change the load: the engine decides on the first lap with no event still to "
+            "come, or after 1000 laps)"
         )
     n_var = sum(len(v["runs"]) for v in sc.variations)
     if n_var:

@@ -582,15 +582,39 @@ def simulate(
                 expected=_FEWER_LAPS,
             )
         walk.lap = lap
+        mark = walk.mark()
         reason = walk.walk_lap(t_lap, v_lap, g_lap, dt_lap)
         if progress is not None:
             progress(walk.st.t)
         if reason is not None:
             stop_reason = reason
             break
-        walk.check_reachable(lap)
-        walk.check_steps(lap)
+        ref = walk.reference_lap(mark)
+        walk.check_reachable(lap, ref)
+        walk.check_steps(lap, ref)
     return walk.result(stop_reason)
+
+
+@dataclass(frozen=True)
+class _LapMark:
+    """The state a lap starts from, and whether the load can still change after it."""
+
+    t: float
+    d: float
+    q: float
+    steps: int
+    #: no scheduled event is left to apply once the lap has begun
+    settled: bool
+
+
+@dataclass(frozen=True)
+class _LapDelta:
+    """What one lap added: time [s], distance [m], charge drawn [C] and steps."""
+
+    t: float
+    d: float
+    q: float
+    steps: int
 
 
 #: A block of input samples: times [s], target speeds [m/s], grades [%] (or None).
@@ -632,6 +656,8 @@ class _Walk:
         default_factory=lambda: np.zeros(len(_LIMIT_FLAGS), dtype=bool)
     )
     lap: int = 0
+    #: whether the reference lap (:meth:`reference_lap`) has been taken
+    referenced: bool = False
 
     @classmethod
     def start(cls, veh: Vehicle, trace: Trace, settings: RunSettings) -> _Walk:
@@ -775,27 +801,56 @@ class _Walk:
                 )
         return None
 
-    def check_steps(self, lap: int) -> None:
-        """After the first lap, raise if the stop lies beyond ``max_steps``: the runaway guard.
+    def mark(self) -> _LapMark:
+        """The state at the start of a lap, for :meth:`reference_lap`."""
+        st = self.st
+        settled = not self.has_events or (
+            all(
+                (e.value if e.at == "time" else (e.value - 1) * self.lap_duration) <= st.t
+                for e in self.time_events
+            )
+            and all(e.value <= st.d for e in self.dist_events)
+        )
+        return _LapMark(st.t, st.d, st.q, st.steps, settled)
 
-        The steps still needed are projected from the first lap (its steps,
-        time, distance and SOC drawn) to the nearest stop; a run projected past
-        ``max_steps`` is refused now, with the estimate, rather than after
-        ``max_steps`` steps (and the memory they take). Runs with scheduled
-        events, which may change the load, keep only the guard inside
-        :meth:`walk_lap`.
+    def reference_lap(self, mark: _LapMark) -> _LapDelta | None:
+        """What the lap just walked added, if it is the run's reference lap; else None.
+
+        The reference lap is the first whose load no scheduled event changes any
+        more: the first lap of a run without events, else the first that starts
+        after the last of them. Every later lap repeats it (the SOC dependence
+        of a state-dependent pack aside), so the checks project the run from it.
+        """
+        if self.referenced or not mark.settled or not self.settings.repeat:
+            return None
+        self.referenced = True
+        st = self.st
+        return _LapDelta(st.t - mark.t, st.d - mark.d, st.q - mark.q, st.steps - mark.steps)
+
+    def _projected_from(self, lap: int) -> str:
+        return "the first" if lap == 0 else f"lap {lap + 1}, the first with no event still to come"
+
+    def check_steps(self, lap: int, ref: _LapDelta | None) -> None:
+        """After the reference lap, raise if the stop lies beyond ``max_steps``: the runaway guard.
+
+        The steps still needed are projected from the reference lap
+        (:meth:`reference_lap`: its steps, time, distance and SOC drawn) to the
+        nearest stop; a run projected past ``max_steps``, or past
+        ``max_walk_laps`` laps, is refused now, with the estimate, rather than
+        after them (and the memory they take). A run whose scheduled events
+        never settle keeps the guards inside :meth:`walk_lap` and :func:`simulate`.
         """
         s, st = self.settings, self.st
-        if lap != 0 or not s.repeat or self.has_events or st.steps <= 0:
+        if ref is None or ref.steps <= 0:
             return
-        laps = [s.max_laps - 1.0]
+        laps = [s.max_laps - (lap + 1.0)]
         if math.isfinite(s.max_time_s):
-            laps.append((s.max_time_s - st.t) / max(st.t, 1e-300))
-        if math.isfinite(s.max_distance_m) and st.d > 0.0:
-            laps.append((s.max_distance_m - st.d) / st.d)
+            laps.append((s.max_time_s - st.t) / max(ref.t, 1e-300))
+        if math.isfinite(s.max_distance_m) and ref.d > 0.0:
+            laps.append((s.max_distance_m - st.d) / ref.d)
         # Q / Q_N (eq. 14): soc0 - soc rounds to 0 on a pack so large that a lap moves its SOC
         # by less than an ulp, and the runaway would then step to max_steps unprojected
-        drawn = st.q / self.veh.battery.capacity_c
+        drawn = ref.q / self.veh.battery.capacity_c
         if drawn > 0.0:
             # the lowest threshold, or an empty pack, which ends any run (a distance stop a lap
             # of 1e-320 m never reaches is still bounded by the charge it draws)
@@ -804,19 +859,21 @@ class _Walk:
         more = max(min(laps), 0.0)
         if math.isinf(more):  # no stop it makes progress to: check_reachable's verdict
             return
-        projected = st.steps * (1.0 + more)
+        projected = st.steps + ref.steps * more
+        total = lap + 1.0 + more
+        src = self._projected_from(lap)
         if projected > s.max_steps:
             raise InputError(
-                f"this run would need about {projected:.3g} steps ({1.0 + more:.3g} laps of "
-                f"{st.steps} steps, projected from the first); the limit is {s.max_steps} steps",
+                f"this run would need about {projected:.3g} steps ({total:.3g} laps of "
+                f"{ref.steps} steps, projected from {src}); the limit is {s.max_steps} steps",
                 key="stop",
                 expected="a nearer stop (laps, time, distance or a higher SOC threshold), "
                 "a larger dt_s or a shorter input",
             )
-        if 1.0 + more > s.max_walk_laps:
+        if total > s.max_walk_laps:
             raise InputError(
-                f"this run would need about {1.0 + more:.3g} laps of {self.lap_duration:g} s "
-                f"({st.steps} steps each, projected from the first); the limit is "
+                f"this run would need about {total:.3g} laps of {self.lap_duration:g} s "
+                f"({ref.steps} steps each, projected from {src}); the limit is "
                 f"{s.max_walk_laps} laps",
                 key="stop",
                 expected=_FEWER_LAPS,
@@ -882,24 +939,41 @@ class _Walk:
             crossed = True
         return crossed, stop_now, reason
 
-    def check_reachable(self, lap: int) -> None:
+    def check_reachable(self, lap: int, ref: _LapDelta | None) -> None:
         """After a lap, raise if the remaining stop can never be reached.
 
-        Each remaining stop is reachable only if the lap makes progress
-        towards it; time and lap stops always are. (With scheduled events,
-        which may change the load, the verdict waits 1000 laps.)
+        Each remaining stop is reachable only if the reference lap
+        (:meth:`reference_lap`) makes progress towards it; time and lap stops
+        always are. A run whose scheduled events never settle is judged on all
+        it has done after 1000 laps.
         """
         s, st, pending = self.settings, self.st, self.pending
-        if not (s.repeat and (lap == 0 or lap >= 1000) and (not self.has_events or lap >= 1000)):
+        if not s.repeat:
             return
-        soc_ok = bool(pending) and st.q > 0.0
-        dist_ok = math.isfinite(s.max_distance_m) and st.d > 0.0
+        if ref is not None:
+            q, d = ref.q, ref.d
+        elif lap >= 1000:
+            q, d = st.q, st.d
+        else:
+            return
+        soc_ok = bool(pending) and q > 0.0
+        dist_ok = math.isfinite(s.max_distance_m) and d > 0.0
         other_ok = math.isfinite(s.max_time_s) or math.isfinite(s.max_laps)
         if soc_ok or dist_ok or other_ok:
             return
         wanted = []
+        full = self.flags["full_pack_steps"] > 0
+        charges = q < 0.0 or full  # a full pack sends what it cannot take to the brakes
         if pending:
-            wanted.append(f"SOC {pending[-1].soc:g} (the lap draws no net charge)")
+            why = (
+                "the lap charges the pack: it recovers more than it draws"
+                if q < 0.0
+                else "the lap draws no net charge: the pack is full, and what it cannot take "
+                "goes to the friction brakes"
+                if full
+                else "the lap draws no net charge"
+            )
+            wanted.append(f"SOC {pending[-1].soc:g} ({why})")
         if math.isfinite(s.max_distance_m):
             wanted.append(f"{s.max_distance_m / 1000:g} km (the lap covers no distance)")
         keys = (["stop.soc"] if pending else []) + (
@@ -914,7 +988,10 @@ class _Walk:
             }
             if math.isfinite(s.max_distance_m)
             else [t.soc for t in self.thresholds],
-            expected="an input that moves or consumes energy (an auxiliary load), or a time or laps stop",
+            expected="a distance, time or laps stop (the pack charges on this input: a downhill?)"
+            if charges and pending
+            else "an input that moves or consumes energy (an auxiliary load), or a time or "
+            "laps stop",
         )
 
     def _no_steps(self) -> dict[str, Array]:

@@ -194,16 +194,18 @@ def test_ten_thousand_small_runs_are_refused_over_the_budget(tmp_path):
 
 
 def test_a_run_whose_events_keep_it_going_stops_within_the_memory_budget(tmp_path):
-    """ECE 15 to SOC 0.2, with a scheduled 8 % downhill from 10 s: the costing sees the
-    first lap's draw (85 laps), but the downhill makes the pack last past the 20,000-lap
-    limit; recorded, the run took 2 GB of a 0.5 GB budget before that refusal (a probe).
-    Now it stops once its series holds what the budget leaves it: (0.5 GB less the
-    estimate) / 3072 bytes a step, about 160,000 steps."""
+    """ECE 15 to SOC 0.2, with a scheduled 8 % downhill from 10 s and an event that never
+    comes (at 1e12 s): the costing sees the first lap's draw (85 laps), the engine no lap
+    it can project from (an event is still to come), and the downhill makes the pack last
+    past the 20,000-lap limit; recorded, the run took 2 GB of a 0.5 GB budget before that
+    refusal (a probe). Now it stops once its series holds what the budget leaves it:
+    (0.5 GB less the estimate) / 3072 bytes a step, about 160,000 steps."""
     p = scenario(
         tmp_path,
         stop="soc = [0.2]",
         cycle="ece15",
-        run="[[runs.events]]\nat_time_s = 10\nset = { slope_pct = -8.0 }\n",
+        run="[[runs.events]]\nat_time_s = 10\nset = { slope_pct = -8.0 }\n"
+        "[[runs.events]]\nat_time_s = 1e12\nset = { auxiliary_w = 0.0 }\n",
     )
     r = evsim(tmp_path, p.name, "--out", "out", env={cost.BUDGET_ENV: "0.5"})
     assert r.returncode == 2, r.stderr
@@ -227,6 +229,39 @@ def test_a_run_whose_events_keep_it_going_stops_within_the_memory_budget(tmp_pat
         del os.environ[cost.BUDGET_ENV]
     steps = int(line.split("stopped after ")[1].split(" steps")[0])
     assert limit < steps <= limit + 65_536  # checked once a block of at most 65,536 steps
+
+
+@pytest.mark.parametrize(
+    ("events", "fragment"),
+    [
+        # 200 s at 50 km/h, 10 % downhill from the second lap: the pack charges on every
+        # lap after it (a probe: 20,000 laps walked, 9 s and 2.1 GB, before the lap limit)
+        (
+            "[[runs.events]]\nat_lap = 2\nset = { slope_pct = -10.0 }\n",
+            "stop.soc: the stop can never be reached: SOC 0 (the lap charges the pack: it "
+            "recovers more than it draws)",
+        ),
+        # a downhill slight enough that the lap still draws: the stop lies past the lap limit
+        (
+            "[[runs.events]]\nat_lap = 2\nset = { slope_pct = -2.78 }\n",
+            "laps of 200 s (200 steps each, projected from lap 2, the first with no event "
+            "still to come); the limit is 20000 laps",
+        ),
+    ],
+    ids=["charges", "past_the_lap_limit"],
+)
+def test_a_run_is_projected_from_its_first_lap_after_its_events(tmp_path, events, fragment):
+    p = tmp_path / "e.toml"
+    p.write_text(
+        '[scenario]\nname = "e"\n[vehicle]\npreset = "e2o"\n[[runs]]\nid = "a"\n'
+        "constant = { speed_kmh = 50.0, duration_s = 200 }\n" + events
+    )
+    t0 = time.perf_counter()
+    r = evsim(tmp_path, p.name, "--out", "out")
+    assert r.returncode == 2, r.stderr
+    assert fragment in r.stderr, r.stderr
+    assert time.perf_counter() - t0 < TIMEOUT_S
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_series_limit_binds_only_a_kept_series():
