@@ -529,12 +529,14 @@ def read_toml(path: Path, what: str = "file") -> dict[str, Any]:
     raw = path.read_bytes()
     if b"\0" in raw:
         raise ScenarioError(f"{what} is binary (NUL bytes)", file=path, expected="a TOML text file")
+    bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0  # Windows Notepad's byte-order mark
+    raw = raw[bom:]
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         line_no = raw.count(b"\n", 0, e.start) + 1
         raise ScenarioError(
-            f"not UTF-8 text (byte 0x{raw[e.start]:02x} at byte offset {e.start})",
+            f"not UTF-8 text (byte 0x{raw[e.start]:02x} at byte offset {e.start + bom})",
             file=path,
             key=f"line {line_no}",
             expected="a TOML text file saved as UTF-8",

@@ -300,7 +300,7 @@ class RunOutcome:
         s = r.series
         if s is not None and "recuperation_curtailed_w" in s and "full_pack" in s:
             w = s["recuperation_curtailed_w"] * s["dt_s"]
-            lost = f": {float(w[s['full_pack']].sum()) / 3600.0:.1f} Wh went to the friction brakes"
+            lost = f": {float(w[s['full_pack']].sum()) / 3600.0:.4g} Wh went to the friction brakes"
         return [
             f"recuperation curtailed on {n} of {r.n_steps} steps by a full pack (SOC at its "
             f"upper limit, battery.soc_max = {self.vehicle.battery.soc_max:g}){lost}; a lower "

@@ -439,7 +439,7 @@ def test_a_full_pack_turning_recuperation_away_is_a_warning(tmp_path):
     lost_wh = (full.result.totals_j["brake"] - room.result.totals_j["brake"]) / 3600.0
     assert lost_wh > 100.0
     assert f"curtailed on {n} of {n} steps by a full pack" in line
-    assert f": {lost_wh:.1f} Wh went to the friction brakes" in line
+    assert f": {lost_wh:.4g} Wh went to the friction brakes" in line
 
 
 def test_the_torque_warning_names_a_slope_set_by_events(tmp_path):

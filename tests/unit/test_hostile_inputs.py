@@ -176,6 +176,18 @@ def test_a_map_beyond_any_motor_is_refused(tmp_path: Path, row, column, value) -
         assert "at most 1,000,000" in msg
 
 
+def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
+    """Windows Notepad saves UTF-8 with a BOM: it was 'TOML syntax error: Invalid
+    statement' on line 1 (cycle and map CSVs took it). A bad byte after it is still
+    located in the file's own offsets."""
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf# a comment\n[scenario]\nname = 'b'\n")
+    assert read_toml(p) == {"scenario": {"name": "b"}}
+    p.write_bytes(b"\xef\xbb\xbfx = 1\n\xff\n")
+    with pytest.raises(ScenarioError, match=r"byte 0xff at byte offset 9\)"):
+        read_toml(p)
+
+
 def test_a_symbolic_link_loop_is_an_input_error(tmp_path: Path) -> None:
     (tmp_path / "a").symlink_to("b")
     (tmp_path / "b").symlink_to("a")
