@@ -963,9 +963,10 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
 
 def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:
     """Each study's ``summary()`` rendered generically (no shape agreed beyond a dict)."""
+    from evsim.runs.results import study_summaries  # the files it names are those written
+
     out = []
-    for i, st in enumerate(sr.studies):
-        summary = st.summary()
+    for i, (st, summary) in enumerate(zip(sr.studies, study_summaries(sr), strict=True)):
         if not isinstance(summary, dict):
             raise TypeError(
                 f"study {i}: summary() returned {type(summary).__name__}, expected a dict"

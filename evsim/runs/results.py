@@ -594,6 +594,23 @@ def pct_change(value: float | None, ref: float | None) -> float | None:
     return out if math.isfinite(out) else None
 
 
+def study_summaries(sr: ScenarioResult) -> list[dict[str, Any]]:
+    """Each study's ``summary()``, naming only the files the scenario writes.
+
+    The studies' files are written with the runs' Parquet series: without
+    ``parquet`` in ``outputs.artefacts`` none exists, and none is named (a probe
+    found results.json and the report naming ``studies/g.parquet``, absent).
+    """
+    out = [s.summary() for s in sr.studies]
+    if "parquet" not in sr.scenario.artefacts:
+        for d in out:
+            if isinstance(d, dict):
+                d["files"] = []
+                if "vehicle_file" in d:
+                    d["vehicle_file"] = None
+    return out
+
+
 def results_document(sr: ScenarioResult) -> dict[str, Any]:
     """The ``results.json`` content: deterministic (no wall-clock times or temp paths)."""
     sc = sr.scenario
@@ -629,14 +646,7 @@ def results_document(sr: ScenarioResult) -> dict[str, Any]:
     if sr.claims is not None:
         doc["claims"] = sr.claims
     if sr.studies:
-        doc["studies"] = [s.summary() for s in sr.studies]
-        if "parquet" not in sr.scenario.artefacts:
-            # the studies' files are written with the runs' Parquet series: without those
-            # none exists, and none is named
-            for d in doc["studies"]:
-                d["files"] = []
-                if "vehicle_file" in d:
-                    d["vehicle_file"] = None
+        doc["studies"] = study_summaries(sr)
     if sr.warnings:
         doc["warnings"] = list(sr.warnings)
     return jsonable(doc)

@@ -383,3 +383,8 @@ def test_results_json_names_no_study_file_it_does_not_write(oat):
     ]
     without = replace(sr, scenario=replace(sr.scenario, artefacts=("results", "html")))
     assert results_document(without)["studies"][0]["files"] == []
+    # nor does the report (a probe: its study section listed studies/g.parquet, absent)
+    from evsim.output.report import _studies
+
+    assert "oat.parquet" in repr(_studies(sr)[0]["blocks"])
+    assert "parquet" not in repr(_studies(without)[0]["blocks"])
