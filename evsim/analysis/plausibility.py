@@ -203,24 +203,51 @@ MAP_BEST_EFFICIENCY_LOW = 0.5
 
 
 def map_efficiency(veh: Vehicle) -> list[str]:
-    """One line when no point of ``veh``'s motor map reaches :data:`MAP_BEST_EFFICIENCY_LOW`.
+    """One line when no point of ``veh``'s motor map reaches :data:`MAP_BEST_EFFICIENCY_LOW`,
+    and one for a 0 rpm row (0 N m column) of zeros beside a coarse first step.
 
     A map whose efficiencies were divided by 100 once too often (0.0092 for 92 %), or
     written as losses, is read as given; every step then draws some ten times the
-    energy, and the range comes out a tenth.
+    energy, and the range comes out a tenth. A measured map often holds 0 at 0 rpm
+    (no mechanical power there); with its next speed at 2000 rpm of 10,000 every step
+    below 2000 rpm is interpolated towards 0 (a probe: +72 % energy in a city cycle).
     """
     mo = veh.motor
     m = mo.efficiency_map
     if m is None or mo.constant_efficiency is not None:
         return []
+    name = mo.map_file or "the efficiency map"
+    out = []
     best = float(np.max(m.efficiency))
-    if best >= MAP_BEST_EFFICIENCY_LOW:
-        return []
-    return [
-        f"motor.map ({mo.map_file or 'the efficiency map'}) reaches an efficiency of "
-        f"{best:.3g} at best, where motor-inverter drives reach 0.85-0.97: efficiencies "
-        "divided by 100 twice, or losses instead of efficiencies? The run goes on with it."
-    ]
+    if best < MAP_BEST_EFFICIENCY_LOW:
+        out.append(
+            f"motor.map ({name}) reaches an efficiency of {best:.3g} at best, where "
+            "motor-inverter drives reach 0.85-0.97: efficiencies divided by 100 twice, or "
+            "losses instead of efficiencies? The run goes on with it."
+        )
+    speeds, torques = np.asarray(m.speed_rpm), np.asarray(m.torque_nm)
+    eta = np.asarray(m.efficiency)
+    for axis, values, limit, unit, key, edge in (
+        ("speed", speeds, mo.speed_max_rpm, "rpm", "speed_max_rpm", eta[0, torques > 0]),
+        ("torque", torques, mo.torque_max_nm, "N m", "torque_max_nm", eta[speeds > 0, 0]),
+    ):
+        if not (values.size > 1 and values[0] == 0.0 and edge.size and np.all(edge < 1e-3)):
+            continue
+        if values[1] <= MAP_ZERO_EDGE_SHARE * limit:
+            continue
+        out.append(
+            f"motor.map ({name}) reads 0 at 0 {unit} and its next {axis} is {values[1]:g} "
+            f"{unit} ({values[1] / limit:.0%} of {key}): the efficiency below it is "
+            "interpolated towards 0, so every step there is priced with large losses; a "
+            f"finer grid near 0 {unit}, or the next {axis}'s efficiency repeated at 0, "
+            "avoids it. The run goes on with it."
+        )
+    return out
+
+
+#: A map's first speed (torque) step may span this share of the motor's range when its
+#: 0 rpm row (0 N m column) reads 0: the bundled maps' steps are 1-1.5 %.
+MAP_ZERO_EDGE_SHARE = 0.05
 
 
 #: A motor map may end this far short of the motor's limits before it is named (rounding

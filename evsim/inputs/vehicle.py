@@ -975,7 +975,8 @@ def _check_map_efficiency(motor: Motor, emap: EfficiencyMap, map_file: str) -> N
     makes it infinite, so such a map cannot describe a motor that turns; below
     :data:`MIN_EFFICIENCY` the losses overflow or are not those of a machine. The map
     is interpolated as the kernel does (:meth:`EfficiencyMap.lookup`) on a 40 x 40
-    grid over the envelope; where eta < MIN_EFFICIENCY, the message names the nearest
+    grid over the envelope and at its own grid points inside it; where eta <
+    MIN_EFFICIENCY, the message names the nearest
     grid row whose efficiency is that low. At zero speed or zero torque no power flows and any eta
     is allowed (maps often hold 0 there); the recuperation map may hold 0 (nothing
     recovered is a possible answer).
@@ -992,6 +993,12 @@ def _check_map_on_envelope(motor: Motor, emap: EfficiencyMap, map_file: str) -> 
     k = np.arange(1, 41) / 40.0
     n = np.repeat(k * motor.speed_max_rpm, k.size)
     t = np.tile(k, k.size) * motor.max_torque_nm(n)
+    # and the map's own grid points inside the envelope: an isolated 0 between the samples
+    # passed (a probe's 0 at 4000 rpm, 160 N m raised a city run's energy by 72 %)
+    gn = np.repeat(np.asarray(emap.speed_rpm, dtype=float), np.size(emap.torque_nm))
+    gt = np.tile(np.asarray(emap.torque_nm, dtype=float), np.size(emap.speed_rpm))
+    inside = (gn <= motor.speed_max_rpm) & (gt <= motor.max_torque_nm(gn))
+    n, t = np.concatenate((n, gn[inside])), np.concatenate((t, gt[inside]))
     flows = (n > 0) & (t > 0)
     if not flows.any():
         return

@@ -963,7 +963,8 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
 
 def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:
     """Each study's ``summary()`` rendered generically (no shape agreed beyond a dict)."""
-    from evsim.runs.results import study_summaries  # the files it names are those written
+    # lazy: a module of the results layer report.py otherwise names for its types only
+    from evsim.runs.results import study_summaries
 
     out = []
     for i, (st, summary) in enumerate(zip(sr.studies, study_summaries(sr), strict=True)):

@@ -17,9 +17,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+from evsim.errors import ScenarioError
 from evsim.inputs.vehicle import MIN_EFFICIENCY, load_vehicle
 from evsim.model.components import Regen, Vehicle
 from evsim.physics.motor import EFFICIENCY_FLOOR, electrical_power_w
@@ -193,6 +195,44 @@ def test_inside_the_map_the_zero_row_is_interpolated_as_before(tmp_path: Path) -
     assert 0.0 < t < 30.0
     assert not k["outside_map"][0]
     assert abs(k["motor_efficiency"][0] - (0.7 + 0.1 * t / 30.0)) <= 1e-12
+
+
+def test_a_zero_at_a_grid_point_inside_the_envelope_is_refused(tmp_path: Path) -> None:
+    """docs/model.md: a map reading below 0.1 % anywhere inside the torque envelope is
+    refused. A 0 at one grid point (3500 rpm, 30 N m) fell between the check's 40 x 40
+    samples and passed (a probe: +72 % energy on a city cycle); the grid's own points
+    inside the envelope are checked too, and the row is named."""
+    holed = ZERO_ROW_MAP.replace("3500,30,0.80", "3500,30,0")
+    (tmp_path / "zero_row.csv").write_text(holed, encoding="utf-8")
+    text = (CORPUS / "vehicles" / "ok_map.toml").read_text(encoding="utf-8")
+    (tmp_path / "v.toml").write_text(
+        text.replace('map = "../maps/ok.csv"', 'map = "zero_row.csv"'), encoding="utf-8"
+    )
+    with pytest.raises(ScenarioError) as err:
+        load_vehicle(tmp_path / "v.toml")
+    msg = str(err.value)
+    assert "zero_row.csv: row 6, column efficiency: efficiency 0 at speed_rpm = 3500" in msg
+    assert "torque_nm = 30: inside the motor's envelope" in msg
+
+
+def test_a_zero_row_at_0_rpm_beside_a_coarse_step_is_a_warning(tmp_path: Path) -> None:
+    """0 at 0 rpm is no power and allowed; but with the next speed at half the motor's
+    range every step below it is interpolated towards 0: a warning names it. The bundled
+    maps (steps of 1-1.5 %) give none."""
+    from evsim.analysis.plausibility import implausible_values
+
+    coarse = ZERO_ROW_MAP.replace("0,0,0.70\n0,30,0.80\n", "0,0,0\n0,30,0\n")
+    (tmp_path / "zero_row.csv").write_text(coarse, encoding="utf-8")
+    text = (CORPUS / "vehicles" / "ok_map.toml").read_text(encoding="utf-8")
+    (tmp_path / "v.toml").write_text(
+        text.replace('map = "../maps/ok.csv"', 'map = "zero_row.csv"'), encoding="utf-8"
+    )
+    veh = load_vehicle(tmp_path / "v.toml")
+    (line,) = [w for w in implausible_values(veh) if "reads 0 at 0 rpm" in w]
+    share = 3500.0 / veh.motor.speed_max_rpm
+    assert f"its next speed is 3500 rpm ({share:.0%} of speed_max_rpm)" in line
+    for name in ("e2o", "bmw_i3_60ah"):
+        assert not [w for w in implausible_values(load_vehicle(name)) if "reads 0 at 0" in w]
 
 
 def test_an_efficiency_of_zero_is_never_priced_as_a_lossless_drive() -> None:
