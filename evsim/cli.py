@@ -401,6 +401,13 @@ def _validate_csv(path: Path) -> int:
             raw = f.read(4096).removeprefix(b"\xef\xbb\xbf")  # a byte-order mark is accepted
             lines = [ln.decode("utf-8", "replace").strip() for ln in raw.splitlines()]
         head = next((ln for ln in lines if ln and not ln.startswith("#")), "")
+    if path.is_file() and not head:  # nothing tells a cycle from a map: name both formats
+        raise InputError(
+            "no header row (the file is empty, or only comments and blank lines)",
+            file=path,
+            expected="a drive cycle's header (time_s and speed_kmh or speed_mps, see "
+            f"cycles/README.md) or a motor map's ({','.join(HEADER)})",
+        )
     cols = [c.strip().lower() for c in head.split(",")]
     # a map's words in a header without a cycle's time_s (a map with its columns in another
     # order, in rad/s, in per cent, with losses, ...): read as a map, whose error names the

@@ -12,6 +12,7 @@ serves both directions (Bhatt 2016's choice).
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import io
 import math
@@ -247,16 +248,43 @@ def _checked_rows(p: Path, text: str) -> list[tuple[int, float, float, float]]:
         s = line.strip()
         if not s or s.startswith("#"):
             continue
-        cells = [c.strip() for c in s.split(",")]
+        try:  # CSV quoting, as the cycle reader takes it ("speed_rpm","torque_nm",...)
+            cells = [c.strip() for c in next(csv.reader([s], strict=True))]
+        except csv.Error as e:
+            raise MapError(
+                f"malformed CSV ({e})",
+                file=p,
+                key=f"row {lineno}",
+                expected="comma-separated fields",
+            ) from None
         if not header_seen:
             if tuple(cells) != HEADER:
                 # quote a header that looks like one; a file that is not a CSV is not echoed
+                parts = [c.strip().strip('"') for c in re.split(r"[;\t]", s)]
+                other = ";" if ";" in s else "\t" if "\t" in s else ""
+                if other and tuple(parts) == HEADER:  # a spreadsheet's export in its locale
+                    raise MapError(
+                        f"columns separated by {'semicolons' if other == ';' else 'tabs'}",
+                        file=p,
+                        key=f"row {lineno}",
+                        value=s,
+                        expected=f"{','.join(HEADER)}, the columns separated by commas",
+                    )
+                # a map's own words with units, capitals or per cent ("Speed [rpm]"): safe to
+                # quote, and what the names must be is said
+                words = [re.sub(r"[^a-z]", "", c.lower())[:5] for c in cells]
+                ours = words[:3] == ["speed", "torqu", "effic"]
                 raise MapError(
-                    "wrong header" if quotable(cells) else "not a motor map CSV header",
+                    "wrong header" if quotable(cells) or ours else "not a motor map CSV header",
                     file=p,
                     key=f"row {lineno}",
-                    value=s if quotable(cells) else None,
-                    expected=",".join(HEADER),
+                    value=s if quotable(cells) or ours else None,
+                    expected=",".join(HEADER)
+                    + (
+                        " (these names exactly: the unit is in the name, efficiency a fraction 0-1)"
+                        if ours
+                        else ""
+                    ),
                 )
             header_seen = True
             continue

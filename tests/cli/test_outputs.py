@@ -84,6 +84,31 @@ def test_validate_reads_cycle_and_map_csv_files(tmp_path: Path) -> None:
     assert r.returncode == 2
     assert "wrong header; got 'torque_nm,speed_rpm,efficiency'" in r.stderr
     assert "expected speed_rpm,torque_nm,efficiency" in r.stderr
+    # an empty CSV is neither: both formats are named (a probe: a map's folder, a cycle's
+    # message); a spreadsheet's semicolons, quotes and 'Speed [rpm]' headers in a map
+    empty = tmp_path / "empty.csv"
+    empty.write_text("# nothing yet\n\n")
+    r = _evsim("validate", str(empty), cwd=tmp_path)
+    assert r.returncode == 2
+    assert "no header row" in r.stderr
+    assert "a drive cycle's header" in r.stderr
+    assert "or a motor map's (speed_rpm,torque_nm,efficiency)" in r.stderr
+    grid = "0,0,0.5\n0,10,0.5\n10,0,0.5\n10,10,0.5\n"
+    for header, fragment in (
+        ("speed_rpm;torque_nm;efficiency", "row 1: columns separated by semicolons"),
+        ("Speed [rpm],Torque [Nm],Efficiency [%]", "wrong header; got 'Speed [rpm],Torque"),
+    ):
+        bad_map = tmp_path / "m.csv"
+        bad_map.write_text(header + "\n" + grid)
+        r = _evsim("validate", str(bad_map), cwd=tmp_path)
+        assert r.returncode == 2
+        assert fragment in r.stderr, r.stderr
+        assert r.stderr.count("\n") == 1
+    quoted = tmp_path / "q.csv"
+    quoted.write_text('"speed_rpm","torque_nm","efficiency"\n' + grid.replace("0.5", '"0.5"'))
+    r = _evsim("validate", str(quoted), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "valid motor map, 2 speeds x 2 torques" in r.stdout
     log = tmp_path / "log.csv"
     log.write_text("time_s,speed_kmh,motor_torque_nm\n0,0,0\n1,3.6,10\n")
     r = _evsim("validate", str(log), cwd=tmp_path)
