@@ -902,11 +902,51 @@ def _repro(sr: ScenarioResult) -> dict[str, Any]:
 # --------------------------------------------------------------------------- studies
 
 
+#: A summary key's unit suffix, as a study's tables head it (longest first).
+_KEY_UNITS = (
+    ("_wh_per_km_per_unit", "Wh/km per unit"),
+    ("_km_per_unit", "km per unit"),
+    ("_wh_per_km", "Wh/km"),
+    ("_km", "km"),
+    ("_pct", "%"),
+    ("_kg", "kg"),
+    ("_s", "s"),
+)
+
+
+def _heading(key: str) -> str:
+    """A summary key as a heading: words, its unit in brackets (``range_at_low_km`` is
+    "range at low [km]"); an elasticity is a ratio: "elasticity of range 80"."""
+    if key == "elasticity_step_pct":  # the step of the elasticities, not one of them
+        return "elasticity step [%]"
+    if key.startswith("elasticity_"):
+        rest = key.removeprefix("elasticity_")
+        for suffix, _ in _KEY_UNITS:
+            rest = rest.removesuffix(suffix)
+        return "elasticity of " + rest.replace("_", " ")
+    for suffix, unit in _KEY_UNITS:
+        if key.endswith(suffix) and len(key) > len(suffix):
+            return f"{key.removesuffix(suffix).replace('_', ' ')} [{unit}]"
+    return key.replace("_", " ")
+
+
 def _generic_value(v: Any) -> str:
     if isinstance(v, float):
         return fmt(v, ".6g") if math.isfinite(v) else fmt(v)
     if isinstance(v, list | tuple) and all(not isinstance(x, dict | list | tuple) for x in v):
         return ", ".join(_generic_value(x) for x in v)
+    if (
+        isinstance(v, dict)
+        and {"start", "stop"} <= set(v)
+        and set(v) <= {"start", "stop", "num", "step"}
+    ):
+        # a parameter's range
+        span = f"{_generic_value(v['start'])} to {_generic_value(v['stop'])}"
+        if v.get("num") is not None:
+            return f"{span}, {v['num']} values"
+        return f"{span} by {_generic_value(v.get('step'))}"
+    if isinstance(v, dict) and all(not isinstance(x, dict | list | tuple) for x in v.values()):
+        return "; ".join(f"{k} = {_generic_value(x)}" for k, x in v.items())
     if isinstance(v, dict | list | tuple):
         import json
 
@@ -914,11 +954,23 @@ def _generic_value(v: Any) -> str:
     return fmt(v)
 
 
+def _empty(v: Any) -> bool:
+    """A summary value with nothing to show: None, or an empty list or table."""
+    return v is None or (isinstance(v, dict | list | tuple) and not v)
+
+
 def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
-    """A summary value as a block: ``kv`` (key/value table), ``table`` (list of dicts), ``text``."""
+    """A summary value as a block: ``kv`` (key/value table), ``table`` (list of dicts), ``text``.
+
+    Keys become headings with their units (:func:`_heading`); values that hold
+    nothing (a grid study's samples and seed, an empty list of notes) are left out.
+    """
+    title = _heading(key) if depth else key  # the top block is the study's own name
     if isinstance(value, dict) and depth < 2:
-        scal = {k: v for k, v in value.items() if not isinstance(v, dict | list)}
-        rest = {k: v for k, v in value.items() if isinstance(v, dict | list)}
+        scal = {
+            k: v for k, v in value.items() if not isinstance(v, dict | list) and v not in (None, "")
+        }
+        rest = {k: v for k, v in value.items() if isinstance(v, dict | list) and not _empty(v)}
         inner_dicts = value and all(isinstance(v, dict) for v in value.values())
         if inner_dicts and all(
             not isinstance(x, dict | list) for v in value.values() for x in v.values()
@@ -929,8 +981,8 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
             rows = [[str(k), *[_generic_value(v.get(c)) for c in cols]] for k, v in value.items()]
             return {
                 "kind": "table",
-                "title": key,
-                "columns": ["", *cols],
+                "title": title,
+                "columns": ["", *map(_heading, cols)],
                 "rows": rows[:MAX_STUDY_ROWS],
                 "more": max(0, len(rows) - MAX_STUDY_ROWS),
             }
@@ -940,12 +992,14 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
                 {
                     "kind": "kv",
                     "title": "",
-                    "rows": [{"key": k, "value": _generic_value(v)} for k, v in scal.items()],
+                    "rows": [
+                        {"key": _heading(k), "value": _generic_value(v)} for k, v in scal.items()
+                    ],
                 }
             )
         for k, v in rest.items():
             blocks.append(_study_block(k, v, depth + 1))
-        return {"kind": "group", "title": key, "blocks": blocks}
+        return {"kind": "group", "title": title, "blocks": blocks}
     if isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
         cols = []
         for x in value:
@@ -953,12 +1007,16 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
         rows = [[_generic_value(x.get(c)) for c in cols] for x in value]
         return {
             "kind": "table",
-            "title": key,
-            "columns": cols,
+            "title": title,
+            "columns": [_heading(c) for c in cols],
             "rows": rows[:MAX_STUDY_ROWS],
             "more": max(0, len(rows) - MAX_STUDY_ROWS),
         }
-    return {"kind": "kv", "title": "", "rows": [{"key": key, "value": _generic_value(value)}]}
+    return {
+        "kind": "kv",
+        "title": "",
+        "rows": [{"key": _heading(key), "value": _generic_value(value)}],
+    }
 
 
 def _studies(sr: ScenarioResult) -> list[dict[str, Any]]:

@@ -419,6 +419,30 @@ def test_figures_take_hostile_names(hostile) -> None:  # type: ignore[no-untyped
     assert "$x^2$ and $5" in svg  # no mathtext: the dollars are text
 
 
+def test_a_studys_summary_reads_as_tables_with_units() -> None:
+    """A probe's grid study printed JSON ('{"start": 1400.0, ...}'), snake_case headers
+    without units, and 'samples -' and empty 'notes' headings; now a range is words,
+    keys are headings with their units, and what holds nothing is left out."""
+    from evsim.output.report import _generic_value, _heading, _study_block
+
+    assert _heading("sensitivity_range_90_km_per_unit") == "sensitivity range 90 [km per unit]"
+    assert _heading("range_at_low_km") == "range at low [km]"
+    assert _heading("elasticity_energy_wh_per_km") == "elasticity of energy"
+    assert _heading("elasticity_step_pct") == "elasticity step [%]"
+    assert _heading("base_value") == "base value"
+    assert _generic_value({"start": 1400.0, "stop": 2400.0, "num": 50, "step": None}) == (
+        "1400 to 2400, 50 values"
+    )
+    assert _generic_value({"start": 7.5, "stop": 10.5, "num": None, "step": 0.5}) == (
+        "7.5 to 10.5 by 0.5"
+    )
+    assert _generic_value({"vehicle.mass_kg": -0.5, "x": 2}) == "vehicle.mass_kg = -0.5; x = 2"
+    top = _study_block("g", {"samples": None, "seed": None, "variants": 2000, "notes": []})
+    assert top["blocks"] == [
+        {"kind": "kv", "title": "", "rows": [{"key": "variants", "value": "2000"}]}
+    ]
+
+
 def test_a_long_table_parameter_is_summarised_not_printed() -> None:
     """A 1000 x 20 resistance table was one cell of 139,000 characters (19 s of PDF layout):
     past 24 values a list is its shape and range; shorter ones are printed whole."""
