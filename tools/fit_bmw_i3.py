@@ -93,6 +93,8 @@ def _cases(sc: Scenario, hvac: str) -> tuple[list[Case], dict[str, dict[str, Any
             "measured_wh": s["measured"]["energy_wh"],
             "distance_km": s["measured"]["distance_km"],
             "soc_end_measured": s["measured"]["soc_end"],
+            # where the log's SOC ends before the trip (TripB34: at 293 s of 733 s)
+            "soc_end_time_s": s["measured"].get("soc_end_time_s"),
             "season": "winter" if trip.startswith("B") else "summer",
             "hvac_note": s["simulated"]["hvac_note"],
         }
@@ -149,11 +151,18 @@ def _with_base_load(cases: list[Case], power_w: float, cold_w_per_k: float) -> l
     return out
 
 
-def _predict(case: Case, values: dict[str, float]) -> tuple[float, float]:
-    """(pack energy [Wh], end SOC) of a case with the fitted values."""
+def _predict(
+    case: Case, values: dict[str, float], soc_time_s: float | None = None
+) -> tuple[float, float]:
+    """(pack energy [Wh], SOC at ``soc_time_s``, the log's last SOC sample, or at the end)
+    of a case with the fitted values."""
     veh = with_values(case.vehicle, values)
     r = simulate(veh, case.trace, replace(case.settings, keep_series=False))
-    return r.terminal_energy_j / 3600.0, r.final_soc
+    soc = r.final_soc
+    if soc_time_s is not None and soc_time_s < r.duration_s:
+        until = replace(case.settings, keep_series=False, max_time_s=soc_time_s)
+        soc = simulate(veh, case.trace, until).final_soc
+    return r.terminal_energy_j / 3600.0, soc
 
 
 def _stats(errs: dict[str, float], info: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -209,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             fold_m = {c.key: c for c in _with_base_load(cases_model, power_w, cold_w_per_k)}
             vals = _fit(fold, info, [x for x in keys if x != k])
             case = next(c for c in fold if c.key == k)
-            wh, soc = _predict(case, vals)
+            wh, soc = _predict(case, vals, info[k]["soc_end_time_s"])
             wh_m, _ = _predict(fold_m[k], vals)
             # as a scenario that does not flag rain predicts it (the factor acts on nothing)
             wh_dry, _ = _predict(case, {**vals, "tyres.rolling_wet_factor": 1.0})

@@ -437,6 +437,17 @@ class MeasuredLog:
         i = int(ok[0])
         return float(self.time_s[i]), float(values[i])
 
+    def last_valid(self, column: str) -> tuple[float, float] | None:
+        """``(time_s, value)`` of the column's last non-empty sample, or None."""
+        values = self.columns.get(column)
+        if values is None:
+            return None
+        ok = np.flatnonzero(np.isfinite(values))
+        if not ok.size:
+            return None
+        i = int(ok[-1])
+        return float(self.time_s[i]), float(values[i])
+
     def at(self, column: str, time_s: np.ndarray | float) -> np.ndarray:
         """The column at ``time_s`` [s]: linear between valid samples, held beyond the ends.
 
@@ -462,6 +473,9 @@ def measured_totals(log: MeasuredLog, end_s: float | None = None) -> dict[str, f
     * ``charge_ah``: ``int I dt`` [Ah], trapezoid;
     * ``soc_start``, ``soc_end``: the first valid ``soc_pct`` sample and the
       value at ``end_s`` (the last valid one for the whole log), as fractions;
+      where the column's valid samples end before ``end_s``, at its last one,
+      whose time is ``soc_end_time_s`` (TripB34's SOC ends at 293 s of 733 s:
+      a comparison at 733 s set a SOC of 293 s against one of 733 s);
     * ``distance_km``: ``int v dt`` of the logged speed [km], trapezoid.
 
     Empty cells are bridged linearly from their valid neighbours (their count
@@ -492,11 +506,12 @@ def measured_totals(log: MeasuredLog, end_s: float | None = None) -> dict[str, f
     if p_mean is not None:
         held = np.clip(np.diff(np.minimum(t, end)), 0.0, None)
         mean_power_j = float(np.sum(p_mean[:-1] * held))
-    soc_start = soc_end = None
-    first = log.first_valid("soc_pct")
-    if first is not None:
+    soc_start = soc_end = soc_end_t = None
+    first, last = log.first_valid("soc_pct"), log.last_valid("soc_pct")
+    if first is not None and last is not None:
         soc_start = first[1] / 100.0
-        soc_end = float(log.at("soc_pct", end)) / 100.0
+        soc_end_t = min(end, last[0])
+        soc_end = float(log.at("soc_pct", soc_end_t)) / 100.0
     distance = integral(log.speed_mps)
     return {
         "energy_wh": None if energy is None else energy / 3600.0,
@@ -504,6 +519,7 @@ def measured_totals(log: MeasuredLog, end_s: float | None = None) -> dict[str, f
         "charge_ah": None if charge is None else charge / 3600.0,
         "soc_start": soc_start,
         "soc_end": soc_end,
+        "soc_end_time_s": soc_end_t,
         "distance_km": None if distance is None else distance / 1000.0,
         "duration_s": end,
     }

@@ -245,6 +245,7 @@ class RunOutcome:
         out += gap_warnings(self.cycle, r.duration_s)
         out += grade_warnings(self.cycle)
         out += self._late_soc()
+        out += self._short_soc()
         out += self._resampling()
         out += self._events_missed()
         missed = self._stops_missed()
@@ -305,6 +306,33 @@ class RunOutcome:
             f"recuperation curtailed on {n} of {r.n_steps} steps by a full pack (SOC at its "
             f"upper limit, battery.soc_max = {self.vehicle.battery.soc_max:g}){lost}; a lower "
             "initial_soc leaves the pack room for it"
+        ]
+
+    def _soc_at(self, time_s: float | None) -> float | None:
+        """The simulated SOC at ``time_s`` (None: at the end); None where it is not kept."""
+        r = self.result
+        if time_s is None or time_s >= r.duration_s:
+            return r.final_soc
+        s = r.series
+        if s is None or "soc" not in s or not len(s["soc"]):
+            return None  # record = false: only the end's SOC is known
+        t = np.concatenate(([0.0], s["time_s"]))
+        y = np.concatenate(([self.vehicle.battery.initial_soc], s["soc"]))
+        return float(np.interp(time_s, t, y))
+
+    def _short_soc(self) -> list[str]:
+        """One line when a trip's logged SOC ends before the run: the end SOC is compared there."""
+        log = self.cycle.measured
+        if log is None:
+            return []
+        last = log.last_valid("soc_pct")
+        end = min(self.result.duration_s, log.duration_s)
+        if last is None or last[0] >= end:
+            return []
+        return [
+            f"the log's last soc_pct sample is at t = {last[0]:g} s, {end - last[0]:g} s before "
+            f"the end ({end:g} s): the end SOC is compared with the simulated SOC at "
+            f"{last[0]:g} s"
         ]
 
     def _late_soc(self) -> list[str]:
@@ -427,7 +455,8 @@ class RunOutcome:
             "charge_ah": r.charge_c / 3600.0,
             "soc_start": self.vehicle.battery.initial_soc,
             "soc_start_from": self.initial_soc_from,
-            "soc_end": r.final_soc,
+            # at the log's last SOC sample, where the log's SOC ends before the run
+            "soc_end": self._soc_at(meas.get("soc_end_time_s")),
             "distance_km": r.distance_m / 1000.0,
             "duration_s": r.duration_s,
             "hvac": self.hvac,

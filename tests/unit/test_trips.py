@@ -227,6 +227,35 @@ def test_bundled_trip_totals_against_the_overview(trip: str) -> None:
     assert totals["distance_km"] == pytest.approx(float(row["distance_km"]), rel=0.0015)
 
 
+def test_trip_b34s_end_soc_is_compared_where_its_log_ends(tmp_path: Path) -> None:
+    """TripB34's soc_pct ends at 293 s of 733 s (440 empty samples): its end SOC was the
+    simulated one at 733 s against the log's at 293 s, a -4.6 % deviation presented as
+    the model's (a probe). Both are now at 293 s, and a warning says so."""
+    from evsim.inputs.scenario import load_scenario
+    from evsim.pipeline import run_scenario
+
+    p = tmp_path / "b34.toml"
+    p.write_text(
+        '[scenario]\nname = "b34"\n[vehicle]\npreset = "bmw_i3_60ah"\n'
+        '[[runs]]\nid = "b34"\ncycle = "tum_i3/TripB34"\nrepeat = false\n'
+    )
+    (o,) = run_scenario(load_scenario(p)).runs
+    doc = o.summary()
+    meas, sim = doc["measured"], doc["simulated"]
+    assert meas["soc_end_time_s"] == 293.0
+    s = o.result.series
+    t = np.concatenate(([0.0], s["time_s"]))
+    y = np.concatenate(([o.vehicle.battery.initial_soc], s["soc"]))
+    assert sim["soc_end"] == pytest.approx(float(np.interp(293.0, t, y)), abs=1e-15)
+    assert sim["soc_end"] != o.result.final_soc
+    assert abs(sim["soc_end"] - meas["soc_end"]) < 0.005  # within half a SOC point there
+    assert doc["deviation_pct"]["soc_end"] == pytest.approx(
+        100.0 * (sim["soc_end"] / meas["soc_end"] - 1.0), rel=1e-12
+    )
+    (line,) = [w for w in o.warnings() if "last soc_pct sample" in w]
+    assert "t = 293 s, 440 s before the end (733 s)" in line
+
+
 def test_trip_b02_step_is_removed() -> None:
     # TripB02 jumps 27.55 m within 5 m of driving at t = 199 s (a GPS level step)
     cyc = load_bundled("tum_i3/TripB02")
