@@ -246,6 +246,7 @@ class RunOutcome:
         out += grade_warnings(self.cycle)
         out += self._late_soc()
         out += self._short_soc()
+        out += self._start_below()
         out += self._resampling()
         out += self._events_missed()
         missed = self._stops_missed()
@@ -319,6 +320,20 @@ class RunOutcome:
         t = np.concatenate(([0.0], s["time_s"]))
         y = np.concatenate(([self.vehicle.battery.initial_soc], s["soc"]))
         return float(np.interp(time_s, t, y))
+
+    def _start_below(self) -> list[str]:
+        """One line when the run starts at or below SOC thresholds: their range is 0 km."""
+        soc0 = self.vehicle.battery.initial_soc
+        below = [t for t in self.result.thresholds if t.soc >= soc0]
+        if not below:
+            return []
+        names = ", ".join(f"SOC {t.soc:g} (range {t.label} %)" for t in below)
+        return [
+            f"the run starts at SOC {soc0:g}, at or below {names}: "
+            f"{'it is' if len(below) == 1 else 'they are'} reached at the start, a range of "
+            "0 km that says nothing of the car (initial_soc, or the log's first soc_pct sample, "
+            "sets where it starts)"
+        ]
 
     def _short_soc(self) -> list[str]:
         """One line when a trip's logged SOC ends before the run: the end SOC is compared there."""

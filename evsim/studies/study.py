@@ -177,6 +177,79 @@ def _execution(st: dict[str, Any]) -> tuple[int | None, str | None, int]:
     return workers, scheduler, int(st.get("chunk_cells") or CHUNK_CELLS)
 
 
+#: The limit flags a variant may reach, with what a variant that reaches them reports.
+_LIMIT_NOTES = (
+    (
+        "over_torque_steps",
+        "demand more torque than the motor has",
+        "under 'ignore' they are priced anyway: their results are those of a car that cannot "
+        "drive the input",
+    ),
+    (
+        "over_battery_steps",
+        "demand more power than the battery can deliver",
+        "their energy is cut at the pack's limit, so their energy and range are not those of "
+        "the drive",
+    ),
+    (
+        "outside_map_steps",
+        "run outside the motor map",
+        "their motor losses are the map's edge values",
+    ),
+)
+
+
+def _limit_notes(rid: str, df: pl.DataFrame) -> list[str]:
+    """A note per limit some of a run's variants reach (their flags are in the study table).
+
+    A plain run says so in its warnings; a variant of a study said nothing, and a car with
+    175 kW of auxiliary load fed the study's statistics with a range of 0.95 km (a probe).
+    The variants stay in the statistics, flagged: the note says how many, and the study
+    table's columns which.
+    """
+    from evsim.runs.results import BATTERY_WARNING_SHARE  # lazy: the results layer, once
+
+    out = []
+    steps = df["steps"].cast(pl.Float64)
+    is_base = df["role"] == "base"
+    for col, what, meaning in _LIMIT_NOTES:
+        if col not in df.columns:
+            continue
+        # as a run's warnings count them: any step over the torque, 1 % of them for the rest
+        share = 0.0 if col == "over_torque_steps" else BATTERY_WARNING_SHARE
+        hit = (df[col] > 0) & (df[col].cast(pl.Float64) >= share * steps)
+        n = int(hit.sum())
+        if not n:
+            continue
+        base = "the base run among them" if bool((hit & is_base).any()) else "not the base run"
+        out.append(
+            f"run {rid}: {n} of {df.height} variants ({base}) have steps that {what} ({col} "
+            f"in the study table): {meaning}"
+        )
+    return out
+
+
+def _idle_notes(rid: str, df: pl.DataFrame, params: list[dict[str, Any]]) -> list[str]:
+    """A note per parameter whose tornado variants give the same results as each other.
+
+    Some parameters do not enter every run's physics (a temperature without a
+    temperature-dependent pack, the 0-60 time, which is checked, not simulated): their
+    elasticities and swings were 0 without a word (a probe).
+    """
+    out = []
+    cols = [c for c in ("energy_terminal_wh", "distance_km", "final_soc") if c in df.columns]
+    for p in params:
+        rows = df.filter((pl.col("role") == "tornado") & (pl.col("varied") == p["path"]))
+        if rows.height < 2 or not cols:
+            continue
+        if all(rows[c].n_unique() == 1 for c in cols):
+            out.append(
+                f"run {rid}: {p['path']} changes none of its results (energy, distance, SOC): "
+                "the run's physics does not use it here"
+            )
+    return out
+
+
 def _fmt(x: Any, spec: str = ".2f") -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
@@ -275,7 +348,9 @@ class SweepStudy:
             seconds += stats["seconds"]
             df = rows.label_frame(df, self.name, rid)
             frames.append(df)
+            self.notes += _limit_notes(rid, df)
             self._derive(rid, df, base, params, steps_used)
+            self.notes += _idle_notes(rid, df, params)
             self._record(sc, o, df, n_main, main_cols, paths, log)
         self.table = pl.concat(frames, how="diagonal_relaxed")
         self.throughput = {

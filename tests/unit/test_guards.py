@@ -396,6 +396,22 @@ def test_a_map_far_below_any_drive_is_named():
             assert float(v.motor.efficiency_map.efficiency.max()) >= 0.85, name
 
 
+def test_a_run_that_starts_below_a_threshold_says_its_range_is_no_range(tmp_path):
+    """initial_soc 0.1 under thresholds 0.2 and 0: 'range 80 % = 0.00 km' was printed
+    without a word (a probe); the 0 threshold is still a range."""
+    f = _write(
+        tmp_path / "s.toml",
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n[stop]\nsoc = [0.2, 0.0]\n'
+        '[[runs]]\nid = "c"\ninitial_soc = 0.1\nconstant = { speed_kmh = 50, duration_s = 600 }\n',
+    )
+    (o,) = run_scenario(load_scenario(f)).runs
+    assert o.result.range_km["80"] == 0.0
+    assert o.result.range_km["100"] > 0.0
+    (line,) = [w for w in o.warnings() if "starts at SOC" in w]
+    assert line.startswith("the run starts at SOC 0.1, at or below SOC 0.2 (range 80 %): it is")
+    assert "range 100 %" not in line
+
+
 _RUN = '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n'
 
 

@@ -173,6 +173,31 @@ def test_draws_that_overflow_are_the_distributions_fault_not_the_values():
     assert ((x >= 900.0) & (x <= 1100.0)).all()
 
 
+def test_a_study_notes_its_variants_beyond_a_limit_and_its_idle_parameters(tmp_path: Path):
+    """Variants a plain run would warn about (175 kW of auxiliary load: every step beyond the
+    pack) fed the statistics in silence, and so did a parameter the run's physics never
+    reads (the 0-60 time is checked, not simulated): both are notes now (a probe)."""
+    p = tmp_path / "s.toml"
+    p.write_text(
+        '[scenario]\nname = "s"\n[vehicle]\npreset = "e2o"\n[stop]\nlaps = 1\n'
+        '[[runs]]\nid = "c"\nconstant = { speed_kmh = 40.0, duration_s = 60 }\n'
+        '[[studies]]\nname = "o"\nkind = "oat"\nruns = ["c"]\n'
+        '[[studies.parameters]]\npath = "vehicle.acceleration_0_60_s"\nvalues = [10.0, 12.0]\n'
+        '[[studies.parameters]]\npath = "loads.auxiliary_w"\nvalues = [300.0, 175000.0]\n'
+    )
+    st = run_scenario(load_scenario(p)).studies[0]
+    notes = st.summary()["notes"]
+    (batt,) = [n for n in notes if "over_battery_steps" in n]
+    n_hit = int((st.table["over_battery_steps"] > 0).sum())
+    assert n_hit >= 2  # the 175 kW value and its tornado variant
+    assert batt.startswith(f"run c: {n_hit} of {st.table.height} variants (not the base run)")
+    assert "more power than the battery can deliver" in batt
+    (idle,) = [n for n in notes if "changes none" in n]
+    assert idle.startswith("run c: vehicle.acceleration_0_60_s changes none of its results")
+    assert not [n for n in notes if "loads.auxiliary_w changes none" in n]
+    assert not [n for n in notes if "over_torque_steps" in n]  # 40 km/h on the level
+
+
 # --------------------------------------------------------------------------- oat, end to end
 
 
