@@ -104,6 +104,10 @@ GB = 1e9
 #: Engine steps a study may take in all (variants x steps of each base run): about 2 h of
 #: one core at the batch's 1.5 M variant-steps a second. ``EVSIM_STUDY_MAX_STEPS`` sets it.
 STUDY_MAX_STEPS = 1e10
+#: How many batch steps one step of a 'follow' variant counts for: the engine walks such a
+#: variant at some 0.17 M steps a second (it searches each step's reachable speed), a tenth
+#: of the batch's rate (a probe's 1000-variant follow grid: 1.1e7 steps, 67 s).
+FOLLOW_STEP_WEIGHT = 10.0
 #: The environment variable that sets :data:`STUDY_MAX_STEPS`.
 STUDY_STEPS_ENV = "EVSIM_STUDY_MAX_STEPS"
 
@@ -362,7 +366,8 @@ def check_study_work(
 
     Each variant costs what its base run costs (:class:`RunCost`), except where
     the batch solves the run from one lap (``ignore``, no events, a SOC stop or
-    none: :func:`evsim.sim.batch.needs_simulate`), where it costs one lap. The
+    none: :func:`evsim.sim.batch.needs_simulate`), where it costs one lap; a
+    ``follow`` variant's steps count :data:`FOLLOW_STEP_WEIGHT` times. The
     base, elasticity and tornado variants of a sweep are counted as in
     :func:`_parts`.
     """
@@ -381,8 +386,14 @@ def check_study_work(
             c = costs[rid]
             one_lap = needs_simulate(settings_of(rid)) is None
             per = float(c.steps_per_lap) if one_lap else c.steps
-            work += nv * per
-            parts.append(f"{rid}: {_num(per)} steps" + (" (one lap)" if one_lap else ""))
+            # a 'follow' variant's steps are the engine's searching ones, some 10x dearer
+            weight = FOLLOW_STEP_WEIGHT if settings_of(rid).trace_miss != "ignore" else 1.0
+            work += nv * per * weight
+            parts.append(
+                f"{rid}: {_num(per)} steps"
+                + (" (one lap)" if one_lap else "")
+                + (f" x {weight:g} (trace_miss = follow)" if weight != 1.0 else "")
+            )
         if work > limit:
             raise ScenarioError(
                 f"this study needs about {_num(work)} engine steps ({_num(nv)} variants x "

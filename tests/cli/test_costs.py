@@ -264,6 +264,26 @@ def test_a_run_is_projected_from_its_first_lap_after_its_events(tmp_path, events
     assert not (tmp_path / "out").exists()
 
 
+def test_a_follow_studys_steps_count_ten_times(tmp_path):
+    """A 1000-variant follow grid on NEDC took 67 s for 1.1e7 engine steps (0.17 M steps/s,
+    a tenth of the batch's rate), so its steps count 10 times against the study limit."""
+    grid = study(
+        "grid",
+        'path = "vehicle.mass_kg"\nrange = { start = 900, stop = 1100, num = 100 }',
+        'path = "loads.payload_kg"\nrange = { start = 0, stop = 100, num = 10 }',
+    )
+    assert cost.FOLLOW_STEP_WEIGHT == 10.0
+    for policy, refused in (("follow", True), ("ignore", False)):
+        p = scenario(tmp_path, stop="soc = [0.2, 0.0]", run=f'trace_miss = "{policy}"', tail=grid)
+        r = evsim(tmp_path, "validate", p.name, env={cost.STUDY_STEPS_ENV: "5e7"})
+        if not refused:
+            assert r.returncode == 0, r.stderr
+            continue
+        assert r.returncode == 2, r.stderr
+        assert "steps x 10 (trace_miss = follow)" in r.stderr
+        assert "the limit is 5e+07 steps a study" in r.stderr
+
+
 def test_the_series_limit_binds_only_a_kept_series():
     """The engine stops a run past ``max_series_steps`` only when it keeps its series."""
     veh = load_vehicle("e2o")
