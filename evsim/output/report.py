@@ -917,6 +917,8 @@ _KEY_UNITS = (
 def _heading(key: str) -> str:
     """A summary key as a heading: words, its unit in brackets (``range_at_low_km`` is
     "range at low [km]"); an elasticity is a ratio: "elasticity of range 80"."""
+    if "." in key:  # a parameter path stays as the scenario spells it
+        return key
     if key == "elasticity_step_pct":  # the step of the elasticities, not one of them
         return "elasticity step [%]"
     if key.startswith("elasticity_"):
@@ -966,26 +968,29 @@ def _study_block(key: str, value: Any, depth: int = 0) -> dict[str, Any]:
     nothing (a grid study's samples and seed, an empty list of notes) are left out.
     """
     title = _heading(key) if depth else key  # the top block is the study's own name
+    inner_dicts = (
+        isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values())
+    )
+    if inner_dicts and all(
+        not isinstance(x, dict | list) for v in value.values() for x in v.values()
+    ):
+        # a table keyed twice (a correlation matrix, at any depth: it was JSON at the third)
+        cols: list[str] = []
+        for v in value.values():
+            cols += [c for c in v if c not in cols]
+        rows = [[str(k), *[_generic_value(v.get(c)) for c in cols]] for k, v in value.items()]
+        return {
+            "kind": "table",
+            "title": title,
+            "columns": ["", *map(_heading, cols)],
+            "rows": rows[:MAX_STUDY_ROWS],
+            "more": max(0, len(rows) - MAX_STUDY_ROWS),
+        }
     if isinstance(value, dict) and depth < 2:
         scal = {
             k: v for k, v in value.items() if not isinstance(v, dict | list) and v not in (None, "")
         }
         rest = {k: v for k, v in value.items() if isinstance(v, dict | list) and not _empty(v)}
-        inner_dicts = value and all(isinstance(v, dict) for v in value.values())
-        if inner_dicts and all(
-            not isinstance(x, dict | list) for v in value.values() for x in v.values()
-        ):
-            cols: list[str] = []
-            for v in value.values():
-                cols += [c for c in v if c not in cols]
-            rows = [[str(k), *[_generic_value(v.get(c)) for c in cols]] for k, v in value.items()]
-            return {
-                "kind": "table",
-                "title": title,
-                "columns": ["", *map(_heading, cols)],
-                "rows": rows[:MAX_STUDY_ROWS],
-                "more": max(0, len(rows) - MAX_STUDY_ROWS),
-            }
         blocks = []
         if scal:
             blocks.append(

@@ -437,6 +437,13 @@ def test_a_studys_summary_reads_as_tables_with_units() -> None:
         "7.5 to 10.5 by 0.5"
     )
     assert _generic_value({"vehicle.mass_kg": -0.5, "x": 2}) == "vehicle.mass_kg = -0.5; x = 2"
+    # a matrix keyed twice, at the third level (a calibration's correlation), is a table
+    ident = {"identifiability": {"correlation": {"a.x": {"a.x": 1.0, "b.y": None}}}}
+    (group,) = _study_block("cal", ident)["blocks"]
+    (matrix,) = group["blocks"]
+    assert matrix["kind"] == "table"
+    assert matrix["columns"] == ["", "a.x", "b.y"]  # parameter paths as spelt
+    assert matrix["rows"] == [["a.x", "1", "\u2013"]]
     top = _study_block("g", {"samples": None, "seed": None, "variants": 2000, "notes": []})
     assert top["blocks"] == [
         {"kind": "kv", "title": "", "rows": [{"key": "variants", "value": "2000"}]}
