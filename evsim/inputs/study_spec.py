@@ -289,6 +289,21 @@ def check_studies(
                             labels, "a run with a SOC stop (stop.soc), or no threshold"
                         ),
                     )
+        if run_labels is not None:  # a target's ranges, as the study's threshold (a probe:
+            # validate passed one the run refused after its runs)
+            for j, t in enumerate(st.get("targets") or []):
+                labels = run_labels.get(t.get("run"), [])
+                for lab in t.get("range_km") or {}:
+                    if not any(same_label(lab, have) for have in labels):
+                        raise ScenarioError(
+                            f"run {t.get('run')!r} reports no range at this label",
+                            file=file,
+                            key=f"{key}.targets[{j}].range_km",
+                            value=lab,
+                            expected=labels_expected(
+                                labels, "a run with a SOC stop (stop.soc) at that threshold"
+                            ),
+                        )
         seen: set[str] = set()
         kind = st["kind"]
         for k, kinds in _STUDY_KEYS_OF.items():

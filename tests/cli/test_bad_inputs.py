@@ -472,6 +472,21 @@ CASES = [
         "expected one of '80'",
     ),
     run(
+        "calibration_target_label_unknown",
+        "scenarios/calibration_target_label_unknown.toml",
+        "studies[0].targets[0].range_km",
+        "run 'base' reports no range at this label",
+        "got '90'",
+        "expected one of '80'",
+    ),
+    run(
+        "validate_calibration_target_label_unknown",
+        "scenarios/calibration_target_label_unknown.toml",
+        "studies[0].targets[0].range_km",
+        "got '90'",
+        args=("validate", "scenarios/calibration_target_label_unknown.toml"),
+    ),
+    run(
         "reference_label_unknown",
         "scenarios/reference_label_unknown.toml",
         "runs[0] (base).reference.range_km.85",
