@@ -157,7 +157,7 @@ STUDY_SPEC = Table(
             default=None,
         ),
         "workers": Num(
-            doc="Local processes, at most the machine's cores (default: evsim --workers or all cores)",
+            doc="Local processes (default: evsim --workers or all cores; more than the cores share them)",
             integer=True,
             minimum=1,
             default=None,
