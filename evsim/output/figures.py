@@ -1186,12 +1186,15 @@ class TripRow:
     energy_simulated_wh: float
     deviation_pct: float | None  #: simulated against measured energy
     soc_end_measured: float | None
-    soc_end_simulated: float
+    soc_end_simulated: float | None
+    #: whether the end SOCs compare like for like (results.json's deviation_pct.soc_end):
+    #: not for a run that repeated the log, nor one whose start SOC the scenario set
+    soc_rated: bool = True
 
     @property
     def soc_end_diff_pts(self) -> float | None:
-        """Simulated minus measured end SOC [SOC points, %]."""
-        if self.soc_end_measured is None:
+        """Simulated minus measured end SOC [SOC points, %]; None where not like for like."""
+        if not self.soc_rated or self.soc_end_measured is None or self.soc_end_simulated is None:
             return None
         return (self.soc_end_simulated - self.soc_end_measured) * 100.0
 
@@ -1264,6 +1267,7 @@ def validation_rows(sr: ScenarioResult) -> list[TripRow]:
                 deviation_pct=dev["energy_wh"],
                 soc_end_measured=meas["soc_end"],
                 soc_end_simulated=sim["soc_end"],
+                soc_rated=dev["soc_end"] is not None,
             )
         )
     return rows

@@ -1280,7 +1280,9 @@ def _validation(sr: ScenarioResult) -> dict[str, Any] | None:
                 "soc_measured": fmt(
                     None if r.soc_end_measured is None else r.soc_end_measured * 100.0, ".1f"
                 ),
-                "soc_simulated": fmt(r.soc_end_simulated * 100.0, ".1f"),
+                "soc_simulated": fmt(
+                    None if r.soc_end_simulated is None else r.soc_end_simulated * 100.0, ".1f"
+                ),
                 "soc_diff": DASH if d is None else f"{d:+.1f}",
                 "hvac": r.hvac,
                 "conditions": _trip_conditions(r.outcome),

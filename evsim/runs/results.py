@@ -483,6 +483,15 @@ class RunOutcome:
         }
         keys = ("energy_wh", "charge_ah", "soc_end", "distance_km")
         dev = {k: pct_change(sim[k], meas[k]) if one_pass else None for k in keys}
+        start = meas.get("soc_start")
+        if (
+            self.initial_soc_from == "scenario"
+            and start is not None
+            and abs(self.vehicle.battery.initial_soc - start) > 0.005
+        ):
+            # the run started from the scenario's SOC, not the log's: its end SOC is another
+            # trip's (a probe's 0.3 for a log starting at 0.63: -33.8 points in the summary)
+            dev["soc_end"] = None
         series = r.series or {}
         for g in log.gaps:
             if g.time_s > r.duration_s:

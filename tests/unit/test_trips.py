@@ -256,6 +256,34 @@ def test_trip_b34s_end_soc_is_compared_where_its_log_ends(tmp_path: Path) -> Non
     assert "t = 293 s, 440 s before the end (733 s)" in line
 
 
+def test_an_end_soc_from_another_start_or_a_repeated_log_is_not_rated(tmp_path: Path) -> None:
+    """A run of TripA16 started at SOC 0.3 (the log: 0.63) ends 34 points below the log,
+    which the validation summary averaged as the model's error; so did a run that repeated
+    its log. Their end SOC deviation is None, and the report's difference a dash."""
+    from evsim.inputs.scenario import load_scenario
+    from evsim.output.figures import validation_rows
+    from evsim.pipeline import run_scenario
+
+    p = tmp_path / "a16.toml"
+    p.write_text(
+        '[scenario]\nname = "a16"\n[vehicle]\npreset = "bmw_i3_60ah"\n'
+        '[[runs]]\nid = "log"\ncycle = "tum_i3/TripA16"\nrepeat = false\n'
+        '[[runs]]\nid = "set"\ncycle = "tum_i3/TripA16"\nrepeat = false\ninitial_soc = 0.3\n'
+        '[[runs]]\nid = "same"\ncycle = "tum_i3/TripA16"\nrepeat = false\ninitial_soc = 0.63\n'
+        '[[runs]]\nid = "rep"\ncycle = "tum_i3/TripA16"\nstop = { laps = 2 }\n'
+    )
+    sr = run_scenario(load_scenario(p))
+    dev = {o.id: o.summary()["deviation_pct"]["soc_end"] for o in sr.runs}
+    assert dev["log"] is not None
+    assert dev["set"] is None  # 0.3 is not the log's start
+    assert dev["same"] is not None  # within half a point of it
+    assert dev["rep"] is None
+    diffs = {r.run: r.soc_end_diff_pts for r in validation_rows(sr)}
+    assert diffs["set"] is None
+    assert diffs["rep"] is None
+    assert diffs["log"] is not None
+
+
 def test_trip_b02_step_is_removed() -> None:
     # TripB02 jumps 27.55 m within 5 m of driving at t = 199 s (a GPS level step)
     cyc = load_bundled("tum_i3/TripB02")
