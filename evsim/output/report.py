@@ -306,7 +306,10 @@ def _unit_of(path: str) -> str:
     """The unit of a parameter path as the report prints it: the vehicle format's own (its
     spec), else the path's suffix (a table's columns). The suffixes alone gave no unit to a
     temperature's ``_c`` and m/s to a coast-down's N/(m/s) (a probe)."""
-    unit = getattr(_override_nodes().get(path), "unit", None)
+    node = _override_nodes().get(path)
+    while hasattr(node, "item"):  # a list (a table's axis or grid): its numbers' unit
+        node = node.item
+    unit = getattr(node, "unit", None)
     if unit is not None:
         return _pretty_unit(unit)
     for suf, unit in (
@@ -387,7 +390,9 @@ def _vehicle(sr: ScenarioResult) -> dict[str, Any]:
             {
                 "path": path,
                 "value": _param_value(val),
-                "unit": _unit_of(path) if isinstance(val, int | float) else "",
+                "unit": _unit_of(path)
+                if isinstance(val, int | float | list | tuple) and not isinstance(val, bool)
+                else "",
                 "source": v.source_of(path),
             }
         )

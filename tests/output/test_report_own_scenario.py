@@ -266,5 +266,17 @@ def test_parameter_units_come_from_the_vehicle_format() -> None:
     assert _unit_of("vehicle.coastdown.c_n_per_mps2") == "N/(m/s)\u00b2"
     assert _unit_of("vehicle.frontal_area_m2") == "m\u00b2"
     assert _unit_of("drivetrain.gear_ratio") == ""
-    assert _unit_of("battery.ocv_table.ocv_v") == "V"  # a table's column: by its suffix
+    assert _unit_of("battery.ocv_table.ocv_v") == "V"  # a table's column: its numbers' unit
+    assert _unit_of("battery.resistance_table.resistance_ohm") == "\u03a9"  # a grid's
+    assert _unit_of("battery.resistance_table.temperature_c") == "\u00b0C"
+    assert _unit_of("battery.charge_limit.max_charge_power_w") == "W"
     assert _unit_of("loads.payload_kg") == "kg"  # not a vehicle path
+    # and the i3's table parameters carry them in its report's parameter table (they were
+    # blank: the unit was looked up for numbers only, a probe)
+    from evsim.inputs.vehicle import load_vehicle
+    from evsim.output.report import _vehicle
+
+    sr = type("SR", (), {"vehicle": load_vehicle("bmw_i3_60ah")})()
+    rows = {r["path"]: r for g in _vehicle(sr)["groups"] for r in g["rows"]}
+    assert rows["battery.resistance_table.resistance_ohm"]["unit"] == "\u03a9"
+    assert rows["battery.ocv_table.ocv_v"]["unit"] == "V"
