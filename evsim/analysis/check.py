@@ -273,14 +273,40 @@ def check_warnings(veh: Vehicle, speed_kmh: float) -> list[str]:
         drv.motor_speed_rpm(drv.shaft_speed_rpm(v, veh.tyres.diameter_m), veh.gearbox.ratio)
     )
     limit = veh.motor.speed_max_rpm
-    if n_m <= limit * (1.0 + 1e-9):
-        return []
-    return [
-        f"at {speed_kmh:g} km/h the motor would turn at {n_m:,.0f} rpm, beyond its "
-        f"speed_max_rpm of {limit:,.0f} rpm (the vehicle's top speed is "
-        f"{veh.top_speed_from_motor_mps * 3.6:.1f} km/h): the check's values are those of a "
-        "speed the vehicle cannot drive"
-    ]
+    out = []
+    if n_m > limit * (1.0 + 1e-9):
+        out.append(
+            f"at {speed_kmh:g} km/h the motor would turn at {n_m:,.0f} rpm, beyond its "
+            f"speed_max_rpm of {limit:,.0f} rpm (the vehicle's top speed is "
+            f"{veh.top_speed_from_motor_mps * 3.6:.1f} km/h): the check's values are those of a "
+            "speed the vehicle cannot drive"
+        )
+    return out + _pack_warnings(veh, speed_kmh)
+
+
+def _pack_warnings(veh: Vehicle, speed_kmh: float) -> list[str]:
+    """The pack's limits the check's values run into: its power (P_B and I_B are then the
+    limit's, below the motor's input) and its charge (the hour's Q, SOC and distance are
+    then to the moment it is empty). A probe's 200 km/h showed P_m 94 kW beside P_B 90 kW
+    and "SOC after 1 h 0" with no word of either."""
+    v = np.array([speed_kmh / 3.6])
+    k, *_ = run_steps(veh, v, v.copy(), np.array([1.0]), 0.0, 0.0, veh.auxiliary_w)
+    out = []
+    if bool(k["over_battery"][0]):
+        out.append(
+            f"at {speed_kmh:g} km/h the drive asks more than the pack can deliver (U0^2 / 4R): "
+            f"P_B and I_B are that limit's, {k['battery_power_w'][0] / 1000.0:.4g} kW, below "
+            "what the motor takes"
+        )
+    i_b = float(k["battery_current_a"][0])
+    if i_b > 0.0:
+        hours = veh.battery.initial_soc * veh.battery.capacity_c / i_b / 3600.0  # eq. (14)
+        if hours < 1.0:
+            out.append(
+                f"the pack is empty after about {60.0 * hours:.0f} min at {speed_kmh:g} km/h: "
+                "the charge, SOC and distance 'in 1 h' are to that moment"
+            )
+    return out
 
 
 def check_json(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

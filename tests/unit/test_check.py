@@ -215,3 +215,21 @@ def test_cli_check_of_another_vehicle_says_why_it_has_no_paper_values():
         "vehicle.frontal_area_m2, vehicle.drag_coefficient and 20 more differ)"
     )
     assert "slip" not in out.stdout
+
+
+def test_the_check_says_where_the_pack_limits_its_values() -> None:
+    """At 200 km/h the e2o's check showed P_m 94 kW beside P_B 90 kW (the pack's U0^2/4R)
+    and 'SOC after 1 h 0' after 11.9 km, with a word about the motor's speed only (a
+    probe). The pack's power limit and the moment it is empty are said; at 50 km/h,
+    where neither binds, nothing is."""
+    from evsim.analysis.check import check_warnings
+    from evsim.inputs.vehicle import load_vehicle
+
+    veh = load_vehicle("e2o")
+    lines = check_warnings(veh, 200.0)
+    assert any("more than the pack can deliver (U0^2 / 4R)" in w for w in lines)
+    (empty,) = [w for w in lines if "the pack is empty" in w]
+    rows = {r["symbol"]: r["value"] for r in analytic_check(veh, 200.0)}
+    minutes = rows["distance"] / 200.0 * 60.0  # the hour's run ends when the pack does
+    assert f"after about {minutes:.0f} min" in empty
+    assert check_warnings(veh, 50.0) == []
