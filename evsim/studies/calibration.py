@@ -24,6 +24,7 @@ bound width, so columns are comparable) gives: its singular values and
 condition number (a large condition number: some combination of parameters
 hardly changes any residual); the approximate covariance
 ``s^2 (J^T J)^{-1}`` with ``s^2 = SSR/(m - n)`` and from it standard errors
+(none with as many targets as parameters, or fewer: no residual is left)
 and the correlation matrix (|corr| near 1: the data cannot tell the two
 apart); the least-determined direction (the right singular vector of the
 smallest singular value); and parameters that ended on a bound.
@@ -504,7 +505,9 @@ def identifiability(
         cov_u = np.linalg.inv(jtj) * s2
         sd_u = np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
         for i in range(n):
-            se[names[i]] = float(sd_u[i] * width[i])
+            # no residual left to estimate s^2 from (m <= n): no standard error (a probe's
+            # one target for one parameter quoted 1.32e4 kg, from s^2 of a fit on a bound)
+            se[names[i]] = float(sd_u[i] * width[i]) if m > n else None
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = cov_u / np.outer(sd_u, sd_u)
     except np.linalg.LinAlgError:
@@ -555,6 +558,11 @@ def describe_identifiability(ident: dict[str, Any]) -> list[str]:
         f"condition number {ident['condition_number']:.3g}, rank {ident['rank']} of {ident['n_parameters']} "
         f"(singular values {', '.join(f'{v:.3g}' for v in ident['singular_values'])})"
     ]
+    if ident["n_targets"] <= ident["n_parameters"]:
+        lines.append(
+            f"{ident['n_targets']} target(s) for {ident['n_parameters']} parameter(s): no "
+            "residual is left to estimate the standard errors from"
+        )
     for p in ident["insensitive"]:
         lines.append(f"no target depends on {p}: it is not identifiable from these data")
     for c in ident["confounded"]:

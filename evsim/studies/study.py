@@ -990,13 +990,21 @@ class CalibrationStudy:
         what = _targets_phrase(self.targets)
         comments: dict[str, str] = {}
         sources: dict[str, str] = {}
+        insensitive = set(res.identifiability["insensitive"])
         for p in self.free:
             v = res.values[p.path]
             se = res.identifiability["standard_errors"].get(p.path)
+            if p.path in insensitive:  # said "fitted" while no target depended on it (a probe)
+                sources[p.path] = (
+                    f"not fitted by study '{self.name}' of {a['scenario']}: none of its "
+                    f"targets depends on it; kept at {v:.6g}"
+                )
+                comments[p.path] = f"not fitted ({v:.6g}): no target depends on it"
+                continue
             sources[p.path] = (
                 f"calibrated by study '{self.name}' of {a['scenario']} to {what}; "
                 f"start {p.initial:.6g}, bounds [{p.low:g}, {p.high:g}]"
-                + (f", standard error {se:.3g}" if se is not None else ", not identifiable alone")
+                + (f", standard error {se:.3g}" if se is not None else ", no standard error")
                 + (" (ended on a bound)" if p.path in res.identifiability["at_bounds"] else "")
             )
             comments[p.path] = f"fitted ({v:.6g}): {what}"
@@ -1005,8 +1013,14 @@ class CalibrationStudy:
         header = (
             f"{self.spec['vehicle_name'] or a['base_name'] + ' (calibrated)'}\n"
             f"Written by evsim {__version__}: study '{self.name}' (kind calibration) of {a['scenario']}.\n"
-            f"Base: {a['base_file'].name}; fitted: {', '.join(p.path for p in self.free)}\n"
-            f"to {len(self.targets)} targets ({what}): rms residual {rms:.2f} %, largest "
+            f"Base: {a['base_file'].name}; fitted: "
+            f"{', '.join(p.path for p in self.free if p.path not in insensitive) or 'none'}"
+            + (
+                f"; not fitted (no target depends on them): {', '.join(sorted(insensitive))}"
+                if insensitive
+                else ""
+            )
+            + f"\nto {len(self.targets)} target(s) ({what}): rms residual {rms:.2f} %, largest "
             f"{float(res.residuals['residual_pct'].abs().max()):.2f} %.\n"
             f"Regenerate: python -m evsim.calibrate {a['scenario']} {self.name} --write FILE\n"
             "Every value has its source beside it and again in [sources]."
@@ -1187,9 +1201,12 @@ def _explicit_targets(specs: list[dict[str, Any]], cases: _Cases) -> list[Target
 
 
 def _targets_phrase(targets: list[Any]) -> str:
-    """``20 values of Bhatt 2016 Tables II and III``-style summary of what was fitted to."""
-    srcs = sorted({t.source.split(" (")[0] for t in targets if t.source})
-    return f"{len(targets)} values of " + ("; ".join(srcs) if srcs else "the reference results")
+    """``20 values of Bhatt 2016 Tables II and III``-style summary of what was fitted to;
+    a target without a source is the scenario's own ("the scenario's targets")."""
+    srcs = sorted(
+        {t.source.split(" (")[0] if t.source else "the scenario's targets" for t in targets}
+    )
+    return f"{len(targets)} values of " + "; ".join(srcs)
 
 
 # --------------------------------------------------------------------------- entry point

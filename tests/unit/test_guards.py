@@ -122,7 +122,9 @@ def test_check_beyond_the_motor_speed_limit_warns(e2o):
     # n_m = v / (pi D) * 60 * i = (200 / 3.6) / (pi * 0.5472...) * 60 * 8.59 rpm
     n_m = 200 / 3.6 / (math.pi * e2o.tyres.diameter_m) * 60.0 * e2o.gearbox.ratio
     assert n_m == pytest.approx(16_656, abs=1)  # the figure
-    (line,) = check_warnings(e2o, 200.0)
+    line, power, empty = check_warnings(e2o, 200.0)  # and the pack's two limits
+    assert "more than the pack can deliver" in power
+    assert empty.startswith("the pack is empty after about 4 min")
     assert f"{n_m:,.0f} rpm" in line
     assert "6,746 rpm" in line
     assert "81.0 km/h" in line
@@ -244,10 +246,11 @@ def test_scenario_warnings_name_the_runs_that_give_them(tmp_path):
     )
     sr = run_scenario(load_scenario(sc_file))
     doc = results_document(sr)
-    mass, volt, check = doc["warnings"]
+    mass, volt, check, empty = doc["warnings"]
     assert mass.startswith("vehicle 'Mahindra e2o (Bhatt 2016)': vehicle.mass_kg = 1.2 kg")
     assert volt.startswith("run b (overrides): battery.open_circuit_voltage_v = 5.36 V")
     assert check.startswith("analytic_check.speed_kmh: at 100 km/h the motor would turn")
+    assert empty.startswith("analytic_check.speed_kmh: the pack is empty after about 57 min")
     assert [w for w in sr.all_warnings() if w[0] is None] == [(None, w) for w in doc["warnings"]]
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -196,6 +197,37 @@ def test_a_study_notes_its_variants_beyond_a_limit_and_its_idle_parameters(tmp_p
     assert idle.startswith("run c: vehicle.acceleration_0_60_s changes none of its results")
     assert not [n for n in notes if "loads.auxiliary_w changes none" in n]
     assert not [n for n in notes if "over_torque_steps" in n]  # 40 km/h on the level
+
+
+def test_a_calibration_says_what_it_did_not_fit_and_what_it_cannot_estimate(tmp_path: Path):
+    """One target for two parameters, one of which no target depends on (the top speed is
+    checked, not simulated): the vehicle file called it 'fitted', and a standard error was
+    quoted from s^2 with no residual left (a probe). Neither now."""
+    p = tmp_path / "c.toml"
+    p.write_text(
+        '[scenario]\nname = "c"\n[vehicle]\npreset = "e2o"\n[stop]\nsoc = [0.2]\n'
+        '[[runs]]\nid = "c50"\nconstant = { speed_kmh = 50.0 }\n'
+        '[[studies]]\nname = "fit"\nkind = "calibration"\nruns = ["c50"]\n'
+        "targets_from = []\nmax_evaluations = 30\n"
+        '[[studies.targets]]\nrun = "c50"\nrange_km = { "80" = 110.0 }\n'
+        '[[studies.parameters]]\npath = "vehicle.drag_coefficient"\nlow = 0.2\nhigh = 0.4\n'
+        '[[studies.parameters]]\npath = "vehicle.top_speed_kmh"\nlow = 50.0\nhigh = 150.0\n'
+    )
+    st = run_scenario(load_scenario(p)).studies[0]
+    ident = st.result.identifiability
+    assert ident["n_targets"] == 1
+    assert ident["standard_errors"] == {
+        "vehicle.drag_coefficient": None,
+        "vehicle.top_speed_kmh": None,
+    }
+    assert "vehicle.top_speed_kmh" in ident["insensitive"]
+    text = st.vehicle_text()
+    assert re.search(r"\ntop_speed_kmh = 81.0 +# not fitted \(81\): no target depends on it", text)
+    assert "fitted: vehicle.drag_coefficient; not fitted (no target depends on them): " in text
+    assert "1 values of the scenario's targets" in text
+    from evsim.studies.calibration import describe_identifiability
+
+    assert any("no residual is left" in line for line in describe_identifiability(ident))
 
 
 # --------------------------------------------------------------------------- oat, end to end
