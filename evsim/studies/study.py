@@ -519,9 +519,11 @@ class SweepStudy:
                     "threshold": col[len("range_") : -len("_km")],
                 }
             )
-        bars.sort(key=lambda r: -abs(r["swing_km"] or 0.0))
+        # a bar without a swing (its run ends before the threshold) is not ranked: it was
+        # printed as rank 1 with '-' for both ranges (a probe)
+        bars.sort(key=lambda r: (r["swing_km"] is None, -abs(r["swing_km"] or 0.0)))
         for k, r in enumerate(bars, start=1):
-            r["rank"] = k
+            r["rank"] = k if r["swing_km"] is not None else None
         return bars
 
     def _record(
@@ -664,17 +666,21 @@ class SweepStudy:
             # the tornado's label: the study's threshold, or the one it fell back to
             lab = self.spec["threshold"] or next((t["threshold"] for t in self.tornado), "80")
             key = f"elasticity_range_{lab}"
-            print(
-                f"  {'run':<10}{'parameter':<36}{'base':>10}{'elasticity ' + lab + ' %':>18}{'Wh/km':>9}"
-            )
+            # a run that reports no range (a logged trip, a one-pass input short of the
+            # threshold) has no range column to show, only its energy's
+            ranged = any(e.get(key) is not None for e in self.elasticities)
+            head = f"{'elasticity ' + lab + ' %':>18}" if ranged else ""
+            print(f"  {'run':<10}{'parameter':<36}{'base':>10}{head}{'Wh/km':>9}")
             for e in self.elasticities:
+                cell = f"{_fmt(e.get(key), '+.3f'):>18}" if ranged else ""
                 print(
-                    f"  {e['run']:<10}{e['parameter']:<36}{e['base_value']:>10.4g}{_fmt(e.get(key), '+.3f'):>18}"
+                    f"  {e['run']:<10}{e['parameter']:<36}{e['base_value']:>10.4g}{cell}"
                     f"{_fmt(e.get('elasticity_energy_wh_per_km'), '+.3f'):>9}"
                 )
-        if self.tornado:
+        ranked = [t for t in self.tornado if t["rank"] is not None]
+        if ranked:
             print("  tornado (range at the parameter's low and high value):")
-            for t in self.tornado:
+            for t in ranked:
                 print(
                     f"  {t['rank']:>3} {t['run']:<10}{t['parameter']:<36}{_show(t['low']):>9} -> {_show(t['high']):<9}"
                     f"{_fmt(t['range_at_low_km']):>9}{_fmt(t['range_at_high_km']):>9} km  swing {_fmt(t['swing_km'], '+.2f')} km"
@@ -685,7 +691,7 @@ class SweepStudy:
             rho = ", ".join(f"{k} {v:+.2f}" for k, v in s["spearman"].items())
             print(
                 f"  {s['run']:<10}{s['quantity']:<16} mean {s['mean']:.2f}  p5 {s['p5']:.2f}  p50 {s['p50']:.2f}  "
-                f"p95 {s['p95']:.2f}  (Spearman: {rho})"
+                f"p95 {s['p95']:.2f}" + (f"  (Spearman: {rho})" if rho else "")
             )
         for n in self.notes:
             print(f"  note: {n}")

@@ -230,6 +230,28 @@ def test_a_calibration_says_what_it_did_not_fit_and_what_it_cannot_estimate(tmp_
     assert any("no residual is left" in line for line in describe_identifiability(ident))
 
 
+def test_a_study_of_a_run_without_a_range_shows_none(tmp_path: Path, capsys) -> None:
+    """A one-pass run that ends before its threshold has no range: its tornado bars were
+    ranked 1 and 2 with '-' for both ranges, and the elasticity table had a column of
+    dashes headed 'elasticity 80 %' (a probe). Unranked, and only the energy's column."""
+    p = tmp_path / "n.toml"
+    p.write_text(
+        '[scenario]\nname = "n"\n[vehicle]\npreset = "e2o"\n[stop]\nsoc = [0.2]\n'
+        '[[runs]]\nid = "c"\nconstant = { speed_kmh = 50.0, duration_s = 600 }\nrepeat = false\n'
+        '[[studies]]\nname = "o"\nkind = "oat"\nruns = ["c"]\n'
+        '[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [800.0, 1200.0]\n'
+    )
+    st = run_scenario(load_scenario(p)).studies[0]
+    assert [t["rank"] for t in st.tornado] == [None]
+    assert st.tornado[0]["swing_km"] is None
+    capsys.readouterr()
+    st.print_summary()
+    out = capsys.readouterr().out
+    assert "tornado" not in out
+    assert "elasticity 80 %" not in out
+    assert "Wh/km" in out
+
+
 # --------------------------------------------------------------------------- oat, end to end
 
 
