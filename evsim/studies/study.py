@@ -229,6 +229,28 @@ def _limit_notes(rid: str, df: pl.DataFrame) -> list[str]:
     return out
 
 
+def _event_notes(rid: str, o: RunOutcome, paths: list[str]) -> list[str]:
+    """A note per load the study varies that the run's scheduled events set: from the first
+    such event on, every variant drives the event's value, not its own (a probe: a study's
+    payload silently replaced from 3000 s)."""
+    out = []
+    for path in paths:
+        key = path.split(".", 1)[1] if path.split(".", 1)[0] in ("road", "loads") else None
+        hits = [e for e in o.spec.events if key is not None and key in e.set]
+        if not hits:
+            continue
+        first = min(hits, key=lambda e: (e.at != "time", e.value))
+        unit = {"time": "s", "distance": "m", "lap": ""}[first.at]
+        where = (
+            f"lap {first.value:g}" if first.at == "lap" else f"{first.at} {first.value:g} {unit}"
+        )
+        out.append(
+            f"run {rid}: its scheduled events set {key} (first at {where}): from there on every "
+            f"variant drives the event's {key}, not the study's {path}"
+        )
+    return out
+
+
 def _idle_notes(rid: str, df: pl.DataFrame, params: list[dict[str, Any]]) -> list[str]:
     """A note per parameter whose tornado variants give the same results as each other.
 
@@ -349,6 +371,7 @@ class SweepStudy:
             df = rows.label_frame(df, self.name, rid)
             frames.append(df)
             self.notes += _limit_notes(rid, df)
+            self.notes += _event_notes(rid, o, paths)
             self._derive(rid, df, base, params, steps_used)
             self.notes += _idle_notes(rid, df, params)
             self._record(sc, o, df, n_main, main_cols, paths, log)

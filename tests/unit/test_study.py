@@ -252,6 +252,25 @@ def test_a_study_of_a_run_without_a_range_shows_none(tmp_path: Path, capsys) -> 
     assert "Wh/km" in out
 
 
+def test_a_study_notes_a_load_its_runs_events_set(tmp_path: Path) -> None:
+    """A scheduled payload at 600 s replaced the study's payload values from then on, in
+    silence (a probe); the study notes it."""
+    p = tmp_path / "e.toml"
+    p.write_text(
+        '[scenario]\nname = "e"\n[vehicle]\npreset = "e2o"\n[stop]\nlaps = 1\n'
+        '[[runs]]\nid = "c"\nconstant = { speed_kmh = 40.0, duration_s = 1200 }\n'
+        "[[runs.events]]\nat_time_s = 600\nset = { payload_kg = 200.0 }\n"
+        '[[studies]]\nname = "o"\nkind = "oat"\nruns = ["c"]\n'
+        '[[studies.parameters]]\npath = "loads.payload_kg"\nvalues = [0.0, 100.0]\n'
+    )
+    notes = run_scenario(load_scenario(p)).studies[0].summary()["notes"]
+    (line,) = [n for n in notes if "scheduled events" in n]
+    assert line == (
+        "run c: its scheduled events set payload_kg (first at time 600 s): from there on every "
+        "variant drives the event's payload_kg, not the study's loads.payload_kg"
+    )
+
+
 # --------------------------------------------------------------------------- oat, end to end
 
 
