@@ -275,35 +275,30 @@ def check_studies(
                     value=rid,
                     expected=f"one of {', '.join(run_ids)}",
                 )
-        thr = st.get("threshold")
-        if thr is not None and run_labels is not None:
-            for rid in st["runs"]:
+        if run_labels is not None:
+            # the tornado's label, and a calibration target's ranges (a probe: validate
+            # passed a target label the run refused after its runs), against the runs'
+            wanted = [
+                (rid, st["threshold"], f"{key}.threshold", "or no threshold")
+                for rid in st["runs"]
+                if st.get("threshold") is not None
+            ] + [
+                (t.get("run"), lab, f"{key}.targets[{j}].range_km", "at that threshold")
+                for j, t in enumerate(st.get("targets") or [])
+                for lab in t.get("range_km") or {}
+            ]
+            for rid, lab, at, otherwise in wanted:
                 labels = run_labels.get(rid, [])
-                if not any(same_label(thr, lab) for lab in labels):
+                if not any(same_label(lab, have) for have in labels):
                     raise ScenarioError(
                         f"run {rid!r} reports no range at this label",
                         file=file,
-                        key=f"{key}.threshold",
-                        value=thr,
+                        key=at,
+                        value=lab,
                         expected=labels_expected(
-                            labels, "a run with a SOC stop (stop.soc), or no threshold"
+                            labels, f"a run with a SOC stop (stop.soc), {otherwise}"
                         ),
                     )
-        if run_labels is not None:  # a target's ranges, as the study's threshold (a probe:
-            # validate passed one the run refused after its runs)
-            for j, t in enumerate(st.get("targets") or []):
-                labels = run_labels.get(t.get("run"), [])
-                for lab in t.get("range_km") or {}:
-                    if not any(same_label(lab, have) for have in labels):
-                        raise ScenarioError(
-                            f"run {t.get('run')!r} reports no range at this label",
-                            file=file,
-                            key=f"{key}.targets[{j}].range_km",
-                            value=lab,
-                            expected=labels_expected(
-                                labels, "a run with a SOC stop (stop.soc) at that threshold"
-                            ),
-                        )
         seen: set[str] = set()
         kind = st["kind"]
         for k, kinds in _STUDY_KEYS_OF.items():

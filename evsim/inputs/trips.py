@@ -428,24 +428,20 @@ class MeasuredLog:
 
     def first_valid(self, column: str) -> tuple[float, float] | None:
         """``(time_s, value)`` of the column's first non-empty sample, or None."""
-        values = self.columns.get(column)
-        if values is None:
-            return None
-        ok = np.flatnonzero(np.isfinite(values))
-        if not ok.size:
-            return None
-        i = int(ok[0])
-        return float(self.time_s[i]), float(values[i])
+        return self._valid(column, 0)
 
     def last_valid(self, column: str) -> tuple[float, float] | None:
         """``(time_s, value)`` of the column's last non-empty sample, or None."""
+        return self._valid(column, -1)
+
+    def _valid(self, column: str, which: int) -> tuple[float, float] | None:
         values = self.columns.get(column)
         if values is None:
             return None
         ok = np.flatnonzero(np.isfinite(values))
         if not ok.size:
             return None
-        i = int(ok[-1])
+        i = int(ok[which])
         return float(self.time_s[i]), float(values[i])
 
     def at(self, column: str, time_s: np.ndarray | float) -> np.ndarray:
