@@ -1031,7 +1031,24 @@ def _num(x: Any) -> float | None:
 
 
 def fig_tornado(name: str, key: str, items: Sequence[dict[str, Any]]) -> ReportFigure | None:
-    """Bars of ``elasticity`` per ``parameter`` (a study's ``"tornado"`` list), largest first."""
+    """A study's tornado: each parameter's range at its low and high value around the base
+    range, one panel per run, largest swing at the top (a sweep study's ``"tornado"`` rows:
+    ``run``, ``parameter``, ``low``, ``high``, ``range_at_low_km``, ``range_at_high_km``,
+    ``base_range_km``, ``swing_km``, ``threshold``); or bars of ``elasticity`` per
+    ``parameter`` for a summary of that shape. None when nothing has a value.
+
+    The report drew only the second shape, which evsim's own studies do not make: an oat,
+    grid or random study had no tornado chart at all.
+    """
+    swings = [
+        it
+        for it in items
+        if isinstance(it, dict)
+        and _num(it.get("swing_km")) is not None
+        and _num(it.get("base_range_km")) is not None
+    ]
+    if swings:
+        return _fig_range_tornado(name, key, swings)
     good = [
         (str(it.get("parameter")), e)
         for it in items
@@ -1059,6 +1076,59 @@ def fig_tornado(name: str, key: str, items: Sequence[dict[str, Any]]) -> ReportF
         f"{name}: tornado chart",
         "Elasticity of the range to each parameter (relative change of range per relative change "
         "of the parameter), largest at the top; blue: more of the parameter gives more range.",
+        _svg(fig),
+    )
+
+
+def _fig_range_tornado(name: str, key: str, rows: Sequence[dict[str, Any]]) -> ReportFigure:
+    """:func:`fig_tornado` of a sweep study's rows: a panel per run."""
+    runs = list(dict.fromkeys(str(r["run"]) for r in rows))
+    by_run = {
+        rid: sorted(
+            (r for r in rows if str(r["run"]) == rid), key=lambda r: abs(float(r["swing_km"]))
+        )
+        for rid in runs
+    }
+    labels = [mpl_text(str(r["parameter"]), MAX_LABEL) for rs in by_run.values() for r in rs]
+    n = sum(len(rs) for rs in by_run.values())
+    fig = _new_figure(
+        0.55 * len(runs) + 0.27 * n + 0.3,
+        f"tornado-{key}",
+        left=_label_width_in(labels),
+        right=0.2,
+        top=0.25,
+        hspace=0.45,
+    )
+    axes = fig.subplots(
+        len(runs), 1, squeeze=False, gridspec_kw={"height_ratios": [len(by_run[r]) for r in runs]}
+    )[:, 0]
+    for ax, rid in zip(axes, runs, strict=True):
+        rs = by_run[rid]
+        base = float(rs[0]["base_range_km"])
+        y = np.arange(len(rs))
+        for side, colour, what, dy in (
+            ("range_at_low_km", PALETTE[1], "at the parameter's low value", 0.17),
+            ("range_at_high_km", PALETTE[0], "at its high value", -0.17),
+        ):
+            # side by side: both ends on one side of the base stay visible
+            vals = np.array([float(r[side]) for r in rs])
+            ax.barh(y + dy, vals - base, left=base, color=colour, height=0.34, label=what)
+        ax.set_yticks(y, [mpl_text(str(r["parameter"]), MAX_LABEL) for r in rs])
+        ax.axvline(base, color="black", lw=0.6)
+        ax.set_title(
+            mpl_text(f"{rid}: range {rs[0]['threshold']} % [km], base {base:.1f} km", MAX_LABEL),
+            fontsize=8,
+            loc="left",
+        )
+        ax.grid(axis="y", visible=False)
+    axes[0].legend(loc="lower right", fontsize=7)
+    return ReportFigure(
+        f"tornado-{key}",
+        "studies",
+        f"{name}: tornado chart",
+        "Range of each run at each parameter's low and high value (the study's values, or "
+        "its distribution's 5 % and 95 % quantiles), from the base range (black line); the "
+        "largest swing at the top.",
         _svg(fig),
     )
 

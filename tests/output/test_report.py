@@ -450,6 +450,36 @@ def test_a_studys_summary_reads_as_tables_with_units() -> None:
     ]
 
 
+def test_a_sweep_studys_own_tornado_rows_make_a_tornado_chart() -> None:
+    """The chart was drawn only from rows of an 'elasticity' shape that evsim's studies do
+    not make: an oat, grid or random study had no tornado chart in its report. Its rows
+    (range at the low and high value, base, swing) make one, a panel per run; a row
+    without a swing (a run that ends before its threshold) is left out."""
+    rows = [
+        {
+            "run": r,
+            "parameter": p,
+            "low": 0.0,
+            "high": 1.0,
+            "range_at_low_km": lo,
+            "range_at_high_km": hi,
+            "base_range_km": 66.7,
+            "swing_km": hi - lo,
+            "threshold": "80",
+        }
+        for r in ("nedc", "idc")
+        for p, lo, hi in (("vehicle.mass_kg", 73.8, 62.8), ("road.slope_pct", 134.5, 43.0))
+    ]
+    rows.append({**rows[0], "parameter": "x", "swing_km": None})
+    f = F.with_rc(lambda: [F.fig_tornado("oat", "s1", rows)])[0]
+    assert f is not None
+    assert f.title == "oat: tornado chart"
+    for text in ("nedc: range 80 % [km], base 66.7 km", "idc: range 80 %", "road.slope_pct"):
+        assert text in f.svg, text
+    assert ">x<" not in f.svg
+    assert F.fig_tornado("oat", "s1", [rows[-1]]) is None
+
+
 def test_a_long_table_parameter_is_summarised_not_printed() -> None:
     """A 1000 x 20 resistance table was one cell of 139,000 characters (19 s of PDF layout):
     past 24 values a list is its shape and range; shorter ones are printed whole."""
