@@ -1044,8 +1044,10 @@ def fig_tornado(name: str, key: str, items: Sequence[dict[str, Any]]) -> ReportF
         it
         for it in items
         if isinstance(it, dict)
-        and _num(it.get("swing_km")) is not None
-        and _num(it.get("base_range_km")) is not None
+        and any(
+            _num(it.get(f"swing_{u}")) is not None and _num(it.get(base)) is not None
+            for u, base in (("km", "base_range_km"), ("wh_per_km", "base_energy_wh_per_km"))
+        )
     ]
     if swings:
         return _fig_range_tornado(name, key, swings)
@@ -1083,12 +1085,11 @@ def fig_tornado(name: str, key: str, items: Sequence[dict[str, Any]]) -> ReportF
 def _fig_range_tornado(name: str, key: str, rows: Sequence[dict[str, Any]]) -> ReportFigure:
     """:func:`fig_tornado` of a sweep study's rows: a panel per run."""
     runs = list(dict.fromkeys(str(r["run"]) for r in rows))
-    by_run = {
-        rid: sorted(
-            (r for r in rows if str(r["run"]) == rid), key=lambda r: abs(float(r["swing_km"]))
-        )
-        for rid in runs
-    }
+
+    def swing(r: dict[str, Any]) -> float:
+        return abs(float(r.get("swing_km", r.get("swing_wh_per_km")) or 0.0))
+
+    by_run = {rid: sorted((r for r in rows if str(r["run"]) == rid), key=swing) for rid in runs}
     labels = [mpl_text(str(r["parameter"]), MAX_LABEL) for rs in by_run.values() for r in rs]
     n = sum(len(rs) for rs in by_run.values())
     fig = _new_figure(
@@ -1104,22 +1105,26 @@ def _fig_range_tornado(name: str, key: str, rows: Sequence[dict[str, Any]]) -> R
     )[:, 0]
     for ax, rid in zip(axes, runs, strict=True):
         rs = by_run[rid]
-        base = float(rs[0]["base_range_km"])
+        energy = "swing_wh_per_km" in rs[0]  # a run without a range: its energy per km
+        pre = "energy" if energy else "range"
+        unit = "wh_per_km" if energy else "km"
+        base = float(rs[0][f"base_{pre}_{unit}"])
         y = np.arange(len(rs))
         for side, colour, what, dy in (
-            ("range_at_low_km", PALETTE[1], "at the parameter's low value", 0.17),
-            ("range_at_high_km", PALETTE[0], "at its high value", -0.17),
+            (f"{pre}_at_low_{unit}", PALETTE[1], "at the parameter's low value", 0.17),
+            (f"{pre}_at_high_{unit}", PALETTE[0], "at its high value", -0.17),
         ):
             # side by side: both ends on one side of the base stay visible
             vals = np.array([float(r[side]) for r in rs])
             ax.barh(y + dy, vals - base, left=base, color=colour, height=0.34, label=what)
         ax.set_yticks(y, [mpl_text(str(r["parameter"]), MAX_LABEL) for r in rs])
         ax.axvline(base, color="black", lw=0.6)
-        ax.set_title(
-            mpl_text(f"{rid}: range {rs[0]['threshold']} % [km], base {base:.1f} km", MAX_LABEL),
-            fontsize=8,
-            loc="left",
+        title = (
+            f"{rid}: energy at the terminals [Wh/km] (no range), base {base:.1f} Wh/km"
+            if energy
+            else f"{rid}: range {rs[0]['threshold']} % [km], base {base:.1f} km"
         )
+        ax.set_title(mpl_text(title, MAX_LABEL), fontsize=8, loc="left")
         ax.grid(axis="y", visible=False)
     axes[0].legend(loc="lower right", fontsize=7)
     return ReportFigure(
@@ -1128,7 +1133,8 @@ def _fig_range_tornado(name: str, key: str, rows: Sequence[dict[str, Any]]) -> R
         f"{name}: tornado chart",
         "Range of each run at each parameter's low and high value (the study's values, or "
         "its distribution's 5 % and 95 % quantiles), from the base range (black line); the "
-        "largest swing at the top.",
+        "largest swing at the top. A run that reports no range (a logged trip, a stop "
+        "before its threshold) is shown by its energy per km at the terminals.",
         _svg(fig),
     )
 

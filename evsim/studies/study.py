@@ -229,6 +229,34 @@ def _limit_notes(rid: str, df: pl.DataFrame) -> list[str]:
     return out
 
 
+def _energy_bars(
+    rid: str, df: pl.DataFrame, b: dict[str, Any], params: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """:meth:`SweepStudy._tornado_bars` by energy per km at the terminals [Wh/km], for a run
+    that reports no range; ranked by |swing|."""
+    bars = []
+    for p in params:
+        lo = _variant_row(df, "tornado", p["path"], "low")
+        hi = _variant_row(df, "tornado", p["path"], "high")
+        el, eh = lo["energy_wh_per_km"], hi["energy_wh_per_km"]
+        bars.append(
+            {
+                "run": rid,
+                "parameter": p["path"],
+                "low": _scalar(lo[p["path"]]),
+                "high": _scalar(hi[p["path"]]),
+                "energy_at_low_wh_per_km": el,
+                "energy_at_high_wh_per_km": eh,
+                "base_energy_wh_per_km": b["energy_wh_per_km"],
+                "swing_wh_per_km": None if None in (el, eh) else eh - el,
+            }
+        )
+    bars.sort(key=lambda r: (r["swing_wh_per_km"] is None, -abs(r["swing_wh_per_km"] or 0.0)))
+    for k, r in enumerate(bars, start=1):
+        r["rank"] = k if r["swing_wh_per_km"] is not None else None
+    return bars
+
+
 def _event_notes(rid: str, o: RunOutcome, paths: list[str]) -> list[str]:
     """A note per load the study varies that the run's scheduled events set: from the first
     such event on, every variant drives the event's value, not its own (a probe: a study's
@@ -516,13 +544,18 @@ class SweepStudy:
     ) -> list[dict[str, Any]]:
         """Each parameter's range at its low and high value, ranked by swing (largest first).
 
-        At the study's ``threshold``, or the first one the runs report; none for
-        runs that report no range (a distance or time stop without a SOC threshold).
+        At the study's ``threshold``, or the first one the runs report. A run that
+        reports no range at all (a logged trip, a distance or time stop without a
+        SOC threshold, a one-pass input short of it) is ranked by its energy per km
+        at the terminals instead (:func:`_energy_bars`): a study of a real trip had
+        no tornado (a probe).
         """
         thr = self.spec["threshold"] or "80"  # checked against the runs' labels at load
         if f"range_{thr}_km" not in df.columns and not labels:
-            return []
+            return _energy_bars(rid, df, b, params)
         col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
+        if b[col] is None:  # the base run ends before the threshold: no range to swing
+            return _energy_bars(rid, df, b, params)
         bars = []
         for p in params:
             lo = _variant_row(df, "tornado", p["path"], "low")
@@ -687,7 +720,9 @@ class SweepStudy:
             )
         if self.elasticities:
             # the tornado's label: the study's threshold, or the one it fell back to
-            lab = self.spec["threshold"] or next((t["threshold"] for t in self.tornado), "80")
+            lab = self.spec["threshold"] or next(
+                (t["threshold"] for t in self.tornado if "threshold" in t), "80"
+            )
             key = f"elasticity_range_{lab}"
             # a run that reports no range (a logged trip, a one-pass input short of the
             # threshold) has no range column to show, only its energy's
@@ -701,6 +736,17 @@ class SweepStudy:
                     f"{_fmt(e.get('elasticity_energy_wh_per_km'), '+.3f'):>9}"
                 )
         ranked = [t for t in self.tornado if t["rank"] is not None]
+        by_energy = [t for t in ranked if "swing_wh_per_km" in t]
+        ranked = [t for t in ranked if "swing_km" in t]
+        if by_energy:
+            print("  tornado (energy at the terminals at the parameter's low and high value):")
+            for t in by_energy:
+                print(
+                    f"  {t['rank']:>3} {t['run']:<10}{t['parameter']:<36}{_show(t['low']):>9} -> "
+                    f"{_show(t['high']):<9}{_fmt(t['energy_at_low_wh_per_km'], '.1f'):>9}"
+                    f"{_fmt(t['energy_at_high_wh_per_km'], '.1f'):>9} Wh/km  swing "
+                    f"{_fmt(t['swing_wh_per_km'], '+.1f')} Wh/km"
+                )
         if ranked:
             print("  tornado (range at the parameter's low and high value):")
             for t in ranked:

@@ -21,6 +21,7 @@ from evsim.errors import ScenarioError
 from evsim.inputs.cycles import load_bundled
 from evsim.inputs.scenario import load_scenario
 from evsim.inputs.vehicle import load_vehicle
+from evsim.output import figures as F
 from evsim.pipeline import run_scenario
 from evsim.sim.engine import RunSettings, StepParams, Trace, simulate
 from evsim.studies.study import check_studies, low_high, parameter_values, sample
@@ -233,7 +234,8 @@ def test_a_calibration_says_what_it_did_not_fit_and_what_it_cannot_estimate(tmp_
 def test_a_study_of_a_run_without_a_range_shows_none(tmp_path: Path, capsys) -> None:
     """A one-pass run that ends before its threshold has no range: its tornado bars were
     ranked 1 and 2 with '-' for both ranges, and the elasticity table had a column of
-    dashes headed 'elasticity 80 %' (a probe). Unranked, and only the energy's column."""
+    dashes headed 'elasticity 80 %' (a probe). Its tornado is its energy per km now, and
+    the elasticity table only the energy's column."""
     p = tmp_path / "n.toml"
     p.write_text(
         '[scenario]\nname = "n"\n[vehicle]\npreset = "e2o"\n[stop]\nsoc = [0.2]\n'
@@ -242,14 +244,22 @@ def test_a_study_of_a_run_without_a_range_shows_none(tmp_path: Path, capsys) -> 
         '[[studies.parameters]]\npath = "vehicle.mass_kg"\nvalues = [800.0, 1200.0]\n'
     )
     st = run_scenario(load_scenario(p)).studies[0]
-    assert [t["rank"] for t in st.tornado] == [None]
-    assert st.tornado[0]["swing_km"] is None
+    # ranked by its energy per km instead (a study of a logged trip had no tornado)
+    (bar,) = st.tornado
+    assert bar["rank"] == 1
+    assert "swing_km" not in bar
+    lo, hi = bar["energy_at_low_wh_per_km"], bar["energy_at_high_wh_per_km"]
+    assert bar["swing_wh_per_km"] == hi - lo
+    assert hi > lo  # 1200 kg draws more than 800 kg
     capsys.readouterr()
     st.print_summary()
     out = capsys.readouterr().out
-    assert "tornado" not in out
+    assert "tornado (energy at the terminals" in out
+    assert "range at the parameter's low" not in out
     assert "elasticity 80 %" not in out
-    assert "Wh/km" in out
+    f = F.with_rc(lambda: [F.fig_tornado("o", "s1", st.tornado)])[0]
+    assert f is not None
+    assert "energy at the terminals [Wh/km] (no range)" in f.svg
 
 
 def test_a_study_notes_a_load_its_runs_events_set(tmp_path: Path) -> None:
