@@ -69,6 +69,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from evsim.model.components import Vehicle
+from evsim.physics.motor import EFFICIENCY_FLOOR
 from evsim.physics.road_load import rolling_coefficient
 
 __all__ = [
@@ -231,7 +232,8 @@ def map_efficiency(veh: Vehicle) -> list[str]:
         ("speed", speeds, mo.speed_max_rpm, "rpm", "speed_max_rpm", eta[0, torques > 0]),
         ("torque", torques, mo.torque_max_nm, "N m", "torque_max_nm", eta[speeds > 0, 0]),
     ):
-        if not (values.size > 1 and values[0] == 0.0 and edge.size and np.all(edge < 1e-3)):
+        zeros = edge.size and np.all(edge < EFFICIENCY_FLOOR)  # read as no efficiency
+        if not (values.size > 1 and values[0] == 0.0 and zeros):
             continue
         if values[1] <= MAP_ZERO_EDGE_SHARE * limit:
             continue

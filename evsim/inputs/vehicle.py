@@ -995,8 +995,11 @@ def _check_map_on_envelope(motor: Motor, emap: EfficiencyMap, map_file: str) -> 
     t = np.tile(k, k.size) * motor.max_torque_nm(n)
     # and the map's own grid points inside the envelope: an isolated 0 between the samples
     # passed (a probe's 0 at 4000 rpm, 160 N m raised a city run's energy by 72 %)
-    gn = np.repeat(np.asarray(emap.speed_rpm, dtype=float), np.size(emap.torque_nm))
-    gt = np.tile(np.asarray(emap.torque_nm, dtype=float), np.size(emap.speed_rpm))
+    # (only its points below MIN_EFFICIENCY can fail: the envelope, a loop over points,
+    # is evaluated at those, not at every point of the grid, on every process's start)
+    gi, gj = np.nonzero(~(np.asarray(emap.efficiency) >= MIN_EFFICIENCY))
+    gn = np.asarray(emap.speed_rpm, dtype=float)[gi]
+    gt = np.asarray(emap.torque_nm, dtype=float)[gj]
     inside = (gn <= motor.speed_max_rpm) & (gt <= motor.max_torque_nm(gn))
     n, t = np.concatenate((n, gn[inside])), np.concatenate((t, gt[inside]))
     flows = (n > 0) & (t > 0)

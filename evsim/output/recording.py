@@ -1070,11 +1070,9 @@ def blueprint(sr: ScenarioResult) -> rrb.Blueprint:
         tabs.append(_compare_tab(sr.runs, keys[:n], layouts))
     if sr.variation_runs:
         tabs.append(_variations_tab(sr, keys, layouts))
-    if untabbed(sr):
+    if hidden := untabbed(sr):
         tabs.append(
-            rrb.TextDocumentView(
-                name=f"{len(untabbed(sr))} runs without a tab", origin=UNTABBED_ENTITY
-            )
+            rrb.TextDocumentView(name=f"{len(hidden)} runs without a tab", origin=UNTABBED_ENTITY)
         )
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=0),

@@ -492,15 +492,10 @@ class RunOutcome:
             # the run started from the scenario's SOC, not the log's: its end SOC is another
             # trip's (a probe's 0.3 for a log starting at 0.63: -33.8 points in the summary)
             dev["soc_end"] = None
-        series = r.series or {}
         for g in log.gaps:
             if g.time_s > r.duration_s:
                 continue
-            soc = None
-            if "soc" in series and len(series["soc"]):
-                t = np.concatenate(([0.0], series["time_s"]))
-                y = np.concatenate(([self.vehicle.battery.initial_soc], series["soc"]))
-                soc = float(np.interp(g.time_s, t, y))
+            soc = self._soc_at(g.time_s) if r.series else None  # as kept in the series
             inside = log.time_s <= g.time_s
             dist_m = float(np.trapezoid(log.speed_mps[inside], log.time_s[inside]))
             events.append(

@@ -229,31 +229,45 @@ def _limit_notes(rid: str, df: pl.DataFrame) -> list[str]:
     return out
 
 
-def _energy_bars(
-    rid: str, df: pl.DataFrame, b: dict[str, Any], params: list[dict[str, Any]]
+def _swing_bars(
+    rid: str,
+    df: pl.DataFrame,
+    b: dict[str, Any],
+    params: list[dict[str, Any]],
+    col: str,
+    what: tuple[str, str],
+    extra: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """:meth:`SweepStudy._tornado_bars` by energy per km at the terminals [Wh/km], for a run
-    that reports no range; ranked by |swing|."""
+    """Each parameter's ``col`` at its low and high value beside the base's, ranked by
+    |swing| (largest first); ``what`` names the keys: ``("range", "km")`` gives
+    ``range_at_low_km``, ``range_at_high_km``, ``base_range_km`` and ``swing_km``.
+
+    A bar without a swing (its run ends before the threshold) is not ranked: it was
+    printed as rank 1 with '-' for both ends (a probe).
+    """
+    pre, unit = what
+    swing_key = f"swing_{unit}"
     bars = []
     for p in params:
         lo = _variant_row(df, "tornado", p["path"], "low")
         hi = _variant_row(df, "tornado", p["path"], "high")
-        el, eh = lo["energy_wh_per_km"], hi["energy_wh_per_km"]
+        vl, vh = lo[col], hi[col]
         bars.append(
             {
                 "run": rid,
                 "parameter": p["path"],
                 "low": _scalar(lo[p["path"]]),
                 "high": _scalar(hi[p["path"]]),
-                "energy_at_low_wh_per_km": el,
-                "energy_at_high_wh_per_km": eh,
-                "base_energy_wh_per_km": b["energy_wh_per_km"],
-                "swing_wh_per_km": None if None in (el, eh) else eh - el,
+                f"{pre}_at_low_{unit}": vl,
+                f"{pre}_at_high_{unit}": vh,
+                f"base_{pre}_{unit}": b[col],
+                swing_key: None if None in (vl, vh) else vh - vl,
+                **(extra or {}),
             }
         )
-    bars.sort(key=lambda r: (r["swing_wh_per_km"] is None, -abs(r["swing_wh_per_km"] or 0.0)))
+    bars.sort(key=lambda r: (r[swing_key] is None, -abs(r[swing_key] or 0.0)))
     for k, r in enumerate(bars, start=1):
-        r["rank"] = k if r["swing_wh_per_km"] is not None else None
+        r["rank"] = k if r[swing_key] is not None else None
     return bars
 
 
@@ -547,40 +561,18 @@ class SweepStudy:
         At the study's ``threshold``, or the first one the runs report. A run that
         reports no range at all (a logged trip, a distance or time stop without a
         SOC threshold, a one-pass input short of it) is ranked by its energy per km
-        at the terminals instead (:func:`_energy_bars`): a study of a real trip had
+        at the terminals instead (:func:`_swing_bars`): a study of a real trip had
         no tornado (a probe).
         """
         thr = self.spec["threshold"] or "80"  # checked against the runs' labels at load
+        by_energy = ("energy_wh_per_km", ("energy", "wh_per_km"))
         if f"range_{thr}_km" not in df.columns and not labels:
-            return _energy_bars(rid, df, b, params)
+            return _swing_bars(rid, df, b, params, *by_energy)
         col = f"range_{thr}_km" if f"range_{thr}_km" in df.columns else f"range_{labels[0]}_km"
         if b[col] is None:  # the base run ends before the threshold: no range to swing
-            return _energy_bars(rid, df, b, params)
-        bars = []
-        for p in params:
-            lo = _variant_row(df, "tornado", p["path"], "low")
-            hi = _variant_row(df, "tornado", p["path"], "high")
-            rl, rh = lo[col], hi[col]
-            swing = None if None in (rl, rh) else rh - rl
-            bars.append(
-                {
-                    "run": rid,
-                    "parameter": p["path"],
-                    "low": _scalar(lo[p["path"]]),
-                    "high": _scalar(hi[p["path"]]),
-                    "range_at_low_km": rl,
-                    "range_at_high_km": rh,
-                    "base_range_km": b[col],
-                    "swing_km": swing,
-                    "threshold": col[len("range_") : -len("_km")],
-                }
-            )
-        # a bar without a swing (its run ends before the threshold) is not ranked: it was
-        # printed as rank 1 with '-' for both ranges (a probe)
-        bars.sort(key=lambda r: (r["swing_km"] is None, -abs(r["swing_km"] or 0.0)))
-        for k, r in enumerate(bars, start=1):
-            r["rank"] = k if r["swing_km"] is not None else None
-        return bars
+            return _swing_bars(rid, df, b, params, *by_energy)
+        label = col[len("range_") : -len("_km")]
+        return _swing_bars(rid, df, b, params, col, ("range", "km"), {"threshold": label})
 
     def _record(
         self,
